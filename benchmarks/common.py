@@ -1,0 +1,34 @@
+"""Helpers shared by the benchmarks: build the FMUs once, time callables side by side."""
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import build_fmu  # noqa: E402
+
+
+def build_floor_fmu(dest: Path) -> Path:
+    """The do-nothing FMU of halfcar.fmu's interface (benchmarks/halfcar_floor.py)."""
+    from pythonfmu import FmuBuilder
+    src = ROOT / "fmu_src"
+    return Path(FmuBuilder.build_FMU(ROOT / "benchmarks" / "halfcar_floor.py", dest=dest,
+                                     project_files=[src / "halfcar.py", src / "halfcar_dynamics.py"]))
+
+
+def interleaved_medians(candidates: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Median wall time of each callable, run in turn (A B C A B C ...) so drift hits all alike."""
+    times: dict[str, list[float]] = {k: [] for k in candidates}
+    for fn in candidates.values():  # warm-up
+        fn()
+    for _ in range(repeats):
+        for name, fn in candidates.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}

@@ -1,0 +1,67 @@
+"""Build halfcar.fmu (FMI 2.0 co-simulation) from fmu_src/ with PythonFMU and validate it.
+
+    python build_fmu.py [--dest halfcar.fmu]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SOURCE = HERE / "fmu_src"
+SLAVE = SOURCE / "halfcar.py"
+PROJECT_FILES = [SOURCE / "halfcar_dynamics.py", SOURCE / "requirements.txt"]
+
+
+class BuildError(RuntimeError):
+    """The FMU cannot be built or did not validate."""
+
+
+def build(dest: Path) -> Path:
+    """Build the FMU into dest, validate it with fmpy, return its path."""
+    try:
+        from pythonfmu import FmuBuilder
+    except ImportError:
+        raise BuildError(
+            "pythonfmu is not installed in this Python "
+            f"({sys.executable}); install the project first: pip install -e ."
+        ) from None
+    try:
+        from fmpy.validation import validate_fmu
+    except ImportError:
+        raise BuildError("fmpy is not installed, so the FMU cannot be validated: pip install -e .") from None
+    if not FmuBuilder.has_binary():
+        raise BuildError("pythonfmu ships no FMU binary for this platform")
+    missing = [str(p) for p in [SLAVE, *PROJECT_FILES] if not p.is_file()]
+    if missing:
+        raise BuildError(f"FMU source files are missing: {', '.join(missing)}")
+
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    partial = dest.with_name(dest.name + ".partial.fmu")
+    try:
+        FmuBuilder.build_FMU(SLAVE, dest=partial, project_files=PROJECT_FILES)
+        problems = validate_fmu(str(partial))
+        if problems:
+            raise BuildError("the built FMU failed fmpy's validation:\n  " + "\n  ".join(problems))
+        partial.replace(dest)  # a failed build never leaves a broken halfcar.fmu behind
+    finally:
+        partial.unlink(missing_ok=True)
+    return dest
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dest", type=Path, default=HERE / "halfcar.fmu", help="where to write the FMU")
+    args = parser.parse_args(argv)
+    try:
+        path = build(args.dest)
+    except BuildError as e:
+        print(f"build_fmu: error: {e}", file=sys.stderr)
+        return 1
+    print(f"built and validated {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

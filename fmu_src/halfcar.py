@@ -1,0 +1,211 @@
+"""The nonlinear 4-DOF half car (SPEC section 1) as a PythonFMU co-simulation slave.
+
+The road arrives only through the inputs z01/z02 (heights under the tyres) and
+dz01/dz02 (their rates over the coming communication step, so the FMU can ramp
+the road across the step: PythonFMU cannot receive FMI input derivatives).
+"""
+from __future__ import annotations
+
+from math import isfinite, sin
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+from halfcar_dynamics import OUTPUT_NAMES, HalfCarIntegrator
+
+# name -> (start, unit, description); paper Table-1, the reference design
+PARAMETERS = {
+    "M": (580.0, "kg", "sprung mass"),
+    "I": (910.0, "kg.m2", "pitch inertia of the sprung mass"),
+    "mf": (40.0, "kg", "front unsprung mass"),
+    "mr": (30.0, "kg", "rear unsprung mass"),
+    "a": (1.25, "m", "distance from the centre of gravity to the front axle"),
+    "b": (1.45, "m", "distance from the centre of gravity to the rear axle"),
+    "kf1": (10000.0, "N/m", "front suspension stiffness"),
+    "kr1": (10000.0, "N/m", "rear suspension stiffness"),
+    "bf": (1000.0, "N.s/m", "front suspension damping"),
+    "br": (1000.0, "N.s/m", "rear suspension damping"),
+    "kf2": (100000.0, "N/m", "front tyre stiffness"),
+    "kr2": (100000.0, "N/m", "rear tyre stiffness"),
+}
+DAMPINGS = {"bf", "br"}  # may be zero; every other parameter must be positive
+
+INITIAL_STATE = {
+    "zc_0": (0.0, "m", "initial body heave (0: static equilibrium)"),
+    "theta_0": (0.0, "rad", "initial body pitch, positive front up"),
+    "z1_0": (0.0, "m", "initial front unsprung mass displacement"),
+    "z2_0": (0.0, "m", "initial rear unsprung mass displacement"),
+}
+
+INPUTS = {
+    "z01": ("m", "road height under the front tyre"),
+    "z02": ("m", "road height under the rear tyre"),
+    "dz01": ("m/s", "rate of z01 over the coming communication step (0 holds z01)"),
+    "dz02": ("m/s", "rate of z02 over the coming communication step (0 holds z02)"),
+}
+
+OUTPUTS = {
+    "acc_front": ("m/s2", "front body acceleration zc'' + a th''"),
+    "acc_rear": ("m/s2", "rear body acceleration zc'' - b th''"),
+    "defl_front": ("m", "front suspension deflection z1 - zc - a sin th"),
+    "defl_rear": ("m", "rear suspension deflection z2 - zc + b sin th"),
+    "tyre_defl_front": ("m", "front tyre deflection z1 - z01"),
+    "tyre_defl_rear": ("m", "rear tyre deflection z2 - z02"),
+    "zc": ("m", "body heave at the centre of gravity"),
+    "theta": ("rad", "body pitch, positive front up"),
+    "z1": ("m", "front unsprung mass displacement"),
+    "z2": ("m", "rear unsprung mass displacement"),
+    "zc_dot": ("m/s", "body heave velocity"),
+    "theta_dot": ("rad/s", "body pitch rate"),
+    "z1_dot": ("m/s", "front unsprung mass velocity"),
+    "z2_dot": ("m/s", "rear unsprung mass velocity"),
+}
+
+if tuple(OUTPUTS) != OUTPUT_NAMES:
+    raise ImportError("halfcar.OUTPUTS and halfcar_dynamics.OUTPUT_NAMES disagree")
+
+# SI base-unit exponents of every unit used above
+UNITS = {
+    "m": {"m": 1},
+    "rad": {"rad": 1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+}
+
+EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=4.5, step_size=0.01)
+
+
+def add_units_and_structure(root: Element, units_by_name: dict[str, str]) -> None:
+    """Give the model description what PythonFMU leaves out: units, their
+    definitions and the initial unknowns that FMI 2.0 requires for outputs."""
+    variables = root.find("ModelVariables")
+    for sv in variables:
+        unit = units_by_name.get(sv.get("name"))
+        if unit is not None:
+            sv.find("Real").set("unit", unit)
+    definitions = Element("UnitDefinitions")
+    for name in sorted(set(units_by_name.values())):
+        unit = SubElement(definitions, "Unit", name=name)
+        SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+    # FMI 2.0 order: CoSimulation, UnitDefinitions, ..., ModelVariables, ModelStructure
+    root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
+    structure = root.find("ModelStructure")
+    outputs = structure.find("Outputs")
+    if outputs is not None:
+        initial = SubElement(structure, "InitialUnknowns")
+        for unknown in outputs:
+            SubElement(initial, "Unknown", index=unknown.get("index"))
+
+
+def register_interface(slave: Fmi2Slave, on_parameter=None) -> dict[str, str]:
+    """Register the half car's variables on slave (its attributes must exist);
+    returns variable name -> unit."""
+    units = {}
+    for name, (_, unit, description) in PARAMETERS.items():
+        setter = None if on_parameter is None else (lambda v, n=name: on_parameter(n, v))
+        slave.register_variable(Real(name, causality=Fmi2Causality.parameter,
+                                     variability=Fmi2Variability.tunable,
+                                     description=description, setter=setter))
+        units[name] = unit
+    for name, (_, unit, description) in INITIAL_STATE.items():
+        setter = None if on_parameter is None else (lambda v, n=name: on_parameter(n, v))
+        slave.register_variable(Real(name, causality=Fmi2Causality.parameter,
+                                     variability=Fmi2Variability.fixed,
+                                     description=description, setter=setter))
+        units[name] = unit
+    for name, (unit, description) in INPUTS.items():
+        slave.register_variable(Real(name, causality=Fmi2Causality.input, description=description))
+        units[name] = unit
+    for index, (name, (unit, description)) in enumerate(OUTPUTS.items()):
+        # outputs live in one list that each step replaces: a single assignment publishes them
+        slave.register_variable(Real(name, causality=Fmi2Causality.output, description=description,
+                                     getter=lambda i=index: slave.outputs[i]))
+        units[name] = unit
+    return units
+
+
+def parameter_problem(name: str, value: float) -> str | None:
+    """Why value is not acceptable for parameter name, or None."""
+    if not isfinite(value):
+        return f"parameter {name} = {value!r} is not a finite number"
+    if name in PARAMETERS:
+        unit = PARAMETERS[name][1]
+        if name in DAMPINGS and value < 0:
+            return f"parameter {name} = {value!r} {unit}: a damping must be >= 0"
+        if name not in DAMPINGS and value <= 0:
+            return f"parameter {name} = {value!r} {unit}: must be > 0"
+    return None
+
+
+class HalfCar(Fmi2Slave):
+    """Nonlinear passive half car over a road given by its inputs."""
+
+    author = "cosim-opt"
+    description = "Nonlinear 4-DOF passive half car (heave, pitch, two wheel hops)"
+    default_experiment = EXPERIMENT
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name, (start, _, _) in {**PARAMETERS, **INITIAL_STATE}.items():
+            setattr(self, name, start)
+        for name in INPUTS:
+            setattr(self, name, 0.0)
+        self.outputs = [0.0] * len(OUTPUTS)
+        self._units = register_interface(self, on_parameter=self._set_parameter)
+        self._integrator = None  # built at initialisation, rebuilt when a parameter changes
+
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        add_units_and_structure(root, self._units)
+        return root
+
+    def _fail(self, message: str) -> None:
+        # PythonFMU turns any exception into fmi2Fatal and drops its text, so log first
+        self.log(message, Fmi2Status.error)
+        raise ValueError(message)
+
+    def _set_parameter(self, name: str, value: float) -> None:
+        problem = parameter_problem(name, value)
+        if problem is not None:
+            self._fail(f"{problem}; the value was refused")
+        setattr(self, name, value)
+        if name in PARAMETERS and self._integrator is not None:
+            self._integrator = self._build_integrator(keep_state=True)
+
+    def _build_integrator(self, keep_state: bool) -> HalfCarIntegrator:
+        integrator = HalfCarIntegrator({name: getattr(self, name) for name in PARAMETERS})
+        if keep_state:
+            x = self._integrator.x
+        else:
+            x = [self.zc_0, self.theta_0, self.z1_0, self.z2_0, 0.0, 0.0, 0.0, 0.0]
+        integrator.set_state(x, self.z01, self.z02)
+        return integrator
+
+    def exit_initialization_mode(self):
+        self._check_inputs()
+        self._integrator = self._build_integrator(keep_state=False)
+        self.outputs = self._integrator.outputs
+
+    def _check_inputs(self) -> None:
+        for name in INPUTS:
+            value = getattr(self, name)
+            if not isfinite(value):
+                self._fail(f"input {name} = {value!r} is not a finite number")
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        z01, z02, dz01, dz02 = self.z01, self.z02, self.dz01, self.dz02
+        if not isfinite(z01 + z02 + dz01 + dz02):  # one test on the hot path
+            self._check_inputs()
+        if not step_size >= 0:
+            self._fail(f"communication step {step_size!r} s must be >= 0")
+        self._integrator.advance(step_size, z01, z02, dz01, dz02)
+        self.outputs = outputs = self._integrator.outputs
+        if not isfinite(outputs[0]):  # every state feeds acc_front: one test catches them all
+            self._fail(f"the state became non-finite at t = {current_time + step_size} s")
+        return True

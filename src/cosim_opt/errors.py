@@ -1,0 +1,32 @@
+"""The exceptions cosim-opt raises; the CLI catches CosimOptError, prints one line, exits non-zero.
+
+CosimOptError            base of everything below
+├── StudyError(ValueError)       a study does not fit the FMU or is malformed (exit 2)
+├── FmuError(RuntimeError)       an FMU cannot be opened or instantiated
+└── SimulationError(RuntimeError) one simulation failed (an FMI call returned a non-OK status)
+"""
+
+
+class CosimOptError(Exception):
+    """Base of all errors that cosim-opt reports to its user."""
+
+
+class StudyError(CosimOptError, ValueError):
+    """The study is malformed or does not fit the FMU; lists every problem at once."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+class FmuError(CosimOptError, RuntimeError):
+    """The FMU file cannot be opened, read or instantiated."""
+
+
+class SimulationError(CosimOptError, RuntimeError):
+    """One simulation failed; carries the FMU's own log messages."""
+
+    def __init__(self, message: str, log: list[str] | None = None):
+        self.log = list(log or [])
+        detail = "; FMU log: " + " | ".join(self.log) if self.log else ""
+        super().__init__(message + detail)

@@ -1,0 +1,84 @@
+"""Shared fixtures: one build of halfcar.fmu per test session, and a plain fmpy driver."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import build_fmu  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def halfcar_fmu(tmp_path_factory) -> Path:
+    return build_fmu.build(tmp_path_factory.mktemp("fmu") / "halfcar.fmu")
+
+
+class PlainFmpyDriver:
+    """Drives an FMU through fmpy's FMU2Slave directly, capturing its log messages."""
+
+    def __init__(self, fmu_path: Path):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+        from fmpy.fmi1 import calloc, free
+
+        self.unzipdir = extract(str(fmu_path))
+        self.md = read_model_description(self.unzipdir)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log: list[tuple[int, str]] = []
+
+        def logger(component, instance, status, category, message):
+            self.log.append((status, message.decode()))
+
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="test")
+        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+
+    def run(self, step_s: float, stop_s: float, parameters: dict[str, float] | None = None,
+            inputs: dict[str, np.ndarray] | None = None, outputs: tuple[str, ...] = ()) -> np.ndarray:
+        """Reset, initialise, step; inputs hold one value per communication point."""
+        f = self.fmu
+        n = int(round(stop_s / step_s))
+        f.reset()
+        f.setupExperiment(startTime=0.0)
+        for name, value in (parameters or {}).items():
+            f.setReal([self.vr[name]], [value])
+        in_names = list(inputs or {})
+        in_vr = [self.vr[k] for k in in_names]
+        f.enterInitializationMode()
+        if in_vr:
+            f.setReal(in_vr, [float(inputs[k][0]) for k in in_names])
+        f.exitInitializationMode()
+        out_vr = [self.vr[k] for k in outputs]
+        rows = [f.getReal(out_vr)]
+        for k in range(n):
+            if in_vr:
+                f.setReal(in_vr, [float(inputs[name][k]) for name in in_names])
+            f.doStep(k * step_s, step_s)
+            rows.append(f.getReal(out_vr))
+        return np.array(rows)
+
+    def close(self):
+        import shutil
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+        shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+
+@pytest.fixture
+def fmpy_driver(halfcar_fmu):
+    driver = PlainFmpyDriver(halfcar_fmu)
+    yield driver
+    try:
+        driver.close()
+    except Exception:
+        pass  # a test may have left the instance in an error state on purpose

@@ -1,0 +1,237 @@
+"""halfcar.fmu, driven through plain fmpy, against the SPEC's equations integrated by scipy."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from scipy.integrate import solve_ivp
+
+TABLE_1 = dict(M=580.0, I=910.0, mf=40.0, mr=30.0, a=1.25, b=1.45,
+               kf1=10000.0, kr1=10000.0, bf=1000.0, br=1000.0, kf2=100000.0, kr2=100000.0)
+BOUNDS = dict(kf1=(5000.0, 15000.0), kr1=(5000.0, 15000.0), bf=(500.0, 2000.0),
+              br=(500.0, 2000.0), kf2=(50000.0, 150000.0), kr2=(50000.0, 150000.0))
+OUTPUTS = ("acc_front", "acc_rear", "defl_front", "defl_rear")
+AMPLITUDE = 0.08
+SPEED = 30.0
+
+
+def corner(pattern: str) -> dict[str, float]:
+    """A design at a corner of the bounds: pattern 'LHLHLH' picks low/high per variable."""
+    return {name: BOUNDS[name][0 if c == "L" else 1] for name, c in zip(BOUNDS, pattern)}
+
+
+# -- the independent reference: SPEC section 1, written out again -----------------------
+def half_car_rhs(t, x, p, road):
+    zc, th, z1, z2, vzc, vth, vz1, vz2 = x
+    z01, z02 = road(t)
+    ff = p["kf1"] * (z1 - zc - p["a"] * np.sin(th)) + p["bf"] * (vz1 - vzc - p["a"] * vth * np.cos(th))
+    fr = p["kr1"] * (z2 - zc + p["b"] * np.sin(th)) + p["br"] * (vz2 - vzc + p["b"] * vth * np.cos(th))
+    return np.array([
+        vzc, vth, vz1, vz2,
+        (ff + fr) / p["M"],
+        (ff * p["a"] - fr * p["b"]) * np.cos(th) / p["I"],
+        (-p["kf2"] * (z1 - z01) - ff) / p["mf"],
+        (-p["kr2"] * (z2 - z02) - fr) / p["mr"],
+    ])
+
+
+def reference_outputs(p, road, t_samples, x0=None, rhs=half_car_rhs):
+    """acc_front, acc_rear, defl_front, defl_rear at t_samples, from solve_ivp (rtol 1e-10)."""
+    x0 = np.zeros(8) if x0 is None else x0
+    sol = solve_ivp(rhs, (0.0, t_samples[-1]), x0, args=(p, road), method="DOP853",
+                    rtol=1e-10, atol=1e-12, t_eval=t_samples, max_step=0.005)
+    assert sol.success
+    X = sol.y.T
+    acc = np.array([rhs(t, x, p, road)[4:6] for t, x in zip(t_samples, X)])
+    a, b = p["a"], p["b"]
+    return np.column_stack([acc[:, 0] + a * acc[:, 1], acc[:, 0] - b * acc[:, 1],
+                            X[:, 2] - X[:, 0] - a * np.sin(X[:, 1]),
+                            X[:, 3] - X[:, 0] + b * np.sin(X[:, 1])])
+
+
+def bump(t):
+    in_window = (0.5 <= t <= 0.75) or (3.0 <= t <= 3.25)
+    return AMPLITUDE / 2 * (1 - math.cos(8 * math.pi * t)) if in_window else 0.0
+
+
+def exact_road(p):
+    delay = (p["a"] + p["b"]) / SPEED
+    return lambda t: (bump(t), bump(t - delay))
+
+
+def road_inputs(p, step_s, stop_s=4.5):
+    """FMU inputs for the exact road sampled at the communication points, rates = secant slopes."""
+    t = np.arange(int(round(stop_s / step_s)) + 1) * step_s
+    road = exact_road(p)
+    z = np.array([road(tk) for tk in t])
+    rates = np.vstack([np.diff(z, axis=0) / step_s, [0.0, 0.0]])
+    return t, {"z01": z[:, 0], "z02": z[:, 1], "dz01": rates[:, 0], "dz02": rates[:, 1]}
+
+
+def piecewise_linear_road(t, inputs):
+    return lambda tt: (np.interp(tt, t, inputs["z01"]), np.interp(tt, t, inputs["z02"]))
+
+
+def norms(samples):
+    return np.linalg.norm(samples, axis=0)
+
+
+# -- the interface -----------------------------------------------------------------------
+def test_fmu_passes_fmpy_validation(halfcar_fmu):
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(halfcar_fmu)) == []
+
+
+def test_interface_names_units_and_start_values(halfcar_fmu):
+    from fmpy import read_model_description
+    md = read_model_description(str(halfcar_fmu))
+    v = {x.name: x for x in md.modelVariables}
+    for name, value in TABLE_1.items():
+        assert v[name].causality == "parameter" and v[name].variability == "tunable"
+        assert float(v[name].start) == value
+        assert v[name].unit and v[name].description
+    for name in ("zc_0", "theta_0", "z1_0", "z2_0"):
+        assert v[name].causality == "parameter" and float(v[name].start) == 0.0
+    for name in ("z01", "z02", "dz01", "dz02"):
+        assert v[name].causality == "input" and float(v[name].start) == 0.0
+    assert {v["z01"].unit, v["dz01"].unit, v["acc_front"].unit, v["theta"].unit} == {"m", "m/s", "m/s2", "rad"}
+    outputs = {x.name for x in md.modelVariables if x.causality == "output"}
+    assert outputs == {"acc_front", "acc_rear", "defl_front", "defl_rear", "tyre_defl_front",
+                       "tyre_defl_rear", "zc", "theta", "z1", "z2", "zc_dot", "theta_dot",
+                       "z1_dot", "z2_dot"}
+    assert all(v[n].unit for n in outputs)
+    ex = md.defaultExperiment
+    assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 4.5, 0.01)
+    assert md.coSimulation is not None and md.modelExchange is None
+
+
+# -- accuracy ----------------------------------------------------------------------------
+DESIGNS = {"reference": {}, "all-low": corner("LLLLLL"), "all-high": corner("HHHHHH"),
+           "soft-body-stiff-tyre": corner("LLHHHH"), "mixed": corner("HLLHLH")}
+
+
+@pytest.mark.parametrize("design", DESIGNS, ids=list(DESIGNS))
+def test_own_integration_error_is_below_1e_4_relative(fmpy_driver, design):
+    p = {**TABLE_1, **DESIGNS[design]}
+    t, inputs = road_inputs(p, 0.01)
+    fmu = fmpy_driver.run(0.01, 4.5, DESIGNS[design], inputs, OUTPUTS)
+    ref = reference_outputs(p, piecewise_linear_road(t, inputs), t)
+    np.testing.assert_allclose(norms(fmu), norms(ref), rtol=1e-4)
+
+
+def test_long_communication_steps_are_substepped(fmpy_driver):
+    # a 0.05 s step: the FMU sub-steps internally and stays as accurate
+    p = TABLE_1
+    t, inputs = road_inputs(p, 0.05)
+    fmu = fmpy_driver.run(0.05, 4.5, {}, inputs, OUTPUTS)
+    ref = reference_outputs(p, piecewise_linear_road(t, inputs), t)
+    np.testing.assert_allclose(norms(fmu), norms(ref), rtol=1e-4)
+
+
+def test_reference_design_against_the_exact_road(fmpy_driver):
+    t = np.arange(451) * 0.01
+    ref = norms(reference_outputs(TABLE_1, exact_road(TABLE_1), t))
+    # the SPEC's reading: J ~ (26.25, 30.28, 0.408, 0.413) for the reference design
+    np.testing.assert_allclose(ref, [26.25, 30.28, 0.408, 0.413], rtol=2e-3)
+    _, inputs = road_inputs(TABLE_1, 0.01)
+    coarse = norms(fmpy_driver.run(0.01, 4.5, {}, inputs, OUTPUTS))
+    np.testing.assert_allclose(coarse, ref, rtol=1e-2)
+    _, inputs = road_inputs(TABLE_1, 0.001)
+    fine = fmpy_driver.run(0.001, 4.5, {}, inputs, OUTPUTS)[::10]
+    np.testing.assert_allclose(norms(fine), ref, rtol=5e-4)
+
+
+def linearised_rhs(t, x, p, road):
+    zc, th, z1, z2, vzc, vth, vz1, vz2 = x
+    z01, z02 = road(t)
+    ff = p["kf1"] * (z1 - zc - p["a"] * th) + p["bf"] * (vz1 - vzc - p["a"] * vth)
+    fr = p["kr1"] * (z2 - zc + p["b"] * th) + p["br"] * (vz2 - vzc + p["b"] * vth)
+    return np.array([vzc, vth, vz1, vz2, (ff + fr) / p["M"], (ff * p["a"] - fr * p["b"]) / p["I"],
+                     (-p["kf2"] * (z1 - z01) - ff) / p["mf"], (-p["kr2"] * (z2 - z02) - fr) / p["mr"]])
+
+
+def test_free_pitch_response_is_nonlinear(fmpy_driver):
+    t = np.arange(301) * 0.01
+    x0 = np.zeros(8)
+    x0[1] = 0.3
+    flat = lambda tt: (0.0, 0.0)  # noqa: E731
+    ref = norms(reference_outputs(TABLE_1, flat, t, x0))
+    linear = norms(reference_outputs(TABLE_1, flat, t, x0, rhs=linearised_rhs))
+    fmu = norms(fmpy_driver.run(0.01, 3.0, {"theta_0": 0.3}, None, OUTPUTS))
+    np.testing.assert_allclose(fmu, ref, rtol=1e-3)
+    # a model linearised in th misses by more than the tolerance: the test can tell them apart
+    assert np.max(np.abs(linear / ref - 1)) > 1e-3
+
+
+def test_zero_road_keeps_every_output_exactly_zero(fmpy_driver):
+    outputs = [v for v in fmpy_driver.vr if v not in TABLE_1 and not v.endswith("_0")
+               and v not in ("z01", "z02", "dz01", "dz02")]
+    zero = {k: np.zeros(451) for k in ("z01", "z02", "dz01", "dz02")}
+    out = fmpy_driver.run(0.01, 4.5, {}, zero, tuple(outputs))
+    assert len(outputs) == 14 and np.all(out == 0.0)
+
+
+def test_tunable_parameter_changes_mid_run_take_effect(fmpy_driver):
+    f, vr = fmpy_driver.fmu, fmpy_driver.vr
+
+    def pitch_rate_drift(inertia_after_first_step):
+        f.reset()
+        f.setupExperiment(startTime=0.0)
+        f.setReal([vr["theta_0"]], [0.05])
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        f.doStep(0.0, 0.01)
+        rate = f.getReal([vr["theta_dot"]])[0]
+        if inertia_after_first_step is not None:
+            f.setReal([vr["I"]], [inertia_after_first_step])
+        f.doStep(0.01, 0.01)
+        return f.getReal([vr["theta_dot"]])[0] - rate
+
+    # a near-infinite inertia set between steps freezes the pitch rate
+    assert abs(pitch_rate_drift(1e9)) < 1e-3 * abs(pitch_rate_drift(None))
+
+
+# -- bad input ---------------------------------------------------------------------------
+BAD_PARAMETERS = [("M", 0.0), ("I", -910.0), ("mf", 0.0), ("a", -1.25), ("kf1", 0.0),
+                  ("kr2", -1.0), ("bf", -0.5), ("br", math.nan), ("b", math.inf), ("theta_0", math.nan)]
+
+
+@pytest.mark.parametrize("name,value", BAD_PARAMETERS)
+def test_bad_parameter_is_refused_and_named_in_the_log(fmpy_driver, name, value):
+    f, vr = fmpy_driver.fmu, fmpy_driver.vr
+    f.reset()
+    with pytest.raises(FMICallException):
+        f.setReal([vr[name]], [value])
+    errors = [msg for status, msg in fmpy_driver.log if status >= 3]
+    assert any(f"parameter {name} = {value!r}" in msg for msg in errors), fmpy_driver.log
+
+
+@pytest.mark.parametrize("name,value", [("z01", math.nan), ("dz02", math.inf), ("z02", -math.inf)])
+def test_bad_input_fails_the_step_and_is_named_in_the_log(fmpy_driver, name, value):
+    f, vr = fmpy_driver.fmu, fmpy_driver.vr
+    f.reset()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(0.0, 0.01)
+    f.setReal([vr[name]], [value])
+    with pytest.raises(FMICallException):
+        f.doStep(0.01, 0.01)
+    errors = [msg for status, msg in fmpy_driver.log if status >= 3]
+    assert any(f"input {name} = {value!r}" in msg for msg in errors), fmpy_driver.log
+
+
+def test_damping_zero_is_allowed_and_the_process_survives_refusals(halfcar_fmu):
+    from conftest import PlainFmpyDriver
+    driver = PlainFmpyDriver(halfcar_fmu)
+    with pytest.raises(FMICallException):
+        driver.fmu.setReal([driver.vr["M"]], [-1.0])
+    driver.fmu.freeInstance()
+    # a new instance in the same process works normally, and bf = 0 is a valid undamped design
+    fresh = PlainFmpyDriver(halfcar_fmu)
+    _, inputs = road_inputs(TABLE_1, 0.01)
+    out = fresh.run(0.01, 4.5, {"bf": 0.0}, inputs, OUTPUTS)
+    assert np.all(np.isfinite(out)) and norms(out)[0] > 0
+    fresh.close()
