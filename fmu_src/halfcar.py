@@ -144,7 +144,14 @@ def parameter_problem(name: str, value: float) -> str | None:
 
 
 class HalfCar(Fmi2Slave):
-    """Nonlinear passive half car over a road given by its inputs."""
+    """Nonlinear passive half car over a road given by its inputs.
+
+    Refusals never raise: PythonFMU turns a Python exception into fmi2Fatal and then
+    frees the slave's Python objects, so a host that goes on to call fmi2Terminate
+    crashes. Instead a refused value is logged at once (status error, naming the
+    variable and its value), the outputs become NaN and every fmi2DoStep returns
+    fmi2Discard until the value is corrected or the instance is reset.
+    """
 
     author = "cosim-opt"
     description = "Nonlinear 4-DOF passive half car (heave, pitch, two wheel hops)"
@@ -158,6 +165,7 @@ class HalfCar(Fmi2Slave):
             setattr(self, name, 0.0)
         self.outputs = [0.0] * len(OUTPUTS)
         self._units = register_interface(self, on_parameter=self._set_parameter)
+        self._problems: dict[str, str] = {}  # parameter name -> why its value is refused
         self._integrator = None  # built at initialisation, rebuilt when a parameter changes
 
     def to_xml(self, model_options=dict()):
@@ -165,16 +173,19 @@ class HalfCar(Fmi2Slave):
         add_units_and_structure(root, self._units)
         return root
 
-    def _fail(self, message: str) -> None:
-        # PythonFMU turns any exception into fmi2Fatal and drops its text, so log first
+    def _error(self, message: str) -> None:
         self.log(message, Fmi2Status.error)
-        raise ValueError(message)
 
     def _set_parameter(self, name: str, value: float) -> None:
+        setattr(self, name, value)
         problem = parameter_problem(name, value)
         if problem is not None:
-            self._fail(f"{problem}; the value was refused")
-        setattr(self, name, value)
+            self._problems[name] = problem
+            self._error(f"{problem}; the FMU will not step until it is corrected")
+            self._integrator = None
+            self.outputs = [float("nan")] * len(OUTPUTS)
+            return
+        self._problems.pop(name, None)
         if name in PARAMETERS and self._integrator is not None:
             self._integrator = self._build_integrator(keep_state=True)
 
@@ -188,24 +199,35 @@ class HalfCar(Fmi2Slave):
         return integrator
 
     def exit_initialization_mode(self):
-        self._check_inputs()
-        self._integrator = self._build_integrator(keep_state=False)
-        self.outputs = self._integrator.outputs
+        if self._ready():
+            self.outputs = self._integrator.outputs
 
-    def _check_inputs(self) -> None:
-        for name in INPUTS:
-            value = getattr(self, name)
-            if not isfinite(value):
-                self._fail(f"input {name} = {value!r} is not a finite number")
+    def _ready(self) -> bool:
+        """Can the model step? Logs every reason why not (the cold path)."""
+        for problem in self._problems.values():
+            self._error(f"{problem}; refusing to step")
+        bad_inputs = [name for name in INPUTS if not isfinite(getattr(self, name))]
+        for name in bad_inputs:
+            self._error(f"input {name} = {getattr(self, name)!r} is not a finite number; refusing to step")
+        if self._problems or bad_inputs:
+            self.outputs = [float("nan")] * len(OUTPUTS)
+            return False
+        if self._integrator is None:
+            self._integrator = self._build_integrator(keep_state=False)
+        return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         z01, z02, dz01, dz02 = self.z01, self.z02, self.dz01, self.dz02
-        if not isfinite(z01 + z02 + dz01 + dz02):  # one test on the hot path
-            self._check_inputs()
+        # one test on the hot path for all that could be wrong
+        if self._integrator is None or not isfinite(z01 + z02 + dz01 + dz02):
+            if not self._ready():
+                return False
         if not step_size >= 0:
-            self._fail(f"communication step {step_size!r} s must be >= 0")
+            self._error(f"communication step {step_size!r} s must be >= 0")
+            return False
         self._integrator.advance(step_size, z01, z02, dz01, dz02)
         self.outputs = outputs = self._integrator.outputs
         if not isfinite(outputs[0]):  # every state feeds acc_front: one test catches them all
-            self._fail(f"the state became non-finite at t = {current_time + step_size} s")
+            self._error(f"the state became non-finite at t = {current_time + step_size} s")
+            return False
         return True

@@ -56,6 +56,8 @@ def expm(X: np.ndarray) -> np.ndarray:
     numpy only, so the FMU needs nothing beyond numpy at run time.
     """
     norm = np.linalg.norm(X, 1)
+    if not np.isfinite(norm):
+        return np.full_like(X, np.nan)  # the caller's non-finite check reports it
     squarings = max(0, int(np.ceil(np.log2(norm / 0.25)))) if norm > 0.25 else 0
     Y = X / 2.0**squarings
     result = np.eye(X.shape[0])

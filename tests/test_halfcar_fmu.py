@@ -198,14 +198,39 @@ BAD_PARAMETERS = [("M", 0.0), ("I", -910.0), ("mf", 0.0), ("a", -1.25), ("kf1", 
                   ("kr2", -1.0), ("bf", -0.5), ("br", math.nan), ("b", math.inf), ("theta_0", math.nan)]
 
 
+def error_messages(driver):
+    return [msg for status, msg in driver.log if status >= 3]  # fmi2Error or worse
+
+
 @pytest.mark.parametrize("name,value", BAD_PARAMETERS)
-def test_bad_parameter_is_refused_and_named_in_the_log(fmpy_driver, name, value):
+def test_bad_parameter_is_named_in_the_log_and_the_fmu_refuses_to_step(fmpy_driver, name, value):
     f, vr = fmpy_driver.fmu, fmpy_driver.vr
     f.reset()
-    with pytest.raises(FMICallException):
-        f.setReal([vr[name]], [value])
-    errors = [msg for status, msg in fmpy_driver.log if status >= 3]
-    assert any(f"parameter {name} = {value!r}" in msg for msg in errors), fmpy_driver.log
+    f.setReal([vr[name]], [value])
+    # the message reaches the importer's logger at once, naming the variable and its value
+    assert any(f"parameter {name} = {value!r}" in msg for msg in error_messages(fmpy_driver))
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    assert np.all(np.isnan(f.getReal([vr["acc_front"], vr["defl_rear"]])))  # no made-up numbers
+    with pytest.raises(FMICallException, match="discard"):
+        f.doStep(0.0, 0.01)
+    # the same instance, reset, simulates a valid design normally
+    _, inputs = road_inputs(TABLE_1, 0.01)
+    out = fmpy_driver.run(0.01, 4.5, {}, inputs, OUTPUTS)
+    np.testing.assert_allclose(norms(out), [26.12, 30.14, 0.4075, 0.4120], rtol=1e-3)
+
+
+def test_a_corrected_parameter_lifts_the_refusal(fmpy_driver):
+    f, vr = fmpy_driver.fmu, fmpy_driver.vr
+    f.reset()
+    f.setReal([vr["kf1"]], [-1.0])
+    f.setReal([vr["kf1"]], [12000.0])
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(0.0, 0.01)
+    assert f.getReal([vr["kf1"]]) == [12000.0]
 
 
 @pytest.mark.parametrize("name,value", [("z01", math.nan), ("dz02", math.inf), ("z02", -math.inf)])
@@ -217,21 +242,25 @@ def test_bad_input_fails_the_step_and_is_named_in_the_log(fmpy_driver, name, val
     f.exitInitializationMode()
     f.doStep(0.0, 0.01)
     f.setReal([vr[name]], [value])
-    with pytest.raises(FMICallException):
+    with pytest.raises(FMICallException, match="discard"):
         f.doStep(0.01, 0.01)
-    errors = [msg for status, msg in fmpy_driver.log if status >= 3]
-    assert any(f"input {name} = {value!r}" in msg for msg in errors), fmpy_driver.log
+    assert any(f"input {name} = {value!r}" in msg for msg in error_messages(fmpy_driver))
 
 
-def test_damping_zero_is_allowed_and_the_process_survives_refusals(halfcar_fmu):
+def test_refusals_leave_the_importing_process_healthy(halfcar_fmu):
+    # many refused instances, each terminated and freed as a careful host would
     from conftest import PlainFmpyDriver
-    driver = PlainFmpyDriver(halfcar_fmu)
-    with pytest.raises(FMICallException):
+    for _ in range(30):
+        driver = PlainFmpyDriver(halfcar_fmu)
         driver.fmu.setReal([driver.vr["M"]], [-1.0])
-    driver.fmu.freeInstance()
-    # a new instance in the same process works normally, and bf = 0 is a valid undamped design
+        driver.fmu.setupExperiment(startTime=0.0)
+        driver.fmu.enterInitializationMode()
+        driver.fmu.exitInitializationMode()
+        with pytest.raises(FMICallException):
+            driver.fmu.doStep(0.0, 0.01)
+        driver.close()
     fresh = PlainFmpyDriver(halfcar_fmu)
     _, inputs = road_inputs(TABLE_1, 0.01)
-    out = fresh.run(0.01, 4.5, {"bf": 0.0}, inputs, OUTPUTS)
+    out = fresh.run(0.01, 4.5, {"bf": 0.0}, inputs, OUTPUTS)  # zero damping is a valid design
     assert np.all(np.isfinite(out)) and norms(out)[0] > 0
     fresh.close()
