@@ -2,8 +2,10 @@
 
     python benchmarks/bench_fmu.py [--repeats 40]
 
-Both FMUs run the same loop (cosim_opt's FmuRunner: instance reused, reset per run,
-4 road inputs set and 4 outputs read every step), interleaved in one process.
+Two loops, each run over both FMUs, all four interleaved in one process:
+  - fmpy's public API (FMU2Slave.setReal / doStep / getReal, instance reused and reset);
+  - cosim_opt's Evaluator (raw FMI calls by address, inputs set only when they change).
+The floor is the same loop over a do-nothing FMU of the same interface.
 """
 from __future__ import annotations
 
@@ -17,6 +19,32 @@ from cosim_opt.evaluate import Evaluator
 from cosim_opt.study import paper_study
 
 
+def fmpy_api_loop(evaluator: Evaluator):
+    """The textbook fmpy loop over the evaluator's already-opened instance."""
+    fmu = evaluator.runner._fmu
+    runner = evaluator.runner
+    inputs, _ = evaluator.road_inputs(evaluator.parameters(None))
+    in_vr = runner.references(inputs)
+    rows = list(zip(*[v.tolist() for v in inputs.values()]))
+    out_vr = runner.references(evaluator.objective_outputs)
+    t = evaluator.grid.times.tolist()
+
+    def run():
+        fmu.reset()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal(in_vr, rows[0])
+        fmu.exitInitializationMode()
+        samples = [fmu.getReal(out_vr)]
+        for k in range(len(t) - 1):
+            fmu.setReal(in_vr, rows[k])
+            fmu.doStep(t[k], 0.01)
+            samples.append(fmu.getReal(out_vr))
+        return samples
+
+    return run
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=40)
@@ -26,13 +54,17 @@ def main() -> None:
         floor = build_floor_fmu(Path(tmp) / "floor.fmu")
         study = paper_study()
         with Evaluator(study, halfcar) as model, Evaluator(study, floor) as nothing:
-            medians = interleaved_medians({"halfcar": lambda: model.objectives(None),
-                                           "floor": lambda: nothing.objectives(None)}, args.repeats)
-    ratio = medians["halfcar"] / medians["floor"]
+            m = interleaved_medians({
+                "api/halfcar": fmpy_api_loop(model), "api/floor": fmpy_api_loop(nothing),
+                "lean/halfcar": lambda: model.objectives(None), "lean/floor": lambda: nothing.objectives(None),
+            }, args.repeats)
     print(f"one paper simulation (450 steps of 0.01 s), median of {args.repeats}:")
-    print(f"  halfcar.fmu      {medians['halfcar'] * 1e3:7.2f} ms")
-    print(f"  do-nothing floor {medians['floor'] * 1e3:7.2f} ms")
-    print(f"  ratio            {ratio:7.2f}x  (goal <= 1.5x)")
+    for loop, name in (("api", "fmpy public API loop"), ("lean", "cosim-opt evaluator loop")):
+        ratio = m[f"{loop}/halfcar"] / m[f"{loop}/floor"]
+        print(f"  {name:<26} halfcar {m[f'{loop}/halfcar'] * 1e3:6.2f} ms   "
+              f"floor {m[f'{loop}/floor'] * 1e3:6.2f} ms   ratio {ratio:4.2f}x")
+    per_step = (m["lean/halfcar"] - m["lean/floor"]) / 450 * 1e6
+    print(f"  the model's own cost: about {per_step:.1f} us per communication step")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ def build_floor_fmu(dest: Path) -> Path:
     """The do-nothing FMU of halfcar.fmu's interface (benchmarks/halfcar_floor.py)."""
     from pythonfmu import FmuBuilder
     src = ROOT / "fmu_src"
+    if str(src) not in sys.path:
+        sys.path.insert(0, str(src))  # the floor's slave imports the half car's interface
     return Path(FmuBuilder.build_FMU(ROOT / "benchmarks" / "halfcar_floor.py", dest=dest,
                                      project_files=[src / "halfcar.py", src / "halfcar_dynamics.py"]))
 

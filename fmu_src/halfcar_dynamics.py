@@ -152,7 +152,14 @@ class HalfCarIntegrator:
 
     def advance(self, step_s: float, z01: float, z02: float, dz01: float, dz02: float) -> None:
         """Advance by step_s with the road z0(t0 + s) = z0 + s dz0."""
-        n_sub = 1 if step_s <= self.max_step_s else ceil(step_s / self.max_step_s - 1e-9)
+        if step_s <= self.max_step_s:  # the usual case: one step, no sub-step arithmetic
+            g = self.g
+            v = np.fromiter([*self.x, z01, z02, *g, dz01, dz02, *self.g_prev], float, 20)
+            self.x = self._matrix(step_s, self.h_prev).dot(v).tolist()
+            self.g_prev, self.h_prev = g, step_s
+            self._evaluate(z01 + step_s * dz01, z02 + step_s * dz02)
+            return
+        n_sub = ceil(step_s / self.max_step_s - 1e-9)
         h = step_s / n_sub
         for i in range(n_sub):
             u1 = z01 + i * h * dz01

@@ -13,9 +13,30 @@ sys.path.insert(0, str(ROOT))
 import build_fmu  # noqa: E402
 
 
+FMUS = Path(__file__).resolve().parent / "fmus"
+
+
 @pytest.fixture(scope="session")
 def halfcar_fmu(tmp_path_factory) -> Path:
     return build_fmu.build(tmp_path_factory.mktemp("fmu") / "halfcar.fmu")
+
+
+@pytest.fixture(scope="session")
+def quartercar_fmu(tmp_path_factory) -> Path:
+    """A vehicle FMU that is not ours: FMI 2.0, other model, other names."""
+    from pythonfmu import FmuBuilder
+    dest = tmp_path_factory.mktemp("quartercar2") / "quartercar2.fmu"
+    return Path(FmuBuilder.build_FMU(FMUS / "quartercar_fmi2.py", dest=dest,
+                                     project_files=[FMUS / "quartercar_model.py"]))
+
+
+@pytest.fixture(scope="session")
+def quartercar3_fmu(tmp_path_factory) -> Path:
+    """The same quarter car as an FMI 3.0 co-simulation FMU."""
+    from pythonfmu3 import FmuBuilder
+    dest = tmp_path_factory.mktemp("quartercar3") / "quartercar3.fmu"
+    return Path(FmuBuilder.build_FMU(FMUS / "quartercar_fmi3.py", dest=dest,
+                                     project_files=[FMUS / "quartercar_model.py"]))
 
 
 class PlainFmpyDriver:

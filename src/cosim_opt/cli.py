@@ -1,30 +1,195 @@
-"""Command line: `cosim-opt run --fmu halfcar.fmu`. A thin shell over the library."""
+"""Command line: `cosim-opt run|simulate|inspect`. A thin shell over the library.
+
+Errors of the user's making (a study that does not fit, a missing file) print one
+message and exit 2 (study) or 1 (anything else); never a traceback.
+"""
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import sys
+import time
+from pathlib import Path
 
+import numpy as np
+
+from . import __version__
 from .errors import CosimOptError, StudyError
 from .evaluate import Evaluator
-from .study import paper_study
+from .fmu import check_runnable, describe_fmu, read_variables
+from .study import Study, _suggest, load_study, paper_study
+
+
+def _study(args: argparse.Namespace) -> Study:
+    return load_study(args.study) if args.study else paper_study()
+
+
+def _fmu_path(args: argparse.Namespace, study: Study) -> str:
+    path = args.fmu or study.fmu
+    if path is None:
+        raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
+    return path
+
+
+def parse_assignments(items: list[str]) -> dict[str, float]:
+    """'name=value' strings -> {name: value}; every malformed item reported at once."""
+    values, problems = {}, []
+    for item in items:
+        name, sep, text = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            values[name.strip()] = float(text)
+        except ValueError:
+            problems.append(f"--set {item!r}: expected NAME=NUMBER, e.g. --set kf1=12000")
+    if problems:
+        raise StudyError(problems)
+    return values
 
 
 def _run(args: argparse.Namespace) -> int:
-    study = paper_study()
-    with Evaluator(study, args.fmu) as evaluator:
+    study = _study(args)
+    fmu = _fmu_path(args, study)
+    with Evaluator(study, fmu) as evaluator:
         values = evaluator.objectives(None)
-    print(f"Reference design of study '{study.name}' ({args.fmu}):")
+    print(f"Reference design of study '{study.name}' ({fmu}):")
     for objective, value in zip(study.objectives, values):
         print(f"  {objective.name} = {value:.6g} {objective.unit}  ({objective.metric} of {objective.output})")
     return 0
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    study = _study(args)
+    fmu = _fmu_path(args, study)
+    overrides = parse_assignments(args.set or [])
+    with Evaluator(study, fmu) as evaluator:
+        names = [d.parameter for d in study.design_variables]
+        parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
+        unknown = [f"--set {n}: {Path(fmu).name} has no parameter '{n}'{_suggest(n, parameters)}"
+                   for n in overrides if n not in parameters]
+        if unknown:
+            raise StudyError(unknown)
+        reference = evaluator.reference_design
+        x = reference.copy()
+        fixed = {}
+        for name, value in overrides.items():
+            if name in names:
+                x[names.index(name)] = value
+            else:
+                fixed[name] = value
+        if fixed:
+            evaluator.study = dataclasses.replace(study, fixed_parameters={**study.fixed_parameters, **fixed})
+        design = evaluator.response(x)
+        objectives = evaluator.objectives(x)
+        evaluator.study = study
+        reference_response = evaluator.response(reference)
+        units = {n: evaluator.runner.variables[n].unit or "" for n in evaluator.objective_outputs}
+        road_inputs, _ = evaluator.road_inputs(evaluator.parameters(x))
+    result = {o.name: float(v) for o, v in zip(study.objectives, objectives)}
+    out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-simulate")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_series(out / "timeseries.csv", design, road_inputs, evaluator.grid.output_every)
+    from . import plots
+    label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
+    fig = plots.time_responses(design.times, {f"design ({label})": design.outputs,
+                                              "reference design": reference_response.outputs},
+                               units, f"{study.name}: design against the reference design")
+    plots.save(fig, out / "responses.png")
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"Objectives of the design ({label}):")
+        for o in study.objectives:
+            print(f"  {o.name} = {result[o.name]:.6g} {o.unit}")
+    print(f"time series and figure in {out}/", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def _write_series(path: Path, response, road_inputs: dict[str, np.ndarray], every: int) -> None:
+    columns = {"time_s": response.times}
+    columns.update({name: values[::every] for name, values in road_inputs.items()})
+    columns.update(response.outputs)
+    data = np.column_stack(list(columns.values()))
+    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    md = describe_fmu(args.fmu)
+    variables = read_variables(md)
+    if args.skeleton:
+        print(study_skeleton(args.fmu, md, variables))
+        return 0
+    kind = "co-simulation" if md.coSimulation else "model exchange only"
+    print(f"{args.fmu}: {md.modelName}, FMI {md.fmiVersion}, {kind}, generated by {md.generationTool}")
+    for problem in check_runnable(args.fmu, md):
+        print(f"  warning: {problem}")
+    for causality in ("parameter", "input", "output", "local"):
+        rows = [v for v in variables.values() if v.causality == causality]
+        if not rows:
+            continue
+        print(f"\n{causality}s ({len(rows)}):")
+        for v in rows:
+            bounds = f" [{v.min or '-inf'}, {v.max or 'inf'}]" if (v.min or v.max) else ""
+            print(f"  {v.name:<18} {v.type:<8} {v.unit or '':<7} start={v.start or '-':<10}{bounds}"
+                  f"  {v.variability:<10} {v.description or ''}")
+    return 0
+
+
+def study_skeleton(fmu: str, md, variables) -> str:
+    """A study for this FMU that loads as is: every tunable parameter a design variable
+    (+-50 % of its start value), every output an objective. Delete what you do not want."""
+    inputs = [v.name for v in variables.values() if v.causality == "input"]
+    ex = md.defaultExperiment
+    stop = float(ex.stopTime) if ex and ex.stopTime else 10.0
+    step = float(ex.stepSize) if ex and ex.stepSize else 0.01
+    lines = [f"# Study skeleton for {fmu} ({md.modelName}); check every line, delete what you do not want.",
+             f'name = "{md.modelName}"', f'fmu = "{fmu}"', "", "[simulation]",
+             f"stop_time_s = {stop}", f"step_s = {step}", f"output_interval_s = {step}", "",
+             "[road]", 'kind = "double_bump"', "amplitude_m = 0.08", "speed_m_s = 30.0",
+             "wheelbase_m = 2.7", f"# inputs of this FMU: {', '.join(inputs) or 'none'}",
+             f'front_input = "{inputs[0] if inputs else "?"}"',
+             f'rear_input = "{inputs[1]}"' if len(inputs) > 1 else "# rear_input = ...  (none: a single-track model)",
+             '# front_rate_input = "..."', '# rear_rate_input = "..."']
+    for v in variables.values():
+        if v.causality == "parameter" and v.variability == "tunable" and v.type in ("Real", "Float64"):
+            start = float(v.start or 0.0)
+            low, high = sorted((0.5 * start, 1.5 * start)) if start else (0.0, 1.0)
+            low = max(low, float(v.min)) if v.min is not None else low
+            high = min(high, float(v.max)) if v.max is not None else high
+            lines += ["", "[[design_variables]]", f'parameter = "{v.name}"', f"low = {low!r}",
+                      f"high = {high!r}", f'unit = "{v.unit or ""}"', f'label = "{v.description or v.name}"']
+    for v in variables.values():
+        if v.causality == "output":
+            lines += ["", "[[objectives]]", f'name = "{v.name}"', f'output = "{v.name}"',
+                      'metric = "two_norm"', f'unit = "{v.unit or ""}"']
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cosim-opt", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="cosim-opt", description="Design optimisation through FMI co-simulation.")
+    parser.add_argument("--version", action="version", version=f"cosim-opt {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run the study (for now: evaluate the reference design)")
-    run.add_argument("--fmu", required=True, help="path to the vehicle FMU")
+
+    run = sub.add_parser("run", help="run a study (for now: evaluate the reference design)")
+    run.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
+    run.add_argument("--study", help="a TOML study file (default: the paper's study)")
     run.set_defaults(func=_run)
+
+    simulate = sub.add_parser("simulate", help="simulate one design and print its objectives")
+    simulate.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
+    simulate.add_argument("--study", help="a TOML study file (default: the paper's study)")
+    simulate.add_argument("--set", action="append", metavar="NAME=VALUE",
+                          help="set a parameter (repeatable); the rest stay at the FMU's start values")
+    simulate.add_argument("--json", action="store_true", help="print one JSON object, objective -> value")
+    simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
+                                        "(default: runs/<timestamp>-simulate)")
+    simulate.set_defaults(func=_simulate)
+
+    inspect = sub.add_parser("inspect", help="list an FMU's parameters, inputs and outputs")
+    inspect.add_argument("--fmu", required=True)
+    inspect.add_argument("--skeleton", action="store_true", help="print a study file for this FMU")
+    inspect.set_defaults(func=_inspect)
     return parser
 
 
@@ -33,11 +198,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except StudyError as e:
-        print("cosim-opt: the study does not fit:\n  " + "\n  ".join(e.problems), file=sys.stderr)
+        print("cosim-opt: the study cannot run:\n  " + "\n  ".join(e.problems), file=sys.stderr)
         return 2
     except CosimOptError as e:
         print(f"cosim-opt: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("cosim-opt: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

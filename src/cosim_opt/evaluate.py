@@ -10,12 +10,12 @@ from . import roads
 from .errors import StudyError
 from .fmu import FmuRunner, Grid
 from .metrics import METRICS
-from .study import Study
+from .study import Study, validate
 
 
 @dataclass(frozen=True)
 class Response:
-    """Sampled outputs of one simulation: times (n,) and one column per output name."""
+    """Sampled outputs of one simulation: times (n,) and one array per variable name."""
 
     times: np.ndarray
     outputs: dict[str, np.ndarray]
@@ -23,22 +23,29 @@ class Response:
 
 def grid_of(study: Study) -> Grid:
     sim = study.simulation
-    every = sim.output_interval_s / sim.step_s
-    if abs(every - round(every)) > 1e-9 or round(every) < 1:
-        raise StudyError([f"simulation.output_interval_s = {sim.output_interval_s} must be a "
-                          f"whole multiple of simulation.step_s = {sim.step_s}"])
-    return Grid(sim.stop_time_s, sim.step_s, int(round(every)))
+    return Grid(sim.stop_time_s, sim.step_s, int(round(sim.output_interval_s / sim.step_s)))
 
 
 class Evaluator:
-    """Opens the study's FMU once; `objectives(x)` simulates one design."""
+    """Opens the study's FMU once and checks the study against it; `objectives(x)` simulates
+    one design. Close it (or use it as a context manager) to free the FMU."""
 
-    def __init__(self, study: Study, fmu_path: str | Path):
+    def __init__(self, study: Study, fmu_path: str | Path | None = None):
+        path = fmu_path or study.fmu
+        if path is None:
+            raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
         self.study = study
+        self.runner = FmuRunner(path)
+        try:
+            validate(study, self.runner.variables, fmu_name=Path(path).name)
+        except BaseException:
+            self.runner.close()
+            raise
         self.grid = grid_of(study)
-        self.runner = FmuRunner(fmu_path)
         self.objective_outputs = list(dict.fromkeys(o.output for o in study.objectives))
-        self._road_cache: dict[float, dict[str, np.ndarray]] = {}
+        self._metrics = [METRICS[o.metric] for o in study.objectives]
+        self._columns = [self.objective_outputs.index(o.output) for o in study.objectives]
+        self._road_cache: dict[float, tuple[dict, dict]] = {}
 
     def close(self) -> None:
         self.runner.close()
@@ -49,49 +56,69 @@ class Evaluator:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @property
+    def reference_design(self) -> np.ndarray:
+        """The FMU's own start values of the design variables."""
+        return np.array([float(self.runner.variables[d.parameter].start) for d in self.study.design_variables])
+
     def parameters(self, x: np.ndarray | None) -> dict[str, float]:
-        """FMU parameter values of design x (None: the FMU's own start values of the design variables)."""
+        """FMU parameter values of design x (None: leave the design variables at their start values)."""
         params = dict(self.study.fixed_parameters)
         if x is not None:
-            for dv, value in zip(self.study.design_variables, x):
+            for dv, value in zip(self.study.design_variables, x, strict=True):
                 params[dv.parameter] = float(value)
         return params
 
-    def _parameter_value(self, name: str, params: dict[str, float]) -> float:
-        if name in params:
-            return params[name]
-        return float(self.runner.variables[name].start)
-
-    def road_inputs(self, params: dict[str, float]) -> dict[str, np.ndarray]:
-        """Values of the road inputs at every communication point."""
+    def wheelbase_m(self, params: dict[str, float]) -> float:
         road = self.study.road
-        wheelbase = road.wheelbase_m
-        if wheelbase is None:
-            wheelbase = sum(self._parameter_value(n, params) for n in road.wheelbase_parameters)
-        delay = wheelbase / road.speed_m_s
-        cached = self._road_cache.get(delay)
+        if road.wheelbase_m is not None:
+            return road.wheelbase_m
+        if road.rear_input is None and not road.wheelbase_parameters:
+            return 0.0
+        return sum(params[n] if n in params else float(self.runner.variables[n].start)
+                   for n in road.wheelbase_parameters)
+
+    def road_inputs(self, params: dict[str, float]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(inputs, input rates) at every communication point; cached by wheelbase."""
+        wheelbase = self.wheelbase_m(params)
+        cached = self._road_cache.get(wheelbase)
         if cached is not None:
             return cached
+        road, sim = self.study.road, self.study.simulation
+        profile = roads.front_profile(road, sim.stop_time_s, sim.step_s, wheelbase)
         t = self.grid.times
-        front = roads.double_bump(t, road.amplitude_m)
-        rear = roads.double_bump(t - delay, road.amplitude_m)
-        inputs = {road.front_input: front, road.rear_input: rear}
-        if road.front_rate_input:
-            inputs[road.front_rate_input] = roads.secant_rates(front, self.grid.step_s)
-        if road.rear_rate_input:
-            inputs[road.rear_rate_input] = roads.secant_rates(rear, self.grid.step_s)
-        self._road_cache[delay] = inputs
-        return inputs
+        front = profile(t)
+        rear = profile(t - wheelbase / road.speed_m_s)
+        front_rate = roads.secant_rates(front, sim.step_s)
+        rear_rate = roads.secant_rates(rear, sim.step_s)
+        inputs = {road.front_input: front}
+        # FMI input derivatives: used only where the FMU can interpolate and no rate input is mapped
+        rates = {}
+        for name, rate_name, height, rate in ((road.front_input, road.front_rate_input, front, front_rate),
+                                              (road.rear_input, road.rear_rate_input, rear, rear_rate)):
+            if name is None:
+                continue
+            inputs[name] = height
+            if rate_name:
+                inputs[rate_name] = rate
+            else:
+                rates[name] = rate
+        self._road_cache[wheelbase] = (inputs, rates)
+        return inputs, rates
 
     def response(self, x: np.ndarray | None, outputs: list[str] | None = None) -> Response:
-        """Simulate design x and return the named outputs (default: the objectives')."""
+        """Simulate design x and return the named variables (default: the objectives')."""
         params = self.parameters(x)
-        names = outputs or self.objective_outputs
-        samples = self.runner.simulate(grid=self.grid, parameters=params,
-                                       inputs=self.road_inputs(params), outputs=names)
+        names = list(outputs or self.objective_outputs)
+        inputs, rates = self.road_inputs(params)
+        samples = self.runner.simulate(grid=self.grid, parameters=params, inputs=inputs,
+                                       outputs=names, input_rates=rates)
         return Response(self.grid.output_times, {n: samples[:, i] for i, n in enumerate(names)})
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
         """Objective values of design x, in the study's order."""
-        r = self.response(x)
-        return np.array([METRICS[o.metric](r.outputs[o.output]) for o in self.study.objectives])
+        params = self.parameters(x)
+        inputs, rates = self.road_inputs(params)
+        samples = self.runner.simulate(grid=self.grid, parameters=params, inputs=inputs,
+                                       outputs=self.objective_outputs, input_rates=rates)
+        return np.array([metric(samples[:, j]) for metric, j in zip(self._metrics, self._columns)])

@@ -4,6 +4,7 @@ An `FmuRunner` extracts the FMU, reads its model description and instantiates it
 once; every simulation then resets the instance, sets parameters by name, drives
 the inputs every communication step and records outputs. The instance and the
 extracted files are freed by `close()` (also on error, and as a context manager).
+FMI 2.0 and 3.0 co-simulation FMUs are supported.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 from .errors import FmuError, SimulationError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+_LOG_KEPT = 50  # messages kept per simulation, the newest
 
 
 @dataclass(frozen=True)
@@ -59,38 +61,69 @@ def read_variables(model_description) -> dict[str, Variable]:
     """Name -> Variable for every model variable."""
     out = {}
     for v in model_description.modelVariables:
-        unit = v.unit or (v.declaredType.unit if getattr(v, "declaredType", None) is not None else None)
+        declared = getattr(v, "declaredType", None)
+        unit = v.unit or (declared.unit if declared is not None else None)
         out[v.name] = Variable(v.name, v.valueReference, v.causality, v.variability, v.type,
-                               unit, v.start, getattr(v, "min", None), getattr(v, "max", None),
-                               v.description)
+                               unit, v.start, v.min, v.max, v.description)
     return out
+
+
+def describe_fmu(path: str | Path):
+    """The model description of an FMU file, without extracting or instantiating it."""
+    from fmpy import read_model_description
+    path = Path(path)
+    if not path.is_file():
+        raise FmuError(f"FMU file not found: {path}")
+    try:
+        return read_model_description(str(path))
+    except Exception as e:
+        raise FmuError(f"{path} is not a readable FMU: {e}") from None
+
+
+def check_runnable(path: str | Path, model_description) -> list[str]:
+    """Why this process cannot co-simulate the FMU (empty: it can)."""
+    from fmpy import platform, supported_platforms
+    problems = []
+    if model_description.coSimulation is None:
+        problems.append(f"{path} has no co-simulation interface (it is model exchange only); "
+                        "export it from its tool as a co-simulation FMU")
+    if model_description.fmiVersion not in ("2.0",) and not model_description.fmiVersion.startswith("3."):
+        problems.append(f"{path} is FMI {model_description.fmiVersion}: only FMI 2.0 and 3.0 are supported")
+    try:
+        platforms = supported_platforms(str(path))
+    except Exception:
+        platforms = []
+    if platform not in platforms:
+        problems.append(f"{path} has no binary for this platform ({platform}); it has: "
+                        f"{', '.join(p for p in platforms if p != 'c-code') or 'none'}")
+    return problems
 
 
 class FmuRunner:
     """One co-simulation FMU, opened once per process and reset per simulation."""
 
     def __init__(self, path: str | Path):
-        from fmpy import extract, read_model_description
+        from fmpy import extract
 
         self._unzipdir: str | None = None
         self._fmu = None
         self._log: list[str] = []
         self.path = Path(path)
-        if not self.path.is_file():
-            raise FmuError(f"FMU file not found: {self.path}")
+        self.model_description = describe_fmu(self.path)
+        problems = check_runnable(self.path, self.model_description)
+        if problems:
+            raise FmuError("; ".join(problems))
+        self.variables = read_variables(self.model_description)
+        self.fmi3 = self.model_description.fmiVersion.startswith("3.")
+        self.can_interpolate_inputs = bool(self.model_description.coSimulation.canInterpolateInputs) \
+            and not self.fmi3
         try:
             self._unzipdir = extract(str(self.path))
-            self.model_description = read_model_description(self._unzipdir)
-        except Exception as e:
+            self._fresh = False
+            self._instantiate()
+        except BaseException:
             self.close()
-            raise FmuError(f"cannot read FMU {self.path}: {e}") from None
-        if self.model_description.coSimulation is None:
-            self.close()
-            raise FmuError(f"{self.path} has no co-simulation interface (model exchange only)")
-        self.variables = read_variables(self.model_description)
-        self.fmi_version = self.model_description.fmiVersion
-        self._fresh = False
-        self._instantiate()
+            raise
 
     # -- lifecycle -----------------------------------------------------------------
     def _logger(self, *args) -> None:
@@ -99,25 +132,26 @@ class FmuRunner:
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
         self._log.append(f"[{label}] {text}")
+        if len(self._log) > 2 * _LOG_KEPT:  # a chatty FMU must not grow memory without bound
+            del self._log[:-_LOG_KEPT]
 
     def _instantiate(self) -> None:
         from fmpy.simulation import instantiate_fmu
 
         try:
             self._fmu = instantiate_fmu(self._unzipdir, self.model_description, fmi_type="CoSimulation",
-                                        logger=self._logger)
+                                        logger=self._logger, debug_logging=True)
         except Exception as e:
             raise FmuError(f"cannot instantiate {self.path}: {e}; " + " | ".join(self._log)) from None
         self._fresh = True
 
     def _discard_instance(self) -> None:
         fmu, self._fmu = self._fmu, None
-        if fmu is None:
-            return
-        try:
-            fmu.freeInstance()
-        except Exception:
-            pass  # an instance that failed fatally may not free cleanly; the process goes on
+        if fmu is not None:
+            try:
+                fmu.freeInstance()
+            except Exception:
+                pass  # an instance that failed may not free cleanly; the process goes on
 
     def close(self) -> None:
         """Free the instance and delete the extracted files (idempotent)."""
@@ -136,52 +170,121 @@ class FmuRunner:
         self.close()
 
     # -- simulation ----------------------------------------------------------------
-    def references(self, names: list[str]) -> list[int]:
+    def references(self, names) -> list[int]:
         return [self.variables[n].value_reference for n in names]
 
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
-                 outputs: list[str]) -> np.ndarray:
+                 outputs: list[str], input_rates: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Simulate one design; returns outputs sampled at grid.output_times, shape (n, len(outputs)).
 
-        inputs maps an input name to its value at each communication point (n_steps + 1 values);
-        the value at t_k is set before the step from t_k to t_k+1.
+        inputs maps an input name to its value at each communication point (n_steps + 1
+        values); the value at t_k is set before the step from t_k to t_k+1. input_rates
+        (same shape) are sent as first input derivatives when the FMU can interpolate inputs.
         """
         if self._fmu is None:
             self._instantiate()
         fmu = self._fmu
-        n = grid.n_steps
-        t = grid.times
-        h = grid.step_s
-        in_vr = self.references(list(inputs))
-        in_values = np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()]).tolist() \
-            if inputs else [[] for _ in range(n + 1)]
-        out_vr = self.references(outputs)
-        par_names = list(parameters)
-        par_vr = self.references(par_names)
-        par_values = [float(parameters[k]) for k in par_names]
-        every = grid.output_every
-        samples = []
+        U = np.ascontiguousarray(np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()])) \
+            if inputs else np.zeros((grid.n_steps + 1, 0))
+        rates = {k: v for k, v in (input_rates or {}).items() if k in inputs} if self.can_interpolate_inputs else {}
+        Y = np.empty((grid.n_steps // grid.output_every + 1, len(outputs)))
         self._log = []
         try:
             if not self._fresh:
                 fmu.reset()
             self._fresh = False
+            self._initialise(fmu, grid, parameters, list(inputs), U[0])
+            if self.fmi3 or rates:
+                self._step_with_fmpy(fmu, grid, list(inputs), U, rates, outputs, Y)
+            else:
+                self._step_fmi2_fast(fmu, grid, list(inputs), U, outputs, Y)
+        except Exception as e:
+            # after a failed call the instance state is undefined: the next run gets a new one
+            self._discard_instance()
+            raise SimulationError(f"simulation of {self.path.name} failed: {e}",
+                                  [m for m in self._log if not m.startswith("[OK]")]) from None
+        if not np.all(np.isfinite(Y)):
+            bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
+            raise SimulationError(f"simulation of {self.path.name} produced non-finite values in "
+                                  f"{', '.join(bad)}", self._log)
+        return Y
+
+    def _initialise(self, fmu, grid: Grid, parameters: dict[str, float], input_names, first_inputs) -> None:
+        par_vr, par_values = self.references(parameters), [float(v) for v in parameters.values()]
+        in_vr = self.references(input_names)
+        if self.fmi3:
+            if par_vr:
+                fmu.setFloat64(par_vr, par_values)
+            fmu.enterInitializationMode(startTime=0.0, stopTime=grid.stop_time_s)
+            if in_vr:
+                fmu.setFloat64(in_vr, list(first_inputs))
+        else:
             fmu.setupExperiment(startTime=0.0, stopTime=grid.stop_time_s)
             if par_vr:
                 fmu.setReal(par_vr, par_values)
             fmu.enterInitializationMode()
             if in_vr:
-                fmu.setReal(in_vr, in_values[0])
-            fmu.exitInitializationMode()
-            samples.append(fmu.getReal(out_vr))
-            for k in range(n):
-                if in_vr:
-                    fmu.setReal(in_vr, in_values[k])
-                fmu.doStep(t[k], h)
-                if (k + 1) % every == 0:
-                    samples.append(fmu.getReal(out_vr))
-        except Exception as e:
-            # after a failed call the instance state is undefined: start the next run on a new one
-            self._discard_instance()
-            raise SimulationError(f"simulation of {self.path.name} failed: {e}", self._log) from None
-        return np.asarray(samples, dtype=float)
+                fmu.setReal(in_vr, list(first_inputs))
+        fmu.exitInitializationMode()
+
+    def _step_with_fmpy(self, fmu, grid: Grid, input_names, U, rates, outputs, Y) -> None:
+        """The general loop, through fmpy's methods (FMI 3.0, input derivatives)."""
+        set_real, get_real = (fmu.setFloat64, fmu.getFloat64) if self.fmi3 else (fmu.setReal, fmu.getReal)
+        in_vr, out_vr = self.references(input_names), self.references(outputs)
+        rate_vr = self.references(rates)
+        rate_rows = np.column_stack(list(rates.values())).tolist() if rates else None
+        rows = U.tolist()
+        t, h, every = grid.times, grid.step_s, grid.output_every
+        Y[0] = get_real(out_vr)
+        for k in range(grid.n_steps):
+            if in_vr:
+                set_real(in_vr, rows[k])
+            if rate_vr:
+                fmu.setRealInputDerivatives(rate_vr, [1] * len(rate_vr), rate_rows[k])
+            fmu.doStep(t[k], h)
+            if (k + 1) % every == 0:
+                Y[(k + 1) // every] = get_real(out_vr)
+
+    def _fmi2_functions(self, fmu):
+        """fmi2SetReal, fmi2GetReal, fmi2DoStep of fmpy's loaded library, typed for raw
+        addresses so that inputs and outputs go straight to and from numpy rows."""
+        from ctypes import c_double, c_int, c_size_t, c_void_p
+        fast = getattr(fmu, "_cosim_opt_fast", None)
+        if fast is None:
+            set_real, get_real, do_step = fmu.dll["fmi2SetReal"], fmu.dll["fmi2GetReal"], fmu.dll["fmi2DoStep"]
+            for f in (set_real, get_real):
+                f.argtypes, f.restype = [c_void_p, c_void_p, c_size_t, c_void_p], c_int
+            do_step.argtypes, do_step.restype = [c_void_p, c_double, c_double, c_int], c_int
+            fast = fmu._cosim_opt_fast = (set_real, get_real, do_step)
+        return fast
+
+    def _step_fmi2_fast(self, fmu, grid: Grid, input_names, U, outputs, Y) -> None:
+        """The FMI 2.0 hot loop: one call per input change, step and output sample.
+
+        Inputs are set only when they change (an FMU input keeps its value until set),
+        and values move by address, never through Python lists.
+        """
+        from ctypes import c_uint
+        set_real, get_real, do_step = self._fmi2_functions(fmu)
+        component = fmu.component
+        in_vr = (c_uint * len(input_names))(*self.references(input_names))
+        out_vr = (c_uint * len(outputs))(*self.references(outputs))
+        n_in, n_out = len(input_names), len(outputs)
+        changed = np.zeros(grid.n_steps + 1, dtype=bool)
+        if n_in:
+            changed[1:] = np.any(U[1:] != U[:-1], axis=1)  # row 0 was set at initialisation
+        changed = changed.tolist()
+        u_base, u_stride = U.ctypes.data, U.strides[0]
+        y_base, y_stride = Y.ctypes.data, Y.strides[0]
+        t, h, every = grid.times.tolist(), grid.step_s, grid.output_every
+        if get_real(component, out_vr, n_out, y_base) > 1:
+            raise RuntimeError("fmi2GetReal failed")
+        for k in range(grid.n_steps):
+            if changed[k] and set_real(component, in_vr, n_in, u_base + k * u_stride) > 1:
+                raise RuntimeError(f"fmi2SetReal failed at t = {t[k]} s")
+            status = do_step(component, t[k], h, 1)
+            if status > 1:
+                raise RuntimeError(f"fmi2DoStep failed with status {status} "
+                                   f"({_STATUS[status] if status < len(_STATUS) else '?'}) at t = {t[k]} s")
+            if (k + 1) % every == 0 and get_real(component, out_vr, n_out, y_base + (k + 1) // every * y_stride) > 1:
+                raise RuntimeError(f"fmi2GetReal failed at t = {t[k + 1]} s")

@@ -1,7 +1,22 @@
-"""Road profiles as pure functions of time (heights in m, rates in m/s)."""
+"""Road profiles as pure functions (heights in m, rates in m/s).
+
+`front_profile(road, ...)` turns a study's Road into z(t) under the front wheel; the
+rear wheel sees z(t - wheelbase / speed).
+"""
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Callable
+
 import numpy as np
+
+from .errors import StudyError
+from .study import Road
+
+# ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m, geometric mean of each class (m^3)
+ISO8608_GD0 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}
+ISO8608_N0 = 0.1
+ISO8608_BAND = (0.011, 2.83)  # cycle/m, the standard's range
 
 
 def double_bump(t: np.ndarray, amplitude_m: float,
@@ -14,8 +29,80 @@ def double_bump(t: np.ndarray, amplitude_m: float,
     return np.where(inside, 0.5 * amplitude_m * (1.0 - np.cos(8.0 * np.pi * t)), 0.0)
 
 
+def iso8608_profile(iso_class: str, length_m: float, seed: int, max_frequency: float,
+                    n_components: int = 2000) -> Callable[[np.ndarray], np.ndarray]:
+    """A random road of an ISO 8608 class as z(x): harmonic superposition of the
+    standard's PSD Gd(n) = Gd(n0) (n / n0)^-2 with seeded random phases."""
+    low = max(ISO8608_BAND[0], 1.0 / length_m)
+    high = min(ISO8608_BAND[1], max_frequency)
+    n = np.linspace(low, high, n_components)
+    dn = n[1] - n[0]
+    amplitude = np.sqrt(2.0 * ISO8608_GD0[iso_class] * (n / ISO8608_N0) ** -2.0 * dn)
+    phase = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi, n_components)
+
+    def z(x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        return np.cos(2.0 * np.pi * np.multiply.outer(x, n) + phase) @ amplitude
+
+    return z
+
+
+def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Two columns (time_s or distance_m, height_m), an optional header line."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as e:
+        raise StudyError([f"road.csv_path: cannot read {path}: {e}"]) from None
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if not rows and number == 1:
+                continue  # a header
+            raise StudyError([f"{path}:{number}: not two numbers: {line!r}"]) from None
+        if len(values) != 2:
+            raise StudyError([f"{path}:{number}: expected 2 columns (position, height), got {len(values)}"])
+        rows.append(values)
+    if len(rows) < 2:
+        raise StudyError([f"{path}: a road profile needs at least 2 rows"])
+    data = np.array(rows)
+    if not np.all(np.isfinite(data)):
+        raise StudyError([f"{path}: the profile holds NaN or infinite values"])
+    if np.any(np.diff(data[:, 0]) <= 0):
+        raise StudyError([f"{path}: the first column must increase strictly"])
+    return data[:, 0], data[:, 1]
+
+
+def front_profile(road: Road, stop_time_s: float, step_s: float,
+                  wheelbase_m: float) -> Callable[[np.ndarray], np.ndarray]:
+    """z(t) under the front wheel for the study's road."""
+    v = road.speed_m_s
+    if road.kind == "double_bump":
+        return lambda t: double_bump(t, road.amplitude_m)
+    if road.kind == "iso8608":
+        length = road.length_m or v * stop_time_s + wheelbase_m
+        zx = iso8608_profile(road.iso_class, length, road.seed, max_frequency=1.0 / (2.0 * v * step_s))
+        return lambda t: zx(v * np.asarray(t))
+    if road.kind == "csv":
+        position, height = read_csv_profile(road.csv_path)
+        scale = 1.0 if road.csv_by == "time" else v
+        end = stop_time_s * scale
+        if position[0] > 0 or position[-1] < end:
+            unit = "s" if road.csv_by == "time" else "m"
+            raise StudyError([f"{road.csv_path}: the profile covers {position[0]:g}..{position[-1]:g} {unit}, "
+                              f"the simulation needs 0..{end:g} {unit}"])
+        # before the profile starts (the rear wheel at t < delay) the first height holds
+        return lambda t: np.interp(scale * np.asarray(t), position, height)
+    raise StudyError([f"road.kind = {road.kind!r} is unknown"])
+
+
 def secant_rates(heights: np.ndarray, step_s: float) -> np.ndarray:
-    """Slope of the road over each communication step (the last step holds)."""
+    """Slope of the road over each communication step (the last point holds)."""
     rates = np.zeros_like(heights, dtype=float)
     rates[:-1] = np.diff(heights) / step_s
     return rates

@@ -1,12 +1,26 @@
 """A study: which FMU, how to simulate it, the road, the design variables, the objectives.
 
-Frozen dataclasses; the paper's study (SPEC sections 1-4) is `paper_study()`.
-Every FMU variable name lives here as data, never in code: another vehicle FMU
-needs another study, not another program.
+Frozen dataclasses, loaded from TOML (`load_study`) and checked against an FMU's
+model description (`check_against_fmu`); every problem is reported at once in a
+`StudyError`. Every FMU variable name lives here as data, never in code: another
+vehicle FMU needs another study file, not another program. The paper's study
+(SPEC sections 1-4) is `paper_study()`, shipped as examples/paper.toml.
 """
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import math
+import tomllib
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import StudyError
+from .metrics import METRICS
+
+ROAD_KINDS = ("double_bump", "iso8608", "csv")
+ISO_CLASSES = "ABCDEFGH"
 
 
 @dataclass(frozen=True)
@@ -22,20 +36,27 @@ class Simulation:
 class Road:
     """The road scenario and which FMU inputs receive it.
 
-    The rear wheel sees the front profile delayed by wheelbase / speed; the wheelbase is
+    kind: "double_bump" (the paper's: amplitude_m), "iso8608" (random road of
+    iso_class A-H, length_m, seed) or "csv" (csv_path, a profile by "time" or "distance").
+    The rear wheel (if the model has one) sees the front profile delayed by wheelbase / speed; the wheelbase is
     wheelbase_m if given, else the sum of the FMU parameters named in wheelbase_parameters.
     Rate inputs (optional) receive the road's slope over each communication step.
     """
 
+    front_input: str
+    rear_input: str | None = None  # None: a single-track model (a quarter car)
     kind: str = "double_bump"
-    amplitude_m: float = 0.08
     speed_m_s: float = 30.0
+    amplitude_m: float = 0.08
+    iso_class: str = "C"
+    length_m: float | None = None
+    seed: int = 1
+    csv_path: str | None = None
+    csv_by: str = "time"
     wheelbase_m: float | None = None
-    wheelbase_parameters: tuple[str, ...] = ("a", "b")
-    front_input: str = "z01"
-    rear_input: str = "z02"
-    front_rate_input: str | None = "dz01"
-    rear_rate_input: str | None = "dz02"
+    wheelbase_parameters: tuple[str, ...] = ()
+    front_rate_input: str | None = None
+    rear_rate_input: str | None = None
 
 
 @dataclass(frozen=True)
@@ -51,7 +72,7 @@ class DesignVariable:
 
 @dataclass(frozen=True)
 class Objective:
-    """A minimised objective: metric of an FMU output's samples."""
+    """A minimised objective: a metric of an FMU variable's samples."""
 
     name: str
     output: str
@@ -62,17 +83,25 @@ class Objective:
 @dataclass(frozen=True)
 class Study:
     name: str
-    simulation: Simulation = field(default_factory=Simulation)
-    road: Road = field(default_factory=Road)
+    simulation: Simulation
+    road: Road
     design_variables: tuple[DesignVariable, ...] = ()
     fixed_parameters: dict[str, float] = field(default_factory=dict)
     objectives: tuple[Objective, ...] = ()
+    fmu: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (TOML-writable: no None values)."""
+        return _drop_none(dataclasses.asdict(self))
 
 
 def paper_study() -> Study:
     """The published study: 6 design variables, J1..J4 over the double bump."""
     return Study(
         name="paper",
+        simulation=Simulation(stop_time_s=4.5, step_s=0.01, output_interval_s=0.01),
+        road=Road(kind="double_bump", amplitude_m=0.08, speed_m_s=30.0, wheelbase_parameters=("a", "b"),
+                  front_input="z01", rear_input="z02", front_rate_input="dz01", rear_rate_input="dz02"),
         design_variables=(
             DesignVariable("kf1", 5000.0, 15000.0, "N/m", "front suspension stiffness"),
             DesignVariable("kr1", 5000.0, 15000.0, "N/m", "rear suspension stiffness"),
@@ -88,3 +117,227 @@ def paper_study() -> Study:
             Objective("J4", "defl_rear", "two_norm", "m"),
         ),
     )
+
+
+# -- reading TOML --------------------------------------------------------------------
+def _drop_none(value):
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_drop_none(v) for v in value]
+    return value
+
+
+def _suggest(name: str, choices) -> str:
+    close = difflib.get_close_matches(name, list(choices), n=3)
+    return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+
+
+def _build(cls, data: Any, where: str, problems: list[str]):
+    """cls(**data) with every unknown key, missing key and wrong type reported."""
+    if not isinstance(data, dict):
+        problems.append(f"{where}: expected a table, got {type(data).__name__}")
+        return None
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in fields:
+            problems.append(f"{where}: unknown key '{key}'{_suggest(key, fields)}")
+            continue
+        kwargs[key] = value
+    required = [n for n, f in fields.items()
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    for name in required:
+        if name not in kwargs:
+            problems.append(f"{where}: missing key '{name}'")
+    if any(n not in kwargs for n in required):
+        return None
+    for name, value in kwargs.items():
+        expected = _expected_type(cls, name)
+        if expected is float and isinstance(value, int) and not isinstance(value, bool):
+            kwargs[name] = float(value)
+        elif expected is tuple and isinstance(value, list):
+            kwargs[name] = tuple(value)
+        elif expected is not None and not isinstance(kwargs[name], expected):
+            problems.append(f"{where}.{name}: expected {expected.__name__}, got {value!r}")
+            return None
+    return cls(**kwargs)
+
+
+_TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
+          "tuple[str, ...]": tuple}
+
+
+def _expected_type(cls, name: str):
+    annotation = {f.name: f.type for f in dataclasses.fields(cls)}[name]
+    return _TYPES.get(annotation)
+
+
+def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
+    """Build a Study from plain data (parsed TOML); raises StudyError listing every problem."""
+    problems: list[str] = []
+    known = {f.name for f in dataclasses.fields(Study)}
+    for key in data:
+        if key not in known:
+            problems.append(f"{source}: unknown key '{key}'{_suggest(key, known)}")
+    simulation = _build(Simulation, data.get("simulation", {}), f"{source}: [simulation]", problems)
+    if "road" not in data:
+        problems.append(f"{source}: missing table [road] (which FMU inputs take the road, and which road)")
+    road = _build(Road, data.get("road", {}), f"{source}: [road]", problems)
+    dvs = [_build(DesignVariable, d, f"{source}: [[design_variables]] #{i + 1}", problems)
+           for i, d in enumerate(_list(data, "design_variables", source, problems))]
+    objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
+                  for i, d in enumerate(_list(data, "objectives", source, problems))]
+    fixed = data.get("fixed_parameters", {})
+    if not isinstance(fixed, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                              for v in fixed.values()):
+        problems.append(f"{source}: [fixed_parameters] must map parameter names to numbers")
+        fixed = {}
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        problems.append(f"{source}: name must be a non-empty string")
+    fmu = data.get("fmu")
+    if fmu is not None and not isinstance(fmu, str):
+        problems.append(f"{source}: fmu must be a path string")
+    if problems:
+        raise StudyError(problems)
+    return Study(name=name, fmu=fmu, simulation=simulation, road=road,
+                 design_variables=tuple(dvs), fixed_parameters={k: float(v) for k, v in fixed.items()},
+                 objectives=tuple(objectives))
+
+
+def _list(data, key, source, problems) -> list:
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        problems.append(f"{source}: {key} must be an array of tables ([[{key}]])")
+        return []
+    return value
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a TOML study file; relative paths inside it are relative to the file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StudyError([f"study file not found: {path}"]) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise StudyError([f"cannot read study file {path}: {e}"]) from None
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError([f"{path}: not valid TOML: {e}"]) from None
+    study = study_from_dict(data, source=str(path))
+    base = path.parent
+    if study.fmu is not None and not Path(study.fmu).is_absolute():
+        study = dataclasses.replace(study, fmu=str(base / study.fmu))
+    if study.road.csv_path is not None and not Path(study.road.csv_path).is_absolute():
+        study = dataclasses.replace(study, road=dataclasses.replace(study.road, csv_path=str(base / study.road.csv_path)))
+    return study
+
+
+def write_study(study: Study, path: str | Path) -> None:
+    import tomli_w
+    Path(path).write_text(tomli_w.dumps(study.to_dict()), encoding="utf-8")
+
+
+# -- checks --------------------------------------------------------------------------
+def validate(study: Study, variables: dict, *, fmu_name: str = "the FMU") -> None:
+    """Every problem of the study, on its own and against the FMU's variables, in one StudyError."""
+    problems = consistency_problems(study) + fmu_problems(study, variables, fmu_name=fmu_name)
+    if problems:
+        raise StudyError(problems)
+
+
+def consistency_problems(study: Study) -> list[str]:
+    """Problems that need no FMU: numbers, names, kinds."""
+    p: list[str] = []
+    sim, road = study.simulation, study.road
+    for name in ("stop_time_s", "step_s", "output_interval_s"):
+        value = getattr(sim, name)
+        if not (math.isfinite(value) and value > 0):
+            p.append(f"simulation.{name} = {value!r} must be a positive number")
+    if not p:
+        every = sim.output_interval_s / sim.step_s
+        if abs(every - round(every)) > 1e-9 * max(1.0, every) or round(every) < 1:
+            p.append(f"simulation.output_interval_s = {sim.output_interval_s} must be a whole "
+                     f"multiple of simulation.step_s = {sim.step_s}")
+        steps = sim.stop_time_s / sim.step_s
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            p.append(f"simulation.stop_time_s = {sim.stop_time_s} must be a whole multiple of "
+                     f"simulation.step_s = {sim.step_s}")
+    if road.kind not in ROAD_KINDS:
+        p.append(f"road.kind = {road.kind!r} is not one of {', '.join(ROAD_KINDS)}{_suggest(road.kind, ROAD_KINDS)}")
+    if not (math.isfinite(road.speed_m_s) and road.speed_m_s > 0):
+        p.append(f"road.speed_m_s = {road.speed_m_s!r} must be a positive number")
+    if road.kind == "iso8608" and road.iso_class not in ISO_CLASSES:
+        p.append(f"road.iso_class = {road.iso_class!r} must be one of the ISO 8608 classes A-H")
+    if road.kind == "csv":
+        if road.csv_path is None:
+            p.append("road.kind = 'csv' needs road.csv_path")
+        if road.csv_by not in ("time", "distance"):
+            p.append(f"road.csv_by = {road.csv_by!r} must be 'time' or 'distance'")
+    if road.wheelbase_m is not None and not road.wheelbase_m >= 0:
+        p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be >= 0")
+    if road.rear_input is not None and road.wheelbase_m is None and not road.wheelbase_parameters:
+        p.append("road: give wheelbase_m or wheelbase_parameters (FMU parameters that sum to it)")
+    if not study.design_variables:
+        p.append("the study has no [[design_variables]]")
+    if not study.objectives:
+        p.append("the study has no [[objectives]]")
+    for dv in study.design_variables:
+        if not (math.isfinite(dv.low) and math.isfinite(dv.high)):
+            p.append(f"design variable {dv.parameter}: bounds must be finite numbers")
+        elif dv.low >= dv.high:
+            p.append(f"design variable {dv.parameter}: low = {dv.low} must be below high = {dv.high}")
+    for kind, names in (("design variable", [d.parameter for d in study.design_variables]),
+                        ("objective", [o.name for o in study.objectives])):
+        for name in sorted({n for n in names if names.count(n) > 1}):
+            p.append(f"{kind} {name!r} appears more than once")
+    for dv in study.design_variables:
+        if dv.parameter in study.fixed_parameters:
+            p.append(f"{dv.parameter} is both a design variable and a fixed parameter")
+    for o in study.objectives:
+        if o.metric not in METRICS:
+            p.append(f"objective {o.name}: metric {o.metric!r} is not one of "
+                     f"{', '.join(METRICS)}{_suggest(o.metric, METRICS)}")
+    return p
+
+
+def fmu_problems(study: Study, variables: dict, *, fmu_name: str = "the FMU") -> list[str]:
+    """Every name and bound of the study checked against the FMU's variables (fmu.Variable)."""
+    p: list[str] = []
+
+    def lookup(name: str, what: str, causalities: tuple[str, ...], role: str):
+        v = variables.get(name)
+        if v is None:
+            candidates = [n for n, var in variables.items() if var.causality in causalities]
+            p.append(f"{what}: {fmu_name} has no variable '{name}'{_suggest(name, candidates)}")
+            return None
+        if v.causality not in causalities:
+            p.append(f"{what}: '{name}' is {v.causality!r} in {fmu_name}, not {role}")
+            return None
+        return v
+
+    for dv in study.design_variables:
+        v = lookup(dv.parameter, f"design variable {dv.parameter}", ("parameter",), "a parameter")
+        if v is None:
+            continue
+        if v.variability == "constant":
+            p.append(f"design variable {dv.parameter}: it is a constant in {fmu_name}")
+        for bound, value in (("low", dv.low), ("high", dv.high)):
+            if v.min is not None and value < float(v.min):
+                p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
+            if v.max is not None and value > float(v.max):
+                p.append(f"design variable {dv.parameter}: {bound} = {value} is above its declared max {v.max}")
+    for name in study.fixed_parameters:
+        lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
+    road = study.road
+    if road.wheelbase_m is None:
+        for name in road.wheelbase_parameters:
+            lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
+    for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input"):
+        name = getattr(road, key)
+        if name is not None:
+            lookup(name, f"road.{key}", ("input",), "an input")
+    for o in study.objectives:
+        lookup(o.output, f"objective {o.name}", ("output", "local"), "an output or a local variable")
+    return p

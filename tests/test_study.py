@@ -1,0 +1,158 @@
+"""Study files: the schema, and every problem reported at once before anything runs."""
+from __future__ import annotations
+
+import shutil
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from cosim_opt.errors import FmuError, StudyError
+from cosim_opt.evaluate import Evaluator
+from cosim_opt.study import load_study, paper_study, write_study
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_shipped_example_is_the_builtin_paper_study():
+    assert load_study(ROOT / "examples" / "paper.toml") == paper_study()
+
+
+def test_a_written_study_reads_back_equal(tmp_path):
+    write_study(paper_study(), tmp_path / "s.toml")
+    assert load_study(tmp_path / "s.toml") == paper_study()
+
+
+BROKEN = """
+name = "broken"
+optimiser = "nsga2"
+
+[simulation]
+stop_time_s = 4.5
+step_s = 0.01
+output_interval_s = 0.015
+
+[road]
+kind = "double_bump"
+amplitude_m = 0.08
+front_input = "zz01"
+rear_input = "acc_rear"
+front_rate_input = "dz01"
+wheelbase_parameters = ["a", "bb"]
+
+[[design_variables]]
+parameter = "kf"
+low = 5000.0
+high = 15000.0
+
+[[design_variables]]
+parameter = "acc_front"
+low = 0.0
+high = 1.0
+
+[[design_variables]]
+parameter = "bf"
+low = 2000.0
+high = 500.0
+
+[[objectives]]
+name = "J1"
+output = "acc_frnt"
+
+[[objectives]]
+name = "J2"
+output = "z01"
+metric = "max"
+"""
+
+
+def test_every_problem_is_reported_at_once(halfcar_fmu, tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text(BROKEN)
+    with pytest.raises(StudyError) as structural:
+        load_study(path)
+    assert len(structural.value.problems) == 1
+    assert "unknown key 'optimiser'" in structural.value.problems[0]
+
+    path.write_text(BROKEN.replace('optimiser = "nsga2"', ""))
+    study = load_study(path)
+    with pytest.raises(StudyError) as e:
+        Evaluator(study, halfcar_fmu)
+    text = "\n".join(e.value.problems)
+    expected = [
+        "output_interval_s = 0.015 must be a whole multiple of simulation.step_s",
+        "low = 2000.0 must be below high = 500.0",
+        "metric 'max' is not one of two_norm, rms, peak",
+        "design variable kf: halfcar.fmu has no variable 'kf' (did you mean",
+        "design variable acc_front: 'acc_front' is 'output' in halfcar.fmu, not a parameter",
+        "has no variable 'bb' (did you mean 'b'",
+        "road.front_input: halfcar.fmu has no variable 'zz01' (did you mean 'z01'",
+        "road.rear_input: 'acc_rear' is 'output' in halfcar.fmu, not an input",
+        "objective J1: halfcar.fmu has no variable 'acc_frnt' (did you mean 'acc_front'",
+        "objective J2: 'z01' is 'input' in halfcar.fmu, not an output or a local variable",
+    ]
+    for phrase in expected:
+        assert phrase in text, f"missing: {phrase}\n--- got:\n{text}"
+    assert len(e.value.problems) == len(expected)
+
+
+def test_bounds_outside_the_declared_min_max_are_refused(quartercar_fmu, tmp_path):
+    text = (ROOT / "tests" / "fmus" / "quartercar.toml").read_text()
+    path = tmp_path / "q.toml"
+    path.write_text(text.replace("high = 40000.0", "high = 400000.0"))
+    with pytest.raises(StudyError, match=r"high = 400000.0 is above its declared max 100000"):
+        Evaluator(load_study(path), quartercar_fmu)
+
+
+def test_unreadable_and_invalid_files(tmp_path):
+    with pytest.raises(StudyError, match="study file not found"):
+        load_study(tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [unclosed")
+    with pytest.raises(StudyError, match="not valid TOML"):
+        load_study(bad)
+    bad.write_text('name = "x"\n[simulation]\nstep_s = "fast"\n')
+    with pytest.raises(StudyError) as e:
+        load_study(bad)
+    assert any("step_s: expected float" in p for p in e.value.problems)
+    assert any("missing table [road]" in p for p in e.value.problems)
+
+
+def _rewrite_zip(src: Path, dest: Path, skip=lambda name: False, replace=None) -> None:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.infolist():
+            if skip(item.filename):
+                continue
+            data = zin.read(item.filename)
+            if replace and item.filename == "modelDescription.xml":
+                data = replace(data)
+            zout.writestr(item, data)
+
+
+def test_an_fmu_without_a_binary_for_this_platform_is_refused(halfcar_fmu, tmp_path):
+    windows_only = tmp_path / "windows_only.fmu"
+    _rewrite_zip(halfcar_fmu, windows_only, skip=lambda n: n.startswith("binaries/linux64"))
+    with pytest.raises(FmuError, match="no binary for this platform"):
+        Evaluator(paper_study(), windows_only)
+
+
+def test_a_model_exchange_only_fmu_is_refused(halfcar_fmu, tmp_path):
+    me_only = tmp_path / "me_only.fmu"
+
+    def as_model_exchange(xml: bytes) -> bytes:
+        return xml.replace(b"<CoSimulation ", b"<ModelExchange ").replace(
+            b' canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false"', b"")
+
+    _rewrite_zip(halfcar_fmu, me_only, replace=as_model_exchange)
+    with pytest.raises(FmuError, match="model exchange only"):
+        Evaluator(paper_study(), me_only)
+
+
+def test_a_study_may_name_its_fmu_relative_to_itself(halfcar_fmu, tmp_path):
+    shutil.copy(halfcar_fmu, tmp_path / "car.fmu")
+    text = (ROOT / "examples" / "paper.toml").read_text().replace('# fmu = "../halfcar.fmu"', 'fmu = "car.fmu"')
+    (tmp_path / "study.toml").write_text(text)
+    study = load_study(tmp_path / "study.toml")
+    assert Path(study.fmu) == tmp_path / "car.fmu"
+    with Evaluator(study) as evaluator:
+        assert evaluator.objectives(None)[0] == pytest.approx(26.12, rel=1e-3)
