@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -48,14 +49,94 @@ def parse_assignments(items: list[str]) -> dict[str, float]:
     return values
 
 
+class Progress:
+    """One line per generation: evaluations, speed, front size, best objectives, time left."""
+
+    def __init__(self, study: Study, runner_name: str, workers: int, stream=None):
+        self.names = [o.name for o in study.objectives]
+        self.runner = f"{runner_name} x{workers}"
+        self.stream = stream
+
+    def __call__(self, g, settings) -> None:
+        total = settings.generations or settings.max_generations
+        left = g.seconds / g.number * (total - g.number)
+        bound = "" if settings.generations else "<= "
+        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.names, g.best))
+        failed = f"  failed {g.failed}" if g.failed else ""
+        print(f"gen {g.number:>4}/{total}  evals {g.evaluations:>6}  {g.evaluations / g.seconds:6.1f} ev/s  "
+              f"front {g.n_front:>4}  best {best}  HV {g.hypervolume:.5g}{failed}  [{self.runner}]  "
+              f"left {bound}{_duration(left)}", file=self.stream or sys.stderr, flush=True)
+
+
+def _duration(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+def _new_run_dir(args: argparse.Namespace, study: Study) -> Path:
+    out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{study.name}")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CosimOptError(f"output directory {out} exists and is not empty: choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def _run(args: argparse.Namespace) -> int:
+    from . import report
+    from .optimize import Settings, make_runner, optimise
+    from .study import write_study
+
     study = _study(args)
     fmu = _fmu_path(args, study)
-    with Evaluator(study, fmu) as evaluator:
-        values = evaluator.objectives(None)
-    print(f"Reference design of study '{study.name}' ({fmu}):")
-    for objective, value in zip(study.objectives, values):
-        print(f"  {objective.name} = {value:.6g} {objective.unit}  ({objective.metric} of {objective.output})")
+    settings = Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
+                        **({"max_generations": args.max_generations} if args.max_generations else {}))
+    evaluator = Evaluator(study, fmu)  # checks the study before any directory is made
+    try:
+        run_dir = _new_run_dir(args, study)
+        write_study(dataclasses.replace(study, fmu=str(Path(fmu).resolve())), run_dir / "study.toml")
+        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        runner = make_runner(study, fmu, args.workers)
+        print(f"study '{study.name}': {len(study.design_variables)} design variables, "
+              f"{len(study.objectives)} objectives, population {settings.pop_size}, seed {settings.seed}, "
+              f"runner {runner.name} x{runner.workers}; writing {run_dir}/", file=sys.stderr)
+        try:
+            result = optimise(study, runner, settings, on_generation=Progress(study, runner.name, runner.workers))
+        finally:
+            runner.close()
+        if len(result.front) == 0:
+            raise CosimOptError("no design of the final population simulated successfully; "
+                                "see the failures above")
+        front = report.Front.of(result.X[result.front], result.F[result.front])
+        reference_x = evaluator.reference_design
+        reference_f = evaluator.objectives(reference_x)
+        trade_off = front.X[front.picks.trade_off]
+        responses = {"times": evaluator.grid.output_times,
+                     "trade_off": evaluator.response(trade_off).outputs,
+                     "reference": evaluator.response(reference_x).outputs}
+        units = {n: evaluator.runner.variables[n].unit or "" for n in evaluator.objective_outputs}
+        guid = evaluator.runner.model_description.guid
+    finally:
+        evaluator.close()
+    reporting_started = time.perf_counter()
+    report.write_pareto_csv(run_dir / "pareto.csv", study, front)
+    rows = report.summary_rows(study, front, reference_x, reference_f)
+    table = report.write_summary(run_dir, study, rows)
+    report.write_history(run_dir / "history.csv", study, result.history)
+    report.write_figures(run_dir, study, front, result.history, responses, units)
+    failures = [e.error for e in result.evaluations if e.error]
+    report.write_json(run_dir / "provenance.json", report.provenance(
+        study, fmu, guid, settings, started=started, seconds=round(result.seconds, 2),
+        seconds_evaluating=round(result.evaluation_seconds, 2),
+        seconds_reporting=round(time.perf_counter() - reporting_started, 2),
+        generations=len(result.history), converged=result.converged,
+        evaluations=len(result.evaluations), failed=len(failures),
+        front_size=len(result.front), population=len(result.X)))
+    print(f"\n{study.name}: {len(result.front)} non-dominated designs of {len(result.X)} after "
+          f"{len(result.history)} generations ({'converged' if result.converged else 'generation limit'}), "
+          f"{len(result.evaluations)} simulations in {_duration(result.seconds)}"
+          + (f", {len(failures)} failed" if failures else ""))
+    print(table)
+    print(f"\nrun directory: {run_dir}/")
     return 0
 
 
@@ -166,14 +247,30 @@ def study_skeleton(fmu: str, md, variables) -> str:
     return "\n".join(lines)
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim-opt", description="Design optimisation through FMI co-simulation.")
     parser.add_argument("--version", action="version", version=f"cosim-opt {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="run a study (for now: evaluate the reference design)")
+    run = sub.add_parser("run", help="optimise a study with NSGA-II (default: the paper's)")
     run.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
     run.add_argument("--study", help="a TOML study file (default: the paper's study)")
+    run.add_argument("--generations", type=_positive_int, default=None,
+                     help="run exactly this many generations (default: until the best hypervolume "
+                          "improves < 0.1%% over 20 generations, at most --max-generations)")
+    run.add_argument("--max-generations", type=_positive_int, default=None, help="cap of the default (400)")
+    run.add_argument("--pop-size", type=_positive_int, default=120)
+    run.add_argument("--seed", type=int, default=1)
+    run.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+                     help="local worker processes (default: one per CPU; 1 evaluates in-process)")
+    run.add_argument("--out", help="run directory (default: runs/<timestamp>-<study>)")
     run.set_defaults(func=_run)
 
     simulate = sub.add_parser("simulate", help="simulate one design and print its objectives")

@@ -32,3 +32,102 @@ def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
 def save(fig: Figure, path) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+PICK_STYLE = {"marker": "*", "s": 180, "edgecolor": "black", "linewidth": 0.8, "zorder": 5}
+PICK_COLOURS = ["tab:red", "tab:orange", "tab:green", "tab:purple", "gold", "tab:brown", "tab:pink"]
+
+
+def _mark_picks(ax, xs, ys, labels: dict[str, int]) -> None:
+    for i, (letter, j) in enumerate(labels.items()):
+        ax.scatter([xs[j]], [ys[j]], color=PICK_COLOURS[i % len(PICK_COLOURS)], label=letter, **PICK_STYLE)
+        ax.annotate(letter, (xs[j], ys[j]), textcoords="offset points", xytext=(6, 6), fontsize=9,
+                    fontweight="bold")
+
+
+def level_diagrams(columns: list[tuple[str, np.ndarray]], norm: np.ndarray, labels: dict[str, int],
+                   title: str) -> Figure:
+    """One panel per (axis label, values) column, ||Jbar||_2 on y, the picks marked everywhere."""
+    n = len(columns)
+    ncols = min(4, n)
+    nrows = (n + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False, sharey=True)
+    for ax, (label, values) in zip(axes.flat, columns):
+        ax.scatter(values, norm, s=14, color="tab:blue", alpha=0.7, label="Pareto designs")
+        _mark_picks(ax, values, norm, labels)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(r"$\|\bar{J}\|_2$")
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="upper right", ncol=len(names), fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig
+
+
+def scatter_matrix(F: np.ndarray, names: list[str], labels: dict[str, int], title: str) -> Figure:
+    """Every pair of objectives of the front, the picks marked; histograms on the diagonal."""
+    k = F.shape[1]
+    fig, axes = plt.subplots(k, k, figsize=(2.6 * k, 2.6 * k), squeeze=False)
+    for i in range(k):
+        for j in range(k):
+            ax = axes[i, j]
+            if i == j:
+                ax.hist(F[:, i], bins=20, color="tab:blue", alpha=0.7)
+            else:
+                ax.scatter(F[:, j], F[:, i], s=8, color="tab:blue", alpha=0.6)
+                for n, (letter, idx) in enumerate(labels.items()):
+                    ax.scatter([F[idx, j]], [F[idx, i]], color=PICK_COLOURS[n % len(PICK_COLOURS)],
+                               marker="*", s=90, edgecolor="black", linewidth=0.5, zorder=5,
+                               label=letter if (i, j) == (0, 1) else None)
+            if i == k - 1:
+                ax.set_xlabel(names[j])
+            if j == 0:
+                ax.set_ylabel(names[i])
+            ax.tick_params(labelsize=7)
+    if k > 1:
+        fig.legend(*axes[0, 1].get_legend_handles_labels(), loc="upper right", ncol=len(labels), fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return fig
+
+
+def parallel_coordinates(columns: list[tuple[str, np.ndarray]], labels: dict[str, int], title: str) -> Figure:
+    """Design variables and objectives of the front, each scaled to its own range."""
+    names = [c[0] for c in columns]
+    data = np.column_stack([c[1] for c in columns])
+    lo, hi = data.min(axis=0), data.max(axis=0)
+    scaled = np.where(hi > lo, (data - lo) / np.where(hi > lo, hi - lo, 1.0), 0.5)
+    fig, ax = plt.subplots(figsize=(1.3 * len(names) + 3, 5))
+    x = np.arange(len(names))
+    for row in scaled:
+        ax.plot(x, row, color="tab:blue", alpha=0.15, lw=0.8)
+    for n, (letter, idx) in enumerate(labels.items()):
+        ax.plot(x, scaled[idx], color=PICK_COLOURS[n % len(PICK_COLOURS)], lw=2.2, label=letter)
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{name}\n[{a:.4g}, {b:.4g}]" for name, a, b in zip(names, lo, hi)], fontsize=8)
+    ax.set_ylabel("position within the front's range")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(loc="upper right", fontsize=8, ncol=len(labels))
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def convergence(generations: np.ndarray, hypervolume: np.ndarray, n_front: np.ndarray, title: str) -> Figure:
+    """Hypervolume and size of the non-dominated set per generation."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(generations, hypervolume, color="tab:blue", label="hypervolume")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("hypervolume of the normalised front", color="tab:blue")
+    ax.grid(alpha=0.3)
+    twin = ax.twinx()
+    twin.plot(generations, n_front, color="tab:orange", label="non-dominated designs")
+    twin.set_ylabel("non-dominated designs", color="tab:orange")
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig

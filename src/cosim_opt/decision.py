@@ -1,0 +1,69 @@
+"""Level Diagrams and the A-E picks (SPEC section 5), for any front."""
+from __future__ import annotations
+
+import string
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def non_dominated(F: np.ndarray) -> np.ndarray:
+    """Indices of the rows of F (minimised) that no other row dominates, in row order."""
+    F = np.asarray(F, dtype=float)
+    keep = []
+    for i in range(len(F)):
+        dominated = np.any(np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1))
+        if not dominated:
+            keep.append(i)
+    return np.array(keep, dtype=int)
+
+
+def normalise(F: np.ndarray, lower: np.ndarray | None = None, upper: np.ndarray | None = None) -> np.ndarray:
+    """Jbar = (J - min) / (max - min) per objective over the front; an objective with zero
+    range is 0 for every design (it cannot tell them apart)."""
+    F = np.asarray(F, dtype=float)
+    lower = F.min(axis=0) if lower is None else lower
+    upper = F.max(axis=0) if upper is None else upper
+    span = upper - lower
+    safe = np.where(span > 0, span, 1.0)
+    return np.where(span > 0, (F - lower) / safe, 0.0)
+
+
+@dataclass(frozen=True)
+class Picks:
+    """The designs of a front chosen by Level Diagrams.
+
+    norm: ||Jbar||_2 of every front design; extremes[i]: index of min objective i;
+    trade_off: index of min ||Jbar||_2. Ties go to the design with the smaller norm,
+    then to the lower index, so the picks are deterministic.
+    """
+
+    norm: np.ndarray
+    extremes: tuple[int, ...]
+    trade_off: int
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def labels(self) -> dict[str, int]:
+        """Letter -> index: A, B, ... for the objective minima, then the trade-off."""
+        letters = string.ascii_uppercase
+        out = {letters[i]: j for i, j in enumerate(self.extremes)}
+        out[letters[len(self.extremes)]] = self.trade_off
+        return out
+
+    def label_of(self, index: int) -> str:
+        """'A', 'C;E', or '' for a design that is no pick."""
+        return ";".join(k for k, j in self.labels().items() if j == index)
+
+
+def pick(F: np.ndarray) -> Picks:
+    """Level-Diagram picks of a front F (n designs x k objectives, n >= 1)."""
+    F = np.asarray(F, dtype=float)
+    if F.ndim != 2 or len(F) == 0:
+        raise ValueError("a front needs at least one design")
+    lower, upper = F.min(axis=0), F.max(axis=0)
+    norm = np.linalg.norm(normalise(F, lower, upper), axis=1)
+    order = np.arange(len(F))
+    extremes = tuple(int(np.lexsort((order, norm, F[:, i]))[0]) for i in range(F.shape[1]))
+    trade_off = int(np.lexsort((order, norm))[0])
+    return Picks(norm, extremes, trade_off, lower, upper)

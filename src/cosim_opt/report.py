@@ -1,0 +1,199 @@
+"""A run's outputs: pareto.csv, the Table-2 summary, figures, provenance."""
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import platform
+import sys
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from .decision import Picks, normalise, pick
+from .study import Study
+
+# the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
+PAPER_TABLE_2 = {
+    "A": (20.37, 31.65, 0.4760, 0.3780, 1.1957),
+    "B": (33.26, 18.85, 0.3685, 0.4934, 1.2593),
+    "C": (35.89, 25.72, 0.3428, 0.4142, 1.0818),
+    "D": (23.09, 36.61, 0.4853, 0.3439, 1.4148),
+    "E": (27.97, 26.16, 0.3823, 0.4137, 0.8081),
+}
+NORM = "norm_Jbar"
+
+
+def sha256_of(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("cosim-opt", "fmpy", "pymoo", "numpy", "matplotlib", "pythonfmu"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def provenance(study: Study, fmu: str | Path, guid: str, settings, **extra) -> dict:
+    """What is needed to reproduce or audit a run."""
+    return {"study": study.name, "fmu": str(Path(fmu).resolve()), "fmu_sha256": sha256_of(fmu),
+            "fmu_guid": guid, "seed": settings.seed, "settings": asdict(settings),
+            "versions": package_versions(), "command": sys.argv, **extra}
+
+
+@dataclass(frozen=True)
+class Front:
+    """The final non-dominated designs, with their Level-Diagram picks."""
+
+    X: np.ndarray
+    F: np.ndarray
+    picks: Picks
+
+    @classmethod
+    def of(cls, X: np.ndarray, F: np.ndarray) -> "Front":
+        p = pick(F)
+        order = np.lexsort((np.arange(len(F)), p.norm))  # best trade-offs first, deterministically
+        X, F = X[order], F[order]
+        return cls(X, F, pick(F))
+
+    def normalised(self) -> np.ndarray:
+        return normalise(self.F, self.picks.lower, self.picks.upper)
+
+    def norm_of(self, f: np.ndarray) -> float:
+        """||Jbar||_2 of any design, normalised over this front (may exceed the front's)."""
+        return float(np.linalg.norm(normalise(f[None, :], self.picks.lower, self.picks.upper)[0]))
+
+
+def write_pareto_csv(path: Path, study: Study, front: Front) -> None:
+    names = [o.name for o in study.objectives]
+    header = ["label", *[d.parameter for d in study.design_variables], *names,
+              *[f"{n}_norm" for n in names], NORM]
+    Jbar = front.normalised()
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for i in range(len(front.F)):
+            w.writerow([front.picks.label_of(i), *[repr(float(v)) for v in front.X[i]],
+                        *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
+                        repr(float(front.picks.norm[i]))])
+
+
+def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference_f: np.ndarray) -> list[dict]:
+    """Table-2 rows: each pick (A, B, ...) and the reference design."""
+    names = [o.name for o in study.objectives]
+    meaning = {letter: f"min {names[i]}" for i, letter in enumerate(list(front.picks.labels())[:-1])}
+    meaning[list(front.picks.labels())[-1]] = "trade-off"
+    rows = []
+    for letter, i in front.picks.labels().items():
+        rows.append({"design": letter, "meaning": meaning[letter],
+                     **dict(zip(names, front.F[i].tolist())), NORM: float(front.picks.norm[i]),
+                     **{d.parameter: float(v) for d, v in zip(study.design_variables, front.X[i])}})
+    rows.append({"design": "reference", "meaning": "the FMU's start values",
+                 **dict(zip(names, reference_f.tolist())), NORM: front.norm_of(reference_f),
+                 **{d.parameter: float(v) for d, v in zip(study.design_variables, reference_x)}})
+    return rows
+
+
+def is_paper_study(study: Study) -> bool:
+    return [o.name for o in study.objectives] == ["J1", "J2", "J3", "J4"]
+
+
+def write_summary(run_dir: Path, study: Study, rows: list[dict]) -> str:
+    """table2.csv and table2.md; returns the markdown."""
+    names = [o.name for o in study.objectives]
+    paper = is_paper_study(study)
+    with open(run_dir / "table2.csv", "w", newline="") as f:
+        fields = list(rows[0])
+        if paper:
+            fields += [f"paper_{n}" for n in names] + [f"paper_{NORM}"]
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for row in rows:
+            extra = {}
+            if paper and row["design"] in PAPER_TABLE_2:
+                extra = dict(zip([f"paper_{n}" for n in names] + [f"paper_{NORM}"], PAPER_TABLE_2[row["design"]]))
+            w.writerow({**row, **extra})
+    md = format_summary(study, rows)
+    (run_dir / "table2.md").write_text(md + "\n")
+    return md
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}" if abs(v) >= 1 else f"{v:.4f}"
+
+
+def format_summary(study: Study, rows: list[dict]) -> str:
+    names = [o.name for o in study.objectives]
+    paper = is_paper_study(study)
+    head = ["design", *[f"{o.name} [{o.unit}]" if o.unit else o.name for o in study.objectives], "||Jbar||2"]
+    if paper:
+        head += [f"paper {n}" for n in names] + ["paper ||Jbar||2"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        cells = [f"{row['design']} ({row['meaning']})", *[_fmt(row[n]) for n in names], f"{row[NORM]:.4f}"]
+        if paper:
+            ref = PAPER_TABLE_2.get(row["design"])
+            cells += [_fmt(v) for v in ref[:-1]] + [f"{ref[-1]:.4f}"] if ref else ["-"] * (len(names) + 1)
+        lines.append("| " + " | ".join(cells) + " |")
+    dv = study.design_variables
+    lines += ["", "| design | " + " | ".join(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter for d in dv) + " |",
+              "|" + "---|" * (len(dv) + 1)]
+    for row in rows:
+        lines.append(f"| {row['design']} | " + " | ".join(f"{row[d.parameter]:.6g}" for d in dv) + " |")
+    return "\n".join(lines)
+
+
+def write_history(path: Path, study: Study, history) -> None:
+    names = [o.name for o in study.objectives]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["generation", "evaluations", "failed", "seconds", "n_front", "hypervolume",
+                    *[f"best_{n}" for n in names]])
+        for g in history:
+            w.writerow([g.number, g.evaluations, g.failed, f"{g.seconds:.3f}", g.n_front,
+                        repr(g.hypervolume), *[repr(float(v)) for v in g.best]])
+
+
+def write_figures(run_dir: Path, study: Study, front: Front, history, responses: dict, units: dict) -> list[str]:
+    """The run's PNG figures; returns their file names."""
+    from . import plots
+    labels = front.picks.labels()
+    obj_cols = [(f"{o.name} [{o.unit}]" if o.unit else o.name, front.F[:, i]) for i, o in enumerate(study.objectives)]
+    dv_cols = [(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter, front.X[:, i])
+               for i, d in enumerate(study.design_variables)]
+    figures = {
+        "level_diagrams_objectives.png": plots.level_diagrams(
+            obj_cols, front.picks.norm, labels, f"{study.name}: Level Diagrams of the objectives"),
+        "level_diagrams_design_variables.png": plots.level_diagrams(
+            dv_cols, front.picks.norm, labels, f"{study.name}: Level Diagrams of the design variables"),
+        "scatter_matrix.png": plots.scatter_matrix(
+            front.F, [c[0] for c in obj_cols], labels, f"{study.name}: objectives of the Pareto front"),
+        "parallel_coordinates.png": plots.parallel_coordinates(
+            dv_cols + obj_cols, labels, f"{study.name}: Pareto designs (design variables, then objectives)"),
+        "convergence.png": plots.convergence(
+            np.array([g.number for g in history]), np.array([g.hypervolume for g in history]),
+            np.array([g.n_front for g in history]), f"{study.name}: convergence"),
+    }
+    trade_off = list(labels)[-1]
+    if responses:
+        figures["responses_trade_off_vs_reference.png"] = plots.time_responses(
+            responses["times"], {f"design {trade_off} (trade-off)": responses["trade_off"],
+                                 "reference design": responses["reference"]},
+            units, f"{study.name}: time responses of design {trade_off} against the reference design")
+    for name, fig in figures.items():
+        plots.save(fig, run_dir / name)
+    return list(figures)
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(data, indent=2, default=str) + "\n")

@@ -1,0 +1,90 @@
+"""`cosim-opt run`: the paper's study end to end, on a small budget."""
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from cosim_opt.cli import main
+
+SMALL = ["--pop-size", "16", "--generations", "4", "--seed", "3"]
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run(fmu, out, *extra):
+    return main(["run", "--fmu", str(fmu), "--out", str(out), *SMALL, *extra])
+
+
+@pytest.fixture(scope="module")
+def small_run(halfcar_fmu, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "a"
+    assert run(halfcar_fmu, out, "--workers", "1") == 0
+    return out
+
+
+def test_a_run_directory_holds_study_provenance_front_summary_and_figures(small_run, halfcar_fmu):
+    names = {p.name for p in small_run.iterdir()}
+    assert {"study.toml", "provenance.json", "pareto.csv", "table2.md", "table2.csv", "history.csv",
+            "level_diagrams_objectives.png", "level_diagrams_design_variables.png", "scatter_matrix.png",
+            "parallel_coordinates.png", "convergence.png", "responses_trade_off_vs_reference.png"} <= names
+    prov = json.loads((small_run / "provenance.json").read_text())
+    from cosim_opt.report import sha256_of
+    assert prov["fmu_sha256"] == sha256_of(halfcar_fmu) and prov["seed"] == 3
+    assert prov["versions"]["pymoo"] and prov["fmu_guid"]
+    assert prov["evaluations"] == 16 * 4 and prov["generations"] == 4
+
+
+def test_pareto_csv_is_a_front_with_normalised_objectives_and_picks(small_run):
+    rows = read_csv(small_run / "pareto.csv")
+    F = np.array([[float(r[f"J{i}"]) for i in range(1, 5)] for r in rows])
+    norm = np.array([float(r["norm_Jbar"]) for r in rows])
+    bar = np.array([[float(r[f"J{i}_norm"]) for i in range(1, 5)] for r in rows])
+    from cosim_opt.decision import non_dominated
+    assert len(non_dominated(F)) == len(F)  # nothing in the file is dominated
+    np.testing.assert_allclose(bar, (F - F.min(0)) / (F.max(0) - F.min(0)))
+    np.testing.assert_allclose(norm, np.linalg.norm(bar, axis=1))
+    labels = {lab for r in rows for lab in r["label"].split(";") if lab}
+    assert labels == {"A", "B", "C", "D", "E"}
+    e = next(i for i, r in enumerate(rows) if "E" in r["label"].split(";"))
+    assert norm[e] == norm.min()
+    a = next(i for i, r in enumerate(rows) if "A" in r["label"].split(";"))
+    assert F[a, 0] == F[:, 0].min()
+
+
+def test_the_summary_sets_the_picks_beside_the_papers_table(small_run):
+    md = (small_run / "table2.md").read_text()
+    assert "paper J1" in md and "| A (min J1) |" in md and "20.37" in md and "reference" in md
+    rows = read_csv(small_run / "table2.csv")
+    assert [r["design"] for r in rows] == ["A", "B", "C", "D", "E", "reference"]
+    # the reference design is the paper's: J1 of about 26.1 at the FMU's start values
+    assert float(rows[-1]["J1"]) == pytest.approx(26.12, rel=1e-3)
+
+
+def test_same_seed_same_study_same_fmu_gives_the_identical_front(small_run, halfcar_fmu, tmp_path):
+    again = tmp_path / "b"
+    assert run(halfcar_fmu, again, "--workers", "2") == 0  # another runner, too
+    assert (again / "pareto.csv").read_bytes() == (small_run / "pareto.csv").read_bytes()
+    other = tmp_path / "c"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(other), "--pop-size", "16",
+                 "--generations", "4", "--seed", "4", "--workers", "1"]) == 0
+    assert (other / "pareto.csv").read_bytes() != (small_run / "pareto.csv").read_bytes()
+
+
+def test_a_run_refuses_a_directory_that_holds_something(halfcar_fmu, small_run, capsys):
+    assert run(halfcar_fmu, small_run, "--workers", "1") == 1
+    assert "exists and is not empty" in capsys.readouterr().err
+
+
+def test_the_terminal_shows_progress_and_ends_with_the_summary(halfcar_fmu, tmp_path, capsys):
+    assert run(halfcar_fmu, tmp_path / "p", "--workers", "1") == 0
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.startswith("gen ")]
+    assert len(lines) == 4 and "ev/s" in lines[0] and "front" in lines[0] and "best J1" in lines[0]
+    assert "left" in lines[0] and "serial x1" in lines[0]
+    assert "| E (trade-off) |" in captured.out and f"run directory: {tmp_path / 'p'}/" in captured.out
