@@ -6,7 +6,7 @@ the road across the step: PythonFMU cannot receive FMI input derivatives).
 """
 from __future__ import annotations
 
-from math import isfinite, sin
+from math import isfinite
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real

@@ -14,7 +14,6 @@ few dozen float operations.
 """
 from __future__ import annotations
 
-from itertools import chain
 from math import ceil, cos, sin
 
 import numpy as np

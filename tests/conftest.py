@@ -31,6 +31,14 @@ def quartercar_fmu(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def faulty_fmu(tmp_path_factory) -> Path:
+    """Errors, raises, returns NaN or hangs, by region of its parameter space."""
+    from pythonfmu import FmuBuilder
+    dest = tmp_path_factory.mktemp("faulty") / "faulty.fmu"
+    return Path(FmuBuilder.build_FMU(FMUS / "faulty_slave.py", dest=dest))
+
+
+@pytest.fixture(scope="session")
 def quartercar3_fmu(tmp_path_factory) -> Path:
     """The same quarter car as an FMI 3.0 co-simulation FMU."""
     from pythonfmu3 import FmuBuilder

@@ -24,7 +24,7 @@ def run(fmu, out, *extra):
 @pytest.fixture(scope="module")
 def small_run(halfcar_fmu, tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "a"
-    assert run(halfcar_fmu, out, "--workers", "1") == 0
+    assert run(halfcar_fmu, out, "--workers", "0") == 0
     return out
 
 
@@ -72,19 +72,19 @@ def test_same_seed_same_study_same_fmu_gives_the_identical_front(small_run, half
     assert (again / "pareto.csv").read_bytes() == (small_run / "pareto.csv").read_bytes()
     other = tmp_path / "c"
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(other), "--pop-size", "16",
-                 "--generations", "4", "--seed", "4", "--workers", "1"]) == 0
+                 "--generations", "4", "--seed", "4", "--workers", "0"]) == 0
     assert (other / "pareto.csv").read_bytes() != (small_run / "pareto.csv").read_bytes()
 
 
 def test_a_run_refuses_a_directory_that_holds_something(halfcar_fmu, small_run, capsys):
-    assert run(halfcar_fmu, small_run, "--workers", "1") == 1
-    assert "exists and is not empty" in capsys.readouterr().err
+    assert run(halfcar_fmu, small_run, "--workers", "0") == 1
+    assert "exists and holds another run" in capsys.readouterr().err
 
 
 def test_the_terminal_shows_progress_and_ends_with_the_summary(halfcar_fmu, tmp_path, capsys):
-    assert run(halfcar_fmu, tmp_path / "p", "--workers", "1") == 0
+    assert run(halfcar_fmu, tmp_path / "p", "--workers", "0") == 0
     captured = capsys.readouterr()
     lines = [line for line in captured.err.splitlines() if line.startswith("gen ")]
     assert len(lines) == 4 and "ev/s" in lines[0] and "front" in lines[0] and "best J1" in lines[0]
-    assert "left" in lines[0] and "serial x1" in lines[0]
+    assert "left" in lines[0] and "[serial, 1 live]" in lines[0]
     assert "| E (trade-off) |" in captured.out and f"run directory: {tmp_path / 'p'}/" in captured.out

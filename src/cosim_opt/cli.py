@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -50,12 +49,21 @@ def parse_assignments(items: list[str]) -> dict[str, float]:
 
 
 class Progress:
-    """One line per generation: evaluations, speed, front size, best objectives, time left."""
+    """One line per generation: evaluations, speed, front size, best objectives, time left,
+    the runner and its live workers."""
 
-    def __init__(self, study: Study, runner_name: str, workers: int, stream=None):
+    def __init__(self, study: Study, stream=None):
+        self.study = study
         self.names = [o.name for o in study.objectives]
-        self.runner = f"{runner_name} x{workers}"
+        self.runner = None
         self.stream = stream
+
+    def attach(self, run_dir, runner) -> None:
+        """Called once the study is checked and the runner is up."""
+        self.runner = runner
+        print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
+              f"{len(self.names)} objectives; writing {run_dir}/; runner: {runner.name}, "
+              f"{runner.live_workers} live workers", file=self.stream or sys.stderr, flush=True)
 
     def __call__(self, g, settings) -> None:
         total = settings.generations or settings.max_generations
@@ -63,8 +71,9 @@ class Progress:
         bound = "" if settings.generations else "<= "
         best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.names, g.best))
         failed = f"  failed {g.failed}" if g.failed else ""
+        runner = f"  [{self.runner.name}, {self.runner.live_workers} live]" if self.runner is not None else ""
         print(f"gen {g.number:>4}/{total}  evals {g.evaluations:>6}  {g.evaluations / g.seconds:6.1f} ev/s  "
-              f"front {g.n_front:>4}  best {best}  HV {g.hypervolume:.5g}{failed}  [{self.runner}]  "
+              f"front {g.n_front:>4}  best {best}  HV {g.hypervolume:.5g}{failed}{runner}  "
               f"left {bound}{_duration(left)}", file=self.stream or sys.stderr, flush=True)
 
 
@@ -73,70 +82,66 @@ def _duration(seconds: float) -> str:
     return f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _new_run_dir(args: argparse.Namespace, study: Study) -> Path:
-    out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{study.name}")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise CosimOptError(f"output directory {out} exists and is not empty: choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+def _settings(args: argparse.Namespace):
+    from .optimize import Settings
+    extra = {"max_generations": args.max_generations} if args.max_generations else {}
+    return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed, **extra)
+
+
+def _report_outcome(outcome, study_name: str) -> int:
+    r = outcome.result
+    print(f"\n{study_name}: {len(r.front)} non-dominated designs of {len(r.X)} after {len(r.history)} generations "
+          f"({'converged' if r.converged else 'generation limit'}); {r.history[-1].evaluations} designs, "
+          f"{r.simulated} simulated in this session, {_duration(r.seconds)}")
+    if outcome.failures:
+        total = sum(n for _, _, n in outcome.failures)
+        print(f"{total} designs failed (infeasible for NSGA-II):")
+        for status, reason, n in outcome.failures[:8]:
+            print(f"  {n:>5} x {status}: {reason}")
+    print(outcome.summary)
+    print(f"\nrun directory: {outcome.run_dir}/")
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import report
-    from .optimize import Settings, make_runner, optimise
-    from .study import write_study
-
+    from . import runs
     study = _study(args)
     fmu = _fmu_path(args, study)
-    settings = Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
-                        **({"max_generations": args.max_generations} if args.max_generations else {}))
-    evaluator = Evaluator(study, fmu)  # checks the study before any directory is made
-    try:
-        run_dir = _new_run_dir(args, study)
-        write_study(dataclasses.replace(study, fmu=str(Path(fmu).resolve())), run_dir / "study.toml")
-        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        runner = make_runner(study, fmu, args.workers)
-        print(f"study '{study.name}': {len(study.design_variables)} design variables, "
-              f"{len(study.objectives)} objectives, population {settings.pop_size}, seed {settings.seed}, "
-              f"runner {runner.name} x{runner.workers}; writing {run_dir}/", file=sys.stderr)
-        try:
-            result = optimise(study, runner, settings, on_generation=Progress(study, runner.name, runner.workers))
-        finally:
-            runner.close()
-        if len(result.front) == 0:
-            raise CosimOptError("no design of the final population simulated successfully; "
-                                "see the failures above")
-        front = report.Front.of(result.X[result.front], result.F[result.front])
-        reference_x = evaluator.reference_design
-        reference_f = evaluator.objectives(reference_x)
-        trade_off = front.X[front.picks.trade_off]
-        responses = {"times": evaluator.grid.output_times,
-                     "trade_off": evaluator.response(trade_off).outputs,
-                     "reference": evaluator.response(reference_x).outputs}
-        units = {n: evaluator.runner.variables[n].unit or "" for n in evaluator.objective_outputs}
-        guid = evaluator.runner.model_description.guid
-    finally:
-        evaluator.close()
-    reporting_started = time.perf_counter()
-    report.write_pareto_csv(run_dir / "pareto.csv", study, front)
-    rows = report.summary_rows(study, front, reference_x, reference_f)
-    table = report.write_summary(run_dir, study, rows)
-    report.write_history(run_dir / "history.csv", study, result.history)
-    report.write_figures(run_dir, study, front, result.history, responses, units)
-    failures = [e.error for e in result.evaluations if e.error]
-    report.write_json(run_dir / "provenance.json", report.provenance(
-        study, fmu, guid, settings, started=started, seconds=round(result.seconds, 2),
-        seconds_evaluating=round(result.evaluation_seconds, 2),
-        seconds_reporting=round(time.perf_counter() - reporting_started, 2),
-        generations=len(result.history), converged=result.converged,
-        evaluations=len(result.evaluations), failed=len(failures),
-        front_size=len(result.front), population=len(result.X)))
-    print(f"\n{study.name}: {len(result.front)} non-dominated designs of {len(result.X)} after "
-          f"{len(result.history)} generations ({'converged' if result.converged else 'generation limit'}), "
-          f"{len(result.evaluations)} simulations in {_duration(result.seconds)}"
-          + (f", {len(failures)} failed" if failures else ""))
-    print(table)
-    print(f"\nrun directory: {run_dir}/")
+    settings = _settings(args)
+    progress = Progress(study)
+    outcome = runs.start(study, fmu, settings, args.out, workers=args.workers, dask=args.dask,
+                         on_start=progress.attach, on_generation=progress)
+    return _report_outcome(outcome, study.name)
+
+
+def _resume(args: argparse.Namespace) -> int:
+    from . import runs
+    study = load_study(args.study) if args.study else None
+    recorded = runs.recorded_study(args.run_dir)
+    progress = Progress(recorded)
+    outcome = runs.resume(args.run_dir, fmu=args.fmu, study=study, workers=args.workers, dask=args.dask,
+                          on_start=progress.attach, on_generation=progress)
+    return _report_outcome(outcome, recorded.name)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from . import runs
+    summary = runs.rebuild(args.run_dir, args.fmu)
+    print(summary)
+    print(f"\noutputs rebuilt in {args.run_dir}/")
+    return 0
+
+
+def _runs(args: argparse.Namespace) -> int:
+    from . import runs
+    found = runs.list_runs(args.folder)
+    if not found:
+        print(f"no runs under {args.folder}/")
+        return 0
+    print(f"{'run directory':<48} {'study':<12} {'state':<12} {'gen':>5} {'evals':>7}  best")
+    for r in found:
+        best = " ".join(f"{k} {v:.4g}" for k, v in r.best.items())
+        print(f"{str(r.run_dir):<48} {r.study:<12} {r.state:<12} {r.generations:>5} {r.evaluations:>7}  {best}")
     return 0
 
 
@@ -254,6 +259,21 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
+    return value
+
+
+def _runner_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=_non_negative_int, default=None,
+                        help="local worker processes (default: the study's execution.workers, else one "
+                             "per CPU; 0 evaluates in the main process, without the per-design timeout)")
+    parser.add_argument("--dask", metavar="ADDRESS", default=None,
+                        help="evaluate on this Dask scheduler's cluster, e.g. tcp://host:8786")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim-opt", description="Design optimisation through FMI co-simulation.")
     parser.add_argument("--version", action="version", version=f"cosim-opt {__version__}")
@@ -268,10 +288,25 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-generations", type=_positive_int, default=None, help="cap of the default (400)")
     run.add_argument("--pop-size", type=_positive_int, default=120)
     run.add_argument("--seed", type=int, default=1)
-    run.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
-                     help="local worker processes (default: one per CPU; 1 evaluates in-process)")
     run.add_argument("--out", help="run directory (default: runs/<timestamp>-<study>)")
+    _runner_options(run)
     run.set_defaults(func=_run)
+
+    resume = sub.add_parser("resume", help="continue a run that was interrupted, and finish it")
+    resume.add_argument("run_dir")
+    resume.add_argument("--fmu", help="the run's FMU, if it moved (it must be the same file)")
+    resume.add_argument("--study", help="check that this study is the one the run used")
+    _runner_options(resume)
+    resume.set_defaults(func=_resume)
+
+    rep = sub.add_parser("report", help="rebuild a run's pareto.csv, summary and figures from its store")
+    rep.add_argument("run_dir")
+    rep.add_argument("--fmu", help="the run's FMU, if it moved")
+    rep.set_defaults(func=_report)
+
+    listing = sub.add_parser("runs", help="list runs with their state, generation and best objectives")
+    listing.add_argument("folder", nargs="?", default="runs")
+    listing.set_defaults(func=_runs)
 
     simulate = sub.add_parser("simulate", help="simulate one design and print its objectives")
     simulate.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")

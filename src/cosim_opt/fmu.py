@@ -68,12 +68,34 @@ def read_variables(model_description) -> dict[str, Variable]:
     return out
 
 
+def check_archive(path: Path) -> None:
+    """Refuse, before anything is extracted, an FMU that is no zip archive or holds paths
+    that would land outside its folder (absolute paths, '..', drive letters)."""
+    import zipfile
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except (zipfile.BadZipFile, OSError) as e:
+        raise FmuError(f"{path} is not a readable FMU (an FMU is a zip archive): {e}") from None
+    unsafe = []
+    for name in names:
+        parts = name.replace("\\", "/").split("/")
+        if name.startswith(("/", "\\")) or ".." in parts or (len(name) > 1 and name[1] == ":"):
+            unsafe.append(name)
+    if unsafe:
+        raise FmuError(f"{path} holds paths that escape its folder, refused before extraction: "
+                       + ", ".join(repr(n) for n in unsafe[:5]))
+    if "modelDescription.xml" not in names:
+        raise FmuError(f"{path} is not a readable FMU: it has no modelDescription.xml")
+
+
 def describe_fmu(path: str | Path):
     """The model description of an FMU file, without extracting or instantiating it."""
     from fmpy import read_model_description
     path = Path(path)
     if not path.is_file():
         raise FmuError(f"FMU file not found: {path}")
+    check_archive(path)
     try:
         return read_model_description(str(path))
     except Exception as e:

@@ -81,6 +81,20 @@ class Objective:
 
 
 @dataclass(frozen=True)
+class Execution:
+    """Where designs are simulated (not part of the problem: a run may resume elsewhere).
+
+    workers: local worker processes (None: one per CPU; 0: in the main process, which
+    gives up the per-design timeout); dask: a scheduler address, e.g. "tcp://host:8786";
+    timeout_s: a design that takes longer is stopped and stored as a timeout.
+    """
+
+    workers: int | None = None
+    dask: str | None = None
+    timeout_s: float = 60.0
+
+
+@dataclass(frozen=True)
 class Study:
     name: str
     simulation: Simulation
@@ -89,6 +103,11 @@ class Study:
     fixed_parameters: dict[str, float] = field(default_factory=dict)
     objectives: tuple[Objective, ...] = ()
     fmu: str | None = None
+    execution: Execution = field(default_factory=Execution)
+
+    def problem(self) -> "Study":
+        """The study without what does not change the answer (FMU path, execution)."""
+        return dataclasses.replace(self, fmu=None, execution=Execution())
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (TOML-writable: no None values)."""
@@ -165,7 +184,7 @@ def _build(cls, data: Any, where: str, problems: list[str]):
 
 
 _TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
-          "tuple[str, ...]": tuple}
+          "int | None": int, "tuple[str, ...]": tuple}
 
 
 def _expected_type(cls, name: str):
@@ -188,6 +207,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
            for i, d in enumerate(_list(data, "design_variables", source, problems))]
     objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
                   for i, d in enumerate(_list(data, "objectives", source, problems))]
+    execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
     fixed = data.get("fixed_parameters", {})
     if not isinstance(fixed, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                               for v in fixed.values()):
@@ -203,7 +223,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
         raise StudyError(problems)
     return Study(name=name, fmu=fmu, simulation=simulation, road=road,
                  design_variables=tuple(dvs), fixed_parameters={k: float(v) for k, v in fixed.items()},
-                 objectives=tuple(objectives))
+                 objectives=tuple(objectives), execution=execution)
 
 
 def _list(data, key, source, problems) -> list:
@@ -279,6 +299,11 @@ def consistency_problems(study: Study) -> list[str]:
         p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be >= 0")
     if road.rear_input is not None and road.wheelbase_m is None and not road.wheelbase_parameters:
         p.append("road: give wheelbase_m or wheelbase_parameters (FMU parameters that sum to it)")
+    ex = study.execution
+    if ex.workers is not None and ex.workers < 0:
+        p.append(f"execution.workers = {ex.workers} must be >= 0 (0: evaluate in the main process)")
+    if not (math.isfinite(ex.timeout_s) and ex.timeout_s > 0):
+        p.append(f"execution.timeout_s = {ex.timeout_s!r} must be a positive number of seconds")
     if not study.design_variables:
         p.append("the study has no [[design_variables]]")
     if not study.objectives:

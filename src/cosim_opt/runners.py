@@ -1,0 +1,308 @@
+"""Runners: turn a batch of design vectors into Evaluations, reporting each as it finishes.
+
+- `SerialRunner`: in this process (no timeout protection).
+- `ProcessRunner`: N spawned local worker processes, each opening the FMU once. A worker
+  that exceeds the per-design timeout is killed and replaced (the design is stored as a
+  timeout); a worker that dies costs only its designs in flight, which go to another
+  worker (a design that has killed two workers is stored as failed).
+- `DaskRunner`: an existing dask.distributed cluster; the FMU's bytes travel to the
+  workers, each opens it once (a worker-local cache keyed by the FMU's sha256).
+
+Every runner calls `on_result(index, evaluation)` as soon as a design is done, so the run
+store can save it at once.
+"""
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import CosimOptError
+from .evaluate import Evaluator
+from .study import Study
+
+OnResult = Callable[[int, "Evaluation"], None]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One design's outcome: objectives (NaN unless ok), status ok | failed | timeout."""
+
+    x: np.ndarray
+    f: np.ndarray
+    status: str
+    error: str | None
+    seconds: float
+    worker: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def evaluate_one(evaluator: Evaluator, x: np.ndarray, worker: str) -> Evaluation:
+    """Simulate one design; any failure becomes a failed Evaluation with its reason."""
+    t0 = time.perf_counter()
+    n = len(evaluator.study.objectives)
+    try:
+        f = evaluator.objectives(x)
+        return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker)
+    except CosimOptError as e:
+        error = str(e)
+    except Exception as e:  # an FMU's own crash must not end the run
+        error = f"{type(e).__name__}: {e}"
+    return Evaluation(np.array(x, dtype=float), np.full(n, np.nan), "failed", error,
+                      time.perf_counter() - t0, worker)
+
+
+class SerialRunner:
+    """Evaluates in this process."""
+
+    name = "serial"
+
+    def __init__(self, study: Study, fmu: str | Path):
+        self.evaluator = Evaluator(study, fmu)
+
+    @property
+    def live_workers(self) -> int:
+        return 1
+
+    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        for i, x in enumerate(X):
+            on_result(i, evaluate_one(self.evaluator, x, "main"))
+
+    def close(self) -> None:
+        self.evaluator.close()
+
+
+# -- local worker processes ------------------------------------------------------------
+def _worker_main(conn, study: Study, fmu: str) -> None:
+    """A worker: open the FMU once, then evaluate batches, sending each result at once."""
+    name = f"pid {os.getpid()}"
+    try:
+        evaluator = Evaluator(study, fmu)
+    except Exception as e:
+        conn.send(("broken", f"{type(e).__name__}: {e}"))
+        return
+    conn.send(("ready", name))
+    try:
+        while True:
+            batch = conn.recv()
+            if batch is None:
+                break
+            for index, x in batch:
+                conn.send(("result", index, evaluate_one(evaluator, x, name)))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        evaluator.close()
+
+
+@dataclass
+class _Worker:
+    process: multiprocessing.Process
+    conn: object
+    ready: bool = False
+    batch: list = field(default_factory=list)  # (index, x) still to finish, in order
+    started: float = 0.0  # when the design at batch[0] began
+
+
+class ProcessRunner:
+    """N local worker processes, supervised (timeouts, deaths)."""
+
+    name = "processes"
+
+    def __init__(self, study: Study, fmu: str | Path, workers: int, *, timeout_s: float = 60.0,
+                 batch_size: int | None = None):
+        Evaluator(study, fmu).close()  # fail here, with the study's own message, not in a worker
+        self.study, self.fmu = study, str(fmu)
+        self.n_workers = workers
+        self.timeout_s = timeout_s
+        self.batch_size = batch_size
+        self._context = multiprocessing.get_context("spawn")  # never fork a loaded PythonFMU
+        self._workers: list[_Worker] = [self._start() for _ in range(workers)]
+        self.replaced = 0
+
+    def _start(self) -> _Worker:
+        parent, child = self._context.Pipe()
+        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu), daemon=True)
+        process.start()
+        child.close()
+        return _Worker(process, parent)
+
+    @property
+    def live_workers(self) -> int:
+        return sum(w.process.is_alive() for w in self._workers)
+
+    def _replace(self, worker: _Worker) -> None:
+        if worker.process.is_alive():
+            worker.process.kill()
+        worker.process.join(5)
+        worker.conn.close()
+        position = next(i for i, x in enumerate(self._workers) if x is worker)
+        self._workers[position] = self._start()
+        self.replaced += 1
+
+    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        X = np.asarray(X, dtype=float)
+        size = self.batch_size or max(1, -(-len(X) // (2 * self.n_workers)))
+        pending = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
+        crashes: dict[int, int] = {}
+        remaining = len(X)
+        while remaining:
+            for w in self._workers:
+                if w.ready and not w.batch and pending:
+                    w.batch = pending.pop(0)
+                    w.started = time.monotonic()
+                    w.conn.send(w.batch)
+            busy = [w for w in self._workers if w.batch]
+            deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
+            handles = {w.conn: w for w in self._workers} | {w.process.sentinel: w for w in self._workers}
+            for handle in wait(list(handles), timeout=max(0.0, deadline - time.monotonic())):
+                w = handles[handle]
+                if not any(w is x for x in self._workers):
+                    continue  # replaced earlier in this round
+                if handle is w.conn:
+                    try:
+                        message = w.conn.recv()
+                    except (EOFError, OSError):
+                        message = ("died",)
+                else:
+                    message = ("died",)
+                kind = message[0]
+                if kind == "ready":
+                    w.ready = True
+                elif kind == "broken":
+                    raise CosimOptError(f"a worker cannot open the FMU: {message[1]}")
+                elif kind == "result":
+                    _, index, evaluation = message
+                    w.batch.pop(0)
+                    w.started = time.monotonic()
+                    on_result(index, evaluation)
+                    remaining -= 1
+                elif kind == "died":
+                    remaining -= self._recover(w, pending, crashes, on_result)
+            now = time.monotonic()
+            for w in list(self._workers):
+                if w.batch and now - w.started > self.timeout_s:
+                    index, x = w.batch.pop(0)
+                    on_result(index, Evaluation(x, np.full(len(self.study.objectives), np.nan), "timeout",
+                                                f"no result after {self.timeout_s:g} s: the worker was killed",
+                                                now - w.started, f"pid {w.process.pid}"))
+                    remaining -= 1
+                    if w.batch:
+                        pending.insert(0, w.batch)
+                    w.batch = []
+                    self._replace(w)
+
+    def _recover(self, w: _Worker, pending: list, crashes: dict, on_result: OnResult) -> int:
+        """A worker died: its running design may be to blame; the rest go elsewhere."""
+        w.process.join(1)
+        finished = 0
+        if w.batch:
+            index, x = w.batch[0]
+            crashes[index] = crashes.get(index, 0) + 1
+            if crashes[index] >= 2:  # it killed two workers: the design itself is the problem
+                on_result(index, Evaluation(x, np.full(len(self.study.objectives), np.nan), "failed",
+                                            f"the worker died twice simulating it (exit code {w.process.exitcode})",
+                                            0.0, f"pid {w.process.pid}"))
+                finished = 1
+                w.batch.pop(0)
+            if w.batch:
+                pending.insert(0, w.batch)
+            w.batch = []
+        self._replace(w)
+        return finished
+
+    def close(self) -> None:
+        for w in self._workers:
+            try:
+                w.conn.send(None)
+            except (OSError, BrokenPipeError):
+                pass
+        for w in self._workers:
+            w.process.join(5)
+            if w.process.is_alive():
+                w.process.kill()
+                w.process.join(5)
+            w.conn.close()
+
+
+# -- Dask --------------------------------------------------------------------------------
+_dask_cache: dict[str, Evaluator] = {}  # per Dask worker process: FMU sha256 -> open evaluator
+
+
+def _dask_evaluate(batch: list, study: Study, fmu_bytes: bytes, sha256: str) -> list:
+    evaluator = _dask_cache.get(sha256)
+    if evaluator is None:
+        folder = Path(tempfile.gettempdir()) / "cosim-opt-fmus"
+        folder.mkdir(exist_ok=True)
+        path = folder / f"{sha256}.fmu"
+        if not path.exists():
+            partial = path.with_suffix(f".{os.getpid()}.partial")
+            partial.write_bytes(fmu_bytes)
+            partial.replace(path)
+        evaluator = _dask_cache[sha256] = Evaluator(study, path)
+    name = f"dask pid {os.getpid()}"
+    return [(index, evaluate_one(evaluator, x, name)) for index, x in batch]
+
+
+class DaskRunner:
+    """Evaluate on an existing dask.distributed cluster (no shared file system needed)."""
+
+    name = "dask"
+
+    def __init__(self, study: Study, fmu: str | Path, address: str, *, batch_size: int | None = None):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise CosimOptError("--dask needs the 'distributed' package: pip install 'cosim-opt[dask]'") from None
+        Evaluator(study, fmu).close()
+        data = Path(fmu).read_bytes()
+        self.study, self.sha256 = study, hashlib.sha256(data).hexdigest()
+        try:
+            self.client = Client(address, timeout="20s")
+        except Exception as e:
+            raise CosimOptError(f"cannot reach the Dask scheduler at {address}: {e}") from None
+        # the FMU travels once to every worker, not once per task
+        self._fmu_future = self.client.scatter(data, broadcast=True)
+        self._study_future = self.client.scatter(study, broadcast=True)
+        self.batch_size = batch_size
+
+    @property
+    def live_workers(self) -> int:
+        return len(self.client.scheduler_info()["workers"])
+
+    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        from distributed import as_completed
+        X = np.asarray(X, dtype=float)
+        workers = max(1, self.live_workers)
+        size = self.batch_size or max(1, -(-len(X) // (2 * workers)))
+        batches = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
+        futures = [self.client.submit(_dask_evaluate, b, self._study_future, self._fmu_future, self.sha256,
+                                      pure=False) for b in batches]
+        # a lost worker's tasks are rescheduled by the scheduler itself
+        for future in as_completed(futures):
+            for index, evaluation in future.result():
+                on_result(index, evaluation)
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def make_runner(study: Study, fmu: str | Path, *, workers: int, dask: str | None = None,
+                timeout_s: float = 60.0):
+    """workers 0: in this process; N: N local processes; dask: that scheduler's cluster."""
+    if dask:
+        return DaskRunner(study, fmu, dask)
+    if workers <= 0:
+        return SerialRunner(study, fmu)
+    return ProcessRunner(study, fmu, workers, timeout_s=timeout_s)

@@ -1,0 +1,118 @@
+"""Nothing lost: the run store, resume after SIGKILL, refusals, the runs listing, report."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cosim_opt.cli import main
+
+ARGS = ["--pop-size", "30", "--generations", "6", "--seed", "5", "--workers", "2"]
+
+
+def cli(*args: str) -> int:
+    return main(list(args))
+
+
+def rows(run_dir: Path, sql: str):
+    with sqlite3.connect(run_dir / "run.sqlite") as db:
+        return db.execute(sql).fetchall()
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(halfcar_fmu, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("store") / "whole"
+    assert cli("run", "--fmu", str(halfcar_fmu), "--out", str(out), *ARGS) == 0
+    return out
+
+
+def test_every_evaluation_and_generation_is_in_the_store(uninterrupted):
+    assert rows(uninterrupted, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(180, 180)]
+    assert rows(uninterrupted, "SELECT DISTINCT status FROM evaluations") == [("ok",)]
+    assert rows(uninterrupted, "SELECT MIN(generation), MAX(generation) FROM evaluations") == [(1, 6)]
+    assert [n for (n,) in rows(uninterrupted, "SELECT number FROM generations")] == list(range(1, 7))
+    assert rows(uninterrupted, "PRAGMA journal_mode") == [("wal",)]
+    meta = dict(rows(uninterrupted, "SELECT key, value FROM meta"))
+    assert {"study", "fmu_sha256", "seed", "settings", "state"} <= set(meta)
+    assert meta["state"] == '"finished"'
+
+
+def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulating(
+        halfcar_fmu, uninterrupted, tmp_path):
+    out = tmp_path / "killed"
+    process = subprocess.Popen([sys.executable, "-m", "cosim_opt.cli", "run", "--fmu", str(halfcar_fmu),
+                                "--out", str(out), *ARGS], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # wait until generation 3 is saved and generation 4 is partly simulated, then SIGKILL
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if (out / "run.sqlite").exists():
+                try:
+                    done = rows(out, "SELECT COUNT(*) FROM evaluations WHERE generation = 4")[0][0]
+                except sqlite3.OperationalError:
+                    done = 0
+                if done >= 5:
+                    break
+            time.sleep(0.02)
+        os.killpg(process.pid, signal.SIGKILL)
+    finally:
+        process.wait()
+    before = rows(out, "SELECT COUNT(*) FROM evaluations")[0][0]
+    generations_before = rows(out, "SELECT COUNT(*) FROM generations")[0][0]
+    assert 3 <= generations_before < 6 and before < 180, "the kill came too late to test anything"
+    assert not (out / "pareto.csv").exists()
+    assert cli("runs", str(tmp_path)) == 0
+    assert cli("resume", str(out)) == 0
+    # every simulation ran exactly once over both sessions, as many as uninterrupted
+    assert rows(out, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(180, 180)]
+    assert (out / "pareto.csv").read_bytes() == (uninterrupted / "pareto.csv").read_bytes()
+
+
+def test_runs_lists_state_generation_evaluations_and_best(uninterrupted, capsys):
+    with sqlite3.connect(uninterrupted / "run.sqlite") as db:  # a run whose process is gone
+        db.execute("""UPDATE meta SET value = '"running"' WHERE key = 'state'""")
+        db.execute("UPDATE meta SET value = '999999999' WHERE key = 'pid'")
+    assert cli("runs", str(uninterrupted.parent)) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if str(uninterrupted) in x)
+    assert "interrupted" in line and " 6 " in line and "180" in line and "J1" in line
+    with sqlite3.connect(uninterrupted / "run.sqlite") as db:
+        db.execute("""UPDATE meta SET value = '"finished"' WHERE key = 'state'""")
+
+
+def test_resume_refuses_another_fmu_or_another_study(halfcar_fmu, uninterrupted, tmp_path, capsys):
+    other = tmp_path / "other.fmu"
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import build_fmu
+    build_fmu.build(other)  # a new build: another GUID, another sha256
+    assert cli("resume", str(uninterrupted), "--fmu", str(other)) == 1
+    assert "is not the FMU this run used" in capsys.readouterr().err
+    study = tmp_path / "study.toml"
+    text = (Path(__file__).resolve().parents[1] / "examples" / "paper.toml").read_text()
+    study.write_text(text.replace("amplitude_m = 0.08", "amplitude_m = 0.1"))
+    assert cli("resume", str(uninterrupted), "--study", str(study)) == 2
+    assert "the study differs" in capsys.readouterr().err
+
+
+def test_report_rebuilds_the_outputs_from_the_store(uninterrupted, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(uninterrupted, copy)
+    original = (copy / "pareto.csv").read_bytes()
+    for f in copy.glob("*.png"):
+        f.unlink()
+    (copy / "pareto.csv").unlink()
+    assert cli("report", str(copy)) == 0
+    assert (copy / "pareto.csv").read_bytes() == original
+    assert len(list(copy.glob("*.png"))) == 6
+
+
+def test_a_directory_that_is_no_run_is_refused(tmp_path, capsys):
+    assert cli("resume", str(tmp_path)) == 1
+    assert "not a cosim-opt run directory" in capsys.readouterr().err
