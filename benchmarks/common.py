@@ -10,6 +10,8 @@ from typing import Callable
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import build_fmu  # noqa: E402,F401  (re-exported for the benchmark scripts)
+
 
 
 def build_floor_fmu(dest: Path) -> Path:

@@ -25,7 +25,8 @@ def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
         ax.legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.97, top=1 - 0.5 / fig.get_figheight(), bottom=0.5 / fig.get_figheight(),
+                        hspace=0.15)  # fixed margins: tight_layout costs more than drawing
     return fig
 
 
@@ -64,17 +65,22 @@ def level_diagrams(columns: list[tuple[str, np.ndarray]], norm: np.ndarray, labe
     handles, names = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, names, loc="upper right", ncol=len(names), fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.subplots_adjust(left=0.06, right=0.98, top=1 - 0.75 / fig.get_figheight(),
+                        bottom=0.6 / fig.get_figheight(), wspace=0.08, hspace=0.45)
     return fig
 
 
 def scatter_matrix(F: np.ndarray, names: list[str], labels: dict[str, int], title: str) -> Figure:
-    """Every pair of objectives of the front, the picks marked; histograms on the diagonal."""
+    """Every pair of objectives of the front (lower triangle), the picks marked;
+    histograms on the diagonal."""
     k = F.shape[1]
     fig, axes = plt.subplots(k, k, figsize=(2.6 * k, 2.6 * k), squeeze=False)
     for i in range(k):
         for j in range(k):
             ax = axes[i, j]
+            if j > i:
+                ax.set_visible(False)
+                continue
             if i == j:
                 ax.hist(F[:, i], bins=20, color="tab:blue", alpha=0.7)
             else:
@@ -82,16 +88,16 @@ def scatter_matrix(F: np.ndarray, names: list[str], labels: dict[str, int], titl
                 for n, (letter, idx) in enumerate(labels.items()):
                     ax.scatter([F[idx, j]], [F[idx, i]], color=PICK_COLOURS[n % len(PICK_COLOURS)],
                                marker="*", s=90, edgecolor="black", linewidth=0.5, zorder=5,
-                               label=letter if (i, j) == (0, 1) else None)
+                               label=letter if (i, j) == (1, 0) else None)
             if i == k - 1:
                 ax.set_xlabel(names[j])
             if j == 0:
                 ax.set_ylabel(names[i])
             ax.tick_params(labelsize=7)
     if k > 1:
-        fig.legend(*axes[0, 1].get_legend_handles_labels(), loc="upper right", ncol=len(labels), fontsize=8)
+        fig.legend(*axes[1, 0].get_legend_handles_labels(), loc="upper right", ncol=len(labels), fontsize=9)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.subplots_adjust(left=0.09, right=0.98, top=0.93, bottom=0.08, wspace=0.3, hspace=0.3)
     return fig
 
 
@@ -114,7 +120,7 @@ def parallel_coordinates(columns: list[tuple[str, np.ndarray]], labels: dict[str
     ax.grid(alpha=0.3, axis="x")
     ax.legend(loc="upper right", fontsize=8, ncol=len(labels))
     ax.set_title(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.92, bottom=0.16)
     return fig
 
 
@@ -129,5 +135,5 @@ def convergence(generations: np.ndarray, hypervolume: np.ndarray, n_front: np.nd
     twin.plot(generations, n_front, color="tab:orange", label="non-dominated designs")
     twin.set_ylabel("non-dominated designs", color="tab:orange")
     ax.set_title(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.9, top=0.9, bottom=0.13)
     return fig

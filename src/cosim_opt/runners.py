@@ -17,6 +17,7 @@ import hashlib
 import multiprocessing
 import os
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
@@ -130,6 +131,7 @@ class ProcessRunner:
         self._context = multiprocessing.get_context("spawn")  # never fork a loaded PythonFMU
         self._workers: list[_Worker] = [self._start() for _ in range(workers)]
         self.replaced = 0
+        self._failed_starts = 0
 
     def _start(self) -> _Worker:
         parent, child = self._context.Pipe()
@@ -153,7 +155,8 @@ class ProcessRunner:
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         X = np.asarray(X, dtype=float)
-        size = self.batch_size or max(1, -(-len(X) // (2 * self.n_workers)))
+        # small batches: a worker that finishes early soon gets more, so none idles long
+        size = self.batch_size or max(1, -(-len(X) // (6 * self.n_workers)))
         pending = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
         crashes: dict[int, int] = {}
         remaining = len(X)
@@ -189,6 +192,12 @@ class ProcessRunner:
                     on_result(index, evaluation)
                     remaining -= 1
                 elif kind == "died":
+                    if not w.ready:
+                        self._failed_starts += 1
+                        if self._failed_starts >= 3:  # not a design's fault: workers cannot start at all
+                            raise CosimOptError(f"worker processes die as they start (exit code "
+                                                f"{w.process.exitcode}); run the same command in the "
+                                                "foreground to see why")
                     remaining -= self._recover(w, pending, crashes, on_result)
             now = time.monotonic()
             for w in list(self._workers):
@@ -238,9 +247,15 @@ class ProcessRunner:
 
 # -- Dask --------------------------------------------------------------------------------
 _dask_cache: dict[str, Evaluator] = {}  # per Dask worker process: FMU sha256 -> open evaluator
+_dask_lock = threading.Lock()  # one FMU instance per worker process: its threads take turns
 
 
 def _dask_evaluate(batch: list, study: Study, fmu_bytes: bytes, sha256: str) -> list:
+    with _dask_lock:
+        return _dask_evaluate_locked(batch, study, fmu_bytes, sha256)
+
+
+def _dask_evaluate_locked(batch: list, study: Study, fmu_bytes: bytes, sha256: str) -> list:
     evaluator = _dask_cache.get(sha256)
     if evaluator is None:
         folder = Path(tempfile.gettempdir()) / "cosim-opt-fmus"
@@ -285,6 +300,7 @@ class DaskRunner:
         from distributed import as_completed
         X = np.asarray(X, dtype=float)
         workers = max(1, self.live_workers)
+        # fewer, larger tasks than locally: each one costs a scheduler round trip
         size = self.batch_size or max(1, -(-len(X) // (2 * workers)))
         batches = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
         futures = [self.client.submit(_dask_evaluate, b, self._study_future, self._fmu_future, self.sha256,
