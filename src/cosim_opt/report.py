@@ -135,9 +135,9 @@ def _fmt(v: float) -> str:
 def format_summary(study: Study, rows: list[dict]) -> str:
     names = [o.name for o in study.objectives]
     paper = is_paper_study(study)
-    head = ["design", *[f"{o.name} [{o.unit}]" if o.unit else o.name for o in study.objectives], "||Jbar||2"]
+    head = ["design", *[f"{o.name} [{o.unit}]" if o.unit else o.name for o in study.objectives], "‖Jbar‖₂"]
     if paper:
-        head += [f"paper {n}" for n in names] + ["paper ||Jbar||2"]
+        head += [f"paper {n}" for n in names] + ["paper ‖Jbar‖₂"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         cells = [f"{row['design']} ({row['meaning']})", *[_fmt(row[n]) for n in names], f"{row[NORM]:.4f}"]
@@ -197,3 +197,99 @@ def write_figures(run_dir: Path, study: Study, front: Front, history, responses:
 
 def write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(data, indent=2, default=str) + "\n")
+
+
+def _table_html(markdown: str) -> str:
+    """The summary's markdown tables as HTML tables."""
+    import html
+    out, rows = [], []
+
+    def flush():
+        if rows:
+            head, body = rows[0], rows[2:]
+            out.append("<table><thead><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head)
+                       + "</tr></thead><tbody>" + "".join(
+                           "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+                       + "</tbody></table>")
+            rows.clear()
+
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+        else:
+            flush()
+    flush()
+    return "\n".join(out)
+
+
+def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: dict,
+               failures: list[tuple[str, str, int]], figures: list[str]) -> Path:
+    """report.html: one self-contained file (figures embedded), readable offline."""
+    import base64
+    import html
+    captions = {
+        "level_diagrams_objectives.png": "Level Diagrams: each objective against ||Jbar||2, picks A-E marked",
+        "level_diagrams_design_variables.png": "Level Diagrams: each design variable against ||Jbar||2",
+        "responses_trade_off_vs_reference.png": "Time responses of the trade-off design against the reference design",
+        "scatter_matrix.png": "Objectives of the Pareto front, pair by pair",
+        "parallel_coordinates.png": "Pareto designs in parallel coordinates",
+        "convergence.png": "Convergence: hypervolume and non-dominated designs per generation",
+    }
+    figs = []
+    for name in figures:
+        data = base64.b64encode((run_dir / name).read_bytes()).decode("ascii")
+        figs.append(f'<figure><img alt="{html.escape(captions.get(name, name))}" '
+                    f'src="data:image/png;base64,{data}"><figcaption>{html.escape(captions.get(name, name))}'
+                    f"</figcaption></figure>")
+    failed_rows = "".join(f"<tr><td>{n}</td><td>{html.escape(s)}</td><td>{html.escape(r)}</td></tr>"
+                          for s, r, n in failures)
+    failed = (f"<table><thead><tr><th>designs</th><th>status</th><th>reason</th></tr></thead>"
+              f"<tbody>{failed_rows}</tbody></table>") if failures else "<p>No design failed.</p>"
+    p = provenance_data
+    prov_rows = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>" for k, v in (
+        ("FMU", p.get("fmu")), ("FMU sha256", p.get("fmu_sha256")), ("FMU GUID", p.get("fmu_guid")),
+        ("seed", p.get("seed")), ("generations", p.get("generations")), ("evaluations", p.get("evaluations")),
+        ("failed designs", p.get("failed")), ("non-dominated designs", f"{p.get('front_size')} of {p.get('population')}"),
+        ("converged", p.get("converged")), ("run time", f"{p.get('seconds')} s"),
+        ("started", p.get("started")), ("finished", p.get("finished")),
+        ("versions", ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items()))))
+    study_toml = (run_dir / "study.toml").read_text() if (run_dir / "study.toml").exists() else ""
+    page = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<title>cosim-opt report: {html.escape(study.name)}</title>
+<style>
+body {{ font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1250px; color: #222; }}
+table {{ border-collapse: collapse; margin: 1rem 0; font-size: 0.9rem; }}
+th, td {{ border: 1px solid #ccc; padding: 0.25rem 0.6rem; text-align: right; }}
+th {{ background: #f2f2f2; }} td:first-child, th:first-child {{ text-align: left; }}
+figure {{ margin: 1.5rem 0; }} img {{ max-width: 100%; border: 1px solid #eee; }}
+figcaption {{ color: #555; font-size: 0.9rem; }} pre {{ background: #f7f7f7; padding: 1rem; overflow-x: auto; }}
+</style></head>
+<body>
+<h1>Study “{html.escape(study.name)}”</h1>
+<p>{len(study.design_variables)} design variables, {len(study.objectives)} objectives
+({", ".join(html.escape(f"{o.name}: {o.metric} of {o.output}") for o in study.objectives)}).</p>
+<h2>Summary: Level-Diagram picks and the reference design</h2>
+{_table_html(summary_md)}
+<h2>Figures</h2>
+{"".join(figs)}
+<h2>Failed designs</h2>
+{failed}
+<h2>Provenance</h2>
+<table>{prov_rows}</table>
+<h2>The study</h2>
+<pre>{html.escape(study_toml)}</pre>
+<script>
+// the test reads these: every figure decoded, no script error
+window.addEventListener("error", () => document.body.dataset.scriptErrors = "1");
+window.addEventListener("load", () => {{
+  const images = [...document.images];
+  document.body.dataset.imagesLoaded = images.filter(i => i.complete && i.naturalWidth > 0).length;
+  document.body.dataset.images = images.length;
+}});
+</script>
+</body></html>
+"""
+    path = run_dir / "report.html"
+    path.write_text(page, encoding="utf-8")
+    return path

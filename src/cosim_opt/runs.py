@@ -126,20 +126,23 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
     report.write_pareto_csv(run_dir / "pareto.csv", study, front)
     summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference_f))
     report.write_history(run_dir / "history.csv", study, history)
-    report.write_figures(run_dir, study, front, history, responses, units)
+    figures = report.write_figures(run_dir, study, front, history, responses, units)
     meta = store.meta()
     extra = {}
     if result is not None:
         extra = {"seconds_this_session": round(result.seconds, 2),
                  "seconds_evaluating": round(result.evaluation_seconds, 2),
                  "simulated_this_session": result.simulated}
-    report.write_json(run_dir / "provenance.json", {
+    failures = store.failures()
+    provenance = {
         **{k: meta.get(k) for k in ("fmu", "fmu_sha256", "fmu_guid", "seed", "settings", "versions",
                                     "started", "finished", "state", "converged")},
         "study": study.name, "generations": len(history), "evaluations": store.evaluation_count(),
         "seconds": round(history[-1].seconds, 2) if history else 0.0,
-        "failed": sum(n for _, _, n in store.failures()), "front_size": len(front_index),
-        "population": len(X), "seconds_reporting": round(time.perf_counter() - t0, 2), **extra})
+        "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(X), **extra}
+    report.write_html(run_dir, study, summary, provenance, failures, figures)
+    provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
+    report.write_json(run_dir / "provenance.json", provenance)
     return summary
 
 
