@@ -116,3 +116,24 @@ def test_report_rebuilds_the_outputs_from_the_store(uninterrupted, tmp_path):
 def test_a_directory_that_is_no_run_is_refused(tmp_path, capsys):
     assert cli("resume", str(tmp_path)) == 1
     assert "not a cosim-opt run directory" in capsys.readouterr().err
+
+
+def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfcar_fmu, tmp_path, monkeypatch, capsys):
+    from cosim_opt import store as store_module
+    real = store_module._floats
+    calls = []
+
+    def disk_full_after_ten_evaluations(values):  # two calls per stored evaluation
+        calls.append(1)
+        if len(calls) > 20:
+            raise sqlite3.OperationalError("database or disk is full")
+        return real(values)
+
+    monkeypatch.setattr(store_module, "_floats", disk_full_after_ten_evaluations)
+    out = tmp_path / "full"
+    assert cli("run", "--fmu", str(halfcar_fmu), "--out", str(out), "--pop-size", "16", "--generations", "2",
+               "--workers", "0") == 1
+    err = capsys.readouterr().err
+    assert "cannot write to the run store" in err and "disk is full" in err and "cosim-opt resume" in err
+    assert "Traceback" not in err
+    assert rows(out, "SELECT COUNT(*) FROM evaluations") == [(10,)]  # what was stored is kept

@@ -97,7 +97,10 @@ def _execute(run_dir, store, study, fmu, settings, workers, dask, on_start, on_g
             on_start(run_dir, runner)
         result = optimise(study, runner, settings, store, on_generation=on_generation)
     except BaseException:
-        store.set_meta(state="interrupted")
+        try:
+            store.set_meta(state="interrupted")
+        except CosimOptError:
+            pass  # the store cannot be written (a full disk): the original error says so
         raise
     finally:
         runner.close()

@@ -88,9 +88,12 @@ class RunStore:
 
     # -- meta ------------------------------------------------------------------------
     def set_meta(self, **values) -> None:
-        with self.db:
-            self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)",
-                                [(k, json.dumps(v)) for k, v in values.items()])
+        try:
+            with self.db:
+                self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)",
+                                    [(k, json.dumps(v)) for k, v in values.items()])
+        except sqlite3.Error as error:
+            raise self._write_error(error) from None
 
     def meta(self) -> dict:
         return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
@@ -108,11 +111,18 @@ class RunStore:
 
     # -- evaluations -------------------------------------------------------------------
     def add_evaluation(self, generation: int, e) -> None:
-        self.db.execute(
-            "INSERT INTO evaluations (generation, x_key, x, f, g, status, error, seconds, worker, finished_at)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (generation, design_key(e.x), _floats(e.x), _floats(e.f), 0.0 if e.ok else 1.0, e.status,
-             e.error, e.seconds, e.worker, time.time()))
+        try:
+            self.db.execute(
+                "INSERT INTO evaluations (generation, x_key, x, f, g, status, error, seconds, worker, finished_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, design_key(e.x), _floats(e.x), _floats(e.f), 0.0 if e.ok else 1.0, e.status,
+                 e.error, e.seconds, e.worker, time.time()))
+        except sqlite3.Error as error:
+            raise self._write_error(error) from None
+
+    def _write_error(self, error: Exception) -> CosimOptError:
+        return CosimOptError(f"cannot write to the run store {self.run_dir / DATABASE}: {error} (is the disk "
+                             f"full?); what was stored is kept: free space, then cosim-opt resume {self.run_dir}")
 
     def known(self, X: np.ndarray) -> dict[int, object]:
         """Row index -> stored Evaluation for the designs of X simulated before."""
@@ -142,11 +152,14 @@ class RunStore:
 
     # -- generations -------------------------------------------------------------------
     def save_generation(self, record, algorithm: bytes) -> None:
-        with self.db:
-            self.db.execute("INSERT OR REPLACE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                            (record.number, record.evaluations, record.failed, record.seconds,
-                             record.n_front, record.hypervolume, _floats(record.best), algorithm, time.time()))
-            self.db.execute("INSERT OR REPLACE INTO meta VALUES ('heartbeat', ?)", (json.dumps(time.time()),))
+        try:
+            with self.db:
+                self.db.execute("INSERT OR REPLACE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                                (record.number, record.evaluations, record.failed, record.seconds,
+                                 record.n_front, record.hypervolume, _floats(record.best), algorithm, time.time()))
+                self.db.execute("INSERT OR REPLACE INTO meta VALUES ('heartbeat', ?)", (json.dumps(time.time()),))
+        except sqlite3.Error as error:
+            raise self._write_error(error) from None
 
     def last_algorithm(self) -> bytes | None:
         row = self.db.execute("SELECT algorithm FROM generations ORDER BY number DESC LIMIT 1").fetchone()
