@@ -88,3 +88,14 @@ def test_the_terminal_shows_progress_and_ends_with_the_summary(halfcar_fmu, tmp_
     assert len(lines) == 4 and "ev/s" in lines[0] and "front" in lines[0] and "best J1" in lines[0]
     assert "left" in lines[0] and "[serial, 1 live]" in lines[0]
     assert "| E (trade-off) |" in captured.out and f"run directory: {tmp_path / 'p'}/" in captured.out
+
+
+def test_by_default_a_run_stops_when_the_hypervolume_stalls(halfcar_fmu, tmp_path):
+    out = tmp_path / "q"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out),
+                 "--pop-size", "8", "--max-generations", "150", "--workers", "0"]) == 0
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["converged"] is True and 20 < prov["generations"] < 150
+    history = read_csv(out / "history.csv")
+    best = np.maximum.accumulate([float(r["hypervolume"]) for r in history])
+    assert (best[-1] - best[-21]) / best[-1] < 1e-3 <= (best[-2] - best[-22]) / best[-2]

@@ -175,4 +175,4 @@ def _converged(history: list[Generation], settings: Settings) -> bool:
     if len(history) <= w:
         return False
     best = np.maximum.accumulate([g.hypervolume for g in history])
-    return best[-1] > 0 and (best[-1] - best[-1 - w]) / best[-1] < settings.hv_tolerance
+    return bool(best[-1] > 0 and (best[-1] - best[-1 - w]) / best[-1] < settings.hv_tolerance)
