@@ -1,7 +1,7 @@
 """A do-nothing FMU with halfcar.fmu's interface: the floor that the FMI calls alone cost."""
 from pythonfmu import Fmi2Slave
 
-from halfcar import INITIAL_STATE, INPUTS, OUTPUTS, PARAMETERS, register_interface
+from halfcar import register_interface
 
 
 class HalfCarFloor(Fmi2Slave):
@@ -9,11 +9,6 @@ class HalfCarFloor(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, (start, _, _) in {**PARAMETERS, **INITIAL_STATE}.items():
-            setattr(self, name, start)
-        for name in INPUTS:
-            setattr(self, name, 0.0)
-        self.outputs = [0.0] * len(OUTPUTS)
         register_interface(self)
 
     def do_step(self, current_time, step_size):

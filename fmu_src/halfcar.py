@@ -104,8 +104,13 @@ def add_units_and_structure(root: Element, units_by_name: dict[str, str]) -> Non
 
 
 def register_interface(slave: Fmi2Slave, on_parameter=None) -> dict[str, str]:
-    """Register the half car's variables on slave (its attributes must exist);
+    """Give slave the half car's variables at their start values and register them;
     returns variable name -> unit."""
+    for name, (start, _, _) in {**PARAMETERS, **INITIAL_STATE}.items():
+        setattr(slave, name, start)
+    for name in INPUTS:
+        setattr(slave, name, 0.0)
+    slave.outputs = [0.0] * len(OUTPUTS)
     units = {}
     for name, (_, unit, description) in PARAMETERS.items():
         setter = None if on_parameter is None else (lambda v, n=name: on_parameter(n, v))
@@ -159,11 +164,6 @@ class HalfCar(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, (start, _, _) in {**PARAMETERS, **INITIAL_STATE}.items():
-            setattr(self, name, start)
-        for name in INPUTS:
-            setattr(self, name, 0.0)
-        self.outputs = [0.0] * len(OUTPUTS)
         self._units = register_interface(self, on_parameter=self._set_parameter)
         self._problems: dict[str, str] = {}  # parameter name -> why its value is refused
         self._integrator = None  # built at initialisation, rebuilt when a parameter changes
