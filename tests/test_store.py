@@ -137,3 +137,13 @@ def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfc
     assert "cannot write to the run store" in err and "disk is full" in err and "cosim-opt resume" in err
     assert "Traceback" not in err
     assert rows(out, "SELECT COUNT(*) FROM evaluations") == [(10,)]  # what was stored is kept
+
+
+def test_resuming_a_finished_run_simulates_nothing_and_rebuilds_its_outputs(uninterrupted, tmp_path, capsys):
+    copy = tmp_path / "done"
+    shutil.copytree(uninterrupted, copy)
+    (copy / "pareto.csv").unlink()
+    assert cli("resume", str(copy)) == 0
+    out = capsys.readouterr()
+    assert "0 simulated in this session" in out.out and "live workers" not in out.err
+    assert (copy / "pareto.csv").read_bytes() == (uninterrupted / "pareto.csv").read_bytes()

@@ -170,7 +170,7 @@ def _simulate(args: argparse.Namespace) -> int:
         objectives = evaluator.objectives(x)
         evaluator.study = study
         reference_response = evaluator.response(reference)
-        units = {n: evaluator.runner.variables[n].unit or "" for n in evaluator.objective_outputs}
+        units, descriptions = evaluator.describe(evaluator.objective_outputs)
         road_inputs, _ = evaluator.road_inputs(evaluator.parameters(x))
     result = {o.name: float(v) for o, v in zip(study.objectives, objectives)}
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-simulate")
@@ -180,7 +180,7 @@ def _simulate(args: argparse.Namespace) -> int:
     label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
     fig = plots.time_responses(design.times, {f"design ({label})": design.outputs,
                                               "reference design": reference_response.outputs},
-                               units, f"{study.name}: design against the reference design")
+                               units, f"{study.name}: design against the reference design", descriptions)
     plots.save(fig, out / "responses.png")
     if args.json:
         print(json.dumps(result))

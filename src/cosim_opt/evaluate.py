@@ -61,6 +61,11 @@ class Evaluator:
         """The FMU's own start values of the design variables."""
         return np.array([float(self.runner.variables[d.parameter].start) for d in self.study.design_variables])
 
+    def describe(self, names: list[str]) -> tuple[dict[str, str], dict[str, str]]:
+        """Units and descriptions of FMU variables, as the model description gives them."""
+        variables = self.runner.variables
+        return ({n: variables[n].unit or "" for n in names}, {n: variables[n].description or "" for n in names})
+
     def parameters(self, x: np.ndarray | None) -> dict[str, float]:
         """FMU parameter values of design x (None: leave the design variables at their start values)."""
         params = dict(self.study.fixed_parameters)

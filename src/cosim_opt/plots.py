@@ -11,7 +11,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 
 def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
-                   units: dict[str, str], title: str) -> Figure:
+                   units: dict[str, str], title: str, descriptions: dict[str, str] | None = None) -> Figure:
     """One panel per variable; series maps a design label to {variable: samples}."""
     names = list(next(iter(series.values())))
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True, squeeze=False)
@@ -21,6 +21,9 @@ def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
             ax.plot(times, values[name], styles[i % len(styles)], lw=1.4, label=label)
         unit = units.get(name) or "-"
         ax.set_ylabel(f"{name} [{unit}]")
+        if descriptions and descriptions.get(name):
+            ax.text(0.01, 0.95, descriptions[name], transform=ax.transAxes, va="top", fontsize=9, color="0.3",
+                    bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "none"})
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")

@@ -164,7 +164,8 @@ def write_history(path: Path, study: Study, history) -> None:
                         repr(g.hypervolume), *[repr(float(v)) for v in g.best]])
 
 
-def write_figures(run_dir: Path, study: Study, front: Front, history, responses: dict, units: dict) -> list[str]:
+def write_figures(run_dir: Path, study: Study, front: Front, history, responses: dict, units: dict,
+                  descriptions: dict | None = None) -> list[str]:
     """The run's PNG figures; returns their file names."""
     from . import plots
     labels = front.picks.labels()
@@ -189,7 +190,8 @@ def write_figures(run_dir: Path, study: Study, front: Front, history, responses:
         figures["responses_trade_off_vs_reference.png"] = plots.time_responses(
             responses["times"], {f"design {trade_off} (trade-off)": responses["trade_off"],
                                  "reference design": responses["reference"]},
-            units, f"{study.name}: time responses of design {trade_off} against the reference design")
+            units, f"{study.name}: time responses of design {trade_off} against the reference design",
+            descriptions)
     for name, fig in figures.items():
         plots.save(fig, run_dir / name)
     return list(figures)

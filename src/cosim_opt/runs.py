@@ -83,6 +83,12 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
             raise CosimOptError(f"{fmu} is not the FMU this run used (sha256 {sha[:12]}... != recorded "
                                 f"{meta['fmu_sha256'][:12]}...): resume with the original FMU")
         settings = Settings(**meta["settings"])
+        if state == "finished":  # nothing to simulate: just derive the outputs again
+            history = store.history()
+            X, F, front = final_population(store)
+            result = Result(X, F, front, history, bool(meta.get("converged")), 0.0, 0.0, 0)
+            summary = write_outputs(run_dir, store, recorded, fmu, result)
+            return RunOutcome(run_dir, result, summary, store.failures())
         return _execute(run_dir, store, recorded, fmu, settings, workers, dask, on_start, on_generation)
     finally:
         store.close()
@@ -124,12 +130,12 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
         responses = {"times": evaluator.grid.output_times,
                      "trade_off": evaluator.response(front.X[front.picks.trade_off]).outputs,
                      "reference": evaluator.response(reference_x).outputs}
-        units = {n: evaluator.runner.variables[n].unit or "" for n in evaluator.objective_outputs}
+        units, descriptions = evaluator.describe(evaluator.objective_outputs)
     history = store.history()
     report.write_pareto_csv(run_dir / "pareto.csv", study, front)
     summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference_f))
     report.write_history(run_dir / "history.csv", study, history)
-    figures = report.write_figures(run_dir, study, front, history, responses, units)
+    figures = report.write_figures(run_dir, study, front, history, responses, units, descriptions)
     meta = store.meta()
     extra = {}
     if result is not None:
