@@ -5,8 +5,7 @@ import csv
 import hashlib
 import json
 import platform
-import sys
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
@@ -42,13 +41,6 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def provenance(study: Study, fmu: str | Path, guid: str, settings, **extra) -> dict:
-    """What is needed to reproduce or audit a run."""
-    return {"study": study.name, "fmu": str(Path(fmu).resolve()), "fmu_sha256": sha256_of(fmu),
-            "fmu_guid": guid, "seed": settings.seed, "settings": asdict(settings),
-            "versions": package_versions(), "command": sys.argv, **extra}
 
 
 @dataclass(frozen=True)
