@@ -9,13 +9,11 @@ import numpy as np
 
 def non_dominated(F: np.ndarray) -> np.ndarray:
     """Indices of the rows of F (minimised) that no other row dominates, in row order."""
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
     F = np.asarray(F, dtype=float)
-    keep = []
-    for i in range(len(F)):
-        dominated = np.any(np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1))
-        if not dominated:
-            keep.append(i)
-    return np.array(keep, dtype=int)
+    if len(F) == 0:
+        return np.empty(0, dtype=int)
+    return np.sort(np.asarray(NonDominatedSorting().do(F, only_non_dominated_front=True), dtype=int))
 
 
 def normalise(F: np.ndarray, lower: np.ndarray | None = None, upper: np.ndarray | None = None) -> np.ndarray:

@@ -60,7 +60,11 @@ def design_key(x: np.ndarray) -> str:
 
 
 def _floats(values) -> str:
-    return json.dumps([None if not np.isfinite(v) else float(v) for v in values])
+    """JSON of a float vector; NaN and infinities (no JSON numbers) become null."""
+    values = np.asarray(values, dtype=float)
+    if np.all(np.isfinite(values)):
+        return json.dumps(values.tolist())
+    return json.dumps([float(v) if np.isfinite(v) else None for v in values])
 
 
 def _array(text: str | None) -> np.ndarray:
