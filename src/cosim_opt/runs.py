@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import os
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -95,6 +97,8 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
 
 
 def _execute(run_dir, store, study, fmu, settings, workers, dask, on_start, on_generation) -> RunOutcome:
+    # matplotlib takes a second to import: do it while the main process waits for simulations
+    threading.Thread(target=importlib.import_module, args=("cosim_opt.plots",), daemon=True).start()
     store.mark_running()
     runner = make_runner(study, fmu, workers=_workers(study, workers), dask=dask or study.execution.dask,
                          timeout_s=study.execution.timeout_s)
