@@ -132,3 +132,16 @@ def test_missing_and_broken_fmus_are_reported(tmp_path):
     junk.write_bytes(b"this is not a zip file")
     with pytest.raises(FmuError, match="not a readable FMU"):
         Evaluator(paper_study(), junk)
+
+
+def test_an_fmu_that_can_interpolate_inputs_gets_the_road_rate_as_input_derivatives(tmp_path):
+    # PythonFMU can declare canInterpolateInputs but stubs the call (fmi2Error): the refusal
+    # shows that the evaluator made the call, with the FMU's own message
+    from pythonfmu import FmuBuilder
+    fmu = FmuBuilder.build_FMU(FMUS / "quartercar_fmi2.py", dest=tmp_path / "interp.fmu",
+                               project_files=[FMUS / "quartercar_model.py"], canInterpolateInputs=True)
+    study = load_study(FMUS / "quartercar.toml")
+    with Evaluator(study, fmu) as evaluator:
+        assert evaluator.runner.can_interpolate_inputs
+        with pytest.raises(SimulationError, match="fmi2SetRealInputDerivatives"):
+            evaluator.objectives(np.array([20000.0, 1500.0]))
