@@ -27,7 +27,7 @@ def quartercar_fmu(tmp_path_factory) -> Path:
     from pythonfmu import FmuBuilder
     dest = tmp_path_factory.mktemp("quartercar2") / "quartercar2.fmu"
     return Path(FmuBuilder.build_FMU(FMUS / "quartercar_fmi2.py", dest=dest,
-                                     project_files=[FMUS / "quartercar_model.py"]))
+                                     project_files=[FMUS / "quartercar_model.py", FMUS / "fmu_xml.py"]))
 
 
 @pytest.fixture(scope="session")
@@ -35,7 +35,7 @@ def faulty_fmu(tmp_path_factory) -> Path:
     """Errors, raises, returns NaN or hangs, by region of its parameter space."""
     from pythonfmu import FmuBuilder
     dest = tmp_path_factory.mktemp("faulty") / "faulty.fmu"
-    return Path(FmuBuilder.build_FMU(FMUS / "faulty_slave.py", dest=dest))
+    return Path(FmuBuilder.build_FMU(FMUS / "faulty_slave.py", dest=dest, project_files=[FMUS / "fmu_xml.py"]))
 
 
 @pytest.fixture(scope="session")

@@ -139,7 +139,8 @@ def test_an_fmu_that_can_interpolate_inputs_gets_the_road_rate_as_input_derivati
     # shows that the evaluator made the call, with the FMU's own message
     from pythonfmu import FmuBuilder
     fmu = FmuBuilder.build_FMU(FMUS / "quartercar_fmi2.py", dest=tmp_path / "interp.fmu",
-                               project_files=[FMUS / "quartercar_model.py"], canInterpolateInputs=True)
+                               project_files=[FMUS / "quartercar_model.py", FMUS / "fmu_xml.py"],
+                               canInterpolateInputs=True)
     study = load_study(FMUS / "quartercar.toml")
     with Evaluator(study, fmu) as evaluator:
         assert evaluator.runner.can_interpolate_inputs

@@ -264,6 +264,11 @@ def _int_at_least(low: int):
 _positive_int, _non_negative_int = _int_at_least(1), _int_at_least(0)
 
 
+def _study_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
+    parser.add_argument("--study", help="a TOML study file (default: the paper's study)")
+
+
 def _runner_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=_non_negative_int, default=None,
                         help="local worker processes (default: the study's execution.workers, else one "
@@ -278,8 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="optimise a study with NSGA-II (default: the paper's)")
-    run.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
-    run.add_argument("--study", help="a TOML study file (default: the paper's study)")
+    _study_options(run)
     run.add_argument("--generations", type=_positive_int, default=None,
                      help="run exactly this many generations (default: until the best hypervolume "
                           "improves < 0.1%% over 20 generations, at most --max-generations)")
@@ -307,8 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     listing.set_defaults(func=_runs)
 
     simulate = sub.add_parser("simulate", help="simulate one design and print its objectives")
-    simulate.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
-    simulate.add_argument("--study", help="a TOML study file (default: the paper's study)")
+    _study_options(simulate)
     simulate.add_argument("--set", action="append", metavar="NAME=VALUE",
                           help="set a parameter (repeatable); the rest stay at the FMU's start values")
     simulate.add_argument("--json", action="store_true", help="print one JSON object, objective -> value")

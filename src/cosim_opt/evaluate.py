@@ -111,19 +111,19 @@ class Evaluator:
         self._road_cache[wheelbase] = (inputs, rates)
         return inputs, rates
 
+    def _simulate(self, x: np.ndarray | None, outputs: list[str]) -> np.ndarray:
+        params = self.parameters(x)
+        inputs, rates = self.road_inputs(params)
+        return self.runner.simulate(grid=self.grid, parameters=params, inputs=inputs,
+                                    outputs=outputs, input_rates=rates)
+
     def response(self, x: np.ndarray | None, outputs: list[str] | None = None) -> Response:
         """Simulate design x and return the named variables (default: the objectives')."""
-        params = self.parameters(x)
         names = list(outputs or self.objective_outputs)
-        inputs, rates = self.road_inputs(params)
-        samples = self.runner.simulate(grid=self.grid, parameters=params, inputs=inputs,
-                                       outputs=names, input_rates=rates)
+        samples = self._simulate(x, names)
         return Response(self.grid.output_times, {n: samples[:, i] for i, n in enumerate(names)})
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
         """Objective values of design x, in the study's order."""
-        params = self.parameters(x)
-        inputs, rates = self.road_inputs(params)
-        samples = self.runner.simulate(grid=self.grid, parameters=params, inputs=inputs,
-                                       outputs=self.objective_outputs, input_rates=rates)
+        samples = self._simulate(x, self.objective_outputs)
         return np.array([metric(samples[:, j]) for metric, j in zip(self._metrics, self._columns)])

@@ -53,10 +53,10 @@ class Front:
 
     @classmethod
     def of(cls, X: np.ndarray, F: np.ndarray) -> "Front":
-        p = pick(F)
-        order = np.lexsort((np.arange(len(F)), p.norm))  # best trade-offs first, deterministically
-        X, F = X[order], F[order]
-        return cls(X, F, pick(F))
+        """The front ordered best trade-off first (ties by position), with its picks."""
+        norm = np.linalg.norm(normalise(F), axis=1)
+        order = np.lexsort((np.arange(len(F)), norm))
+        return cls(X[order], F[order], pick(F[order]))
 
     def normalised(self) -> np.ndarray:
         return normalise(self.F, self.picks.lower, self.picks.upper)

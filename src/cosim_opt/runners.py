@@ -123,7 +123,8 @@ class ProcessRunner:
 
     def __init__(self, study: Study, fmu: str | Path, workers: int, *, timeout_s: float = 60.0,
                  batch_size: int | None = None):
-        Evaluator(study, fmu).close()  # fail here, with the study's own message, not in a worker
+        # the study was checked against the FMU before (runs.start); a worker that still cannot
+        # open it says why in its first message
         self.study, self.fmu = study, str(fmu)
         self.n_workers = workers
         self.timeout_s = timeout_s
@@ -280,7 +281,6 @@ class DaskRunner:
             from distributed import Client
         except ImportError:
             raise CosimOptError("--dask needs the 'distributed' package: pip install 'cosim-opt[dask]'") from None
-        Evaluator(study, fmu).close()
         data = Path(fmu).read_bytes()
         self.study, self.sha256 = study, hashlib.sha256(data).hexdigest()
         try:

@@ -185,8 +185,11 @@ def _reason(error: str) -> str:
 
 
 def _alive(pid, host) -> bool:
-    if pid is None or host != socket.gethostname():
-        return host is not None and host != socket.gethostname()  # another machine: assume it runs
+    """Is the process that marked the run as running still there?"""
+    if host is not None and host != socket.gethostname():
+        return True  # another machine's process: it cannot be checked from here, assume it runs
+    if pid is None:
+        return False
     try:
         os.kill(int(pid), 0)
     except ProcessLookupError:

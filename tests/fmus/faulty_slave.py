@@ -8,6 +8,8 @@ import time
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
+from fmu_xml import add_initial_unknowns
+
 
 class FaultySlave(Fmi2Slave):
     def __init__(self, **kwargs):
@@ -26,12 +28,7 @@ class FaultySlave(Fmi2Slave):
 
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
-        structure = root.find("ModelStructure")
-        initial = structure.makeelement("InitialUnknowns", {})
-        for unknown in structure.find("Outputs"):
-            initial.append(unknown.makeelement("Unknown", {"index": unknown.get("index")}))
-        structure.append(initial)
-        return root
+        return add_initial_unknowns(root)
 
     def do_step(self, current_time, step_size):
         if self.p1 > 0.85:

@@ -1,6 +1,7 @@
 """The test quarter car as an FMI 2.0 PythonFMU slave (declares units and min/max)."""
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
+from fmu_xml import add_initial_unknowns
 from quartercar_model import PARAMETERS, outputs, rk4
 
 
@@ -29,12 +30,7 @@ class QuarterCar2(Fmi2Slave):
                     real.set("min", repr(low))
                 if high is not None:
                     real.set("max", repr(high))
-        structure = root.find("ModelStructure")
-        initial = structure.makeelement("InitialUnknowns", {})
-        for unknown in structure.find("Outputs"):
-            initial.append(unknown.makeelement("Unknown", {"index": unknown.get("index")}))
-        structure.append(initial)
-        return root
+        return add_initial_unknowns(root)
 
     def _params(self):
         return {name: getattr(self, name) for name in PARAMETERS}
