@@ -83,12 +83,16 @@ EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=4.5, step_size=0.01)
 
 def add_units_and_structure(root: Element, units_by_name: dict[str, str]) -> None:
     """Give the model description what PythonFMU leaves out: units, their
-    definitions and the initial unknowns that FMI 2.0 requires for outputs."""
+    definitions, the physical parameters' lower bound 0 (so that an importer can refuse
+    a negative value before it simulates) and the initial unknowns that FMI 2.0
+    requires for outputs."""
     variables = root.find("ModelVariables")
     for sv in variables:
         unit = units_by_name.get(sv.get("name"))
         if unit is not None:
             sv.find("Real").set("unit", unit)
+        if sv.get("name") in PARAMETERS:
+            sv.find("Real").set("min", "0.0")
     definitions = Element("UnitDefinitions")
     for name in sorted(set(units_by_name.values())):
         unit = SubElement(definitions, "Unit", name=name)

@@ -111,3 +111,48 @@ def fmpy_driver(halfcar_fmu):
         driver.close()
     except Exception:
         pass  # a test may have left the instance in an error state on purpose
+
+
+NATIVE_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="native" guid="{{7d1c5e2a-native-test}}"
+    generationTool="gcc (cosim-opt tests)" variableNamingConvention="flat" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="native" canHandleVariableCommunicationStepSize="true"
+      canInterpolateInputs="true" maxOutputDerivativeOrder="0"/>
+  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.01"/>
+  <ModelVariables>
+    <ScalarVariable name="p" valueReference="0" causality="parameter" variability="tunable"><Real start="0.9"/></ScalarVariable>
+    <ScalarVariable name="q" valueReference="1" causality="parameter" variability="tunable"><Real start="1.0"/></ScalarVariable>
+    <ScalarVariable name="u" valueReference="2" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="3" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="area" valueReference="4" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="last_du" valueReference="5" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs><Unknown index="4"/><Unknown index="5"/><Unknown index="6"/></Outputs>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def build_native_fmu(source: Path, xml: str, model_identifier: str, dest: Path) -> Path:
+    """Compile a C FMU with the machine's gcc against the FMI headers that fmpy ships."""
+    import subprocess
+    import zipfile
+
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    library = dest.parent / f"{model_identifier}.so"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", f"-I{headers}", str(source), "-o", str(library), "-lm"],
+                   check=True, capture_output=True, text=True)
+    with zipfile.ZipFile(dest, "w") as z:
+        z.writestr("modelDescription.xml", xml)
+        z.write(library, f"binaries/linux64/{model_identifier}.so")
+    return dest
+
+
+@pytest.fixture(scope="session")
+def native_fmu(tmp_path_factory) -> Path:
+    """A native FMI 2.0 FMU (C, gcc) that returns fmi2Error, fmi2Fatal, infinite outputs or
+    aborts by region of p, and integrates its input from the input derivatives it is sent."""
+    folder = tmp_path_factory.mktemp("native")
+    return build_native_fmu(FMUS / "native_fmi2.c", NATIVE_XML, "native", folder / "native.fmu")

@@ -105,9 +105,10 @@ def test_the_extracted_files_go_even_when_the_study_does_not_fit(halfcar_fmu, tm
 
 
 def test_a_failing_simulation_raises_with_the_fmus_log_and_the_next_one_runs(halfcar_fmu):
-    study = dataclasses.replace(paper_study(), fixed_parameters={"M": -1.0})
+    # 0 passes the declared min (0) that the study is checked against; the FMU refuses it
+    study = dataclasses.replace(paper_study(), fixed_parameters={"M": 0.0})
     with Evaluator(study, halfcar_fmu) as evaluator:
-        with pytest.raises(SimulationError, match="parameter M = -1.0"):
+        with pytest.raises(SimulationError, match="parameter M = 0.0"):
             evaluator.objectives(evaluator.reference_design)
         evaluator.study = paper_study()
         np.testing.assert_allclose(evaluator.objectives(evaluator.reference_design),

@@ -78,6 +78,14 @@ def norms(samples):
     return np.linalg.norm(samples, axis=0)
 
 
+def assert_same_signals(fmu, ref, tolerance):
+    """Pointwise, signed, per output: |fmu - ref| <= tolerance * max |ref| at every sample
+    (a sign flip or a time shift fails, which a comparison of norms would miss)."""
+    scale = np.abs(ref).max(axis=0)
+    worst = np.abs(fmu - ref).max(axis=0) / scale
+    assert np.all(worst <= tolerance), f"worst pointwise error / max |ref| per output: {worst}"
+
+
 # -- the interface -----------------------------------------------------------------------
 def test_fmu_passes_fmpy_validation(halfcar_fmu):
     from fmpy.validation import validate_fmu
@@ -113,12 +121,14 @@ DESIGNS = {"reference": {}, "all-low": corner("LLLLLL"), "all-high": corner("HHH
 
 
 @pytest.mark.parametrize("design", DESIGNS, ids=list(DESIGNS))
-def test_own_integration_error_is_below_1e_4_relative(fmpy_driver, design):
+def test_own_integration_error_is_below_3e_6_pointwise(fmpy_driver, design):
+    # measured: at most 2.2e-6 of each output's peak (all-high), ~4e-7 for the reference design
     p = {**TABLE_1, **DESIGNS[design]}
     t, inputs = road_inputs(p, 0.01)
     fmu = fmpy_driver.run(0.01, 4.5, DESIGNS[design], inputs, OUTPUTS)
     ref = reference_outputs(p, piecewise_linear_road(t, inputs), t)
-    np.testing.assert_allclose(norms(fmu), norms(ref), rtol=1e-4)
+    assert_same_signals(fmu, ref, 3e-6)
+    np.testing.assert_allclose(norms(fmu), norms(ref), rtol=1e-5)
 
 
 def test_long_communication_steps_are_substepped(fmpy_driver):
@@ -127,7 +137,7 @@ def test_long_communication_steps_are_substepped(fmpy_driver):
     t, inputs = road_inputs(p, 0.05)
     fmu = fmpy_driver.run(0.05, 4.5, {}, inputs, OUTPUTS)
     ref = reference_outputs(p, piecewise_linear_road(t, inputs), t)
-    np.testing.assert_allclose(norms(fmu), norms(ref), rtol=1e-4)
+    assert_same_signals(fmu, ref, 3e-6)
 
 
 def test_reference_design_against_the_exact_road(fmpy_driver):
@@ -163,6 +173,22 @@ def test_free_pitch_response_is_nonlinear(fmpy_driver):
     np.testing.assert_allclose(fmu, ref, rtol=1e-3)
     # a model linearised in th misses by more than the tolerance: the test can tell them apart
     assert np.max(np.abs(linear / ref - 1)) > 1e-3
+
+
+def test_the_nonlinear_remainder_is_integrated_to_second_order(fmpy_driver):
+    # free pitch from 0.3 rad: the error is the remainder's extrapolation; halving the step
+    # must divide it by ~4 (measured 4.9 and 4.5), a first-order scheme would give ~2
+    t = np.arange(301) * 0.01
+    x0 = np.zeros(8)
+    x0[1] = 0.3
+    ref = reference_outputs(TABLE_1, lambda tt: (0.0, 0.0), t, x0)
+    errors = []
+    for h in (0.01, 0.005, 0.0025):
+        fmu = fmpy_driver.run(h, 3.0, {"theta_0": 0.3}, None, OUTPUTS)[::int(round(0.01 / h))]
+        errors.append(np.abs(fmu - ref).max() / np.abs(ref).max())
+    assert errors[0] < 1e-3
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    assert all(3.2 < r < 6.5 for r in ratios), (errors, ratios)
 
 
 def test_zero_road_keeps_every_output_exactly_zero(fmpy_driver):

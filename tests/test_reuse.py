@@ -74,24 +74,34 @@ def libpython() -> Path:
     return Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
 
 
-def test_a_native_host_runs_it_with_libpython_preloaded(halfcar_fmu, tmp_path):
-    import ecospy
-    ecos = Path(ecospy.__file__).parent / "binaries" / "ecos"
-    ecos.chmod(0o755)
-    site = sysconfig.get_paths()["purelib"]
-    env = {**os.environ, "PYTHONPATH": site,  # the FMU's numpy
-           "LD_LIBRARY_PATH": str(Path(sys.prefix) / "lib")}  # ecos's own libtbb, from the tbb wheel
-    command = [str(ecos), "simulate", "--path", str(halfcar_fmu), "--stopTime", "4.5", "--stepSize", "0.01"]
-    without = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, timeout=120)
-    assert without.returncode != 0  # the FMU's library needs libpython's symbols
-    assert libpython().is_file()
-    done = subprocess.run(command, cwd=tmp_path, env={**env, "LD_PRELOAD": str(libpython())},
-                          capture_output=True, text=True, timeout=120)
+def readme_block(marker: str) -> str:
+    """The shell block that follows `<!-- marker -->` in the README."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    after = text[text.index(f"<!-- {marker} -->"):]
+    return after.split("```sh\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_readmes_native_host_recipe_runs_the_fmu_and_needs_the_preload(halfcar_fmu, tmp_path):
+    shutil.copy(halfcar_fmu, tmp_path / "halfcar.fmu")
+    recipe = readme_block("ecos-recipe")
+    # as the README says: this environment's python3 first on PATH, nothing else set up
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env.pop("LD_LIBRARY_PATH", None)
+    env.pop("LD_PRELOAD", None)
+    done = subprocess.run(["bash", "-euo", "pipefail", "-c", recipe], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stdout + done.stderr
     with open(tmp_path / "halfcar.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) >= 451 and float(rows[-1][next(k for k in rows[0] if "time" in k.lower())]) == pytest.approx(4.5)
-    assert any("acc_front" in k for k in rows[0])
+    time_column = next(k for k in rows[0] if "time" in k.lower())
+    assert len(rows) >= 451 and float(rows[-1][time_column]) == pytest.approx(4.5)
+    acc = next(k for k in rows[0] if "acc_front" in k)
+    assert max(abs(float(r[acc])) for r in rows) == 0.0  # no road input: the car stays at rest
+    # the same command without the preload: the FMU's library cannot resolve libpython
+    without = subprocess.run(["bash", "-euo", "pipefail", "-c", recipe.replace("LD_PRELOAD=", "UNUSED_PRELOAD=")],
+                             cwd=tmp_path, env=env, capture_output=True, timeout=180)
+    assert without.returncode != 0
+    assert libpython().is_file()
 
 
 def test_the_fmu_carries_its_python_requirements(halfcar_fmu):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from cosim_opt.errors import StudyError
+from cosim_opt.roads import problems as road_problems
 from cosim_opt.roads import ISO8608_GD0, double_bump, front_profile, iso8608_profile, secant_rates
 from cosim_opt.study import Road
 
@@ -58,11 +59,9 @@ def test_csv_profile_problems_are_named(tmp_path):
     path = tmp_path / "road.csv"
     path.write_text("time_s,height_m\n0,0\n1,0.1\n")
     short = dataclasses.replace(ROAD, kind="csv", csv_path=str(path))
-    with pytest.raises(StudyError, match=r"covers 0..1 s, the simulation needs 0..4.5 s"):
-        front_profile(short, 4.5, 0.01, 2.7)
+    assert any("covers 0..1 s, the simulation needs 0..4.5 s" in p for p in road_problems(short, 4.5))
+    assert road_problems(short, 1.0) == []
     path.write_text("0,0\n1,x\n")
-    with pytest.raises(StudyError, match=r"road.csv:2: not two numbers"):
-        front_profile(short, 1.0, 0.01, 2.7)
+    assert any("road.csv:2: not two numbers" in p for p in road_problems(short, 1.0))
     path.write_text("0,0\n0,1\n")
-    with pytest.raises(StudyError, match="must increase strictly"):
-        front_profile(short, 1.0, 0.01, 2.7)
+    assert any("must increase strictly (it does not at line 2)" in p for p in road_problems(short, 1.0))

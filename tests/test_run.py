@@ -34,7 +34,7 @@ def test_a_run_directory_holds_study_provenance_front_summary_and_figures(small_
             "level_diagrams_objectives.png", "level_diagrams_design_variables.png", "scatter_matrix.png",
             "parallel_coordinates.png", "convergence.png", "responses_trade_off_vs_reference.png"} <= names
     prov = json.loads((small_run / "provenance.json").read_text())
-    from cosim_opt.report import sha256_of
+    from cosim_opt.files import sha256_of
     assert prov["fmu_sha256"] == sha256_of(halfcar_fmu) and prov["seed"] == 3
     assert prov["versions"]["pymoo"] and prov["fmu_guid"]
     assert prov["evaluations"] == 16 * 4 and prov["generations"] == 4

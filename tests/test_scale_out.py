@@ -1,10 +1,15 @@
-"""The answer does not depend on the runner: serial, local processes, a Dask cluster."""
+"""The answer does not depend on the runner: serial, local processes, a Dask cluster; and
+the Dask runner survives the death of any worker, whenever and however it joined."""
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
+import sqlite3
 import threading
+import time
 
+import numpy as np
 import pytest
 
 from cosim_opt.cli import main
@@ -16,7 +21,16 @@ ARGS = ["--pop-size", "24", "--generations", "4", "--seed", "11"]
 def cluster():
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as c:
+                                  dashboard_address=":0") as c:
+        yield c
+
+
+@pytest.fixture
+def one_worker_cluster():
+    """A cluster of one nanny-supervised worker process: the only worker, restarted when killed."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as c:
         yield c
 
 
@@ -39,39 +53,118 @@ def test_a_dask_cluster_gives_the_serial_answer(halfcar_fmu, serial_front, clust
     assert "[dask, 2 live]" in capsys.readouterr().err
 
 
-def worker_pids(address: str) -> list[int]:
+def worker_pids(address: str) -> dict[str, int]:
     from distributed import Client
     with Client(address) as client:
-        return list(client.run(os.getpid).values())
+        return client.run(os.getpid)
 
 
-def test_a_dask_worker_killed_mid_run_costs_nothing_but_time(halfcar_fmu, serial_front, cluster, tmp_path):
-    pids = worker_pids(cluster.scheduler_address)
-    store = tmp_path / "k" / "run.sqlite"
-    killed = []
+def stored(store) -> int:
+    if not store.exists():
+        return 0
+    try:
+        with sqlite3.connect(store) as db:
+            return db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
 
-    def kill_when_busy():
-        import sqlite3
-        import time
-        for _ in range(1500):
-            if store.exists():
-                try:
-                    with sqlite3.connect(store) as db:
-                        if db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0] >= 30:
-                            os.kill(pids[0], signal.SIGKILL)
-                            killed.append(pids[0])
-                            return
-                except sqlite3.OperationalError:
-                    pass
-            time.sleep(0.02)
 
-    killer = threading.Thread(target=kill_when_busy)
-    killer.start()
-    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "k"), *ARGS,
-                 "--dask", cluster.scheduler_address]) == 0
+def when_stored(store, count: int, action) -> threading.Thread:
+    """Run action() in a thread once the store holds `count` evaluations."""
+    def watch():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and stored(store) < count:
+            time.sleep(0.01)
+        action()
+    thread = threading.Thread(target=watch)
+    thread.start()
+    return thread
+
+
+def test_the_only_dask_worker_killed_mid_run_is_restarted_and_costs_nothing_but_time(
+        halfcar_fmu, serial_front, one_worker_cluster, tmp_path):
+    address = one_worker_cluster.scheduler_address
+    (pid,) = worker_pids(address).values()
+    killer = when_stored(tmp_path / "k" / "run.sqlite", 30, lambda: os.kill(pid, signal.SIGKILL))
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "k"), *ARGS, "--dask", address]) == 0
     killer.join()
-    assert killed and pids[0] not in worker_pids(cluster.scheduler_address)  # really replaced
+    assert pid not in worker_pids(address).values()  # the nanny really started a new one
     assert (tmp_path / "k" / "pareto.csv").read_bytes() == serial_front
+    with sqlite3.connect(tmp_path / "k" / "run.sqlite") as db:
+        assert db.execute("SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations").fetchone() == (96, 96)
+
+
+def test_a_worker_that_joined_mid_run_takes_over_when_the_first_dies(
+        halfcar_fmu, serial_front, one_worker_cluster, tmp_path):
+    address = one_worker_cluster.scheduler_address
+    (first,) = worker_pids(address).values()
+    store = tmp_path / "j" / "run.sqlite"
+
+    def add_a_worker_then_kill_the_first():
+        one_worker_cluster.scale(2)
+        one_worker_cluster.wait_for_workers(2, timeout=60)
+        os.kill(first, signal.SIGKILL)
+
+    helper = when_stored(store, 20, add_a_worker_then_kill_the_first)
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "j"), *ARGS, "--dask", address]) == 0
+    helper.join()
+    assert first not in worker_pids(address).values()
+    assert (tmp_path / "j" / "pareto.csv").read_bytes() == serial_front
+
+
+def test_two_studies_on_one_live_cluster_each_get_their_own_answer(halfcar_fmu, cluster):
+    from cosim_opt.cluster import DaskRunner
+    from cosim_opt.evaluate import Evaluator
+    from cosim_opt.study import paper_study
+    paper = paper_study()
+    low = dataclasses.replace(paper, road=dataclasses.replace(paper.road, amplitude_m=0.02))
+    x = np.array([[10000.0, 10000.0, 1000.0, 1000.0, 100000.0, 100000.0]])
+    answers = []
+    for study in (paper, low, paper):  # the same FMU each time, on workers that stay up
+        runner = DaskRunner(study, halfcar_fmu, cluster.scheduler_address)
+        got = {}
+        try:
+            runner.evaluate(x, lambda i, e: got.__setitem__(i, e))
+        finally:
+            runner.close()
+        with Evaluator(study, halfcar_fmu) as evaluator:
+            np.testing.assert_array_equal(got[0].f, evaluator.objectives(x[0]))
+        answers.append(got[0].f)
+    assert answers[1][0] < 0.3 * answers[0][0]  # a bump a quarter as high shakes far less
+
+
+def with_timeouts(monkeypatch, **timeouts) -> None:
+    from cosim_opt import cluster as cluster_module
+    real = cluster_module.DaskRunner.__init__
+    monkeypatch.setattr(cluster_module.DaskRunner, "__init__",
+                        lambda self, *a, **k: real(self, *a, **{**k, **timeouts}))
+
+
+def test_a_cluster_left_without_workers_ends_the_run_with_a_message_and_it_resumes(
+        halfcar_fmu, serial_front, one_worker_cluster, tmp_path, monkeypatch, capsys):
+    with_timeouts(monkeypatch, no_worker_timeout_s=3.0)
+    address = one_worker_cluster.scheduler_address
+    killer = when_stored(tmp_path / "n" / "run.sqlite", 30, lambda: one_worker_cluster.scale(0))
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "n"), *ARGS, "--dask", address]) == 1
+    killer.join()
+    err = capsys.readouterr().err
+    assert "has had no worker for 3 s" in err and "Traceback" not in err
+    one_worker_cluster.scale(1)
+    one_worker_cluster.wait_for_workers(1, timeout=60)
+    assert main(["resume", str(tmp_path / "n"), "--dask", address]) == 0
+    assert (tmp_path / "n" / "pareto.csv").read_bytes() == serial_front
+
+
+def test_a_scheduler_without_workers_is_refused_before_anything_is_written(
+        halfcar_fmu, tmp_path, monkeypatch, capsys):
+    distributed = pytest.importorskip("distributed")
+    with_timeouts(monkeypatch, start_timeout_s=2.0)
+    with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0") as empty:
+        code = main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "e"), *ARGS,
+                     "--dask", empty.scheduler_address])
+    err = capsys.readouterr().err
+    assert code == 1 and "has no worker" in err and "dask worker" in err and "Traceback" not in err
+    assert not (tmp_path / "e").exists()
 
 
 def test_an_unreachable_scheduler_is_one_clear_message(halfcar_fmu, tmp_path, capsys):
@@ -79,3 +172,4 @@ def test_an_unreachable_scheduler_is_one_clear_message(halfcar_fmu, tmp_path, ca
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "x"), *ARGS,
                  "--dask", "tcp://127.0.0.1:1"]) == 1
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:1" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

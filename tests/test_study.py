@@ -114,7 +114,7 @@ def test_unreadable_and_invalid_files(tmp_path):
     bad.write_text('name = "x"\n[simulation]\nstep_s = "fast"\n')
     with pytest.raises(StudyError) as e:
         load_study(bad)
-    assert any("step_s: expected float" in p for p in e.value.problems)
+    assert any("step_s: expected a number" in p for p in e.value.problems)
     assert any("missing table [road]" in p for p in e.value.problems)
 
 

@@ -3,7 +3,8 @@
 CosimOptError            base of everything below
 ├── StudyError(ValueError)       a study does not fit the FMU or is malformed (exit 2)
 ├── FmuError(RuntimeError)       an FMU cannot be opened or instantiated
-└── SimulationError(RuntimeError) one simulation failed (an FMI call returned a non-OK status)
+├── SimulationError(RuntimeError) one simulation failed (an FMI call returned a non-OK status)
+└── AllDesignsFailed             every design of a generation failed: the run stops
 """
 
 
@@ -30,3 +31,7 @@ class SimulationError(CosimOptError, RuntimeError):
         self.log = list(log or [])
         detail = "; FMU log: " + " | ".join(self.log) if self.log else ""
         super().__init__(message + detail)
+
+
+class AllDesignsFailed(CosimOptError):
+    """Every design of a generation failed: there is nothing to optimise with."""

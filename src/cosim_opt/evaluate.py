@@ -10,7 +10,7 @@ from . import roads
 from .errors import StudyError
 from .fmu import FmuRunner, Grid
 from .metrics import METRICS
-from .study import Study, validate
+from .study import Study, consistency_problems, fmu_problems
 
 
 @dataclass(frozen=True)
@@ -30,14 +30,17 @@ class Evaluator:
     """Opens the study's FMU once and checks the study against it; `objectives(x)` simulates
     one design. Close it (or use it as a context manager) to free the FMU."""
 
-    def __init__(self, study: Study, fmu_path: str | Path | None = None):
+    def __init__(self, study: Study, fmu_path: str | Path | None = None, *, workdir: str | Path | None = None):
         path = fmu_path or study.fmu
         if path is None:
             raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
         self.study = study
-        self.runner = FmuRunner(path)
+        self.runner = FmuRunner(path, workdir=workdir)
         try:
-            validate(study, self.runner.variables, fmu_name=Path(path).name)
+            problems = (consistency_problems(study) + fmu_problems(study, self.runner.variables, fmu_name=Path(path).name)
+                        + roads.problems(study.road, study.simulation.stop_time_s))
+            if problems:
+                raise StudyError(problems)
         except BaseException:
             self.runner.close()
             raise

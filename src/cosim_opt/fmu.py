@@ -124,7 +124,10 @@ def check_runnable(path: str | Path, model_description) -> list[str]:
 class FmuRunner:
     """One co-simulation FMU, opened once per process and reset per simulation."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, workdir: str | Path | None = None):
+        """workdir: where to extract it (default: the system's temporary folder)."""
+        import tempfile
+
         from fmpy import extract
 
         self._unzipdir: str | None = None
@@ -140,7 +143,7 @@ class FmuRunner:
         self.can_interpolate_inputs = bool(self.model_description.coSimulation.canInterpolateInputs) \
             and not self.fmi3
         try:
-            self._unzipdir = extract(str(self.path))
+            self._unzipdir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="cosim-opt-", dir=workdir))
             self._fresh = False
             self._instantiate()
         except BaseException:
@@ -261,9 +264,12 @@ class FmuRunner:
         for k in range(grid.n_steps):
             if in_vr:
                 set_real(in_vr, rows[k])
-            if rate_vr:
-                fmu.setRealInputDerivatives(rate_vr, [1] * len(rate_vr), rate_rows[k])
-            fmu.doStep(t[k], h)
+            try:
+                if rate_vr:
+                    fmu.setRealInputDerivatives(rate_vr, [1] * len(rate_vr), rate_rows[k])
+                fmu.doStep(t[k], h)
+            except Exception as e:
+                raise RuntimeError(f"{str(e).rstrip('.')} at t = {t[k]} s") from None
             if (k + 1) % every == 0:
                 Y[(k + 1) // every] = get_real(out_vr)
 

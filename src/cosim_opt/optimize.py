@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from .errors import AllDesignsFailed, CosimOptError
 from .study import Study
 
 
@@ -139,6 +140,9 @@ def optimise(study: Study, runner, settings: Settings, store, *,
         store.save_generation(record, pickle.dumps(algorithm))
         if on_generation is not None:
             on_generation(record, settings)
+        if failed.all():  # the next generation would fail the same way: stop and say why
+            raise AllDesignsFailed(f"every one of the {len(X)} designs of generation {generation} failed, "
+                                   "so NSGA-II has nothing to work with; the reasons:")
     front, _ = front_of(algorithm.pop)
     return Result(algorithm.pop.get("X"), algorithm.pop.get("F"), front, history,
                   settings.generations is None and _converged(history, settings),
@@ -149,7 +153,7 @@ def final_population(store) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """X, F and front indices of the last saved generation."""
     saved = store.last_algorithm()
     if saved is None:
-        raise ValueError("the run has no finished generation yet")
+        raise CosimOptError(f"{store.run_dir} has no finished generation yet: nothing to report")
     algorithm = pickle.loads(saved)
     return algorithm.pop.get("X"), algorithm.pop.get("F"), front_of(algorithm.pop)[0]
 

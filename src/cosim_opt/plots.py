@@ -9,6 +9,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from .files import atomic_path  # noqa: E402
+
 
 def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
                    units: dict[str, str], title: str, descriptions: dict[str, str] | None = None) -> Figure:
@@ -34,8 +36,11 @@ def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
 
 
 def save(fig: Figure, path) -> None:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as partial:
+            fig.savefig(partial, dpi=110, format="png")
+    finally:
+        plt.close(fig)
 
 
 PICK_STYLE = {"marker": "*", "s": 180, "edgecolor": "black", "linewidth": 0.8, "zorder": 5}

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import csv
-import hashlib
+import io
 import json
 import platform
 from dataclasses import dataclass
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .decision import Picks, normalise, pick
+from .files import write_atomic
 from .study import Study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
@@ -23,14 +24,6 @@ PAPER_TABLE_2 = {
     "E": (27.97, 26.16, 0.3823, 0.4137, 0.8081),
 }
 NORM = "norm_Jbar"
-
-
-def sha256_of(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def package_versions() -> dict[str, str]:
@@ -71,13 +64,14 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> None:
     header = ["label", *[d.parameter for d in study.design_variables], *names,
               *[f"{n}_norm" for n in names], NORM]
     Jbar = front.normalised()
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for i in range(len(front.F)):
-            w.writerow([front.picks.label_of(i), *[repr(float(v)) for v in front.X[i]],
-                        *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
-                        repr(float(front.picks.norm[i]))])
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(header)
+    for i in range(len(front.F)):
+        w.writerow([front.picks.label_of(i), *[repr(float(v)) for v in front.X[i]],
+                    *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
+                    repr(float(front.picks.norm[i]))])
+    write_atomic(path, f.getvalue())
 
 
 def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference_f: np.ndarray) -> list[dict]:
@@ -104,19 +98,20 @@ def write_summary(run_dir: Path, study: Study, rows: list[dict]) -> str:
     """table2.csv and table2.md; returns the markdown."""
     names = [o.name for o in study.objectives]
     paper = is_paper_study(study)
-    with open(run_dir / "table2.csv", "w", newline="") as f:
-        fields = list(rows[0])
-        if paper:
-            fields += [f"paper_{n}" for n in names] + [f"paper_{NORM}"]
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        for row in rows:
-            extra = {}
-            if paper and row["design"] in PAPER_TABLE_2:
-                extra = dict(zip([f"paper_{n}" for n in names] + [f"paper_{NORM}"], PAPER_TABLE_2[row["design"]]))
-            w.writerow({**row, **extra})
+    f = io.StringIO(newline="")
+    fields = list(rows[0])
+    if paper:
+        fields += [f"paper_{n}" for n in names] + [f"paper_{NORM}"]
+    w = csv.DictWriter(f, fieldnames=fields)
+    w.writeheader()
+    for row in rows:
+        extra = {}
+        if paper and row["design"] in PAPER_TABLE_2:
+            extra = dict(zip([f"paper_{n}" for n in names] + [f"paper_{NORM}"], PAPER_TABLE_2[row["design"]]))
+        w.writerow({**row, **extra})
+    write_atomic(run_dir / "table2.csv", f.getvalue())
     md = format_summary(study, rows)
-    (run_dir / "table2.md").write_text(md + "\n")
+    write_atomic(run_dir / "table2.md", md + "\n")
     return md
 
 
@@ -147,13 +142,14 @@ def format_summary(study: Study, rows: list[dict]) -> str:
 
 def write_history(path: Path, study: Study, history) -> None:
     names = [o.name for o in study.objectives]
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["generation", "evaluations", "failed", "seconds", "n_front", "hypervolume",
-                    *[f"best_{n}" for n in names]])
-        for g in history:
-            w.writerow([g.number, g.evaluations, g.failed, f"{g.seconds:.3f}", g.n_front,
-                        repr(g.hypervolume), *[repr(float(v)) for v in g.best]])
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(["generation", "evaluations", "failed", "seconds", "n_front", "hypervolume",
+                *[f"best_{n}" for n in names]])
+    for g in history:
+        w.writerow([g.number, g.evaluations, g.failed, f"{g.seconds:.3f}", g.n_front,
+                    repr(g.hypervolume), *[repr(float(v)) for v in g.best]])
+    write_atomic(path, f.getvalue())
 
 
 def write_figures(run_dir: Path, study: Study, front: Front, history, responses: dict, units: dict,
@@ -190,7 +186,7 @@ def write_figures(run_dir: Path, study: Study, front: Front, history, responses:
 
 
 def write_json(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    write_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def _table_html(markdown: str) -> str:
@@ -285,5 +281,5 @@ window.addEventListener("load", () => {{
 </body></html>
 """
     path = run_dir / "report.html"
-    path.write_text(page, encoding="utf-8")
+    write_atomic(path, page)
     return path

@@ -41,20 +41,26 @@ def iso8608_profile(iso_class: str, length_m: float, seed: int, max_frequency: f
     phase = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi, n_components)
 
     def z(x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        return np.cos(2.0 * np.pi * np.multiply.outer(x, n) + phase) @ amplitude
+        x = np.asarray(x, dtype=float).ravel()
+        out = np.empty(len(x))
+        for s in range(0, len(x), 4096):  # in chunks: the full outer product of a long road is GiBs
+            out[s:s + 4096] = np.cos(2.0 * np.pi * np.multiply.outer(x[s:s + 4096], n) + phase) @ amplitude
+        return out
 
     return z
 
 
 def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Two columns (time_s or distance_m, height_m), an optional header line."""
+    """Two columns (time_s or distance_m, height_m), an optional header line; raises
+    StudyError naming every problem of the file."""
     path = Path(path)
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
-    except OSError as e:
+    except FileNotFoundError:
+        raise StudyError([f"road.csv_path: {path} does not exist"]) from None
+    except (OSError, UnicodeDecodeError) as e:
         raise StudyError([f"road.csv_path: cannot read {path}: {e}"]) from None
-    rows = []
+    rows, problems = [], []
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
@@ -62,20 +68,62 @@ def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            if not rows and number == 1:
+            if not rows and not problems and number == 1:
                 continue  # a header
-            raise StudyError([f"{path}:{number}: not two numbers: {line!r}"]) from None
+            problems.append(f"{path}:{number}: not two numbers: {line[:60]!r}")
+            continue
         if len(values) != 2:
-            raise StudyError([f"{path}:{number}: expected 2 columns (position, height), got {len(values)}"])
+            problems.append(f"{path}:{number}: expected 2 columns (position, height), got {len(values)}")
+            continue
         rows.append(values)
-    if len(rows) < 2:
-        raise StudyError([f"{path}: a road profile needs at least 2 rows"])
-    data = np.array(rows)
-    if not np.all(np.isfinite(data)):
-        raise StudyError([f"{path}: the profile holds NaN or infinite values"])
-    if np.any(np.diff(data[:, 0]) <= 0):
-        raise StudyError([f"{path}: the first column must increase strictly"])
+    if len(problems) > 5:
+        problems[5:] = [f"{path}: ... and {len(problems) - 5} more such lines"]
+    data = np.array(rows).reshape(-1, 2)
+    if len(data) < 2:
+        problems.append(f"{path}: a road profile needs at least 2 rows of (position, height), it has {len(data)}")
+    elif not np.all(np.isfinite(data)):
+        problems.append(f"{path}: the profile holds NaN or infinite values "
+                        f"(line {_line_of(lines, int(np.flatnonzero(~np.all(np.isfinite(data), axis=1))[0]))})")
+    elif np.any(np.diff(data[:, 0]) <= 0):
+        first = int(np.flatnonzero(np.diff(data[:, 0]) <= 0)[0]) + 1
+        problems.append(f"{path}: the first column must increase strictly "
+                        f"(it does not at line {_line_of(lines, first)})")
+    if problems:
+        raise StudyError(problems)
     return data[:, 0], data[:, 1]
+
+
+def _line_of(lines: list[str], row: int) -> int:
+    """The line number of data row `row` (0-based), skipping a header and blank lines."""
+    seen = -1
+    for number, line in enumerate(lines, start=1):
+        cells = line.split(",")
+        try:
+            [float(c) for c in cells]
+        except ValueError:
+            continue
+        seen += 1
+        if seen == row:
+            return number
+    return len(lines)
+
+
+def problems(road: Road, stop_time_s: float) -> list[str]:
+    """What is wrong with the road's data (a CSV file) for this simulation, before any runs."""
+    if road.kind != "csv" or road.csv_path is None:
+        return []
+    try:
+        position, _ = read_csv_profile(road.csv_path)
+    except StudyError as e:
+        return e.problems
+    scale = 1.0 if road.csv_by == "time" else road.speed_m_s
+    end = stop_time_s * scale
+    if position[0] > 0 or position[-1] < end * (1 - 1e-12):
+        unit = "s" if road.csv_by == "time" else "m"
+        return [f"{road.csv_path}: the profile covers {position[0]:g}..{position[-1]:g} {unit}, "
+                f"the simulation needs 0..{end:g} {unit} (stop_time_s = {stop_time_s:g}"
+                + (f" at {road.speed_m_s:g} m/s)" if road.csv_by == "distance" else ")")]
+    return []
 
 
 def front_profile(road: Road, stop_time_s: float, step_s: float,
@@ -89,13 +137,8 @@ def front_profile(road: Road, stop_time_s: float, step_s: float,
         zx = iso8608_profile(road.iso_class, length, road.seed, max_frequency=1.0 / (2.0 * v * step_s))
         return lambda t: zx(v * np.asarray(t))
     if road.kind == "csv":
-        position, height = read_csv_profile(road.csv_path)
+        position, height = read_csv_profile(road.csv_path)  # its coverage: problems(), at validation
         scale = 1.0 if road.csv_by == "time" else v
-        end = stop_time_s * scale
-        if position[0] > 0 or position[-1] < end:
-            unit = "s" if road.csv_by == "time" else "m"
-            raise StudyError([f"{road.csv_path}: the profile covers {position[0]:g}..{position[-1]:g} {unit}, "
-                              f"the simulation needs 0..{end:g} {unit}"])
         # before the profile starts (the rear wheel at t < delay) the first height holds
         return lambda t: np.interp(scale * np.asarray(t), position, height)
     raise StudyError([f"road.kind = {road.kind!r} is unknown"])

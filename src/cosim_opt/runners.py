@@ -5,19 +5,18 @@
   that exceeds the per-design timeout is killed and replaced (the design is stored as a
   timeout); a worker that dies costs only its designs in flight, which go to another
   worker (a design that has killed two workers is stored as failed).
-- `DaskRunner`: an existing dask.distributed cluster; the FMU's bytes travel to the
-  workers, each opens it once (a worker-local cache keyed by the FMU's sha256).
+- `cluster.DaskRunner`: an existing dask.distributed cluster (its own module: distributed
+  is an optional dependency).
 
 Every runner calls `on_result(index, evaluation)` as soon as a design is done, so the run
 store can save it at once.
 """
 from __future__ import annotations
 
-import hashlib
 import multiprocessing
 import os
+import shutil
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
@@ -85,11 +84,11 @@ class SerialRunner:
 
 
 # -- local worker processes ------------------------------------------------------------
-def _worker_main(conn, study: Study, fmu: str) -> None:
+def _worker_main(conn, study: Study, fmu: str, workdir: str) -> None:
     """A worker: open the FMU once, then evaluate batches, sending each result at once."""
     name = f"pid {os.getpid()}"
     try:
-        evaluator = Evaluator(study, fmu)
+        evaluator = Evaluator(study, fmu, workdir=workdir)
     except Exception as e:
         conn.send(("broken", f"{type(e).__name__}: {e}"))
         return
@@ -130,13 +129,16 @@ class ProcessRunner:
         self.timeout_s = timeout_s
         self.batch_size = batch_size
         self._context = multiprocessing.get_context("spawn")  # never fork a loaded PythonFMU
+        # the workers extract the FMU in here: a killed worker's copy goes with it at close()
+        self._workdir = tempfile.mkdtemp(prefix="cosim-opt-workers-")
         self._workers: list[_Worker] = [self._start() for _ in range(workers)]
         self.replaced = 0
         self._failed_starts = 0
 
     def _start(self) -> _Worker:
         parent, child = self._context.Pipe()
-        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu), daemon=True)
+        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu, self._workdir),
+                                        daemon=True)
         process.start()
         child.close()
         return _Worker(process, parent)
@@ -244,80 +246,14 @@ class ProcessRunner:
                 w.process.kill()
                 w.process.join(5)
             w.conn.close()
-
-
-# -- Dask --------------------------------------------------------------------------------
-_dask_cache: dict[str, Evaluator] = {}  # per Dask worker process: FMU sha256 -> open evaluator
-_dask_lock = threading.Lock()  # one FMU instance per worker process: its threads take turns
-
-
-def _dask_evaluate(batch: list, study: Study, fmu_bytes: bytes, sha256: str) -> list:
-    with _dask_lock:
-        return _dask_evaluate_locked(batch, study, fmu_bytes, sha256)
-
-
-def _dask_evaluate_locked(batch: list, study: Study, fmu_bytes: bytes, sha256: str) -> list:
-    evaluator = _dask_cache.get(sha256)
-    if evaluator is None:
-        folder = Path(tempfile.gettempdir()) / "cosim-opt-fmus"
-        folder.mkdir(exist_ok=True)
-        path = folder / f"{sha256}.fmu"
-        if not path.exists():
-            partial = path.with_suffix(f".{os.getpid()}.partial")
-            partial.write_bytes(fmu_bytes)
-            partial.replace(path)
-        evaluator = _dask_cache[sha256] = Evaluator(study, path)
-    name = f"dask pid {os.getpid()}"
-    return [(index, evaluate_one(evaluator, x, name)) for index, x in batch]
-
-
-class DaskRunner:
-    """Evaluate on an existing dask.distributed cluster (no shared file system needed)."""
-
-    name = "dask"
-
-    def __init__(self, study: Study, fmu: str | Path, address: str, *, batch_size: int | None = None):
-        try:
-            from distributed import Client
-        except ImportError:
-            raise CosimOptError("--dask needs the 'distributed' package: pip install 'cosim-opt[dask]'") from None
-        data = Path(fmu).read_bytes()
-        self.study, self.sha256 = study, hashlib.sha256(data).hexdigest()
-        try:
-            self.client = Client(address, timeout="20s")
-        except Exception as e:
-            raise CosimOptError(f"cannot reach the Dask scheduler at {address}: {e}") from None
-        # the FMU travels once to every worker, not once per task
-        self._fmu_future = self.client.scatter(data, broadcast=True)
-        self._study_future = self.client.scatter(study, broadcast=True)
-        self.batch_size = batch_size
-
-    @property
-    def live_workers(self) -> int:
-        return len(self.client.scheduler_info()["workers"])
-
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
-        from distributed import as_completed
-        X = np.asarray(X, dtype=float)
-        workers = max(1, self.live_workers)
-        # fewer, larger tasks than locally: each one costs a scheduler round trip
-        size = self.batch_size or max(1, -(-len(X) // (2 * workers)))
-        batches = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
-        futures = [self.client.submit(_dask_evaluate, b, self._study_future, self._fmu_future, self.sha256,
-                                      pure=False) for b in batches]
-        # a lost worker's tasks are rescheduled by the scheduler itself
-        for future in as_completed(futures):
-            for index, evaluation in future.result():
-                on_result(index, evaluation)
-
-    def close(self) -> None:
-        self.client.close()
+        shutil.rmtree(self._workdir, ignore_errors=True)
 
 
 def make_runner(study: Study, fmu: str | Path, *, workers: int, dask: str | None = None,
                 timeout_s: float = 60.0):
     """workers 0: in this process; N: N local processes; dask: that scheduler's cluster."""
     if dask:
+        from .cluster import DaskRunner  # distributed is an optional dependency
         return DaskRunner(study, fmu, dask)
     if workers <= 0:
         return SerialRunner(study, fmu)

@@ -1,4 +1,9 @@
-"""Runs: start one, resume one, rebuild its outputs from the store, list them."""
+"""Runs: start one, resume one, rebuild its outputs from the store, list them.
+
+Every command that touches a run directory holds its lock (store.RunLock) from start to
+end; everything that can be checked (the study against the FMU, the road, the settings,
+the runner) is checked before anything is written.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -11,12 +16,15 @@ from pathlib import Path
 from typing import Callable
 
 from . import report
-from .errors import CosimOptError, StudyError
+from .errors import AllDesignsFailed, CosimOptError, StudyError
 from .evaluate import Evaluator
+from .files import sha256_of
 from .optimize import Result, Settings, final_population, optimise
 from .runners import make_runner
-from .store import DATABASE, RunStore
+from .store import DATABASE, LOCK, RunLock, RunStore
 from .study import Study, study_from_dict, write_study
+
+MAX_WORKERS_PER_CPU = 4
 
 
 @dataclass(frozen=True)
@@ -27,101 +35,209 @@ class RunOutcome:
     failures: list[tuple[str, str, int]]
 
 
-def new_run_dir(out: str | Path | None, study: Study) -> Path:
-    """A fresh run directory; refuses one that holds anything."""
-    run_dir = Path(out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-{study.name}")
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
-        what = "another run" if (run_dir / DATABASE).exists() else "other files"
-        raise CosimOptError(f"output directory {run_dir} exists and holds {what}: choose another --out")
-    return run_dir
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+def default_run_dir(study: Study) -> Path:
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{study.name}"
+
+
+def _stillborn(run_dir: Path) -> bool:
+    """A run killed while starting: a store with no evaluation and no generation."""
+    try:
+        store = RunStore(run_dir)
+    except CosimOptError:
+        return not (run_dir / DATABASE).exists() or (run_dir / DATABASE).stat().st_size == 0
+    try:
+        return store.evaluation_count() == 0 and store.last_algorithm() is None
+    except CosimOptError:
+        return False
+    finally:
+        store.close()
+
+
+_STARTUP_FILES = {DATABASE, f"{DATABASE}-wal", f"{DATABASE}-shm", "study.toml", LOCK}
+
+
+def check_run_dir(run_dir: Path) -> None:
+    """Refuse an output directory that holds anything but a run killed while starting."""
+    try:
+        _check_run_dir(run_dir)
+    except OSError as e:
+        raise CosimOptError(f"--out {run_dir}: {e.strerror}; choose another --out") from None
+
+
+def _check_run_dir(run_dir: Path) -> None:
+    if not run_dir.exists():
+        return
+    if not run_dir.is_dir():
+        raise CosimOptError(f"--out {run_dir} is a file, not a directory: choose another --out")
+    names = {p.name for p in run_dir.iterdir()}
+    if not names:
+        return
+    if names <= _STARTUP_FILES and _stillborn(run_dir):
+        return  # nothing was simulated: it may be started again
+    what = "another run" if DATABASE in names else "other files"
+    raise CosimOptError(f"output directory {run_dir} exists and holds {what}: choose another --out")
+
+
+def _make_dir(run_dir: Path) -> None:
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CosimOptError(f"cannot create the run directory {run_dir}: {e.strerror}; "
+                            "choose another --out") from None
 
 
 def _workers(study: Study, workers: int | None) -> int:
-    if workers is not None:
-        return workers
-    return study.execution.workers if study.execution.workers is not None else (os.cpu_count() or 1)
+    n = workers if workers is not None else study.execution.workers
+    if n is None:
+        return os.cpu_count() or 1
+    cap = MAX_WORKERS_PER_CPU * (os.cpu_count() or 1)
+    if n > cap:
+        raise StudyError([f"{n} workers on a machine with {os.cpu_count()} CPUs: at most {cap} "
+                          f"({MAX_WORKERS_PER_CPU} per CPU); more only queue for the CPUs and cost memory"])
+    return n
+
+
+def check_settings(settings: Settings) -> None:
+    problems = []
+    if settings.seed < 0:
+        problems.append(f"seed = {settings.seed}: must be an integer >= 0")
+    if settings.pop_size < 2:
+        problems.append(f"pop_size = {settings.pop_size}: NSGA-II needs a population of at least 2")
+    if problems:
+        raise StudyError(problems)
+
+
+def road_file(study: Study) -> Path | None:
+    return Path(study.road.csv_path) if study.road.kind == "csv" and study.road.csv_path else None
 
 
 def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | None = None, *,
           workers: int | None = None, dask: str | None = None,
           on_start: Callable | None = None, on_generation: Callable | None = None) -> RunOutcome:
-    """A new run: check the study against the FMU, then create the run directory and go."""
+    """A new run: check everything, then create the run directory and go."""
+    fmu = Path(fmu).absolute()
+    check_settings(settings)
+    n_workers = _workers(study, workers)
     with Evaluator(study, fmu) as evaluator:  # every problem of the study, before anything is written
         guid = evaluator.runner.model_description.guid
-    run_dir = new_run_dir(out, study)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    resolved = dataclasses.replace(study, fmu=str(Path(fmu).resolve()))
-    write_study(resolved, run_dir / "study.toml")
-    store = RunStore(run_dir, create=True)
+    run_dir = Path(out or default_run_dir(study)).absolute()
+    check_run_dir(run_dir)
+    runner = make_runner(study, fmu, workers=n_workers, dask=dask or study.execution.dask,
+                         timeout_s=study.execution.timeout_s)
     try:
-        store.set_meta(study=resolved.to_dict(), fmu=str(Path(fmu).resolve()), fmu_sha256=report.sha256_of(fmu),
-                       fmu_guid=guid, seed=settings.seed, settings=asdict(settings),
-                       versions=report.package_versions(), started=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-        return _execute(run_dir, store, resolved, fmu, settings, workers, dask, on_start, on_generation)
+        _make_dir(run_dir)
+        with RunLock(run_dir, "run"):
+            check_run_dir(run_dir)  # again, now that no other process can start here
+            for name in _STARTUP_FILES - {LOCK}:
+                (run_dir / name).unlink(missing_ok=True)
+            resolved = dataclasses.replace(study, fmu=str(fmu))
+            road = road_file(study)
+            store = RunStore(run_dir, create=True)
+            try:
+                store.set_meta(study=resolved.to_dict(), fmu=str(fmu), fmu_sha256=sha256_of(fmu),
+                               road_sha256=sha256_of(road) if road else None, fmu_guid=guid,
+                               seed=settings.seed, settings=asdict(settings),
+                               versions=report.package_versions(), started=_now())
+                write_study(resolved, run_dir / "study.toml")
+                return _execute(run_dir, store, resolved, fmu, settings, runner, on_start, on_generation)
+            finally:
+                store.close()
     finally:
-        store.close()
+        runner.close()
+
+
+def _recorded(run_dir: Path, store: RunStore) -> tuple[dict, Study]:
+    meta = store.meta()
+    if "study" not in meta:
+        raise CosimOptError(f"{run_dir} was stopped while starting and holds no evaluation: "
+                            f"start it again with cosim-opt run --out {run_dir}")
+    return meta, study_from_dict(meta["study"], source=str(run_dir / DATABASE))
+
+
+def _checked_inputs(run_dir: Path, meta: dict, study: Study, fmu: str | Path | None) -> Path:
+    """The run's FMU (or `fmu`, if it has the recorded hash), its road file unchanged."""
+    path = Path(fmu or meta["fmu"]).absolute()
+    if not path.is_file():
+        raise CosimOptError(f"the run's FMU {path} is gone: pass --fmu with the same file")
+    sha = sha256_of(path)
+    if sha != meta["fmu_sha256"]:
+        raise CosimOptError(f"{path} is not the FMU this run used (sha256 {sha[:12]}... != recorded "
+                            f"{meta['fmu_sha256'][:12]}...): pass --fmu with the original FMU")
+    road = road_file(study)
+    if road is not None:
+        if not road.is_file():
+            raise CosimOptError(f"the run's road file {road} is gone; put it back to continue")
+        if meta.get("road_sha256") and sha256_of(road) != meta["road_sha256"]:
+            raise CosimOptError(f"the road file {road} changed since the run started (its sha256 differs "
+                                "from the recorded one): restore it, or start a new run")
+    return path
 
 
 def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study | None = None,
            workers: int | None = None, dask: str | None = None,
            on_start: Callable | None = None, on_generation: Callable | None = None) -> RunOutcome:
-    """Continue a run from its store; refuses another FMU or another study."""
-    run_dir = Path(run_dir)
-    store = RunStore(run_dir)
-    try:
-        meta = store.meta()
-        state = store.state()
-        if state == "running":
-            raise CosimOptError(f"{run_dir} is being run by process {meta.get('pid')} on {meta.get('host')}")
-        recorded = study_from_dict(meta["study"], source=str(run_dir / DATABASE))
-        if study is not None and study.problem() != recorded.problem():
-            raise StudyError([f"the study differs from the one {run_dir} was run with "
-                              f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
-        fmu = Path(fmu or meta["fmu"])
-        if not fmu.is_file():
-            raise CosimOptError(f"the run's FMU {fmu} is gone: pass --fmu with the same file")
-        sha = report.sha256_of(fmu)
-        if sha != meta["fmu_sha256"]:
-            raise CosimOptError(f"{fmu} is not the FMU this run used (sha256 {sha[:12]}... != recorded "
-                                f"{meta['fmu_sha256'][:12]}...): resume with the original FMU")
-        settings = Settings(**meta["settings"])
-        if state == "finished":  # nothing to simulate: just derive the outputs again
-            history = store.history()
-            X, F, front = final_population(store)
-            result = Result(X, F, front, history, bool(meta.get("converged")), 0.0, 0.0, 0)
-            summary = write_outputs(run_dir, store, recorded, fmu, result)
-            return RunOutcome(run_dir, result, summary, store.failures())
-        return _execute(run_dir, store, recorded, fmu, settings, workers, dask, on_start, on_generation)
-    finally:
-        store.close()
+    """Continue a run from its store; refuses another FMU, another road file or another study."""
+    run_dir = Path(run_dir).absolute()
+    RunStore(run_dir).close()  # is it a run at all, before a lock file is put into it
+    with RunLock(run_dir, "resume"):
+        store = RunStore(run_dir)
+        try:
+            meta, recorded = _recorded(run_dir, store)
+            if study is not None and study.problem() != recorded.problem():
+                raise StudyError([f"the study differs from the one {run_dir} was run with "
+                                  f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
+            fmu = _checked_inputs(run_dir, meta, recorded, fmu)
+            settings = Settings(**meta["settings"])
+            if meta.get("state") == "finished":  # nothing to simulate: just derive the outputs again
+                history = store.history()
+                X, F, front = final_population(store)
+                result = Result(X, F, front, history, bool(meta.get("converged")), 0.0, 0.0, 0)
+                summary = write_outputs(run_dir, store, recorded, fmu, result)
+                return RunOutcome(run_dir, result, summary, store.failures())
+            runner = make_runner(recorded, fmu, workers=_workers(recorded, workers),
+                                 dask=dask or recorded.execution.dask, timeout_s=recorded.execution.timeout_s)
+            try:
+                return _execute(run_dir, store, recorded, fmu, settings, runner, on_start, on_generation)
+            finally:
+                runner.close()
+        finally:
+            store.close()
 
 
-def _execute(run_dir, store, study, fmu, settings, workers, dask, on_start, on_generation) -> RunOutcome:
+def _execute(run_dir, store, study, fmu, settings, runner, on_start, on_generation) -> RunOutcome:
     # matplotlib takes a second to import: do it while the main process waits for simulations
     threading.Thread(target=importlib.import_module, args=("cosim_opt.plots",), daemon=True).start()
     store.mark_running()
-    runner = make_runner(study, fmu, workers=_workers(study, workers), dask=dask or study.execution.dask,
-                         timeout_s=study.execution.timeout_s)
     try:
         if on_start is not None:
             on_start(run_dir, runner)
         result = optimise(study, runner, settings, store, on_generation=on_generation)
-    except BaseException:
+    except BaseException as error:
         try:
             store.set_meta(state="interrupted")
         except CosimOptError:
             pass  # the store cannot be written (a full disk): the original error says so
+        if isinstance(error, AllDesignsFailed):
+            raise AllDesignsFailed(f"{error}\n" + _failure_lines(store.failures())) from None
         raise
-    finally:
-        runner.close()
-    store.set_meta(state="finished", converged=result.converged, finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-    summary = write_outputs(run_dir, store, study, fmu, result)
+    store.set_meta(converged=result.converged, finished=_now())
+    summary = write_outputs(run_dir, store, study, fmu, result, state="finished")
+    store.set_meta(state="finished")  # only now: a kill while reporting leaves a run to resume
     return RunOutcome(run_dir, result, summary, store.failures())
 
 
+def _failure_lines(failures: list[tuple[str, str, int]]) -> str:
+    return "\n".join(f"  {n:>5} x {status}: {reason}" for status, reason, n in failures[:8])
+
+
 def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
-                  result: Result | None = None) -> str:
-    """pareto.csv, the summary, history, figures and provenance, all from the store."""
+                  result: Result | None = None, state: str | None = None) -> str:
+    """pareto.csv, the summary, history, figures and provenance, all from the store; each
+    file is written whole or not at all."""
     t0 = time.perf_counter()
     X, F, front_index = final_population(store)
     if len(front_index) == 0:
@@ -148,11 +264,13 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
                  "simulated_this_session": result.simulated}
     failures = store.failures()
     provenance = {
-        **{k: meta.get(k) for k in ("fmu", "fmu_sha256", "fmu_guid", "seed", "settings", "versions",
-                                    "started", "finished", "state", "converged")},
+        **{k: meta.get(k) for k in ("fmu", "fmu_sha256", "road_sha256", "fmu_guid", "seed", "settings",
+                                    "versions", "started", "finished", "state", "converged")},
         "study": study.name, "generations": len(history), "evaluations": store.evaluation_count(),
         "seconds": round(history[-1].seconds, 2) if history else 0.0,
         "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(X), **extra}
+    if state is not None:
+        provenance["state"] = state
     report.write_html(run_dir, study, summary, provenance, failures, figures)
     provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
     report.write_json(run_dir / "provenance.json", provenance)
@@ -161,23 +279,28 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
 
 def recorded_study(run_dir: str | Path) -> Study:
     """The study a run was started with, from its store."""
+    run_dir = Path(run_dir).absolute()
     store = RunStore(run_dir)
     try:
-        return study_from_dict(store.meta()["study"], source=str(Path(run_dir) / DATABASE))
+        return _recorded(run_dir, store)[1]
     finally:
         store.close()
 
 
 def rebuild(run_dir: str | Path, fmu: str | Path | None = None) -> str:
-    """`cosim-opt report`: derive every output again from the store."""
-    run_dir = Path(run_dir)
-    store = RunStore(run_dir)
-    try:
-        meta = store.meta()
-        study = study_from_dict(meta["study"], source=str(run_dir / DATABASE))
-        return write_outputs(run_dir, store, study, fmu or meta["fmu"])
-    finally:
-        store.close()
+    """`cosim-opt report`: derive every output again from the store (never writing into it)."""
+    run_dir = Path(run_dir).absolute()
+    RunStore(run_dir).close()
+    with RunLock(run_dir, "report"):
+        store = RunStore(run_dir)
+        try:
+            meta, study = _recorded(run_dir, store)
+            if store.last_algorithm() is None:
+                raise CosimOptError(f"{run_dir} has no finished generation yet: nothing to report "
+                                    f"(cosim-opt resume {run_dir} continues it)")
+            return write_outputs(run_dir, store, study, _checked_inputs(run_dir, meta, study, fmu))
+        finally:
+            store.close()
 
 
 @dataclass(frozen=True)
@@ -190,20 +313,23 @@ class RunInfo:
     best: dict[str, float]
 
 
-def list_runs(folder: str | Path = "runs") -> list[RunInfo]:
-    """Every run directory under folder, oldest first."""
-    out = []
+def list_runs(folder: str | Path = "runs") -> tuple[list[RunInfo], list[tuple[Path, str]]]:
+    """Every readable run under folder (oldest first), and (directory, why) of the unreadable ones."""
+    runs, unreadable = [], []
     for db in sorted(Path(folder).glob(f"**/{DATABASE}")):
         try:
             store = RunStore(db.parent)
-        except CosimOptError:
+        except CosimOptError as e:
+            unreadable.append((db.parent, str(e)))
             continue
         try:
             meta, history = store.meta(), store.history()
             names = [o["name"] for o in meta.get("study", {}).get("objectives", [])]
             best = dict(zip(names, history[-1].best.tolist())) if history else {}
-            out.append(RunInfo(db.parent, meta.get("study", {}).get("name", "?"), store.state(),
-                               len(history), store.evaluation_count(), best))
+            runs.append(RunInfo(db.parent, meta.get("study", {}).get("name", "?"), store.state(),
+                                len(history), store.evaluation_count(), best))
+        except CosimOptError as e:
+            unreadable.append((db.parent, str(e)))
         finally:
             store.close()
-    return out
+    return runs, unreadable

@@ -1,16 +1,20 @@
 """The run store: every evaluation saved the moment it completes, in SQLite (WAL).
 
 A run directory holds `run.sqlite` with
-- meta: the resolved study (TOML), the FMU's sha256 and GUID, the seed, the optimiser
-  settings, the state (running / finished) and the process that runs it;
+- meta: the resolved study, the FMU's (and road file's) sha256, the FMU's GUID, the seed,
+  the optimiser settings and the state (running / finished);
 - evaluations: design vector, objectives, constraint value, status (ok, failed, timeout),
   error, wall time, worker, generation — one row per FMU simulation;
 - generations: the optimiser's pickled state at the end of each generation, with the
   convergence record (hypervolume, front size, best objectives).
 pareto.csv and the figures are derived from it (`cosim-opt report`).
+
+One process owns a run directory at a time: `RunLock` holds an OS file lock on its
+`.lock` file, which dies with the process (a SIGKILL leaves no stale lock).
 """
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import socket
@@ -23,6 +27,7 @@ import numpy as np
 from .errors import CosimOptError
 
 DATABASE = "run.sqlite"
+LOCK = ".lock"
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -76,16 +81,27 @@ class RunStore:
 
     def __init__(self, run_dir: str | Path, *, create: bool = False):
         self.run_dir = Path(run_dir)
-        path = self.run_dir / DATABASE
+        self.path = path = self.run_dir / DATABASE
         if not create and not path.is_file():
             raise CosimOptError(f"{self.run_dir} is not a cosim-opt run directory (no {DATABASE})")
         try:
             self.db = sqlite3.connect(path, isolation_level=None)  # autocommit: each write is durable
-            self.db.execute("PRAGMA journal_mode=WAL")
+        except sqlite3.Error as e:
+            raise CosimOptError(f"cannot open the run store {path}: {e}") from None
+        try:
+            if create:
+                self.db.execute("PRAGMA journal_mode=WAL")  # kept in the file from then on
+                self.db.executescript(SCHEMA)
+            else:  # a store that is read must never be written into, even a damaged one
+                tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+                if not {"meta", "evaluations", "generations"} <= tables:
+                    raise sqlite3.DatabaseError("it holds no run (empty, or not written by cosim-opt)")
+                self.db.execute("SELECT COUNT(*) FROM meta").fetchone()
             self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: safe against a killed process
-            self.db.executescript(SCHEMA)
         except sqlite3.DatabaseError as e:
-            raise CosimOptError(f"{path} is not a readable run database: {e}") from None
+            self.db.close()
+            raise CosimOptError(f"{path} is not a readable run store: {e}; "
+                                "it cannot be resumed or reported (start a new run)") from None
 
     def close(self) -> None:
         self.db.close()
@@ -99,17 +115,25 @@ class RunStore:
         except sqlite3.Error as error:
             raise self._write_error(error) from None
 
+    def _read(self, sql: str, args=()) -> list:
+        try:
+            return self.db.execute(sql, args).fetchall()
+        except sqlite3.DatabaseError as e:
+            raise CosimOptError(f"{self.path} is damaged: {e}; it cannot be resumed or reported") from None
+
     def meta(self) -> dict:
-        return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
+        try:
+            return {k: json.loads(v) for k, v in self._read("SELECT key, value FROM meta")}
+        except ValueError as e:
+            raise CosimOptError(f"{self.path} is damaged: {e}") from None
 
     def mark_running(self) -> None:
-        self.set_meta(state="running", pid=os.getpid(), host=socket.gethostname(), heartbeat=time.time())
+        self.set_meta(state="running", heartbeat=time.time())
 
     def state(self) -> str:
-        """running, interrupted (its process is gone) or finished."""
-        meta = self.meta()
-        state = meta.get("state", "interrupted")
-        if state == "running" and not _alive(meta.get("pid"), meta.get("host")):
+        """running (its directory is locked), interrupted (no process owns it) or finished."""
+        state = self.meta().get("state", "interrupted")
+        if state == "running" and lock_holder(self.run_dir) is None:
             return "interrupted"
         return state
 
@@ -135,7 +159,7 @@ class RunStore:
         found = {}
         for start in range(0, len(keys), 500):
             chunk = list(keys)[start:start + 500]
-            rows = self.db.execute(
+            rows = self._read(
                 f"SELECT x_key, x, f, status, error, seconds, worker FROM evaluations "
                 f"WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id", chunk)
             for key, x, f, status, error, seconds, worker in rows:
@@ -143,11 +167,11 @@ class RunStore:
         return found
 
     def evaluation_count(self) -> int:
-        return self.db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
+        return self._read("SELECT COUNT(*) FROM evaluations")[0][0]
 
     def failures(self) -> list[tuple[str, str, int]]:
         """(status, reason, count) of the failed designs, most frequent first."""
-        rows = self.db.execute("SELECT status, error FROM evaluations WHERE status != 'ok'").fetchall()
+        rows = self._read("SELECT status, error FROM evaluations WHERE status != 'ok'")
         counts: dict[tuple[str, str], int] = {}
         for status, error in rows:
             reason = _reason(error or "")
@@ -166,34 +190,74 @@ class RunStore:
             raise self._write_error(error) from None
 
     def last_algorithm(self) -> bytes | None:
-        row = self.db.execute("SELECT algorithm FROM generations ORDER BY number DESC LIMIT 1").fetchone()
-        return row[0] if row else None
+        rows = self._read("SELECT algorithm FROM generations ORDER BY number DESC LIMIT 1")
+        return rows[0][0] if rows else None
 
     def history(self) -> list:
         from .optimize import Generation
-        rows = self.db.execute("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best "
-                               "FROM generations ORDER BY number")
+        rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best "
+                          "FROM generations ORDER BY number")
         return [Generation(n, e, f, s, nf, hv, _array(best)) for n, e, f, s, nf, hv, best in rows]
 
 
 def _reason(error: str) -> str:
-    """The gist of an error message, for grouping: its first FMU log line, else its start."""
-    for part in error.split(" | "):
+    """The gist of an error message, for grouping: its first FMU error line, else its start."""
+    message, _, log = error.partition("; FMU log: ")
+    for part in log.split(" | "):
         if "[ERROR]" in part or "[FATAL]" in part:
             return part.split("; ")[0].strip()[:160]
-    return error.split("; FMU log:")[0].strip()[:160]
+    return message.strip()[:160]
 
 
-def _alive(pid, host) -> bool:
-    """Is the process that marked the run as running still there?"""
-    if host is not None and host != socket.gethostname():
-        return True  # another machine's process: it cannot be checked from here, assume it runs
-    if pid is None:
-        return False
+class RunLock:
+    """An exclusive OS lock on a run directory, held until release() or the process ends."""
+
+    def __init__(self, run_dir: str | Path, command: str):
+        self.path = Path(run_dir) / LOCK
+        try:
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise CosimOptError(f"cannot lock {run_dir}: {e.strerror}") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self._fd)
+            holder = lock_holder(run_dir) or "another process"
+            raise CosimOptError(f"{run_dir} is in use by {holder}: wait until it ends, or stop it") from None
+        holder = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": command,
+                             "since": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, holder.encode(), 0)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the lock
+            self._fd = None
+
+    def __enter__(self) -> "RunLock":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def lock_holder(run_dir: str | Path) -> str | None:
+    """Who holds the run directory's lock ('cosim-opt resume, pid 12 on host'), None if nobody."""
+    path = Path(run_dir) / LOCK
     try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            return None
+        except BlockingIOError:
+            pass
+        try:
+            info = json.loads(os.read(fd, 4096) or b"{}")
+        except ValueError:
+            info = {}
+        return f"cosim-opt {info.get('command', '?')}, pid {info.get('pid', '?')} on {info.get('host', '?')}"
+    finally:
+        os.close(fd)

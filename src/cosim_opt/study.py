@@ -1,7 +1,7 @@
 """A study: which FMU, how to simulate it, the road, the design variables, the objectives.
 
-Frozen dataclasses, loaded from TOML (`load_study`) and checked against an FMU's
-model description (`check_against_fmu`); every problem is reported at once in a
+Frozen dataclasses, loaded from TOML (`load_study`) and checked on their own
+(`consistency_problems`) and against an FMU's variables (`fmu_problems`); every problem is reported at once in a
 `StudyError`. Every FMU variable name lives here as data, never in code: another
 vehicle FMU needs another study file, not another program. The paper's study
 (SPEC sections 1-4) is `paper_study()`, shipped as examples/paper.toml.
@@ -11,12 +11,15 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .errors import StudyError
+from .files import write_atomic
 from .metrics import METRICS
 
 ROAD_KINDS = ("double_bump", "iso8608", "csv")
@@ -171,18 +174,20 @@ def _build(cls, data: Any, where: str, problems: list[str]):
             problems.append(f"{where}: missing key '{name}'")
     if any(n not in kwargs for n in required):
         return None
+    wrong = False
     for name, value in kwargs.items():
         expected = _expected_type(cls, name)
         if expected is float and isinstance(value, int) and not isinstance(value, bool):
             kwargs[name] = float(value)
         elif expected is tuple and isinstance(value, list):
             kwargs[name] = tuple(value)
-        elif expected is not None and not isinstance(kwargs[name], expected):
-            problems.append(f"{where}.{name}: expected {expected.__name__}, got {value!r}")
-            return None
-    return cls(**kwargs)
+        elif expected is not None and (not isinstance(value, expected) or isinstance(value, bool)):
+            problems.append(f"{where}.{name}: expected {_TYPE_NAMES[expected]}, got {value!r}")
+            wrong = True
+    return None if wrong else cls(**kwargs)
 
 
+_TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
 _TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
           "int | None": int, "tuple[str, ...]": tuple}
 
@@ -246,7 +251,7 @@ def load_study(path: str | Path) -> Study:
     except tomllib.TOMLDecodeError as e:
         raise StudyError([f"{path}: not valid TOML: {e}"]) from None
     study = study_from_dict(data, source=str(path))
-    base = path.parent
+    base = path.parent.absolute()  # the study's paths mean the same from any working directory
     if study.fmu is not None and not Path(study.fmu).is_absolute():
         study = dataclasses.replace(study, fmu=str(base / study.fmu))
     if study.road.csv_path is not None and not Path(study.road.csv_path).is_absolute():
@@ -256,17 +261,10 @@ def load_study(path: str | Path) -> Study:
 
 def write_study(study: Study, path: str | Path) -> None:
     import tomli_w
-    Path(path).write_text(tomli_w.dumps(study.to_dict()), encoding="utf-8")
+    write_atomic(path, tomli_w.dumps(study.to_dict()))
 
 
 # -- checks --------------------------------------------------------------------------
-def validate(study: Study, variables: dict, *, fmu_name: str = "the FMU") -> None:
-    """Every problem of the study, on its own and against the FMU's variables, in one StudyError."""
-    problems = consistency_problems(study) + fmu_problems(study, variables, fmu_name=fmu_name)
-    if problems:
-        raise StudyError(problems)
-
-
 def consistency_problems(study: Study) -> list[str]:
     """Problems that need no FMU: numbers, names, kinds."""
     p: list[str] = []
@@ -284,19 +282,30 @@ def consistency_problems(study: Study) -> list[str]:
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
             p.append(f"simulation.stop_time_s = {sim.stop_time_s} must be a whole multiple of "
                      f"simulation.step_s = {sim.step_s}")
+    if not p:
+        p += _grid_problems(sim, study)
+    if not _PLAIN_NAME.fullmatch(study.name) or study.name in (".", ".."):
+        p.append(f"name = {study.name!r}: a study's name names its run directory, so it must be a plain "
+                 "file name (letters, digits, '.', '_', '-'), e.g. \"paper\"")
     if road.kind not in ROAD_KINDS:
         p.append(f"road.kind = {road.kind!r} is not one of {', '.join(ROAD_KINDS)}{_suggest(road.kind, ROAD_KINDS)}")
     if not (math.isfinite(road.speed_m_s) and road.speed_m_s > 0):
         p.append(f"road.speed_m_s = {road.speed_m_s!r} must be a positive number")
-    if road.kind == "iso8608" and road.iso_class not in ISO_CLASSES:
-        p.append(f"road.iso_class = {road.iso_class!r} must be one of the ISO 8608 classes A-H")
+    if road.kind == "iso8608":
+        if len(road.iso_class) != 1 or road.iso_class not in ISO_CLASSES:
+            p.append(f"road.iso_class = {road.iso_class!r} must be one of the ISO 8608 classes "
+                     f"{', '.join(ISO_CLASSES)}")
+        if road.length_m is not None and not (math.isfinite(road.length_m) and road.length_m > 0):
+            p.append(f"road.length_m = {road.length_m!r} must be a positive number of metres")
+    if road.kind == "double_bump" and not (math.isfinite(road.amplitude_m) and road.amplitude_m > 0):
+        p.append(f"road.amplitude_m = {road.amplitude_m!r} must be a positive number of metres")
     if road.kind == "csv":
         if road.csv_path is None:
             p.append("road.kind = 'csv' needs road.csv_path")
         if road.csv_by not in ("time", "distance"):
             p.append(f"road.csv_by = {road.csv_by!r} must be 'time' or 'distance'")
-    if road.wheelbase_m is not None and not road.wheelbase_m >= 0:
-        p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be >= 0")
+    if road.wheelbase_m is not None and not (math.isfinite(road.wheelbase_m) and road.wheelbase_m >= 0):
+        p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be a finite number >= 0")
     if road.rear_input is not None and road.wheelbase_m is None and not road.wheelbase_parameters:
         p.append("road: give wheelbase_m or wheelbase_parameters (FMU parameters that sum to it)")
     ex = study.execution
@@ -317,6 +326,9 @@ def consistency_problems(study: Study) -> list[str]:
                         ("objective", [o.name for o in study.objectives])):
         for name in sorted({n for n in names if names.count(n) > 1}):
             p.append(f"{kind} {name!r} appears more than once")
+    for name, value in study.fixed_parameters.items():
+        if not math.isfinite(value):
+            p.append(f"fixed parameter {name} = {value!r} must be a finite number")
     for dv in study.design_variables:
         if dv.parameter in study.fixed_parameters:
             p.append(f"{dv.parameter} is both a design variable and a fixed parameter")
@@ -325,6 +337,26 @@ def consistency_problems(study: Study) -> list[str]:
             p.append(f"objective {o.name}: metric {o.metric!r} is not one of "
                      f"{', '.join(METRICS)}{_suggest(o.metric, METRICS)}")
     return p
+
+
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9._-]{1,100}")
+MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's arrays
+
+
+def _grid_problems(sim: Simulation, study: Study) -> list[str]:
+    """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory."""
+    steps = sim.stop_time_s / sim.step_s
+    columns = 3 * (2 if study.road.rear_input else 1) + len(study.objectives) + 1
+    needed = (steps + 1) * 8.0 * columns
+    try:
+        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        memory = 8 << 30
+    if needed > MEMORY_FRACTION * memory:
+        return [f"simulation: {steps:.3g} communication steps (stop_time_s / step_s) need about "
+                f"{needed / 2**30:.3g} GiB of arrays, more than {MEMORY_FRACTION:.0%} of this machine's "
+                f"{memory / 2**30:.3g} GiB: shorten stop_time_s or lengthen step_s"]
+    return []
 
 
 def fmu_problems(study: Study, variables: dict, *, fmu_name: str = "the FMU") -> list[str]:
@@ -353,8 +385,14 @@ def fmu_problems(study: Study, variables: dict, *, fmu_name: str = "the FMU") ->
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
             if v.max is not None and value > float(v.max):
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is above its declared max {v.max}")
-    for name in study.fixed_parameters:
-        lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
+    for name, value in study.fixed_parameters.items():
+        v = lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
+        if v is None or not math.isfinite(value):
+            continue
+        if v.min is not None and value < float(v.min):
+            p.append(f"fixed parameter {name} = {value!r} is below its declared min {v.min}")
+        if v.max is not None and value > float(v.max):
+            p.append(f"fixed parameter {name} = {value!r} is above its declared max {v.max}")
     road = study.road
     if road.wheelbase_m is None:
         for name in road.wheelbase_parameters:

@@ -1,0 +1,172 @@
+"""The Dask runner: evaluate on an existing dask.distributed cluster.
+
+Imported only for `--dask` (distributed is an optional dependency: cosim-opt[dask]).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimOptError
+from .evaluate import Evaluator
+from .runners import Evaluation, OnResult, evaluate_one
+from .study import Study
+
+try:
+    from distributed import Client, KilledWorker, wait
+    from distributed import TimeoutError as DaskTimeout
+    from distributed.diagnostics.plugin import WorkerPlugin
+except ImportError:
+    raise CosimOptError("--dask needs the 'distributed' package: pip install 'cosim-opt[dask]'") from None
+
+
+# Per Dask worker process: the FMU files installed by the plugin (sha256 -> path), and open
+# evaluators keyed by everything their answer depends on (FMU sha256, the study's problem).
+_dask_fmus: dict[str, Path] = {}
+_dask_evaluators: dict[tuple[str, str], Evaluator] = {}
+_dask_lock = threading.Lock()  # one FMU instance per worker process: its threads take turns
+
+
+def problem_key(study: Study) -> str:
+    """A digest of what a study's answers depend on (not where or how it runs)."""
+    text = json.dumps(study.problem().to_dict(), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class FmuPlugin(WorkerPlugin):
+    """A Dask worker plugin that writes the FMU into every worker's temporary folder: the
+    workers there when the run starts, those that join later and those a nanny restarts
+    (the scheduler installs registered plugins on every worker that registers)."""
+
+    idempotent = True
+
+    def __init__(self, data: bytes, sha256: str):
+        self.data, self.sha256 = data, sha256
+        self.name = f"cosim-opt-fmu-{sha256[:16]}"
+
+    def setup(self, worker=None) -> None:
+        folder = Path(tempfile.gettempdir()) / "cosim-opt-fmus"
+        folder.mkdir(exist_ok=True)
+        path = folder / f"{self.sha256}.{os.getpid()}.fmu"  # per process: teardown removes its own
+        if not path.exists():
+            partial = path.with_suffix(".partial")
+            partial.write_bytes(self.data)
+            partial.replace(path)
+        _dask_fmus[self.sha256] = path
+
+    def teardown(self, worker=None) -> None:
+        path = _dask_fmus.pop(self.sha256, None)
+        for key in [k for k in _dask_evaluators if k[0] == self.sha256]:
+            _dask_evaluators.pop(key).close()
+        if path is not None:
+            path.unlink(missing_ok=True)
+
+
+def _dask_evaluate(batch: list, study: Study, sha256: str, key: str) -> list:
+    with _dask_lock:
+        evaluator = _dask_evaluators.get((sha256, key))
+        if evaluator is None:
+            path = _dask_fmus.get(sha256)
+            if path is None:
+                raise CosimOptError(f"the FMU {sha256[:12]}... is not installed on this Dask worker")
+            evaluator = _dask_evaluators[(sha256, key)] = Evaluator(study, path)
+        name = f"dask pid {os.getpid()}"
+        return [(index, evaluate_one(evaluator, x, name)) for index, x in batch]
+
+
+class DaskRunner:
+    """Evaluate on an existing dask.distributed cluster (no shared file system needed).
+
+    The FMU reaches every worker through a worker plugin, so no worker holds data that
+    others need: any worker may die at any moment. A batch lost with its worker is
+    submitted again; a batch that kills workers repeatedly is split, and a design that
+    does so on its own is stored as failed. A cluster without any worker for
+    `no_worker_timeout_s` ends the run (resumable once workers are back).
+    """
+
+    name = "dask"
+
+    def __init__(self, study: Study, fmu: str | Path, address: str, *, batch_size: int | None = None,
+                 start_timeout_s: float = 30.0, no_worker_timeout_s: float = 300.0):
+        data = Path(fmu).read_bytes()
+        self.study, self.address = study, address
+        self.sha256, self.key = hashlib.sha256(data).hexdigest(), problem_key(study)
+        self.batch_size, self.no_worker_timeout_s = batch_size, no_worker_timeout_s
+        try:
+            self.client = Client(address, timeout="20s")
+        except Exception as e:
+            raise CosimOptError(f"cannot reach the Dask scheduler at {address}: {e}") from None
+        try:
+            self.client.wait_for_workers(1, timeout=start_timeout_s)
+        except Exception:
+            self.client.close()
+            raise CosimOptError(f"the Dask scheduler at {address} has no worker (waited {start_timeout_s:g} s): "
+                                f"start some with 'dask worker {address} --nthreads 1'") from None
+        self.client.register_plugin(FmuPlugin(data, self.sha256))
+
+    @property
+    def live_workers(self) -> int:
+        try:
+            return len(self.client.scheduler_info()["workers"])
+        except Exception:
+            return 0
+
+    def _submit(self, batch: list):
+        return self.client.submit(_dask_evaluate, batch, self.study, self.sha256, self.key, pure=False)
+
+    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        X = np.asarray(X, dtype=float)
+        workers = max(1, self.live_workers)
+        # fewer, larger tasks than locally: each one costs a scheduler round trip
+        size = self.batch_size or max(1, -(-len(X) // (2 * workers)))
+        batches = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
+        pending = {self._submit(b): b for b in batches}
+        without_workers_since = None
+        while pending:
+            try:
+                done, _ = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
+            except (DaskTimeout, TimeoutError):
+                done = set()
+            if not done:
+                if self.live_workers:
+                    without_workers_since = None
+                elif without_workers_since is None:
+                    without_workers_since = time.monotonic()
+                elif time.monotonic() - without_workers_since > self.no_worker_timeout_s:
+                    for f in pending:
+                        f.cancel()
+                    raise CosimOptError(f"the Dask cluster at {self.address} has had no worker for "
+                                        f"{self.no_worker_timeout_s:g} s; what was simulated is stored: start "
+                                        "workers, then resume the run")
+                continue
+            for future in done:
+                batch = pending.pop(future)
+                if future.status == "finished":
+                    for index, evaluation in future.result():
+                        on_result(index, evaluation)
+                    continue
+                error = future.exception() if future.status == "error" else None
+                if error is not None and not isinstance(error, KilledWorker):
+                    raise CosimOptError(f"a Dask task failed: {type(error).__name__}: {error}")
+                if error is not None and len(batch) == 1:  # it killed workers on its own
+                    index, x = batch[0]
+                    on_result(index, Evaluation(x, np.full(len(self.study.objectives), np.nan), "failed",
+                                                f"the Dask workers died simulating it ({error})", 0.0, "dask"))
+                    continue
+                # lost with its worker (cancelled) or a suspect batch: again, split if suspect
+                parts = [batch] if error is None else [[item] for item in batch]
+                pending.update({self._submit(p): p for p in parts})
+
+    def close(self) -> None:
+        try:
+            self.client.unregister_worker_plugin(f"cosim-opt-fmu-{self.sha256[:16]}")
+        except Exception:
+            pass  # workers that are gone need no teardown
+        self.client.close()

@@ -1,0 +1,106 @@
+/* A native FMI 2.0 co-simulation test FMU that fails on purpose, by region of p:
+ *   p < 0.2   fmi2DoStep returns fmi2Error at t >= 0.05 s (and logs why)
+ *   p < 0.4   fmi2DoStep returns fmi2Fatal at t >= 0.05 s
+ *   p < 0.6   output y becomes +infinity at t >= 0.05 s
+ *   p < 0.8   the process aborts in fmi2DoStep (a crash inside the FMU)
+ *   else      y = p * q * t, and area = the integral of the input u over time, computed
+ *             exactly for u linear across each step from its value and first derivative
+ *             (canInterpolateInputs), so the derivative values the importer sends show.
+ * Value references: 0 p, 1 q, 2 u, 3 y, 4 area, 5 last_du (the last derivative received). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+typedef struct {
+    fmi2CallbackFunctions cb;
+    fmi2String name;
+    double v[6];
+    double du;
+} Inst;
+
+static void say(Inst *s, fmi2Status status, const char *message) {
+    if (s->cb.logger) s->cb.logger(s->cb.componentEnvironment, s->name, status, "logAll", message);
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) { return fmi2OK; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
+                              const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
+    Inst *s = calloc(1, sizeof(Inst));
+    s->cb = *cb;
+    s->name = name;
+    s->v[0] = 0.9; s->v[1] = 1.0;
+    return s;
+}
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol, fmi2Real t, fmi2Real t0, fmi2Boolean stop, fmi2Real t1) { return fmi2OK; }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Reset(fmi2Component c) {
+    Inst *s = c;
+    double p = s->v[0], q = s->v[1];
+    memset(s->v, 0, sizeof s->v);
+    s->v[0] = p; s->v[1] = q; s->du = 0.0;
+    return fmi2OK;
+}
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Inst *s = c;
+    for (size_t i = 0; i < n; i++) { if (vr[i] > 5) return fmi2Error; value[i] = s->v[vr[i]]; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Inst *s = c;
+    for (size_t i = 0; i < n; i++) { if (vr[i] > 2) return fmi2Error; s->v[vr[i]] = value[i]; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    Inst *s = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != 2 || order[i] != 1) { say(s, fmi2Error, "only du/dt of u (order 1)"); return fmi2Error; }
+        s->du = value[i];
+        s->v[5] = value[i];
+    }
+    return fmi2OK;
+}
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    Inst *s = c;
+    double p = s->v[0];
+    if (t >= 0.05 - 1e-12) {
+        if (p < 0.2) { say(s, fmi2Error, "planted error: p < 0.2"); return fmi2Error; }
+        if (p < 0.4) { say(s, fmi2Fatal, "planted fatal: p < 0.4"); return fmi2Fatal; }
+        if (p >= 0.6 && p < 0.8) abort();
+    }
+    s->v[4] += s->v[2] * h + 0.5 * s->du * h * h;  /* exact for u linear across the step */
+    s->v[2] += s->du * h;
+    s->du = 0.0;  /* a derivative holds for one step: the importer sends it again */
+    s->v[3] = (p >= 0.4 && p < 0.6 && t >= 0.05 - 1e-12) ? INFINITY : p * s->v[1] * (t + h);
+    return fmi2OK;
+}
+/* what this FMU does not do */
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) { return fmi2Error; }
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) { return fmi2Error; }
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) { return fmi2Error; }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) { return fmi2Error; }
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) { return fmi2Error; }
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) { return fmi2Error; }
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n) { return fmi2Error; }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n) { return fmi2Error; }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) { return fmi2Error; }
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) { return fmi2Error; }
+fmi2Status fmi2CancelStep(fmi2Component c) { return fmi2Error; }
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { return fmi2Error; }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) { return fmi2Error; }
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) { return fmi2Error; }
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) { return fmi2Error; }
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) { return fmi2Error; }
