@@ -4,16 +4,21 @@
     (b) cosim_opt's Evaluator (FMU opened once, instance reset per design)
     (c) the Evaluator over the do-nothing FMU of the same interface (the FMI-call floor)
 
-    python benchmarks/bench_evaluator.py [--repeats 15]
+each over the paper's double bump (inputs change on 70 of 450 steps, the best case of
+"set inputs only when they change") and over an ISO 8608 class C road (they change on
+every step). Medians with the range over the repeats; ratios are paired per round.
+
+    python benchmarks/bench_evaluator.py [--repeats 40]
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from common import build_floor_fmu, build_fmu, interleaved_medians
+from common import build_floor_fmu, build_fmu, interleaved_times, ratio_spread, spread
 
 from cosim_opt.evaluate import Evaluator
 from cosim_opt.study import paper_study
@@ -21,16 +26,18 @@ from cosim_opt.study import paper_study
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--repeats", type=int, default=40)
     args = parser.parse_args()
     from fmpy import simulate_fmu
 
     study = paper_study()
+    iso = dataclasses.replace(study, road=dataclasses.replace(study.road, kind="iso8608", iso_class="C", seed=3))
     design = np.array([12000.0, 8000.0, 1500.0, 700.0, 80000.0, 120000.0])
     with tempfile.TemporaryDirectory() as tmp:
         halfcar = build_fmu.build(Path(tmp) / "halfcar.fmu")
         floor = build_floor_fmu(Path(tmp) / "floor.fmu")
-        with Evaluator(study, halfcar) as evaluator, Evaluator(study, floor) as nothing:
+        with Evaluator(study, halfcar) as evaluator, Evaluator(study, floor) as nothing, \
+                Evaluator(iso, halfcar) as evaluator_iso, Evaluator(iso, floor) as nothing_iso:
             inputs, _ = evaluator.road_inputs(evaluator.parameters(design))
             t = evaluator.grid.times
             signals = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in inputs])
@@ -45,16 +52,21 @@ def main() -> None:
                                  step_size=0.01, output_interval=0.01, output=outputs)
                 return [np.linalg.norm(r[n]) for n in outputs]
 
-            medians = interleaved_medians({"plain simulate_fmu": plain,
-                                           "evaluator": lambda: evaluator.objectives(design),
-                                           "floor": lambda: nothing.objectives(design)}, args.repeats)
-    a, b, c = medians["plain simulate_fmu"], medians["evaluator"], medians["floor"]
-    print(f"time per design, paper settings, median of {args.repeats}:")
-    print(f"  (a) plain simulate_fmu  {a * 1e3:8.2f} ms")
-    print(f"  (b) evaluator           {b * 1e3:8.2f} ms")
-    print(f"  (c) do-nothing floor    {c * 1e3:8.2f} ms")
-    print(f"  (a)/(b) = {a / b:6.1f}x faster (goal >= 20x)")
-    print(f"  (b)/(c) = {b / c:6.2f}x the floor (goal <= 1.5x)")
+            times = interleaved_times({"plain": plain,
+                                       "evaluator": lambda: evaluator.objectives(design),
+                                       "floor": lambda: nothing.objectives(design),
+                                       "evaluator iso": lambda: evaluator_iso.objectives(design),
+                                       "floor iso": lambda: nothing_iso.objectives(design)}, args.repeats)
+    print(f"time per design, paper settings, median (min-max) of {args.repeats}:")
+    print(f"  (a) plain simulate_fmu, double bump  {spread(times['plain'])}")
+    print(f"  (b) evaluator, double bump           {spread(times['evaluator'])}")
+    print(f"  (c) do-nothing floor, double bump    {spread(times['floor'])}")
+    print(f"  (b') evaluator, ISO 8608 C           {spread(times['evaluator iso'])}")
+    print(f"  (c') do-nothing floor, ISO 8608 C    {spread(times['floor iso'])}")
+    print(f"  (a)/(b)   = {ratio_spread(times['plain'], times['evaluator'])} faster")
+    print(f"  (b)/(c)   = {ratio_spread(times['evaluator'], times['floor'])} the floor, double bump")
+    print(f"  (b')/(c') = {ratio_spread(times['evaluator iso'], times['floor iso'])} the floor, ISO 8608 C")
+    print(f"  (b')/(b)  = {ratio_spread(times['evaluator iso'], times['evaluator'])} ISO road against the bump")
 
 
 if __name__ == "__main__":

@@ -24,8 +24,8 @@ def build_floor_fmu(dest: Path) -> Path:
                                      project_files=[src / "halfcar.py", src / "halfcar_dynamics.py"]))
 
 
-def interleaved_medians(candidates: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Median wall time of each callable, run in turn (A B C A B C ...) so drift hits all alike."""
+def interleaved_times(candidates: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
+    """Wall times of each callable, run in turn (A B C A B C ...) so drift hits all alike."""
     times: dict[str, list[float]] = {k: [] for k in candidates}
     for fn in candidates.values():  # warm-up
         fn()
@@ -34,4 +34,20 @@ def interleaved_medians(candidates: dict[str, Callable[[], object]], repeats: in
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
+    return times
+
+
+def interleaved_medians(candidates: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    return {k: statistics.median(v) for k, v in interleaved_times(candidates, repeats).items()}
+
+
+def spread(values: list[float], scale: float = 1e3, unit: str = "ms") -> str:
+    """'median (min-max) unit' of a list of timings."""
+    return (f"{statistics.median(values) * scale:7.2f} {unit} "
+            f"({min(values) * scale:.2f}-{max(values) * scale:.2f})")
+
+
+def ratio_spread(a: list[float], b: list[float]) -> str:
+    """Median and range of the per-round ratios a_i / b_i (paired: same round, same machine load)."""
+    r = [x / y for x, y in zip(a, b)]
+    return f"{statistics.median(r):5.2f}x ({min(r):.2f}-{max(r):.2f})"

@@ -2,9 +2,10 @@
 
     python examples/check_extremes.py RUN_DIR [--fmu halfcar.fmu]
 
-For each objective, minimise it alone over the study's bounds with scipy's L-BFGS-B
-(finite-difference gradients), started from the run's extreme design and from the
-centre of the bounds; prints both and the relative gap. Needs scipy (pip install scipy).
+For each objective, minimise it alone over the study's bounds with a global search that
+knows nothing of the run: every corner of the box (for up to 10 design variables), then
+scipy's differential evolution seeded with the best corner and polished by L-BFGS-B;
+prints the run's extreme, the global minimum and the relative gap. Needs scipy.
 """
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ import csv
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize
+import itertools
+
+from scipy.optimize import differential_evolution
 
 from cosim_opt.evaluate import Evaluator
 from cosim_opt.study import load_study
@@ -31,24 +34,22 @@ def main() -> None:
     low = np.array([d.low for d in study.design_variables])
     high = np.array([d.high for d in study.design_variables])
     span = high - low
-    print("| objective | NSGA-II extreme | direct minimum | gap | minimiser |")
+    print("| objective | NSGA-II extreme | global minimum | gap | minimiser |")
     print("|---|---|---|---|---|")
     with Evaluator(study, args.fmu) as evaluator:
         for i, objective in enumerate(study.objectives):
             letter = chr(ord("A") + i)
             row = next(r for r in rows if letter in r["label"].split(";"))
-            x_run = np.array([float(row[p]) for p in params])
             f_run = float(row[objective.name])
 
             def f(u):  # over the unit box, so the finite-difference steps suit every variable
                 return evaluator.objectives(low + np.clip(u, 0, 1) * span)[i]
 
-            best = None
-            for start in ((x_run - low) / span, np.full(len(low), 0.5)):
-                r = minimize(f, start, method="L-BFGS-B", bounds=[(0, 1)] * len(low),
-                             options={"eps": 1e-6, "maxiter": 200})
-                if best is None or r.fun < best.fun:
-                    best = r
+            corners = [np.array(c, dtype=float) for c in itertools.product([0, 1], repeat=len(low))] \
+                if len(low) <= 10 else [np.full(len(low), 0.5)]
+            start = min(corners, key=f)
+            best = differential_evolution(f, [(0, 1)] * len(low), x0=start, seed=1, popsize=8, maxiter=40,
+                                          tol=1e-10, init="sobol", polish=True)
             x_best = low + best.x * span
             gap = (f_run - best.fun) / best.fun
             at_bounds = ", ".join(f"{p}={v:.6g}" for p, v in zip(params, x_best))

@@ -147,3 +147,37 @@ def test_an_fmu_that_can_interpolate_inputs_gets_the_road_rate_as_input_derivati
         assert evaluator.runner.can_interpolate_inputs
         with pytest.raises(SimulationError, match="fmi2SetRealInputDerivatives"):
             evaluator.objectives(np.array([20000.0, 1500.0]))
+
+
+def raised_cosine_bumps(t: np.ndarray, amplitude: float = 0.08) -> np.ndarray:
+    """The paper's road written out again: (A/2)(1 - cos 8 pi t) on [0.5, 0.75] and [3, 3.25] s."""
+    inside = ((t >= 0.5) & (t <= 0.75)) | ((t >= 3.0) & (t <= 3.25))
+    return np.where(inside, amplitude / 2 * (1 - np.cos(8 * np.pi * t)), 0.0)
+
+
+@pytest.mark.parametrize("a, b", [(1.0, 1.6), (1.5, 1.7)])  # neither sums to the start values' 2.7
+def test_each_design_gets_the_rear_delay_of_its_own_wheelbase(halfcar_fmu, a, b):
+    from cosim_opt.study import DesignVariable
+    from conftest import PlainFmpyDriver
+    paper = paper_study()
+    study = dataclasses.replace(paper, design_variables=paper.design_variables + (
+        DesignVariable("a", 1.0, 1.5), DesignVariable("b", 1.2, 1.7)))
+    x = np.array([9000.0, 11000.0, 900.0, 1200.0, 90000.0, 120000.0, a, b])
+    t = np.arange(451) * 0.01
+    front, rear = raised_cosine_bumps(t), raised_cosine_bumps(t - (a + b) / 30.0)
+    with Evaluator(study, halfcar_fmu) as evaluator:
+        inputs, _ = evaluator.road_inputs(evaluator.parameters(x))
+        np.testing.assert_allclose(inputs["z01"], front, atol=1e-15)
+        np.testing.assert_allclose(inputs["z02"], rear, atol=1e-15)
+        got = evaluator.response(x, ["defl_front", "defl_rear", "acc_rear"])
+    # the same design driven by hand with that road: the evaluator passed it all through
+    driver = PlainFmpyDriver(halfcar_fmu)
+    try:
+        rates = {f"d{k}": np.append(np.diff(v) / 0.01, 0.0) for k, v in (("z01", front), ("z02", rear))}
+        parameters = dict(zip(["kf1", "kr1", "bf", "br", "kf2", "kr2", "a", "b"], x))
+        by_hand = driver.run(0.01, 4.5, parameters, {"z01": front, "z02": rear, **rates},
+                             ("defl_front", "defl_rear", "acc_rear"))
+    finally:
+        driver.close()
+    for j, name in enumerate(["defl_front", "defl_rear", "acc_rear"]):
+        np.testing.assert_allclose(got.outputs[name], by_hand[:, j], rtol=1e-12, atol=1e-15)

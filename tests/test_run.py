@@ -45,8 +45,9 @@ def test_pareto_csv_is_a_front_with_normalised_objectives_and_picks(small_run):
     F = np.array([[float(r[f"J{i}"]) for i in range(1, 5)] for r in rows])
     norm = np.array([float(r["norm_Jbar"]) for r in rows])
     bar = np.array([[float(r[f"J{i}_norm"]) for i in range(1, 5)] for r in rows])
-    from cosim_opt.decision import non_dominated
-    assert len(non_dominated(F)) == len(F)  # nothing in the file is dominated
+    for i in range(len(F)):  # nothing in the file is dominated by anything else in it
+        dominated = np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1)
+        assert not dominated.any(), f"row {i} is dominated by row {np.flatnonzero(dominated)[0]}"
     np.testing.assert_allclose(bar, (F - F.min(0)) / (F.max(0) - F.min(0)))
     np.testing.assert_allclose(norm, np.linalg.norm(bar, axis=1))
     labels = {lab for r in rows for lab in r["label"].split(";") if lab}
@@ -99,3 +100,37 @@ def test_by_default_a_run_stops_when_the_hypervolume_stalls(halfcar_fmu, tmp_pat
     history = read_csv(out / "history.csv")
     best = np.maximum.accumulate([float(r["hypervolume"]) for r in history])
     assert (best[-1] - best[-21]) / best[-1] < 1e-3 <= (best[-2] - best[-22]) / best[-2]
+
+
+def test_a_modest_run_beats_the_reference_design_and_nears_the_global_minima(halfcar_fmu, tmp_path):
+    import itertools
+
+    from scipy.optimize import minimize
+
+    from cosim_opt.evaluate import Evaluator
+    from cosim_opt.study import paper_study
+    study = paper_study()
+    low = np.array([d.low for d in study.design_variables])
+    high = np.array([d.high for d in study.design_variables])
+    with Evaluator(study, halfcar_fmu) as evaluator:
+        reference = evaluator.objectives(evaluator.reference_design)
+        # the global search: every corner of the box (the minima have at least four variables
+        # on their bounds), then L-BFGS-B from the best corner of each objective
+        corners = np.array([np.where(c, high, low) for c in itertools.product([False, True], repeat=6)])
+        values = np.array([evaluator.objectives(x) for x in corners])
+        minima = values.min(axis=0)
+        for i in range(4):
+            def f(u):
+                return evaluator.objectives(low + np.clip(u, 0, 1) * (high - low))[i]
+            start = (corners[values[:, i].argmin()] - low) / (high - low)
+            polished = minimize(f, start, method="L-BFGS-B", bounds=[(0, 1)] * 6,
+                                options={"eps": 1e-6, "maxiter": 40})
+            minima[i] = min(minima[i], polished.fun)
+    out = tmp_path / "modest"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--pop-size", "40",
+                 "--generations", "40", "--seed", "1", "--workers", "0"]) == 0
+    rows = read_csv(out / "pareto.csv")
+    F = np.array([[float(r[f"J{i}"]) for i in range(1, 5)] for r in rows])
+    assert np.any(np.all(F < reference, axis=1))  # some front design is better in all four
+    # 1,600 simulations bring every extreme within 3 % of its minimum (measured: 0.2-1.5 %)
+    assert np.all(F.min(axis=0) <= minima * 1.03), F.min(axis=0) / minima - 1

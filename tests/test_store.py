@@ -45,7 +45,7 @@ def test_every_evaluation_and_generation_is_in_the_store(uninterrupted):
 
 
 def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulating(
-        halfcar_fmu, uninterrupted, tmp_path):
+        halfcar_fmu, uninterrupted, tmp_path, monkeypatch):
     out = tmp_path / "killed"
     process = subprocess.Popen([sys.executable, "-m", "cosim_opt.cli", "run", "--fmu", str(halfcar_fmu),
                                 "--out", str(out), *ARGS], stdout=subprocess.DEVNULL,
@@ -70,7 +70,13 @@ def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulat
     assert 3 <= generations_before < 6 and before < 180, "the kill came too late to test anything"
     assert not (out / "pareto.csv").exists()
     assert cli("runs", str(tmp_path)) == 0
-    assert cli("resume", str(out)) == 0
+    # count what the resuming process really hands to the FMU, not what it stores
+    from cosim_opt.runners import SerialRunner
+    simulated = []
+    real = SerialRunner.evaluate
+    monkeypatch.setattr(SerialRunner, "evaluate", lambda self, X, on_result: (simulated.extend(X), real(self, X, on_result)))
+    assert cli("resume", str(out), "--workers", "0") == 0
+    assert len(simulated) == 180 - before  # only what the killed run had not stored
     # every simulation ran exactly once over both sessions, as many as uninterrupted
     assert rows(out, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(180, 180)]
     assert (out / "pareto.csv").read_bytes() == (uninterrupted / "pareto.csv").read_bytes()
