@@ -4,7 +4,8 @@
 
 For each objective, minimise it alone over the study's bounds with a global search that
 knows nothing of the run: every corner of the box (for up to 10 design variables), then
-scipy's differential evolution seeded with the best corner and polished by L-BFGS-B;
+scipy's differential evolution seeded with the best corner, and L-BFGS-B from the four best
+corners (a minimum may lie on an edge or a face of the box);
 prints the run's extreme, the global minimum and the relative gap. Needs scipy.
 """
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import itertools
 
-from scipy.optimize import differential_evolution
+from scipy.optimize import differential_evolution, minimize
 
 from cosim_opt.evaluate import Evaluator
 from cosim_opt.study import load_study
@@ -47,9 +48,14 @@ def main() -> None:
 
             corners = [np.array(c, dtype=float) for c in itertools.product([0, 1], repeat=len(low))] \
                 if len(low) <= 10 else [np.full(len(low), 0.5)]
-            start = min(corners, key=f)
-            best = differential_evolution(f, [(0, 1)] * len(low), x0=start, seed=1, popsize=8, maxiter=40,
+            corners.sort(key=f)
+            best = differential_evolution(f, [(0, 1)] * len(low), x0=corners[0], seed=1, popsize=8, maxiter=40,
                                           tol=1e-10, init="sobol", polish=True)
+            for start in corners[:4]:  # a minimum may sit on an edge or face next to a good corner
+                r = minimize(f, start, method="L-BFGS-B", bounds=[(0, 1)] * len(low),
+                             options={"eps": 1e-6, "maxiter": 200})
+                if r.fun < best.fun:
+                    best = r
             x_best = low + best.x * span
             gap = (f_run - best.fun) / best.fun
             at_bounds = ", ".join(f"{p}={v:.6g}" for p, v in zip(params, x_best))
