@@ -129,9 +129,9 @@ def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfc
     real = store_module._floats
     calls = []
 
-    def disk_full_after_ten_evaluations(values):  # two calls per stored evaluation
+    def disk_full_after_ten_evaluations(values):  # four calls per stored evaluation (x, f, g, c)
         calls.append(1)
-        if len(calls) > 20:
+        if len(calls) > 40:
             raise sqlite3.OperationalError("database or disk is full")
         return real(values)
 

@@ -62,7 +62,7 @@ output = "acc_frnt"
 [[objectives]]
 name = "J2"
 output = "z01"
-metric = "max"
+metric = "largest"
 """
 
 
@@ -82,7 +82,7 @@ def test_every_problem_is_reported_at_once(halfcar_fmu, tmp_path):
     expected = [
         "output_interval_s = 0.015 must be a whole multiple of simulation.step_s",
         "low = 2000.0 must be below high = 500.0",
-        "metric 'max' is not one of two_norm, rms, peak",
+        "metric 'largest' is not one of two_norm, rms, peak, max, min, iso2631_wk_rms, iso2631_vdv",
         "design variable kf: halfcar.fmu has no variable 'kf' (did you mean",
         "design variable acc_front: 'acc_front' is 'output' in halfcar.fmu, not a parameter",
         "has no variable 'bb' (did you mean 'b'",

@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import CosimOptError
 from .evaluate import Evaluator
-from .runners import Evaluation, OnResult, evaluate_one
+from .runners import OnResult, evaluate_one, lost
 from .study import Study
 
 try:
@@ -157,8 +157,8 @@ class DaskRunner:
                     raise CosimOptError(f"a Dask task failed: {type(error).__name__}: {error}")
                 if error is not None and len(batch) == 1:  # it killed workers on its own
                     index, x = batch[0]
-                    on_result(index, Evaluation(x, np.full(len(self.study.objectives), np.nan), "failed",
-                                                f"the Dask workers died simulating it ({error})", 0.0, "dask"))
+                    on_result(index, lost(self.study, x, "failed", f"the Dask workers died simulating it ({error})",
+                                          0.0, "dask"))
                     continue
                 # lost with its worker (cancelled) or a suspect batch: again, split if suspect
                 parts = [batch] if error is None else [[item] for item in batch]

@@ -1,54 +1,65 @@
-"""Evaluate designs of a study: design vector -> FMU parameters -> simulation -> objectives."""
+"""Evaluate designs of a study: design vector -> FMU parameters -> one simulation per load
+case -> objectives (aggregated over their load cases) and constraints."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
 from pathlib import Path
 
 import numpy as np
 
 from . import roads
-from .errors import StudyError
+from .errors import CosimOptError, StudyError
 from .fmu import FmuRunner, Grid
-from .metrics import METRICS
-from .study import Study, consistency_problems, fmu_problems
+from .metrics import AGGREGATES, METRICS
+from .records import Evaluation, Response
+from .study import LoadCase, Study, consistency_problems, fmu_problems
+
+__all__ = ["Evaluator", "Response", "grid_of"]
 
 
-@dataclass(frozen=True)
-class Response:
-    """Sampled outputs of one simulation: times (n,) and one array per variable name."""
-
-    times: np.ndarray
-    outputs: dict[str, np.ndarray]
-
-
-def grid_of(study: Study) -> Grid:
-    sim = study.simulation
+def grid_of(case: LoadCase | Study) -> Grid:
+    sim = case.simulation
     return Grid(sim.stop_time_s, sim.step_s, int(round(sim.output_interval_s / sim.step_s)))
 
 
 class Evaluator:
-    """Opens the study's FMU once and checks the study against it; `objectives(x)` simulates
-    one design. Close it (or use it as a context manager) to free the FMU."""
+    """Opens the study's FMU once and checks the study against it; `evaluate(x)` simulates
+    one design over every load case. Close it (or use it as a context manager) to free the FMU."""
 
     def __init__(self, study: Study, fmu_path: str | Path | None = None, *, workdir: str | Path | None = None):
         path = fmu_path or study.fmu
         if path is None:
             raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
-        self.study = study
         self.runner = FmuRunner(path, workdir=workdir)
         try:
-            problems = (consistency_problems(study) + fmu_problems(study, self.runner.variables, fmu_name=Path(path).name)
-                        + roads.problems(study.road, study.simulation.stop_time_s))
+            problems = consistency_problems(study) + fmu_problems(study, self.runner.variables,
+                                                                  fmu_name=Path(path).name)
+            for case in study.cases():
+                where = "" if not study.load_cases else f"load case {case.name!r}: "
+                problems += [where + p for p in roads.problems(case.road, case.simulation.stop_time_s)]
             if problems:
                 raise StudyError(problems)
         except BaseException:
             self.runner.close()
             raise
-        self.grid = grid_of(study)
+        self.study = study
+
+    @property
+    def study(self) -> Study:
+        return self._study
+
+    @study.setter
+    def study(self, study: Study) -> None:
+        self._study = study
+        self.cases = study.cases()
+        self.grid = grid_of(self.cases[0])
+        self._road_cache: dict[tuple[str, float], tuple[dict, dict]] = {}
+        # what each load case must deliver: (name, output, metric) of the objectives and constraints
+        self._needs = {case.name: [(item.name, item.output, item.metric) for item in (*study.objectives,
+                                                                                     *study.constraints)
+                                   if not item.load_cases or case.name in item.load_cases]
+                       for case in self.cases}
         self.objective_outputs = list(dict.fromkeys(o.output for o in study.objectives))
-        self._metrics = [METRICS[o.metric] for o in study.objectives]
-        self._columns = [self.objective_outputs.index(o.output) for o in study.objectives]
-        self._road_cache: dict[float, tuple[dict, dict]] = {}
 
     def close(self) -> None:
         self.runner.close()
@@ -69,6 +80,13 @@ class Evaluator:
         variables = self.runner.variables
         return ({n: variables[n].unit or "" for n in names}, {n: variables[n].description or "" for n in names})
 
+    def case(self, name: str | None) -> LoadCase:
+        return self.cases[0] if name is None else next(c for c in self.cases if c.name == name)
+
+    def outputs_of(self, case: str | None = None) -> list[str]:
+        """The FMU variables that the objectives and constraints read in a load case."""
+        return list(dict.fromkeys(output for _, output, _ in self._needs[self.case(case).name]))
+
     def parameters(self, x: np.ndarray | None) -> dict[str, float]:
         """FMU parameter values of design x (None: leave the design variables at their start values)."""
         params = dict(self.study.fixed_parameters)
@@ -77,8 +95,8 @@ class Evaluator:
                 params[dv.parameter] = float(value)
         return params
 
-    def wheelbase_m(self, params: dict[str, float]) -> float:
-        road = self.study.road
+    def wheelbase_m(self, params: dict[str, float], case: str | None = None) -> float:
+        road = self.case(case).road
         if road.wheelbase_m is not None:
             return road.wheelbase_m
         if road.rear_input is None and not road.wheelbase_parameters:
@@ -86,47 +104,85 @@ class Evaluator:
         return sum(params[n] if n in params else float(self.runner.variables[n].start)
                    for n in road.wheelbase_parameters)
 
-    def road_inputs(self, params: dict[str, float]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """(inputs, input rates) at every communication point; cached by wheelbase."""
-        wheelbase = self.wheelbase_m(params)
-        cached = self._road_cache.get(wheelbase)
+    def road_inputs(self, params: dict[str, float], case: str | None = None
+                    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(inputs, input rates) of a load case at every communication point; cached by wheelbase."""
+        load_case = self.case(case)
+        wheelbase = self.wheelbase_m(params, load_case.name)
+        cached = self._road_cache.get((load_case.name, wheelbase))
         if cached is not None:
             return cached
-        road, sim = self.study.road, self.study.simulation
+        road, sim = load_case.road, load_case.simulation
         profile = roads.front_profile(road, sim.stop_time_s, sim.step_s, wheelbase)
-        t = self.grid.times
+        t = grid_of(load_case).times
         front = profile(t)
         rear = profile(t - wheelbase / road.speed_m_s)
-        front_rate = roads.secant_rates(front, sim.step_s)
-        rear_rate = roads.secant_rates(rear, sim.step_s)
         inputs = {road.front_input: front}
         # FMI input derivatives: used only where the FMU can interpolate and no rate input is mapped
         rates = {}
-        for name, rate_name, height, rate in ((road.front_input, road.front_rate_input, front, front_rate),
-                                              (road.rear_input, road.rear_rate_input, rear, rear_rate)):
+        for name, rate_name, height in ((road.front_input, road.front_rate_input, front),
+                                        (road.rear_input, road.rear_rate_input, rear)):
             if name is None:
                 continue
             inputs[name] = height
+            rate = roads.secant_rates(height, sim.step_s)
             if rate_name:
                 inputs[rate_name] = rate
             else:
                 rates[name] = rate
-        self._road_cache[wheelbase] = (inputs, rates)
+        self._road_cache[(load_case.name, wheelbase)] = (inputs, rates)
         return inputs, rates
 
-    def _simulate(self, x: np.ndarray | None, outputs: list[str]) -> np.ndarray:
+    def response(self, x: np.ndarray | None, outputs: list[str] | None = None, case: str | None = None) -> Response:
+        """Simulate design x in a load case (default: the first) and return the named variables
+        (default: those its objectives and constraints read)."""
+        load_case = self.case(case)
+        names = list(outputs or self.outputs_of(load_case.name))
         params = self.parameters(x)
-        inputs, rates = self.road_inputs(params)
-        return self.runner.simulate(grid=self.grid, parameters=params, inputs=inputs,
-                                    outputs=outputs, input_rates=rates)
+        inputs, rates = self.road_inputs(params, load_case.name)
+        grid = grid_of(load_case)
+        samples = self.runner.simulate(grid=grid, parameters=params, inputs=inputs, outputs=names,
+                                       input_rates=rates)
+        return Response(grid.output_times, {n: samples[:, i] for i, n in enumerate(names)})
 
-    def response(self, x: np.ndarray | None, outputs: list[str] | None = None) -> Response:
-        """Simulate design x and return the named variables (default: the objectives')."""
-        names = list(outputs or self.objective_outputs)
-        samples = self._simulate(x, names)
-        return Response(self.grid.output_times, {n: samples[:, i] for i, n in enumerate(names)})
+    def case_values(self, x: np.ndarray | None) -> dict[str, dict[str, float]]:
+        """Load case -> {objective or constraint name: its metric in that case}; raises on failure."""
+        values = {}
+        for case in self.cases:
+            response = self.response(x, case=case.name)
+            dt = case.simulation.output_interval_s
+            values[case.name] = {name: METRICS[metric](response.outputs[output], dt)
+                                 for name, output, metric in self._needs[case.name]}
+        return values
+
+    def combine(self, cases: dict[str, dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, c, g) from the per-case values: each objective's aggregate over its load cases,
+        each constraint's worst value and its normalised violation over its load cases."""
+        f = np.array([AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
+                      for o in self.study.objectives])
+        c, g = [], []
+        for constraint in self.study.constraints:
+            values = [v[constraint.name] for v in cases.values() if constraint.name in v]
+            violations = [constraint.violation(value) for value in values]
+            worst = int(np.argmax(violations))
+            c.append(values[worst])
+            g.append(violations[worst])
+        return f, np.array(c), np.array(g)
+
+    def evaluate(self, x: np.ndarray, worker: str = "") -> Evaluation:
+        """Simulate one design in every load case; any failure becomes a failed Evaluation with its reason."""
+        t0 = time.perf_counter()
+        try:
+            cases = self.case_values(x)
+            f, c, g = self.combine(cases)
+            return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
+        except CosimOptError as e:
+            error = str(e)
+        except Exception as e:  # an FMU's own crash must not end the run
+            error = f"{type(e).__name__}: {e}"
+        return Evaluation.failure(x, len(self.study.objectives), len(self.study.constraints), "failed", error,
+                                  time.perf_counter() - t0, worker)
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
-        """Objective values of design x, in the study's order."""
-        samples = self._simulate(x, self.objective_outputs)
-        return np.array([metric(samples[:, j]) for metric, j in zip(self._metrics, self._columns)])
+        """Objective values of design x, in the study's order; raises if a simulation fails."""
+        return self.combine(self.case_values(x))[0]

@@ -1,4 +1,9 @@
-"""Objective metrics of sampled signals, by name."""
+"""Metrics of sampled signals, by name: each maps (samples, sample interval in s) to a float.
+
+Besides the paper's sample 2-norm: rms, peak, the signed extremes, and ride comfort after
+ISO 2631-1:1997 (vertical weighting Wk, SPEC section 7), applied in the frequency domain
+so that the weighting is exact at every frequency up to the Nyquist frequency.
+"""
 from __future__ import annotations
 
 from typing import Callable
@@ -6,19 +11,70 @@ from typing import Callable
 import numpy as np
 
 
-def two_norm(x: np.ndarray) -> float:
+def two_norm(x: np.ndarray, dt: float = 0.0) -> float:
     """The paper's sample 2-norm sqrt(sum x_i^2): no dt factor, so it depends on the sampling."""
     return float(np.sqrt(np.sum(np.square(x))))
 
 
-def rms(x: np.ndarray) -> float:
+def rms(x: np.ndarray, dt: float = 0.0) -> float:
     """Root mean square over the samples."""
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def peak(x: np.ndarray) -> float:
+def peak(x: np.ndarray, dt: float = 0.0) -> float:
     """Largest absolute sample."""
     return float(np.max(np.abs(x)))
 
 
-METRICS: dict[str, Callable[[np.ndarray], float]] = {"two_norm": two_norm, "rms": rms, "peak": peak}
+def maximum(x: np.ndarray, dt: float = 0.0) -> float:
+    """Largest sample, signed."""
+    return float(np.max(x))
+
+
+def minimum(x: np.ndarray, dt: float = 0.0) -> float:
+    """Smallest sample, signed (e.g. a tyre load that must stay >= 0)."""
+    return float(np.min(x))
+
+
+def wk(f: np.ndarray) -> np.ndarray:
+    """ISO 2631-1 Wk (vertical) as a complex frequency response at f in Hz: band limits
+    0.4-100 Hz, acceleration-velocity transition at 12.5 Hz, upward step 2.37-3.35 Hz."""
+    s = 2j * np.pi * np.asarray(f, dtype=float)
+    w1, w2, w3, w4, w5, w6 = (2 * np.pi * fi for fi in (0.4, 100.0, 12.5, 12.5, 2.37, 3.35))
+    q4, q5, q6 = 0.63, 0.91, 0.91
+    with np.errstate(divide="ignore", invalid="ignore"):
+        high_pass = 1.0 / (1.0 + np.sqrt(2.0) * w1 / s + (w1 / s) ** 2)
+    high_pass = np.where(s == 0, 0.0, high_pass)  # no DC passes
+    low_pass = 1.0 / (1.0 + np.sqrt(2.0) * s / w2 + (s / w2) ** 2)
+    transition = (1.0 + s / w3) / (1.0 + s / (q4 * w4) + (s / w4) ** 2)
+    step = (1.0 + s / (q5 * w5) + (s / w5) ** 2) / (1.0 + s / (q6 * w6) + (s / w6) ** 2) * (w5 / w6) ** 2
+    return high_pass * low_pass * transition * step
+
+
+def wk_weighted(x: np.ndarray, dt: float) -> np.ndarray:
+    """x filtered by Wk, exactly at every FFT bin; zero-padded to at least twice its length
+    so that the response to the signal's end does not wrap round onto its start."""
+    if not dt > 0:
+        raise ValueError("the ISO 2631 metrics need the sample interval")
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    padded = 1 << int(np.ceil(np.log2(max(2 * n, 2))))
+    spectrum = np.fft.rfft(x, padded) * wk(np.fft.rfftfreq(padded, dt))
+    return np.fft.irfft(spectrum, padded)[:n]
+
+
+def iso2631_wk_rms(x: np.ndarray, dt: float) -> float:
+    """Frequency-weighted RMS acceleration a_w (m/s2) of an acceleration signal."""
+    return rms(wk_weighted(x, dt))
+
+
+def iso2631_vdv(x: np.ndarray, dt: float) -> float:
+    """Vibration dose value (integral of a_w^4 dt)^(1/4), m/s^1.75."""
+    return float(np.sum(wk_weighted(x, dt) ** 4) * dt) ** 0.25
+
+
+METRICS: dict[str, Callable[[np.ndarray, float], float]] = {
+    "two_norm": two_norm, "rms": rms, "peak": peak, "max": maximum, "min": minimum,
+    "iso2631_wk_rms": iso2631_wk_rms, "iso2631_vdv": iso2631_vdv}
+AGGREGATES: dict[str, Callable[[list[float]], float]] = {
+    "max": lambda v: float(np.max(v)), "mean": lambda v: float(np.mean(v)), "sum": lambda v: float(np.sum(v))}

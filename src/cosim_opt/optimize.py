@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import AllDesignsFailed, CosimOptError
+from .records import Evaluation, Generation
 from .study import Study
 
 
@@ -41,29 +42,23 @@ class Settings:
     hv_tolerance: float = 1e-3
 
 
-@dataclass(frozen=True)
-class Generation:
-    """What the progress display and the convergence history record per generation."""
-
-    number: int
-    evaluations: int
-    failed: int
-    seconds: float
-    n_front: int
-    hypervolume: float
-    best: np.ndarray
+# what NSGA-II sees of a design that failed: infeasible, and worse than any real violation
+FAILED_VIOLATION = 1e12
 
 
 @dataclass
 class Result:
-    X: np.ndarray  # final population
-    F: np.ndarray
+    population: list[Evaluation]  # the final population
     front: np.ndarray  # indices of its non-dominated feasible members
     history: list[Generation]
     converged: bool
     seconds: float  # this session's optimisation time
     evaluation_seconds: float  # of which waiting for the runner
     simulated: int  # designs simulated in this session (the rest came from the store)
+
+    @property
+    def X(self) -> np.ndarray:
+        return np.array([e.x for e in self.population])
 
 
 def hypervolume(F: np.ndarray, scale: np.ndarray) -> float:
@@ -74,19 +69,34 @@ def hypervolume(F: np.ndarray, scale: np.ndarray) -> float:
     return float(HV(ref_point=np.full(F.shape[1], 2.0))(F / scale))
 
 
+def pymoo_problem(study: Study):
+    """The study as a pymoo Problem: its objectives, one inequality column per constraint
+    (one in all when it has none: a failed design must still be infeasible)."""
+    from pymoo.core.problem import Problem
+    xl = np.array([d.low for d in study.design_variables])
+    xu = np.array([d.high for d in study.design_variables])
+    return Problem(n_var=len(xl), n_obj=len(study.objectives), n_ieq_constr=max(1, len(study.constraints)),
+                   xl=xl, xu=xu)
+
+
+def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
+    """F and G for pymoo: a failure is NaN objectives and FAILED_VIOLATION in every column."""
+    F = np.array([e.f for e in evaluations]).reshape(len(evaluations), n_objectives)
+    G = np.array([(e.g if n_constraints else np.zeros(1)) if e.ok else np.full(max(1, n_constraints),
+                                                                                FAILED_VIOLATION)
+                  for e in evaluations]).reshape(len(evaluations), max(1, n_constraints))
+    return F, G
+
+
 def new_algorithm(study: Study, settings: Settings):
     from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.core.problem import Problem
     from pymoo.operators.crossover.sbx import SBX
     from pymoo.operators.mutation.pm import PM
 
-    xl = np.array([d.low for d in study.design_variables])
-    xu = np.array([d.high for d in study.design_variables])
-    problem = Problem(n_var=len(xl), n_obj=len(study.objectives), n_ieq_constr=1, xl=xl, xu=xu)
     algorithm = NSGA2(pop_size=settings.pop_size,
                       crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                       mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
-    algorithm.setup(problem, seed=settings.seed,
+    algorithm.setup(pymoo_problem(study), seed=settings.seed,
                     termination=("n_gen", settings.generations or settings.max_generations))
     return algorithm
 
@@ -123,11 +133,12 @@ def optimise(study: Study, runner, settings: Settings, store, *,
             runner.evaluate(X[missing], on_result)
         waited += time.perf_counter() - t0
         simulated += len(missing)
-        F = np.array([e.f for e in evaluations])
+        F, G = pymoo_values(evaluations, len(study.objectives), len(study.constraints))
         failed = np.array([not e.ok for e in evaluations])
-        PymooEvaluator().eval(StaticProblem(algorithm.problem, F=F, G=failed.astype(float)[:, None]), pop)
+        PymooEvaluator().eval(StaticProblem(algorithm.problem, F=F, G=G), pop)
         algorithm.tell(infills=pop)
-        front_F = front_of(algorithm.pop)[1]
+        population = _members(algorithm.pop, store)
+        front_F = np.array([population[i].f for i in front_of(population)]).reshape(-1, F.shape[1])
         if scale is None and len(front_F):
             # normalise the hypervolume by the first front's worst values: fixed for the run
             scale = np.where(front_F.max(axis=0) > 0, front_F.max(axis=0), 1.0)
@@ -137,36 +148,38 @@ def optimise(study: Study, runner, settings: Settings, store, *,
                             hypervolume(front_F, scale) if scale is not None else 0.0,
                             front_F.min(axis=0) if len(front_F) else np.full(F.shape[1], np.nan))
         history.append(record)
-        store.save_generation(record, pickle.dumps(algorithm))
+        store.save_generation(record, algorithm.pop.get("X"), pickle.dumps(algorithm))
         if on_generation is not None:
             on_generation(record, settings)
         if failed.all():  # the next generation would fail the same way: stop and say why
             raise AllDesignsFailed(f"every one of the {len(X)} designs of generation {generation} failed, "
                                    "so NSGA-II has nothing to work with; the reasons:")
-    front, _ = front_of(algorithm.pop)
-    return Result(algorithm.pop.get("X"), algorithm.pop.get("F"), front, history,
+    population = final_population(store)
+    return Result(population, front_of(population), history,
                   settings.generations is None and _converged(history, settings),
                   time.perf_counter() - start, waited, simulated)
 
 
-def final_population(store) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """X, F and front indices of the last saved generation."""
-    saved = store.last_algorithm()
-    if saved is None:
+def _members(pop, store) -> list[Evaluation]:
+    """The survivors' Evaluations (every one of them is in the store by now)."""
+    known = store.known(pop.get("X"))
+    return [known[i] for i in range(len(pop))]
+
+
+def final_population(store) -> list[Evaluation]:
+    """The last saved generation's population, from the store's rows (no pickle)."""
+    if store.last_algorithm() is None:
         raise CosimOptError(f"{store.run_dir} has no finished generation yet: nothing to report")
-    algorithm = pickle.loads(saved)
-    return algorithm.pop.get("X"), algorithm.pop.get("F"), front_of(algorithm.pop)[0]
+    return store.last_population()
 
 
-def front_of(pop) -> tuple[np.ndarray, np.ndarray]:
-    """Indices and objectives of the non-dominated feasible members of a population."""
+def front_of(population: list[Evaluation]) -> np.ndarray:
+    """Indices of the non-dominated feasible members of a population."""
     from .decision import non_dominated
-    F = pop.get("F")
-    feasible = np.flatnonzero(pop.get("CV")[:, 0] <= 0)
+    feasible = np.flatnonzero([e.feasible for e in population])
     if len(feasible) == 0:
-        return np.empty(0, int), np.empty((0, F.shape[1]))
-    keep = feasible[non_dominated(F[feasible])]
-    return keep, F[keep]
+        return np.empty(0, int)
+    return feasible[non_dominated(np.array([population[i].f for i in feasible]))]
 
 
 def _converged(history: list[Generation], settings: Settings) -> bool:

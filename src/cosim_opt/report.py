@@ -43,13 +43,21 @@ class Front:
     X: np.ndarray
     F: np.ndarray
     picks: Picks
+    C: np.ndarray  # each constraint's worst value (n x n_constraints)
+    G: np.ndarray  # and its normalised violation (<= 0)
 
     @classmethod
-    def of(cls, X: np.ndarray, F: np.ndarray) -> "Front":
+    def of(cls, X: np.ndarray, F: np.ndarray, C: np.ndarray | None = None, G: np.ndarray | None = None) -> "Front":
         """The front ordered best trade-off first (ties by position), with its picks."""
+        C = np.empty((len(F), 0)) if C is None else C
+        G = np.empty((len(F), 0)) if G is None else G
         norm = np.linalg.norm(normalise(F), axis=1)
         order = np.lexsort((np.arange(len(F)), norm))
-        return cls(X[order], F[order], pick(F[order]))
+        return cls(X[order], F[order], pick(F[order]), C[order], G[order])
+
+    def active(self, tolerance: float = 0.01) -> list[int]:
+        """How many front designs hold each constraint at its limit (within 1 % of its scale)."""
+        return [int(np.sum(self.G[:, j] > -tolerance)) for j in range(self.G.shape[1])]
 
     def normalised(self) -> np.ndarray:
         return normalise(self.F, self.picks.lower, self.picks.upper)
@@ -62,7 +70,7 @@ class Front:
 def write_pareto_csv(path: Path, study: Study, front: Front) -> None:
     names = [o.name for o in study.objectives]
     header = ["label", *[d.parameter for d in study.design_variables], *names,
-              *[f"{n}_norm" for n in names], NORM]
+              *[f"{n}_norm" for n in names], NORM, *[c.name for c in study.constraints]]
     Jbar = front.normalised()
     f = io.StringIO(newline="")
     w = csv.writer(f)
@@ -70,12 +78,13 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> None:
     for i in range(len(front.F)):
         w.writerow([front.picks.label_of(i), *[repr(float(v)) for v in front.X[i]],
                     *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
-                    repr(float(front.picks.norm[i]))])
+                    repr(float(front.picks.norm[i])), *[repr(float(v)) for v in front.C[i]]])
     write_atomic(path, f.getvalue())
 
 
-def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference_f: np.ndarray) -> list[dict]:
-    """Table-2 rows: each pick (A, B, ...) and the reference design."""
+def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference) -> list[dict]:
+    """Table-2 rows: each pick (A, B, ...) and the reference design (its Evaluation)."""
+    constraints = [c.name for c in study.constraints]
     names = [o.name for o in study.objectives]
     meaning = {letter: f"min {names[i]}" for i, letter in enumerate(list(front.picks.labels())[:-1])}
     meaning[list(front.picks.labels())[-1]] = "trade-off"
@@ -83,9 +92,12 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference_
     for letter, i in front.picks.labels().items():
         rows.append({"design": letter, "meaning": meaning[letter],
                      **dict(zip(names, front.F[i].tolist())), NORM: float(front.picks.norm[i]),
+                     **dict(zip(constraints, front.C[i].tolist())),
                      **{d.parameter: float(v) for d, v in zip(study.design_variables, front.X[i])}})
-    rows.append({"design": "reference", "meaning": "the FMU's start values",
-                 **dict(zip(names, reference_f.tolist())), NORM: front.norm_of(reference_f),
+    meaning = "the FMU's start values" + ("" if reference.feasible else " (violates a constraint)")
+    rows.append({"design": "reference", "meaning": meaning,
+                 **dict(zip(names, reference.f.tolist())), NORM: front.norm_of(reference.f),
+                 **dict(zip(constraints, reference.c.tolist())),
                  **{d.parameter: float(v) for d, v in zip(study.design_variables, reference_x)}})
     return rows
 
@@ -122,12 +134,14 @@ def _fmt(v: float) -> str:
 def format_summary(study: Study, rows: list[dict]) -> str:
     names = [o.name for o in study.objectives]
     paper = is_paper_study(study)
-    head = ["design", *[f"{o.name} [{o.unit}]" if o.unit else o.name for o in study.objectives], "‖Jbar‖₂"]
+    head = ["design", *[f"{o.name} [{o.unit}]" if o.unit else o.name for o in study.objectives], "‖Jbar‖₂",
+            *[f"{c.name} [{c.unit}]" if c.unit else c.name for c in study.constraints]]
     if paper:
         head += [f"paper {n}" for n in names] + ["paper ‖Jbar‖₂"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
-        cells = [f"{row['design']} ({row['meaning']})", *[_fmt(row[n]) for n in names], f"{row[NORM]:.4f}"]
+        cells = [f"{row['design']} ({row['meaning']})", *[_fmt(row[n]) for n in names], f"{row[NORM]:.4f}",
+                 *[_fmt(row[c.name]) for c in study.constraints]]
         if paper:
             ref = PAPER_TABLE_2.get(row["design"])
             cells += [_fmt(v) for v in ref[:-1]] + [f"{ref[-1]:.4f}"] if ref else ["-"] * (len(names) + 1)
@@ -174,11 +188,12 @@ def write_figures(run_dir: Path, study: Study, front: Front, history, responses:
             np.array([g.n_front for g in history]), f"{study.name}: convergence"),
     }
     trade_off = list(labels)[-1]
-    if responses:
-        figures["responses_trade_off_vs_reference.png"] = plots.time_responses(
-            responses["times"], {f"design {trade_off} (trade-off)": responses["trade_off"],
-                                 "reference design": responses["reference"]},
-            units, f"{study.name}: time responses of design {trade_off} against the reference design",
+    for case, r in responses.items():  # one figure per load case
+        name = "responses_trade_off_vs_reference" + (f"_{case}" if study.load_cases else "") + ".png"
+        where = f", load case {case}" if study.load_cases else ""
+        figures[name] = plots.time_responses(
+            r["times"], {f"design {trade_off} (trade-off)": r["trade_off"], "reference design": r["reference"]},
+            units, f"{study.name}: time responses of design {trade_off} against the reference design{where}",
             descriptions)
     for name, fig in figures.items():
         plots.save(fig, run_dir / name)
@@ -212,12 +227,31 @@ def _table_html(markdown: str) -> str:
     return "\n".join(out)
 
 
+def constraints_html(study: Study, front: Front) -> str:
+    """Which constraints hold the front at their limits."""
+    import html
+    if not study.constraints:
+        return ""
+    rows = "".join(
+        f"<tr><td>{html.escape(c.name)}</td><td>{html.escape(c.metric)} of {html.escape(c.output)}</td>"
+        f"<td>{'' if c.lower is None else format(c.lower, 'g')}</td><td>{'' if c.upper is None else format(c.upper, 'g')}"
+        f"</td><td>{html.escape(c.unit)}</td><td>{'active' if n else 'inactive'} ({n} of {len(front.F)} designs "
+        f"at the limit)</td></tr>" for c, n in zip(study.constraints, front.active()))
+    return ("<h2>Constraints on the front</h2><p>Every design shown meets every constraint on each of its "
+            "load cases; a constraint is active where a front design lies within 1 % of its limit.</p>"
+            "<table><thead><tr><th>constraint</th><th>what</th><th>lower</th><th>upper</th><th>unit</th>"
+            f"<th>on the front</th></tr></thead><tbody>{rows}</tbody></table>")
+
+
 def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: dict,
-               failures: list[tuple[str, str, int]], figures: list[str]) -> Path:
+               failures: list[tuple[str, str, int]], figures: list[str], constraints: str = "") -> Path:
     """report.html: one self-contained file (figures embedded), readable offline."""
     import base64
     import html
-    captions = {
+    captions = {name: f"Time responses of the trade-off design against the reference design, load case "
+                f"{name[len('responses_trade_off_vs_reference_'):-4]}"
+                for name in figures if name.startswith("responses_trade_off_vs_reference_")}
+    captions |= {
         "level_diagrams_objectives.png": "Level Diagrams: each objective against ||Jbar||2, picks A-E marked",
         "level_diagrams_design_variables.png": "Level Diagrams: each design variable against ||Jbar||2",
         "responses_trade_off_vs_reference.png": "Time responses of the trade-off design against the reference design",
@@ -261,6 +295,7 @@ figcaption {{ color: #555; font-size: 0.9rem; }} pre {{ background: #f7f7f7; pad
 ({", ".join(html.escape(f"{o.name}: {o.metric} of {o.output}") for o in study.objectives)}).</p>
 <h2>Summary: Level-Diagram picks and the reference design</h2>
 {_table_html(summary_md)}
+{constraints}
 <h2>Figures</h2>
 {"".join(figs)}
 <h2>Failed designs</h2>

@@ -27,40 +27,20 @@ import numpy as np
 
 from .errors import CosimOptError
 from .evaluate import Evaluator
+from .records import Evaluation
 from .study import Study
 
 OnResult = Callable[[int, "Evaluation"], None]
 
 
-@dataclass(frozen=True)
-class Evaluation:
-    """One design's outcome: objectives (NaN unless ok), status ok | failed | timeout."""
-
-    x: np.ndarray
-    f: np.ndarray
-    status: str
-    error: str | None
-    seconds: float
-    worker: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-
 def evaluate_one(evaluator: Evaluator, x: np.ndarray, worker: str) -> Evaluation:
-    """Simulate one design; any failure becomes a failed Evaluation with its reason."""
-    t0 = time.perf_counter()
-    n = len(evaluator.study.objectives)
-    try:
-        f = evaluator.objectives(x)
-        return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker)
-    except CosimOptError as e:
-        error = str(e)
-    except Exception as e:  # an FMU's own crash must not end the run
-        error = f"{type(e).__name__}: {e}"
-    return Evaluation(np.array(x, dtype=float), np.full(n, np.nan), "failed", error,
-                      time.perf_counter() - t0, worker)
+    """Simulate one design in every load case; a failure is a failed Evaluation with its reason."""
+    return evaluator.evaluate(x, worker)
+
+
+def lost(study: Study, x: np.ndarray, status: str, error: str, seconds: float, worker: str) -> Evaluation:
+    """The Evaluation of a design whose simulation never reported back."""
+    return Evaluation.failure(x, len(study.objectives), len(study.constraints), status, error, seconds, worker)
 
 
 class SerialRunner:
@@ -206,9 +186,9 @@ class ProcessRunner:
             for w in list(self._workers):
                 if w.batch and now - w.started > self.timeout_s:
                     index, x = w.batch.pop(0)
-                    on_result(index, Evaluation(x, np.full(len(self.study.objectives), np.nan), "timeout",
-                                                f"no result after {self.timeout_s:g} s: the worker was killed",
-                                                now - w.started, f"pid {w.process.pid}"))
+                    on_result(index, lost(self.study, x, "timeout",
+                                          f"no result after {self.timeout_s:g} s: the worker was killed",
+                                          now - w.started, f"pid {w.process.pid}"))
                     remaining -= 1
                     if w.batch:
                         pending.insert(0, w.batch)
@@ -223,9 +203,9 @@ class ProcessRunner:
             index, x = w.batch[0]
             crashes[index] = crashes.get(index, 0) + 1
             if crashes[index] >= 2:  # it killed two workers: the design itself is the problem
-                on_result(index, Evaluation(x, np.full(len(self.study.objectives), np.nan), "failed",
-                                            f"the worker died twice simulating it (exit code {w.process.exitcode})",
-                                            0.0, f"pid {w.process.pid}"))
+                on_result(index, lost(self.study, x, "failed",
+                                      f"the worker died twice simulating it (exit code {w.process.exitcode})",
+                                      0.0, f"pid {w.process.pid}"))
                 finished = 1
                 w.batch.pop(0)
             if w.batch:

@@ -15,11 +15,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from . import report
 from .errors import AllDesignsFailed, CosimOptError, StudyError
-from .evaluate import Evaluator
+from .evaluate import Evaluator, grid_of
 from .files import sha256_of
-from .optimize import Result, Settings, final_population, optimise
+from .optimize import Result, Settings, final_population, front_of, optimise
 from .runners import make_runner
 from .store import DATABASE, LOCK, RunLock, RunStore
 from .study import Study, study_from_dict, write_study
@@ -194,8 +196,9 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
             settings = Settings(**meta["settings"])
             if meta.get("state") == "finished":  # nothing to simulate: just derive the outputs again
                 history = store.history()
-                X, F, front = final_population(store)
-                result = Result(X, F, front, history, bool(meta.get("converged")), 0.0, 0.0, 0)
+                population = final_population(store)
+                result = Result(population, front_of(population), history, bool(meta.get("converged")),
+                                0.0, 0.0, 0)
                 summary = write_outputs(run_dir, store, recorded, fmu, result)
                 return RunOutcome(run_dir, result, summary, store.failures())
             runner = make_runner(recorded, fmu, workers=_workers(recorded, workers),
@@ -239,21 +242,29 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
     """pareto.csv, the summary, history, figures and provenance, all from the store; each
     file is written whole or not at all."""
     t0 = time.perf_counter()
-    X, F, front_index = final_population(store)
+    population = final_population(store)
+    front_index = front_of(population)
     if len(front_index) == 0:
-        raise CosimOptError("no design of the final population simulated successfully; "
-                            f"see the failures in {run_dir / DATABASE}")
-    front = report.Front.of(X[front_index], F[front_index])
+        raise CosimOptError(_no_front_message(run_dir, study, population))
+    members = [population[i] for i in front_index]
+    front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
+                            np.array([e.c for e in members]).reshape(len(members), -1),
+                            np.array([e.g for e in members]).reshape(len(members), -1))
     with Evaluator(study, fmu) as evaluator:
         reference_x = evaluator.reference_design
-        reference_f = evaluator.objectives(reference_x)
-        responses = {"times": evaluator.grid.output_times,
-                     "trade_off": evaluator.response(front.X[front.picks.trade_off]).outputs,
-                     "reference": evaluator.response(reference_x).outputs}
-        units, descriptions = evaluator.describe(evaluator.objective_outputs)
+        reference = evaluator.evaluate(reference_x)
+        if not reference.ok:
+            raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
+        trade_off = front.X[front.picks.trade_off]
+        responses = {case.name: {"times": grid_of(case).output_times,
+                                 "trade_off": evaluator.response(trade_off, case=case.name).outputs,
+                                 "reference": evaluator.response(reference_x, case=case.name).outputs}
+                     for case in evaluator.cases}
+        outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
+        units, descriptions = evaluator.describe(outputs)
     history = store.history()
     report.write_pareto_csv(run_dir / "pareto.csv", study, front)
-    summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference_f))
+    summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference))
     report.write_history(run_dir / "history.csv", study, history)
     figures = report.write_figures(run_dir, study, front, history, responses, units, descriptions)
     meta = store.meta()
@@ -268,13 +279,33 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
                                     "versions", "started", "finished", "state", "converged")},
         "study": study.name, "generations": len(history), "evaluations": store.evaluation_count(),
         "seconds": round(history[-1].seconds, 2) if history else 0.0,
-        "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(X), **extra}
+        "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(population), **extra}
     if state is not None:
         provenance["state"] = state
-    report.write_html(run_dir, study, summary, provenance, failures, figures)
+    report.write_html(run_dir, study, summary, provenance, failures, figures, report.constraints_html(study, front))
     provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
     report.write_json(run_dir / "provenance.json", provenance)
     return summary
+
+
+def _no_front_message(run_dir: Path, study: Study, population: list) -> str:
+    simulated = [e for e in population if e.ok]
+    if not simulated:
+        return ("no design of the final population simulated successfully; "
+                f"see the failures in {run_dir / DATABASE}")
+    closest = sorted(simulated, key=lambda e: float(np.sum(np.maximum(e.g, 0))))[:5]
+    lines = [f"no design of the final population meets every constraint; the least violating "
+             f"({len(simulated)} simulated):"]
+    for e in closest:
+        values = ", ".join(f"{c.name} = {v:.4g}{(' ' + c.unit) if c.unit else ''} "
+                           f"({'upper ' + format(c.upper, 'g') if c.upper is not None else ''}"
+                           f"{' ' if c.upper is not None and c.lower is not None else ''}"
+                           f"{'lower ' + format(c.lower, 'g') if c.lower is not None else ''})"
+                           for c, v in zip(study.constraints, e.c))
+        design = ", ".join(f"{d.parameter}={v:.6g}" for d, v in zip(study.design_variables, e.x))
+        lines.append(f"  {design}: {values}")
+    lines.append("loosen the constraints or widen the design variables' bounds, then run again")
+    return "\n".join(lines)
 
 
 def recorded_study(run_dir: str | Path) -> Study:

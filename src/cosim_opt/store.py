@@ -3,11 +3,13 @@
 A run directory holds `run.sqlite` with
 - meta: the resolved study, the FMU's (and road file's) sha256, the FMU's GUID, the seed,
   the optimiser settings and the state (running / finished);
-- evaluations: design vector, objectives, constraint value, status (ok, failed, timeout),
-  error, wall time, worker, generation — one row per FMU simulation;
-- generations: the optimiser's pickled state at the end of each generation, with the
-  convergence record (hypervolume, front size, best objectives).
-pareto.csv and the figures are derived from it (`cosim-opt report`).
+- evaluations: design vector, objectives, constraints (worst values and normalised
+  violations), each load case's values, status (ok, failed, timeout), error, wall time,
+  worker, generation — one row per design evaluated;
+- generations: the convergence record (hypervolume, front size, best objectives) and the
+  optimiser's pickled state, kept only for resuming;
+- population: each generation's population as rows (design keys), so that pareto.csv and
+  the figures are derived from plain rows (`cosim-opt report`), never from a pickle.
 
 One process owns a run directory at a time: `RunLock` holds an OS file lock on its
 `.lock` file, which dies with the process (a SIGKILL leaves no stale lock).
@@ -25,10 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimOptError
+from .records import Evaluation, Generation
 
 DATABASE = "run.sqlite"
 LOCK = ".lock"
 
+SCHEMA_VERSION = 2
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS evaluations (
@@ -37,7 +41,9 @@ CREATE TABLE IF NOT EXISTS evaluations (
     x_key TEXT NOT NULL,
     x TEXT NOT NULL,
     f TEXT,
-    g REAL NOT NULL,
+    g TEXT,
+    c TEXT,
+    cases TEXT,
     status TEXT NOT NULL CHECK (status IN ('ok', 'failed', 'timeout')),
     error TEXT,
     seconds REAL NOT NULL,
@@ -55,6 +61,12 @@ CREATE TABLE IF NOT EXISTS generations (
     best TEXT NOT NULL,
     algorithm BLOB NOT NULL,
     finished_at REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS population (
+    generation INTEGER NOT NULL,
+    position INTEGER NOT NULL,
+    x_key TEXT NOT NULL,
+    PRIMARY KEY (generation, position)
 );
 """
 
@@ -92,11 +104,17 @@ class RunStore:
             if create:
                 self.db.execute("PRAGMA journal_mode=WAL")  # kept in the file from then on
                 self.db.executescript(SCHEMA)
+                self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
             else:  # a store that is read must never be written into, even a damaged one
                 tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
                 if not {"meta", "evaluations", "generations"} <= tables:
                     raise sqlite3.DatabaseError("it holds no run (empty, or not written by cosim-opt)")
-                self.db.execute("SELECT COUNT(*) FROM meta").fetchone()
+                row = self.db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+                if row is None or int(row[0]) != SCHEMA_VERSION:
+                    self.db.close()
+                    raise CosimOptError(f"{path} was written by another version of cosim-opt (store schema "
+                                        f"{row[0] if row else 1}, this version reads {SCHEMA_VERSION}): "
+                                        "report or resume it with that version")
             self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: safe against a killed process
         except sqlite3.DatabaseError as e:
             self.db.close()
@@ -138,13 +156,13 @@ class RunStore:
         return state
 
     # -- evaluations -------------------------------------------------------------------
-    def add_evaluation(self, generation: int, e) -> None:
+    def add_evaluation(self, generation: int, e: Evaluation) -> None:
         try:
             self.db.execute(
-                "INSERT INTO evaluations (generation, x_key, x, f, g, status, error, seconds, worker, finished_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, design_key(e.x), _floats(e.x), _floats(e.f), 0.0 if e.ok else 1.0, e.status,
-                 e.error, e.seconds, e.worker, time.time()))
+                "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, status, error, seconds, worker, "
+                "finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
+                 json.dumps(e.cases) if e.cases else None, e.status, e.error, e.seconds, e.worker, time.time()))
         except sqlite3.Error as error:
             raise self._write_error(error) from None
 
@@ -152,18 +170,21 @@ class RunStore:
         return CosimOptError(f"cannot write to the run store {self.run_dir / DATABASE}: {error} (is the disk "
                              f"full?); what was stored is kept: free space, then cosim-opt resume {self.run_dir}")
 
-    def known(self, X: np.ndarray) -> dict[int, object]:
+    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
         """Row index -> stored Evaluation for the designs of X simulated before."""
-        from .runners import Evaluation
-        keys = {design_key(x): i for i, x in enumerate(X)}
+        keys: dict[str, list[int]] = {}
+        for i, x in enumerate(X):
+            keys.setdefault(design_key(x), []).append(i)
         found = {}
         for start in range(0, len(keys), 500):
             chunk = list(keys)[start:start + 500]
             rows = self._read(
-                f"SELECT x_key, x, f, status, error, seconds, worker FROM evaluations "
+                f"SELECT x_key, x, f, g, c, cases, status, error, seconds, worker FROM evaluations "
                 f"WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id", chunk)
-            for key, x, f, status, error, seconds, worker in rows:
-                found[keys[key]] = Evaluation(_array(x), _array(f), status, error, seconds, worker or "")
+            for key, x, f, g, c, cases, status, error, seconds, worker in rows:
+                for i in keys[key]:
+                    found[i] = Evaluation(_array(x), _array(f), status, error, seconds, worker or "",
+                                          _array(g), _array(c), json.loads(cases) if cases else {})
         return found
 
     def evaluation_count(self) -> int:
@@ -179,12 +200,16 @@ class RunStore:
         return sorted(((s, r, n) for (s, r), n in counts.items()), key=lambda t: -t[2])
 
     # -- generations -------------------------------------------------------------------
-    def save_generation(self, record, algorithm: bytes) -> None:
+    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
+        """The generation's record, its population (design vectors, as rows) and the optimiser, at once."""
         try:
             with self.db:
                 self.db.execute("INSERT OR REPLACE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                                 (record.number, record.evaluations, record.failed, record.seconds,
                                  record.n_front, record.hypervolume, _floats(record.best), algorithm, time.time()))
+                self.db.execute("DELETE FROM population WHERE generation = ?", (record.number,))
+                self.db.executemany("INSERT INTO population VALUES (?, ?, ?)",
+                                    [(record.number, i, design_key(x)) for i, x in enumerate(population)])
                 self.db.execute("INSERT OR REPLACE INTO meta VALUES ('heartbeat', ?)", (json.dumps(time.time()),))
         except sqlite3.Error as error:
             raise self._write_error(error) from None
@@ -193,8 +218,16 @@ class RunStore:
         rows = self._read("SELECT algorithm FROM generations ORDER BY number DESC LIMIT 1")
         return rows[0][0] if rows else None
 
-    def history(self) -> list:
-        from .optimize import Generation
+    def last_population(self) -> list[Evaluation]:
+        """The last saved generation's population, each member's stored Evaluation, in order."""
+        rows = self._read("SELECT p.x_key, e.x FROM population p JOIN evaluations e ON e.x_key = p.x_key "
+                          "WHERE p.generation = (SELECT MAX(number) FROM generations) GROUP BY p.position "
+                          "ORDER BY p.position")
+        X = np.array([_array(x) for _, x in rows]).reshape(len(rows), -1)
+        known = self.known(X)
+        return [known[i] for i in range(len(X))]
+
+    def history(self) -> list[Generation]:
         rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best "
                           "FROM generations ORDER BY number")
         return [Generation(n, e, f, s, nf, hv, _array(best)) for n, e, f, s, nf, hv, best in rows]

@@ -20,7 +20,7 @@ from typing import Any
 
 from .errors import StudyError
 from .files import write_atomic
-from .metrics import METRICS
+from .metrics import AGGREGATES, METRICS
 
 ROAD_KINDS = ("double_bump", "iso8608", "csv")
 ISO_CLASSES = "ABCDEFGH"
@@ -75,12 +75,46 @@ class DesignVariable:
 
 @dataclass(frozen=True)
 class Objective:
-    """A minimised objective: a metric of an FMU variable's samples."""
+    """A minimised objective: the aggregate ("max", "mean" or "sum") over load cases (names;
+    empty: all) of a metric of an FMU variable's samples."""
 
     name: str
     output: str
     metric: str = "two_norm"
     unit: str = ""
+    load_cases: tuple[str, ...] = ()
+    aggregate: str = "max"
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """lower <= metric(output) <= upper on each of its load cases (empty: all)."""
+
+    name: str
+    output: str
+    metric: str = "peak"
+    upper: float | None = None
+    lower: float | None = None
+    load_cases: tuple[str, ...] = ()
+    unit: str = ""
+
+    def violation(self, value: float) -> float:
+        """Normalised by the limit's scale (|limit|, or 1 for a limit of 0); <= 0 satisfied."""
+        out = -math.inf
+        if self.upper is not None:
+            out = max(out, (value - self.upper) / (abs(self.upper) or 1.0))
+        if self.lower is not None:
+            out = max(out, (self.lower - value) / (abs(self.lower) or 1.0))
+        return out
+
+
+@dataclass(frozen=True)
+class LoadCase:
+    """A named scenario: the study's road and simulation with some keys replaced (resolved)."""
+
+    name: str
+    road: "Road"
+    simulation: "Simulation"
 
 
 @dataclass(frozen=True)
@@ -107,6 +141,12 @@ class Study:
     objectives: tuple[Objective, ...] = ()
     fmu: str | None = None
     execution: Execution = field(default_factory=Execution)
+    load_cases: tuple[LoadCase, ...] = ()
+    constraints: tuple[Constraint, ...] = ()
+
+    def cases(self) -> tuple[LoadCase, ...]:
+        """The load cases; a study without [[load_cases]] is one, named "default"."""
+        return self.load_cases or (LoadCase("default", self.road, self.simulation),)
 
     def problem(self) -> "Study":
         """The study without what does not change the answer (FMU path, execution)."""
@@ -190,6 +230,7 @@ def _build(cls, data: Any, where: str, problems: list[str]):
 _TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
 _TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
           "int | None": int, "tuple[str, ...]": tuple}
+_OVERRIDABLE = {"road": "Road", "simulation": "Simulation"}
 
 
 def _expected_type(cls, name: str):
@@ -213,6 +254,28 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
     objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
                   for i, d in enumerate(_list(data, "objectives", source, problems))]
     execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
+    constraints = [_build(Constraint, d, f"{source}: [[constraints]] #{i + 1}", problems)
+                   for i, d in enumerate(_list(data, "constraints", source, problems))]
+    load_cases = []
+    for i, case in enumerate(_list(data, "load_cases", source, problems)):
+        where = f"{source}: [[load_cases]] #{i + 1}"
+        if not isinstance(case, dict) or not isinstance(case.get("name"), str) or not case.get("name"):
+            problems.append(f"{where}: needs a name (a non-empty string)")
+            continue
+        where = f"{source}: load case {case['name']!r}"
+        for key in case:
+            if key not in ("name", "road", "simulation"):
+                problems.append(f"{where}: unknown key '{key}'{_suggest(key, ['name', 'road', 'simulation'])}"
+                                " (a load case replaces keys of road and simulation)")
+        overrides = {k: case.get(k, {}) for k in ("road", "simulation")}
+        if not all(isinstance(v, dict) for v in overrides.values()):
+            problems.append(f"{where}: road and simulation must be tables of keys to replace")
+            continue
+        case_road = _build(Road, {**data.get("road", {}), **overrides["road"]}, f"{where}: road", problems)
+        case_sim = _build(Simulation, {**data.get("simulation", {}), **overrides["simulation"]},
+                          f"{where}: simulation", problems)
+        if case_road is not None and case_sim is not None:
+            load_cases.append(LoadCase(case["name"], case_road, case_sim))
     fixed = data.get("fixed_parameters", {})
     if not isinstance(fixed, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                               for v in fixed.values()):
@@ -228,7 +291,8 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
         raise StudyError(problems)
     return Study(name=name, fmu=fmu, simulation=simulation, road=road,
                  design_variables=tuple(dvs), fixed_parameters={k: float(v) for k, v in fixed.items()},
-                 objectives=tuple(objectives), execution=execution)
+                 objectives=tuple(objectives), execution=execution, load_cases=tuple(load_cases),
+                 constraints=tuple(constraints))
 
 
 def _list(data, key, source, problems) -> list:
@@ -254,9 +318,13 @@ def load_study(path: str | Path) -> Study:
     base = path.parent.absolute()  # the study's paths mean the same from any working directory
     if study.fmu is not None and not Path(study.fmu).is_absolute():
         study = dataclasses.replace(study, fmu=str(base / study.fmu))
-    if study.road.csv_path is not None and not Path(study.road.csv_path).is_absolute():
-        study = dataclasses.replace(study, road=dataclasses.replace(study.road, csv_path=str(base / study.road.csv_path)))
-    return study
+    def absolute(road: Road) -> Road:
+        if road.csv_path is None or Path(road.csv_path).is_absolute():
+            return road
+        return dataclasses.replace(road, csv_path=str(base / road.csv_path))
+
+    return dataclasses.replace(study, road=absolute(study.road), load_cases=tuple(
+        dataclasses.replace(case, road=absolute(case.road)) for case in study.load_cases))
 
 
 def write_study(study: Study, path: str | Path) -> None:
@@ -268,7 +336,20 @@ def write_study(study: Study, path: str | Path) -> None:
 def consistency_problems(study: Study) -> list[str]:
     """Problems that need no FMU: numbers, names, kinds."""
     p: list[str] = []
-    sim, road = study.simulation, study.road
+    if not _PLAIN_NAME.fullmatch(study.name) or study.name in (".", ".."):
+        p.append(f"name = {study.name!r}: a study's name names its run directory, so it must be a plain "
+                 "file name (letters, digits, '.', '_', '-'), e.g. \"paper\"")
+    for case in study.cases():
+        where = "" if not study.load_cases else f"load case {case.name!r}: "
+        p += [where + problem for problem in _simulation_problems(case.simulation, study)]
+        p += [where + problem for problem in _road_problems(case.road)]
+    p += _load_case_problems(study)
+    p += _execution_and_design_problems(study)
+    return p
+
+
+def _simulation_problems(sim: Simulation, study: Study) -> list[str]:
+    p: list[str] = []
     for name in ("stop_time_s", "step_s", "output_interval_s"):
         value = getattr(sim, name)
         if not (math.isfinite(value) and value > 0):
@@ -284,9 +365,11 @@ def consistency_problems(study: Study) -> list[str]:
                      f"simulation.step_s = {sim.step_s}")
     if not p:
         p += _grid_problems(sim, study)
-    if not _PLAIN_NAME.fullmatch(study.name) or study.name in (".", ".."):
-        p.append(f"name = {study.name!r}: a study's name names its run directory, so it must be a plain "
-                 "file name (letters, digits, '.', '_', '-'), e.g. \"paper\"")
+    return p
+
+
+def _road_problems(road: Road) -> list[str]:
+    p: list[str] = []
     if road.kind not in ROAD_KINDS:
         p.append(f"road.kind = {road.kind!r} is not one of {', '.join(ROAD_KINDS)}{_suggest(road.kind, ROAD_KINDS)}")
     if not (math.isfinite(road.speed_m_s) and road.speed_m_s > 0):
@@ -308,6 +391,44 @@ def consistency_problems(study: Study) -> list[str]:
         p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be a finite number >= 0")
     if road.rear_input is not None and road.wheelbase_m is None and not road.wheelbase_parameters:
         p.append("road: give wheelbase_m or wheelbase_parameters (FMU parameters that sum to it)")
+    return p
+
+
+def _load_case_problems(study: Study) -> list[str]:
+    """Load case names, and the objectives' and constraints' references to them."""
+    p: list[str] = []
+    names = [c.name for c in study.load_cases]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        p.append(f"load case {name!r} appears more than once")
+    known = [c.name for c in study.cases()]
+    for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
+        for item in items:
+            for name in item.load_cases:
+                if name not in known:
+                    p.append(f"{kind} {item.name}: no load case {name!r}{_suggest(name, known)} "
+                             f"(the study has: {', '.join(known)})")
+    for o in study.objectives:
+        if o.aggregate not in AGGREGATES:
+            p.append(f"objective {o.name}: aggregate {o.aggregate!r} is not one of {', '.join(AGGREGATES)}")
+    for c in study.constraints:
+        if c.metric not in METRICS:
+            p.append(f"constraint {c.name}: metric {c.metric!r} is not one of "
+                     f"{', '.join(METRICS)}{_suggest(c.metric, METRICS)}")
+        if c.upper is None and c.lower is None:
+            p.append(f"constraint {c.name}: give upper and/or lower")
+        for bound in (c.upper, c.lower):
+            if bound is not None and not math.isfinite(bound):
+                p.append(f"constraint {c.name}: limit {bound!r} must be a finite number")
+        if c.upper is not None and c.lower is not None and c.lower > c.upper:
+            p.append(f"constraint {c.name}: lower = {c.lower} is above upper = {c.upper}")
+    names = [o.name for o in study.objectives] + [c.name for c in study.constraints]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        p.append(f"the name {name!r} is used by more than one objective or constraint")
+    return p
+
+
+def _execution_and_design_problems(study: Study) -> list[str]:
+    p: list[str] = []
     ex = study.execution
     if ex.workers is not None and ex.workers < 0:
         p.append(f"execution.workers = {ex.workers} must be >= 0 (0: evaluate in the main process)")
@@ -346,7 +467,7 @@ MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's
 def _grid_problems(sim: Simulation, study: Study) -> list[str]:
     """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory."""
     steps = sim.stop_time_s / sim.step_s
-    columns = 3 * (2 if study.road.rear_input else 1) + len(study.objectives) + 1
+    columns = 3 * (2 if study.road.rear_input else 1) + len(study.objectives) + len(study.constraints) + 1
     needed = (steps + 1) * 8.0 * columns
     try:
         memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -393,14 +514,17 @@ def fmu_problems(study: Study, variables: dict, *, fmu_name: str = "the FMU") ->
             p.append(f"fixed parameter {name} = {value!r} is below its declared min {v.min}")
         if v.max is not None and value > float(v.max):
             p.append(f"fixed parameter {name} = {value!r} is above its declared max {v.max}")
-    road = study.road
-    if road.wheelbase_m is None:
-        for name in road.wheelbase_parameters:
-            lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
-    for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input"):
-        name = getattr(road, key)
-        if name is not None:
-            lookup(name, f"road.{key}", ("input",), "an input")
-    for o in study.objectives:
-        lookup(o.output, f"objective {o.name}", ("output", "local"), "an output or a local variable")
-    return p
+    roads = {(c.road.wheelbase_m, c.road.wheelbase_parameters, c.road.front_input, c.road.rear_input,
+              c.road.front_rate_input, c.road.rear_rate_input): c.road for c in study.cases()}
+    for road in roads.values():  # each distinct mapping once
+        if road.wheelbase_m is None:
+            for name in road.wheelbase_parameters:
+                lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
+        for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input"):
+            name = getattr(road, key)
+            if name is not None:
+                lookup(name, f"road.{key}", ("input",), "an input")
+    for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
+        for item in items:
+            lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
+    return list(dict.fromkeys(p))

@@ -1,0 +1,67 @@
+"""The records that pass between the layers: one design's evaluation, one generation's
+summary, one simulation's sampled outputs. Plain frozen data, imported by the problem,
+the runners, the optimiser and the store alike."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STATUSES = ("ok", "failed", "timeout")
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One design's outcome.
+
+    f: objectives; c: each constraint's worst value over its load cases (the metric's own
+    unit); g: each constraint's normalised violation (<= 0 satisfied), what the optimiser
+    sees; cases: load case -> {objective or constraint name: that case's metric value}.
+    All NaN (cases empty) unless status is ok. A failure is its status and error, never a
+    value of g.
+    """
+
+    x: np.ndarray
+    f: np.ndarray
+    status: str
+    error: str | None
+    seconds: float
+    worker: str = ""
+    g: np.ndarray = field(default_factory=lambda: np.empty(0))
+    c: np.ndarray = field(default_factory=lambda: np.empty(0))
+    cases: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def feasible(self) -> bool:
+        return self.ok and bool(np.all(self.g <= 0))
+
+    @classmethod
+    def failure(cls, x: np.ndarray, n_objectives: int, n_constraints: int, status: str, error: str,
+                seconds: float = 0.0, worker: str = "") -> "Evaluation":
+        return cls(np.array(x, dtype=float), np.full(n_objectives, np.nan), status, error, seconds, worker,
+                   np.full(n_constraints, np.nan), np.full(n_constraints, np.nan))
+
+
+@dataclass(frozen=True)
+class Generation:
+    """What the progress display and the convergence history record per generation."""
+
+    number: int
+    evaluations: int
+    failed: int
+    seconds: float
+    n_front: int
+    hypervolume: float
+    best: np.ndarray
+
+
+@dataclass(frozen=True)
+class Response:
+    """Sampled outputs of one simulation: times (n,) and one array per variable name."""
+
+    times: np.ndarray
+    outputs: dict[str, np.ndarray]
