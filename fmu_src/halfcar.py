@@ -38,6 +38,8 @@ INITIAL_STATE = {
     "z2_0": (0.0, "m", "initial rear unsprung mass displacement"),
 }
 
+FIXED = {"g": (9.80665, "m/s2", "gravitational acceleration, for the static tyre loads")}
+
 INPUTS = {
     "z01": ("m", "road height under the front tyre"),
     "z02": ("m", "road height under the rear tyre"),
@@ -60,6 +62,8 @@ OUTPUTS = {
     "theta_dot": ("rad/s", "body pitch rate"),
     "z1_dot": ("m/s", "front unsprung mass velocity"),
     "z2_dot": ("m/s", "rear unsprung mass velocity"),
+    "tyre_load_front": ("N", "front tyre load g (M b/(a+b) + mf) + kf2 (z01 - z1); below 0 the tyre is off the road"),
+    "tyre_load_rear": ("N", "rear tyre load g (M a/(a+b) + mr) + kr2 (z02 - z2); below 0 the tyre is off the road"),
 }
 
 if tuple(OUTPUTS) != OUTPUT_NAMES:
@@ -73,6 +77,7 @@ UNITS = {
     "kg.m2": {"kg": 1, "m": 2},
     "N/m": {"kg": 1, "s": -2},
     "N.s/m": {"kg": 1, "s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
     "m/s": {"m": 1, "s": -1},
     "rad/s": {"rad": 1, "s": -1},
     "m/s2": {"m": 1, "s": -2},
@@ -110,7 +115,7 @@ def add_units_and_structure(root: Element, units_by_name: dict[str, str]) -> Non
 def register_interface(slave: Fmi2Slave, on_parameter=None) -> dict[str, str]:
     """Give slave the half car's variables at their start values and register them;
     returns variable name -> unit."""
-    for name, (start, _, _) in {**PARAMETERS, **INITIAL_STATE}.items():
+    for name, (start, _, _) in {**PARAMETERS, **INITIAL_STATE, **FIXED}.items():
         setattr(slave, name, start)
     for name in INPUTS:
         setattr(slave, name, 0.0)
@@ -122,7 +127,7 @@ def register_interface(slave: Fmi2Slave, on_parameter=None) -> dict[str, str]:
                                      variability=Fmi2Variability.tunable,
                                      description=description, setter=setter))
         units[name] = unit
-    for name, (_, unit, description) in INITIAL_STATE.items():
+    for name, (_, unit, description) in {**INITIAL_STATE, **FIXED}.items():
         setter = None if on_parameter is None else (lambda v, n=name: on_parameter(n, v))
         slave.register_variable(Real(name, causality=Fmi2Causality.parameter,
                                      variability=Fmi2Variability.fixed,
@@ -194,7 +199,7 @@ class HalfCar(Fmi2Slave):
             self._integrator = self._build_integrator(keep_state=True)
 
     def _build_integrator(self, keep_state: bool) -> HalfCarIntegrator:
-        integrator = HalfCarIntegrator({name: getattr(self, name) for name in PARAMETERS})
+        integrator = HalfCarIntegrator({name: getattr(self, name) for name in (*PARAMETERS, *FIXED)})
         if keep_state:
             x = self._integrator.x
         else:

@@ -22,7 +22,7 @@ N_STATE = 8
 # the outputs that _evaluate computes, in order
 OUTPUT_NAMES = ("acc_front", "acc_rear", "defl_front", "defl_rear", "tyre_defl_front",
                 "tyre_defl_rear", "zc", "theta", "z1", "z2", "zc_dot", "theta_dot", "z1_dot",
-                "z2_dot")
+                "z2_dot", "tyre_load_front", "tyre_load_rear")
 # forcing channels: road (z01, z02) then the nonlinear accelerations (zc'', th'', z1'', z2'')
 N_FORCING = 6
 
@@ -91,9 +91,12 @@ class HalfCarIntegrator:
 
     def __init__(self, p: dict[str, float], max_step_s: float = 0.01):
         self.p = dict(p)
-        # the tyre stiffnesses only enter through A: the wheel accelerations are not outputs
         self._coefficients = tuple(p[k] for k in ("M", "I", "mf", "mr", "a", "b", "kf1", "kr1",
-                                                  "bf", "br"))
+                                                  "bf", "br", "kf2", "kr2"))
+        # the static wheel loads (SPEC section 8): the states are measured from equilibrium
+        g = p.get("g", 9.80665)
+        self._static_loads = (g * (p["M"] * p["b"] / (p["a"] + p["b"]) + p["mf"]),
+                              g * (p["M"] * p["a"] / (p["a"] + p["b"]) + p["mr"]))
         self.max_step_s = max_step_s
         self.A, self.W = linear_matrices(p)
         self._matrices: dict[float, np.ndarray] = {}
@@ -112,7 +115,7 @@ class HalfCarIntegrator:
 
     def _evaluate(self, z01: float, z02: float) -> None:
         """Outputs and nonlinear remainder at the current state."""
-        M, I, mf, mr, a, b, kf1, kr1, bf, br = self._coefficients
+        M, I, mf, mr, a, b, kf1, kr1, bf, br, kf2, kr2 = self._coefficients
         zc, th, z1, z2, zcd, thd, z1d, z2d = self.x
         s, c = sin(th), cos(th)
         travel_f = z1 - zc
@@ -127,7 +130,8 @@ class HalfCarIntegrator:
         zcdd = (ff + fr) / M
         thdd = pitch_moment / I
         self.outputs = [zcdd + a * thdd, zcdd - b * thdd, travel_f - a * s, travel_r + b * s,
-                        z1 - z01, z2 - z02, zc, th, z1, z2, zcd, thd, z1d, z2d]
+                        z1 - z01, z2 - z02, zc, th, z1, z2, zcd, thd, z1d, z2d,
+                        self._static_loads[0] + kf2 * (z01 - z1), self._static_loads[1] + kr2 * (z02 - z2)]
         dff, dfr = ff - ff_lin, fr - fr_lin
         self.g = [(dff + dfr) / M, (pitch_moment - (ff_lin * a - fr_lin * b)) / I,
                   -dff / mf, -dfr / mr]

@@ -19,7 +19,9 @@ def test_simulate_json_prints_one_object_and_writes_series_and_figure(halfcar_fm
     assert main(["simulate", "--fmu", str(halfcar_fmu), "--set", "kf1=12000", "--set", "M=600",
                  "--json", "--out", str(out)]) == 0
     values = json.loads(capsys.readouterr().out)
-    assert list(values) == ["J1", "J2", "J3", "J4"]
+    assert list(values) == ["J1", "J2", "J3", "J4", "constraints", "feasible", "load_cases"]
+    assert values["constraints"] == {} and values["feasible"] is True
+    assert values["load_cases"] == {"default": {k: values[k] for k in ("J1", "J2", "J3", "J4")}}
     series = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
     assert len(series) == 451
     assert np.sqrt(np.sum(series["acc_front"] ** 2)) == pytest.approx(values["J1"], rel=1e-9)
@@ -75,4 +77,4 @@ def test_an_iso8608_road_study_runs(halfcar_fmu, tmp_path, capsys):
     assert main(["simulate", "--fmu", str(halfcar_fmu), "--study", str(path), "--json",
                  "--out", str(tmp_path / "o")]) == 0
     values = json.loads(capsys.readouterr().out)
-    assert all(np.isfinite(v) and v > 0 for v in values.values())
+    assert all(np.isfinite(values[k]) and values[k] > 0 for k in ("J1", "J2", "J3", "J4"))

@@ -105,10 +105,12 @@ def test_interface_names_units_and_start_values(halfcar_fmu):
     for name in ("z01", "z02", "dz01", "dz02"):
         assert v[name].causality == "input" and float(v[name].start) == 0.0
     assert {v["z01"].unit, v["dz01"].unit, v["acc_front"].unit, v["theta"].unit} == {"m", "m/s", "m/s2", "rad"}
+    assert v["g"].causality == "parameter" and v["g"].variability == "fixed" and float(v["g"].start) == 9.80665
     outputs = {x.name for x in md.modelVariables if x.causality == "output"}
     assert outputs == {"acc_front", "acc_rear", "defl_front", "defl_rear", "tyre_defl_front",
                        "tyre_defl_rear", "zc", "theta", "z1", "z2", "zc_dot", "theta_dot",
-                       "z1_dot", "z2_dot"}
+                       "z1_dot", "z2_dot", "tyre_load_front", "tyre_load_rear"}
+    assert v["tyre_load_front"].unit == "N"
     assert all(v[n].unit for n in outputs)
     ex = md.defaultExperiment
     assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 4.5, 0.01)
@@ -192,11 +194,30 @@ def test_the_nonlinear_remainder_is_integrated_to_second_order(fmpy_driver):
 
 
 def test_zero_road_keeps_every_output_exactly_zero(fmpy_driver):
-    outputs = [v for v in fmpy_driver.vr if v not in TABLE_1 and not v.endswith("_0")
-               and v not in ("z01", "z02", "dz01", "dz02")]
+    outputs = [v for v in fmpy_driver.vr if v not in TABLE_1 and not v.endswith("_0") and v != "g"
+               and v not in ("z01", "z02", "dz01", "dz02") and not v.startswith("tyre_load")]
     zero = {k: np.zeros(451) for k in ("z01", "z02", "dz01", "dz02")}
     out = fmpy_driver.run(0.01, 4.5, {}, zero, tuple(outputs))
     assert len(outputs) == 14 and np.all(out == 0.0)
+    loads = fmpy_driver.run(0.01, 4.5, {}, zero, ("tyre_load_front", "tyre_load_rear"))
+    np.testing.assert_allclose(loads, np.tile([3446.9, 2927.5], (451, 1)), atol=0.05)  # SPEC section 8
+
+
+@pytest.mark.parametrize("design", ["reference", "all-high"])
+def test_tyre_loads_are_the_static_load_plus_the_tyre_force(fmpy_driver, design):
+    p = {**TABLE_1, **DESIGNS[design]}
+    g = 9.80665
+    t, inputs = road_inputs(p, 0.01)
+    out = fmpy_driver.run(0.01, 4.5, {**DESIGNS[design], "M": 620.0, "a": 1.2}, inputs,
+                          ("tyre_load_front", "tyre_load_rear", "z1", "z2"))
+    M, a, b = 620.0, 1.2, p["b"]
+    front = g * (M * b / (a + b) + p["mf"]) + p["kf2"] * (inputs["z01"] - out[:, 2])
+    rear = g * (M * a / (a + b) + p["mr"]) + p["kr2"] * (inputs["z02"] - out[:, 3])
+    np.testing.assert_allclose(out[:, 0], front, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(out[:, 1], rear, rtol=1e-12, atol=1e-9)
+    assert out[:, 0].min() < front[0] - 500  # the bump really moves the load
+    driver_g = fmpy_driver.run(0.01, 0.1, {"g": 0.0}, None, ("tyre_load_front",))
+    assert np.all(driver_g == 0.0)  # no gravity, no static load, a flat road: no load
 
 
 def test_tunable_parameter_changes_mid_run_take_effect(fmpy_driver):

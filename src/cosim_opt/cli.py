@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .errors import CosimOptError, StudyError
-from .evaluate import Evaluator
+from .evaluate import Evaluator, grid_of
 from .fmu import check_runnable, describe_fmu, read_variables
 from .study import Study, _suggest, load_study, paper_study
 
@@ -172,31 +172,46 @@ def _simulate(args: argparse.Namespace) -> int:
                 fixed[name] = value
         if fixed:
             evaluator.study = dataclasses.replace(study, fixed_parameters={**study.fixed_parameters, **fixed})
-        design = evaluator.response(x)
-        objectives = evaluator.objectives(x)
+        evaluation = evaluator.evaluate(x)
+        if not evaluation.ok:
+            raise CosimOptError(f"the design does not simulate: {evaluation.error}")
+        cases = [case.name for case in evaluator.cases]
+        designs = {case: evaluator.response(x, case=case) for case in cases}
+        road = {case: evaluator.road_inputs(evaluator.parameters(x), case)[0] for case in cases}
+        every = {case.name: grid_of(case).output_every for case in evaluator.cases}
         evaluator.study = study
-        reference_response = evaluator.response(reference)
-        units, descriptions = evaluator.describe(evaluator.objective_outputs)
-        road_inputs, _ = evaluator.road_inputs(evaluator.parameters(x))
-    result = {o.name: float(v) for o, v in zip(study.objectives, objectives)}
+        references = {case: evaluator.response(reference, case=case) for case in cases}
+        units, descriptions = evaluator.describe(list(dict.fromkeys(
+            n for case in cases for n in evaluator.outputs_of(case))))
+    result: dict = {o.name: float(v) for o, v in zip(study.objectives, evaluation.f)}
+    result["constraints"] = {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)}
+    result["feasible"] = evaluation.feasible
+    result["load_cases"] = evaluation.cases
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-simulate")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CosimOptError(f"cannot create the output directory {out}: {e.strerror}; choose another --out") from None
-    _write_series(out / "timeseries.csv", design, road_inputs, evaluator.grid.output_every)
     from . import plots
     label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
-    fig = plots.time_responses(design.times, {f"design ({label})": design.outputs,
-                                              "reference design": reference_response.outputs},
-                               units, f"{study.name}: design against the reference design", descriptions)
-    plots.save(fig, out / "responses.png")
+    for case in cases:
+        suffix = f"_{case}" if study.load_cases else ""
+        _write_series(out / f"timeseries{suffix}.csv", designs[case], road[case], every[case])
+        where = f", load case {case}" if study.load_cases else ""
+        fig = plots.time_responses(designs[case].times, {f"design ({label})": designs[case].outputs,
+                                                         "reference design": references[case].outputs},
+                                   units, f"{study.name}: design against the reference design{where}", descriptions)
+        plots.save(fig, out / f"responses{suffix}.png")
     if args.json:
         print(json.dumps(result))
     else:
         print(f"Objectives of the design ({label}):")
         for o in study.objectives:
             print(f"  {o.name} = {result[o.name]:.6g} {o.unit}")
+        for c, v in zip(study.constraints, evaluation.c):
+            limits = " and ".join(f"{w} {lim:g}" for w, lim in (("<=", c.upper), (">=", c.lower)) if lim is not None)
+            print(f"  constraint {c.name} = {v:.6g} {c.unit} (must be {limits}: "
+                  f"{'met' if c.violation(v) <= 0 else 'VIOLATED'})")
     print(f"time series and figure in {out}/", file=sys.stderr if args.json else sys.stdout)
     return 0
 
@@ -257,7 +272,17 @@ def study_skeleton(fmu: str, md, variables) -> str:
     for v in variables.values():
         if v.causality == "output":
             lines += ["", "[[objectives]]", f'name = "{v.name}"', f'output = "{v.name}"',
-                      'metric = "two_norm"', f'unit = "{v.unit or ""}"']
+                      'metric = "two_norm"', f'unit = "{v.unit or ""}"',
+                      '# load_cases = ["bump"]   # default: all; aggregate = "max" (or "mean", "sum")']
+    outputs = [v for v in variables.values() if v.causality == "output"]
+    example = outputs[0].name if outputs else "..."
+    lines += ["", "# One load case: the [road] and [simulation] above. Add more, each replacing keys:",
+              "[[load_cases]]", 'name = "bump"', "# [[load_cases]]", '# name = "bump_slow"',
+              "# road = { speed_m_s = 15.0 }", "# simulation = { stop_time_s = 6.0 }",
+              "", "# A constraint that every design must meet on each of its load cases:",
+              "# [[constraints]]", f'# name = "{example}_limit"', f'# output = "{example}"',
+              '# metric = "peak"     # two_norm, rms, peak, max, min, iso2631_wk_rms, iso2631_vdv',
+              "# upper = 1.0        # and/or lower = ...", '# load_cases = ["bump"]']
     return "\n".join(lines)
 
 
@@ -323,7 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     _study_options(simulate)
     simulate.add_argument("--set", action="append", metavar="NAME=VALUE",
                           help="set a parameter (repeatable); the rest stay at the FMU's start values")
-    simulate.add_argument("--json", action="store_true", help="print one JSON object, objective -> value")
+    simulate.add_argument("--json", action="store_true",
+                          help="print one JSON object: objective -> value, constraints, feasible, load_cases")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
     simulate.set_defaults(func=_simulate)
