@@ -60,6 +60,14 @@ def test_a_run_over_the_native_fmu_stores_every_failure_and_finishes(native_fmu,
     assert {s for s, _ in regions[4]} == {"ok"}
     for region in range(4):
         assert {s for s, _ in regions.get(region, {("failed", "")})} == {"failed"}
+    with sqlite3.connect(out / "run.sqlite") as db:  # the failure's facts in columns, not in its text
+        fmi = db.execute("SELECT x, fmi_function, fmi_status, fmi_time, fmi_log FROM evaluations "
+                         "WHERE status = 'failed'").fetchall()
+    by_region = {min(int(json.loads(x)[0] / 0.2), 4): (f, st, t, json.loads(log or "[]")) for x, f, st, t, log in fmi}
+    assert by_region[0][:3] == ("fmi2DoStep", "ERROR", 0.05) and "[ERROR] planted error: p < 0.2" in by_region[0][3]
+    assert by_region[1][:3] == ("fmi2DoStep", "FATAL", 0.05)
+    assert by_region[2][:3] == (None, None, None)  # infinite outputs: no FMI call failed
+    assert by_region[3][:3] == (None, None, None)  # the worker died: nothing reported back
     front = np.genfromtxt(out / "pareto.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert np.all(np.atleast_1d(front["p"]) >= 0.8)
     assert "designs failed (infeasible for NSGA-II)" in capsys.readouterr().out

@@ -25,10 +25,14 @@ class FmuError(CosimOptError, RuntimeError):
 
 
 class SimulationError(CosimOptError, RuntimeError):
-    """One simulation failed; carries the FMU's own log messages."""
+    """One simulation failed: which FMI function, with which status, at which time (when an
+    FMI call failed; None for e.g. non-finite outputs), and the FMU's own log messages."""
 
-    def __init__(self, message: str, log: list[str] | None = None):
+    def __init__(self, message: str, log: list[str] | None = None, *, function: str | None = None,
+                 status: str | None = None, time_s: float | None = None):
         self.log = list(log or [])
+        self.function, self.status, self.time_s = function, status, time_s
+        self.message = message
         detail = "; FMU log: " + " | ".join(self.log) if self.log else ""
         super().__init__(message + detail)
 

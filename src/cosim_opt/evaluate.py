@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from . import roads
-from .errors import CosimOptError, StudyError
+from .errors import CosimOptError, SimulationError, StudyError
 from .fmu import FmuRunner, Grid
 from .metrics import AGGREGATES, METRICS
-from .records import Evaluation, Response
-from .study import LoadCase, Study, consistency_problems, fmu_problems
+from .records import Evaluation, FmiFailure, Response
+from .study import Constraint, LoadCase, Objective, Study, consistency_problems, fmu_problems
 
 __all__ = ["Evaluator", "Response", "grid_of"]
 
@@ -55,8 +55,8 @@ class Evaluator:
         self.grid = grid_of(self.cases[0])
         self._road_cache: dict[tuple[str, float], tuple[dict, dict]] = {}
         # what each load case must deliver: (name, output, metric) of the objectives and constraints
-        self._needs = {case.name: [(item.name, item.output, item.metric) for item in (*study.objectives,
-                                                                                     *study.constraints)
+        items: list[Objective | Constraint] = [*study.objectives, *study.constraints]
+        self._needs = {case.name: [(item.name, item.output, item.metric) for item in items
                                    if not item.load_cases or case.name in item.load_cases]
                        for case in self.cases}
         self.objective_outputs = list(dict.fromkeys(o.output for o in study.objectives))
@@ -73,7 +73,8 @@ class Evaluator:
     @property
     def reference_design(self) -> np.ndarray:
         """The FMU's own start values of the design variables."""
-        return np.array([float(self.runner.variables[d.parameter].start) for d in self.study.design_variables])
+        return np.array([float(self.runner.variables[d.parameter].start or "nan")
+                         for d in self.study.design_variables])
 
     def describe(self, names: list[str]) -> tuple[dict[str, str], dict[str, str]]:
         """Units and descriptions of FMU variables, as the model description gives them."""
@@ -101,8 +102,8 @@ class Evaluator:
             return road.wheelbase_m
         if road.rear_input is None and not road.wheelbase_parameters:
             return 0.0
-        return sum(params[n] if n in params else float(self.runner.variables[n].start)
-                   for n in road.wheelbase_parameters)
+        return float(sum(params[n] if n in params else float(self.runner.variables[n].start or "nan")
+                         for n in road.wheelbase_parameters))
 
     def road_inputs(self, params: dict[str, float], case: str | None = None
                     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
@@ -176,12 +177,14 @@ class Evaluator:
             cases = self.case_values(x)
             f, c, g = self.combine(cases)
             return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
+        except SimulationError as e:
+            error, fmi = str(e), FmiFailure(e.function, e.status, e.time_s, tuple(e.log))
         except CosimOptError as e:
-            error = str(e)
+            error, fmi = str(e), None
         except Exception as e:  # an FMU's own crash must not end the run
-            error = f"{type(e).__name__}: {e}"
+            error, fmi = f"{type(e).__name__}: {e}", None
         return Evaluation.failure(x, len(self.study.objectives), len(self.study.constraints), "failed", error,
-                                  time.perf_counter() - t0, worker)
+                                  time.perf_counter() - t0, worker, fmi)
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
         """Objective values of design x, in the study's order; raises if a simulation fails."""

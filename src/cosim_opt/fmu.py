@@ -11,12 +11,23 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .errors import FmuError, SimulationError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+class _CallFailed(Exception):
+    """An FMI call returned a status worse than warning."""
+
+    def __init__(self, function: str, status: int, time_s: float | None):
+        self.function, self.status, self.time_s = function, status, time_s
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else "?"
+        at = "" if time_s is None else f" at t = {time_s} s"
+        super().__init__(f"{function} failed with status {status} ({label}){at}")
 _LOG_KEPT = 50  # messages kept per simulation, the newest
 
 
@@ -208,7 +219,7 @@ class FmuRunner:
         """
         if self._fmu is None:
             self._instantiate()
-        fmu = self._fmu
+        fmu: Any = self._fmu
         U = np.ascontiguousarray(np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()])) \
             if inputs else np.zeros((grid.n_steps + 1, 0))
         rates = {k: v for k, v in (input_rates or {}).items() if k in inputs} if self.can_interpolate_inputs else {}
@@ -226,8 +237,12 @@ class FmuRunner:
         except Exception as e:
             # after a failed call the instance state is undefined: the next run gets a new one
             self._discard_instance()
-            raise SimulationError(f"simulation of {self.path.name} failed: {e}",
-                                  [m for m in self._log if not m.startswith("[OK]")]) from None
+            call = e if isinstance(e, _CallFailed) else None
+            status = getattr(e, "status", None) if call is None else call.status
+            raise SimulationError(
+                f"simulation of {self.path.name} failed: {e}", [m for m in self._log if not m.startswith("[OK]")],
+                function=getattr(e, "function", None), time_s=None if call is None else call.time_s,
+                status=_STATUS[status] if isinstance(status, int) and 0 <= status < len(_STATUS) else None) from None
         if not np.all(np.isfinite(Y)):
             bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
             raise SimulationError(f"simulation of {self.path.name} produced non-finite values in "
@@ -257,7 +272,7 @@ class FmuRunner:
         set_real, get_real = (fmu.setFloat64, fmu.getFloat64) if self.fmi3 else (fmu.setReal, fmu.getReal)
         in_vr, out_vr = self.references(input_names), self.references(outputs)
         rate_vr = self.references(rates)
-        rate_rows = np.column_stack(list(rates.values())).tolist() if rates else None
+        rate_rows = np.column_stack(list(rates.values())).tolist() if rates else []
         rows = U.tolist()
         t, h, every = grid.times, grid.step_s, grid.output_every
         Y[0] = get_real(out_vr)
@@ -269,7 +284,9 @@ class FmuRunner:
                     fmu.setRealInputDerivatives(rate_vr, [1] * len(rate_vr), rate_rows[k])
                 fmu.doStep(t[k], h)
             except Exception as e:
-                raise RuntimeError(f"{str(e).rstrip('.')} at t = {t[k]} s") from None
+                status = getattr(e, "status", 3)
+                raise _CallFailed(getattr(e, "function", "fmi2DoStep"), status if isinstance(status, int) else 3,
+                                  t[k]) from None
             if (k + 1) % every == 0:
                 Y[(k + 1) // every] = get_real(out_vr)
 
@@ -298,21 +315,25 @@ class FmuRunner:
         in_vr = (c_uint * len(input_names))(*self.references(input_names))
         out_vr = (c_uint * len(outputs))(*self.references(outputs))
         n_in, n_out = len(input_names), len(outputs)
-        changed = np.zeros(grid.n_steps + 1, dtype=bool)
+        change = np.zeros(grid.n_steps + 1, dtype=bool)
         if n_in:
-            changed[1:] = np.any(U[1:] != U[:-1], axis=1)  # row 0 was set at initialisation
-        changed = changed.tolist()
+            change[1:] = np.any(U[1:] != U[:-1], axis=1)  # row 0 was set at initialisation
+        changed = change.tolist()
         u_base, u_stride = U.ctypes.data, U.strides[0]
         y_base, y_stride = Y.ctypes.data, Y.strides[0]
         t, h, every = grid.times.tolist(), grid.step_s, grid.output_every
-        if get_real(component, out_vr, n_out, y_base) > 1:
-            raise RuntimeError("fmi2GetReal failed")
+        status = get_real(component, out_vr, n_out, y_base)
+        if status > 1:
+            raise _CallFailed("fmi2GetReal", status, 0.0)
         for k in range(grid.n_steps):
-            if changed[k] and set_real(component, in_vr, n_in, u_base + k * u_stride) > 1:
-                raise RuntimeError(f"fmi2SetReal failed at t = {t[k]} s")
+            if changed[k]:
+                status = set_real(component, in_vr, n_in, u_base + k * u_stride)
+                if status > 1:
+                    raise _CallFailed("fmi2SetReal", status, t[k])
             status = do_step(component, t[k], h, 1)
             if status > 1:
-                raise RuntimeError(f"fmi2DoStep failed with status {status} "
-                                   f"({_STATUS[status] if status < len(_STATUS) else '?'}) at t = {t[k]} s")
-            if (k + 1) % every == 0 and get_real(component, out_vr, n_out, y_base + (k + 1) // every * y_stride) > 1:
-                raise RuntimeError(f"fmi2GetReal failed at t = {t[k + 1]} s")
+                raise _CallFailed("fmi2DoStep", status, t[k])
+            if (k + 1) % every == 0:
+                status = get_real(component, out_vr, n_out, y_base + (k + 1) // every * y_stride)
+                if status > 1:
+                    raise _CallFailed("fmi2GetReal", status, t[k + 1])

@@ -119,7 +119,7 @@ def optimise(study: Study, runner, settings: Settings, store, *,
         generation = len(history) + 1
         pop = algorithm.ask()
         X = pop.get("X")
-        evaluations = [None] * len(X)
+        evaluations: list[Evaluation | None] = [None] * len(X)
         for i, e in store.known(X).items():  # simulated before this process was killed
             evaluations[i] = e
         missing = [i for i, e in enumerate(evaluations) if e is None]
@@ -133,8 +133,10 @@ def optimise(study: Study, runner, settings: Settings, store, *,
             runner.evaluate(X[missing], on_result)
         waited += time.perf_counter() - t0
         simulated += len(missing)
-        F, G = pymoo_values(evaluations, len(study.objectives), len(study.constraints))
-        failed = np.array([not e.ok for e in evaluations])
+        done = [e for e in evaluations if e is not None]
+        assert len(done) == len(X), "the runner left designs unevaluated"
+        F, G = pymoo_values(done, len(study.objectives), len(study.constraints))
+        failed = np.array([not e.ok for e in done])
         PymooEvaluator().eval(StaticProblem(algorithm.problem, F=F, G=G), pop)
         algorithm.tell(infills=pop)
         population = _members(algorithm.pop, store)

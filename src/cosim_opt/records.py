@@ -11,14 +11,25 @@ STATUSES = ("ok", "failed", "timeout")
 
 
 @dataclass(frozen=True)
+class FmiFailure:
+    """Which FMI call failed, with which status, at which simulated time, and the FMU's log
+    (function, status and time are None for a failure that is no FMI call's, e.g. NaN outputs)."""
+
+    function: str | None = None
+    status: str | None = None
+    time_s: float | None = None
+    log: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Evaluation:
     """One design's outcome.
 
     f: objectives; c: each constraint's worst value over its load cases (the metric's own
     unit); g: each constraint's normalised violation (<= 0 satisfied), what the optimiser
     sees; cases: load case -> {objective or constraint name: that case's metric value}.
-    All NaN (cases empty) unless status is ok. A failure is its status and error, never a
-    value of g.
+    All NaN (cases empty) unless status is ok. A failure is its status, error and fmi
+    record, never a value of g.
     """
 
     x: np.ndarray
@@ -30,6 +41,7 @@ class Evaluation:
     g: np.ndarray = field(default_factory=lambda: np.empty(0))
     c: np.ndarray = field(default_factory=lambda: np.empty(0))
     cases: dict[str, dict[str, float]] = field(default_factory=dict)
+    fmi: FmiFailure | None = None
 
     @property
     def ok(self) -> bool:
@@ -41,9 +53,9 @@ class Evaluation:
 
     @classmethod
     def failure(cls, x: np.ndarray, n_objectives: int, n_constraints: int, status: str, error: str,
-                seconds: float = 0.0, worker: str = "") -> "Evaluation":
+                seconds: float = 0.0, worker: str = "", fmi: FmiFailure | None = None) -> "Evaluation":
         return cls(np.array(x, dtype=float), np.full(n_objectives, np.nan), status, error, seconds, worker,
-                   np.full(n_constraints, np.nan), np.full(n_constraints, np.nan))
+                   np.full(n_constraints, np.nan), np.full(n_constraints, np.nan), fmi=fmi)
 
 
 @dataclass(frozen=True)

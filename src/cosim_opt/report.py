@@ -94,8 +94,8 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference)
                      **dict(zip(names, front.F[i].tolist())), NORM: float(front.picks.norm[i]),
                      **dict(zip(constraints, front.C[i].tolist())),
                      **{d.parameter: float(v) for d, v in zip(study.design_variables, front.X[i])}})
-    meaning = "the FMU's start values" + ("" if reference.feasible else " (violates a constraint)")
-    rows.append({"design": "reference", "meaning": meaning,
+    rows.append({"design": "reference",
+                 "meaning": "the FMU's start values" + ("" if reference.feasible else " (violates a constraint)"),
                  **dict(zip(names, reference.f.tolist())), NORM: front.norm_of(reference.f),
                  **dict(zip(constraints, reference.c.tolist())),
                  **{d.parameter: float(v) for d, v in zip(study.design_variables, reference_x)}})
@@ -207,7 +207,8 @@ def write_json(path: Path, data: dict) -> None:
 def _table_html(markdown: str) -> str:
     """The summary's markdown tables as HTML tables."""
     import html
-    out, rows = [], []
+    out: list[str] = []
+    rows: list[list[str]] = []
 
     def flush():
         if rows:

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -88,8 +88,8 @@ def _worker_main(conn, study: Study, fmu: str, workdir: str) -> None:
 
 @dataclass
 class _Worker:
-    process: multiprocessing.Process
-    conn: object
+    process: Any  # a spawned multiprocessing Process
+    conn: Any  # its end of the Pipe
     ready: bool = False
     batch: list = field(default_factory=list)  # (index, x) still to finish, in order
     started: float = 0.0  # when the design at batch[0] began
@@ -151,18 +151,18 @@ class ProcessRunner:
                     w.conn.send(w.batch)
             busy = [w for w in self._workers if w.batch]
             deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
-            handles = {w.conn: w for w in self._workers} | {w.process.sentinel: w for w in self._workers}
+            handles: dict[Any, _Worker] = {w.conn: w for w in self._workers} | \
+                {w.process.sentinel: w for w in self._workers}
             for handle in wait(list(handles), timeout=max(0.0, deadline - time.monotonic())):
                 w = handles[handle]
                 if not any(w is x for x in self._workers):
                     continue  # replaced earlier in this round
-                if handle is w.conn:
+                message: tuple = ("died",)
+                if handle != w.process.sentinel:
                     try:
                         message = w.conn.recv()
                     except (EOFError, OSError):
-                        message = ("died",)
-                else:
-                    message = ("died",)
+                        pass
                 kind = message[0]
                 if kind == "ready":
                     w.ready = True

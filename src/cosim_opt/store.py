@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimOptError
-from .records import Evaluation, Generation
+from .records import Evaluation, FmiFailure, Generation
 
 DATABASE = "run.sqlite"
 LOCK = ".lock"
@@ -44,6 +44,10 @@ CREATE TABLE IF NOT EXISTS evaluations (
     g TEXT,
     c TEXT,
     cases TEXT,
+    fmi_function TEXT,
+    fmi_status TEXT,
+    fmi_time REAL,
+    fmi_log TEXT,
     status TEXT NOT NULL CHECK (status IN ('ok', 'failed', 'timeout')),
     error TEXT,
     seconds REAL NOT NULL,
@@ -159,10 +163,12 @@ class RunStore:
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
         try:
             self.db.execute(
-                "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, status, error, seconds, worker, "
-                "finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, fmi_time, "
+                "fmi_log, status, error, seconds, worker, finished_at) VALUES "
+                "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
-                 json.dumps(e.cases) if e.cases else None, e.status, e.error, e.seconds, e.worker, time.time()))
+                 json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
+                 e.seconds, e.worker, time.time()))
         except sqlite3.Error as error:
             raise self._write_error(error) from None
 
@@ -179,12 +185,13 @@ class RunStore:
         for start in range(0, len(keys), 500):
             chunk = list(keys)[start:start + 500]
             rows = self._read(
-                f"SELECT x_key, x, f, g, c, cases, status, error, seconds, worker FROM evaluations "
-                f"WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id", chunk)
-            for key, x, f, g, c, cases, status, error, seconds, worker in rows:
+                f"SELECT x_key, x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, "
+                f"fmi_time, fmi_log FROM evaluations WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id",
+                chunk)
+            for key, x, f, g, c, cases, status, error, seconds, worker, *fmi in rows:
                 for i in keys[key]:
                     found[i] = Evaluation(_array(x), _array(f), status, error, seconds, worker or "",
-                                          _array(g), _array(c), json.loads(cases) if cases else {})
+                                          _array(g), _array(c), json.loads(cases) if cases else {}, _fmi_of(*fmi))
         return found
 
     def evaluation_count(self) -> int:
@@ -192,10 +199,10 @@ class RunStore:
 
     def failures(self) -> list[tuple[str, str, int]]:
         """(status, reason, count) of the failed designs, most frequent first."""
-        rows = self._read("SELECT status, error FROM evaluations WHERE status != 'ok'")
+        rows = self._read("SELECT status, error, fmi_log FROM evaluations WHERE status != 'ok'")
         counts: dict[tuple[str, str], int] = {}
-        for status, error in rows:
-            reason = _reason(error or "")
+        for status, error, log in rows:
+            reason = _reason(error or "", json.loads(log) if log else [])
             counts[(status, reason)] = counts.get((status, reason), 0) + 1
         return sorted(((s, r, n) for (s, r), n in counts.items()), key=lambda t: -t[2])
 
@@ -233,13 +240,24 @@ class RunStore:
         return [Generation(n, e, f, s, nf, hv, _array(best)) for n, e, f, s, nf, hv, best in rows]
 
 
-def _reason(error: str) -> str:
-    """The gist of an error message, for grouping: its first FMU error line, else its start."""
-    message, _, log = error.partition("; FMU log: ")
-    for part in log.split(" | "):
-        if "[ERROR]" in part or "[FATAL]" in part:
-            return part.split("; ")[0].strip()[:160]
-    return message.strip()[:160]
+def _reason(error: str, log: list[str]) -> str:
+    """The gist of a failure, for grouping: the FMU's first error message, else the error's start."""
+    for line in log:
+        if line.startswith(("[ERROR]", "[FATAL]")):
+            return line.split("; ")[0].strip()[:160]
+    return error.split("; FMU log: ")[0].strip()[:160]
+
+
+def _fmi_columns(fmi: FmiFailure | None) -> tuple:
+    if fmi is None:
+        return None, None, None, None
+    return fmi.function, fmi.status, fmi.time_s, json.dumps(list(fmi.log))
+
+
+def _fmi_of(function, status, time_s, log) -> FmiFailure | None:
+    if function is None and status is None and log is None:
+        return None
+    return FmiFailure(function, status, time_s, tuple(json.loads(log)) if log else ())
 
 
 class RunLock:
@@ -248,7 +266,7 @@ class RunLock:
     def __init__(self, run_dir: str | Path, command: str):
         self.path = Path(run_dir) / LOCK
         try:
-            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as e:
             raise CosimOptError(f"cannot lock {run_dir}: {e.strerror}") from None
         try:

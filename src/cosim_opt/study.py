@@ -235,7 +235,7 @@ _OVERRIDABLE = {"road": "Road", "simulation": "Simulation"}
 
 def _expected_type(cls, name: str):
     annotation = {f.name: f.type for f in dataclasses.fields(cls)}[name]
-    return _TYPES.get(annotation)
+    return _TYPES.get(str(annotation))
 
 
 def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
