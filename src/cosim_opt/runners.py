@@ -44,12 +44,13 @@ def lost(study: Study, x: np.ndarray, status: str, error: str, seconds: float, w
 
 
 class SerialRunner:
-    """Evaluates in this process."""
+    """Evaluates in this process, with the run's own evaluator when given one (it stays open)."""
 
     name = "serial"
 
-    def __init__(self, study: Study, fmu: str | Path):
-        self.evaluator = Evaluator(study, fmu)
+    def __init__(self, study: Study, fmu: str | Path, evaluator: Evaluator | None = None):
+        self._owned = evaluator is None
+        self.evaluator = Evaluator(study, fmu) if evaluator is None else evaluator
 
     @property
     def live_workers(self) -> int:
@@ -60,7 +61,8 @@ class SerialRunner:
             on_result(i, evaluate_one(self.evaluator, x, "main"))
 
     def close(self) -> None:
-        self.evaluator.close()
+        if self._owned:
+            self.evaluator.close()
 
 
 # -- local worker processes ------------------------------------------------------------
@@ -230,11 +232,12 @@ class ProcessRunner:
 
 
 def make_runner(study: Study, fmu: str | Path, *, workers: int, dask: str | None = None,
-                timeout_s: float = 60.0):
-    """workers 0: in this process; N: N local processes; dask: that scheduler's cluster."""
+                timeout_s: float = 60.0, evaluator: Evaluator | None = None):
+    """workers 0: in this process (with `evaluator`, if given); N: N local processes;
+    dask: that scheduler's cluster."""
     if dask:
         from .cluster import DaskRunner  # distributed is an optional dependency
         return DaskRunner(study, fmu, dask)
     if workers <= 0:
-        return SerialRunner(study, fmu)
+        return SerialRunner(study, fmu, evaluator)
     return ProcessRunner(study, fmu, workers, timeout_s=timeout_s)

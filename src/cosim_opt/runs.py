@@ -124,12 +124,18 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     fmu = Path(fmu).absolute()
     check_settings(settings)
     n_workers = _workers(study, workers)
-    with Evaluator(study, fmu) as evaluator:  # every problem of the study, before anything is written
-        guid = evaluator.runner.model_description.guid
+    # the run's one FMU instance in this process: every problem of the study is found opening it,
+    # before anything is written; it then serves a serial run and the report
+    with Evaluator(study, fmu) as evaluator:
+        return _start(study, fmu, settings, out, evaluator, n_workers, dask, on_start, on_generation)
+
+
+def _start(study, fmu, settings, out, evaluator, n_workers, dask, on_start, on_generation) -> RunOutcome:
+    guid = evaluator.runner.model_description.guid
     run_dir = Path(out or default_run_dir(study)).absolute()
     check_run_dir(run_dir)
     runner = make_runner(study, fmu, workers=n_workers, dask=dask or study.execution.dask,
-                         timeout_s=study.execution.timeout_s)
+                         timeout_s=study.execution.timeout_s, evaluator=evaluator)
     try:
         _make_dir(run_dir)
         with RunLock(run_dir, "run"):
@@ -145,7 +151,7 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
                                seed=settings.seed, settings=asdict(settings),
                                versions=report.package_versions(), started=_now())
                 write_study(resolved, run_dir / "study.toml")
-                return _execute(run_dir, store, resolved, fmu, settings, runner, on_start, on_generation)
+                return _execute(run_dir, store, resolved, evaluator, settings, runner, on_start, on_generation)
             finally:
                 store.close()
     finally:
@@ -199,19 +205,22 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
                 population = final_population(store)
                 result = Result(population, front_of(population), history, bool(meta.get("converged")),
                                 0.0, 0.0, 0)
-                summary = write_outputs(run_dir, store, recorded, fmu, result)
+                with Evaluator(recorded, fmu) as evaluator:
+                    summary = write_outputs(run_dir, store, recorded, evaluator, result)
                 return RunOutcome(run_dir, result, summary, store.failures())
-            runner = make_runner(recorded, fmu, workers=_workers(recorded, workers),
-                                 dask=dask or recorded.execution.dask, timeout_s=recorded.execution.timeout_s)
-            try:
-                return _execute(run_dir, store, recorded, fmu, settings, runner, on_start, on_generation)
-            finally:
-                runner.close()
+            n_workers = _workers(recorded, workers)
+            with Evaluator(recorded, fmu) as evaluator:
+                runner = make_runner(recorded, fmu, workers=n_workers, dask=dask or recorded.execution.dask,
+                                     timeout_s=recorded.execution.timeout_s, evaluator=evaluator)
+                try:
+                    return _execute(run_dir, store, recorded, evaluator, settings, runner, on_start, on_generation)
+                finally:
+                    runner.close()
         finally:
             store.close()
 
 
-def _execute(run_dir, store, study, fmu, settings, runner, on_start, on_generation) -> RunOutcome:
+def _execute(run_dir, store, study, evaluator, settings, runner, on_start, on_generation) -> RunOutcome:
     # matplotlib takes a second to import: do it while the main process waits for simulations
     threading.Thread(target=importlib.import_module, args=("cosim_opt.plots",), daemon=True).start()
     store.mark_running()
@@ -228,7 +237,7 @@ def _execute(run_dir, store, study, fmu, settings, runner, on_start, on_generati
             raise AllDesignsFailed(f"{error}\n" + _failure_lines(store.failures())) from None
         raise
     store.set_meta(converged=result.converged, finished=_now())
-    summary = write_outputs(run_dir, store, study, fmu, result, state="finished")
+    summary = write_outputs(run_dir, store, study, evaluator, result, state="finished")
     store.set_meta(state="finished")  # only now: a kill while reporting leaves a run to resume
     return RunOutcome(run_dir, result, summary, store.failures())
 
@@ -237,7 +246,7 @@ def _failure_lines(failures: list[tuple[str, str, int]]) -> str:
     return "\n".join(f"  {n:>5} x {status}: {reason}" for status, reason, n in failures[:8])
 
 
-def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
+def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
                   result: Result | None = None, state: str | None = None) -> str:
     """pareto.csv, the summary, history, figures and provenance, all from the store; each
     file is written whole or not at all."""
@@ -250,18 +259,17 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, fmu: str | Path,
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
                             np.array([e.c for e in members]).reshape(len(members), -1),
                             np.array([e.g for e in members]).reshape(len(members), -1))
-    with Evaluator(study, fmu) as evaluator:
-        reference_x = evaluator.reference_design
-        reference = evaluator.evaluate(reference_x)
-        if not reference.ok:
-            raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
-        trade_off = front.X[front.picks.trade_off]
-        responses = {case.name: {"times": grid_of(case).output_times,
-                                 "trade_off": evaluator.response(trade_off, case=case.name).outputs,
-                                 "reference": evaluator.response(reference_x, case=case.name).outputs}
-                     for case in evaluator.cases}
-        outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
-        units, descriptions = evaluator.describe(outputs)
+    reference_x = evaluator.reference_design
+    reference = evaluator.evaluate(reference_x)
+    if not reference.ok:
+        raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
+    trade_off = front.X[front.picks.trade_off]
+    responses = {case.name: {"times": grid_of(case).output_times,
+                             "trade_off": evaluator.response(trade_off, case=case.name).outputs,
+                             "reference": evaluator.response(reference_x, case=case.name).outputs}
+                 for case in evaluator.cases}
+    outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
+    units, descriptions = evaluator.describe(outputs)
     history = store.history()
     report.write_pareto_csv(run_dir / "pareto.csv", study, front)
     summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference))
@@ -329,7 +337,8 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None) -> str:
             if store.last_algorithm() is None:
                 raise CosimOptError(f"{run_dir} has no finished generation yet: nothing to report "
                                     f"(cosim-opt resume {run_dir} continues it)")
-            return write_outputs(run_dir, store, study, _checked_inputs(run_dir, meta, study, fmu))
+            with Evaluator(study, _checked_inputs(run_dir, meta, study, fmu)) as evaluator:
+                return write_outputs(run_dir, store, study, evaluator)
         finally:
             store.close()
 
