@@ -62,6 +62,8 @@ def test_the_skeleton_of_a_foreign_fmu_is_a_study_that_runs(quartercar_fmu, tmp_
     path = tmp_path / "skeleton.toml"
     path.write_text(capsys.readouterr().out)
     study = load_study(path)
+    assert [c.name for c in study.load_cases] == ["bump"] and study.constraints == ()
+    assert "# [[constraints]]" in path.read_text()  # a constraint to uncomment
     assert [d.parameter for d in study.design_variables] == [
         "sprung_mass", "unsprung_mass", "spring_rate", "damper_rate", "tyre_rate"]
     with Evaluator(study) as evaluator:

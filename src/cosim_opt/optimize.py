@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from .decision import non_dominated
 from .errors import AllDesignsFailed, CosimOptError
 from .records import Evaluation, Generation
 from .study import Study
@@ -177,7 +178,6 @@ def final_population(store) -> list[Evaluation]:
 
 def front_of(population: list[Evaluation]) -> np.ndarray:
     """Indices of the non-dominated feasible members of a population."""
-    from .decision import non_dominated
     feasible = np.flatnonzero([e.feasible for e in population])
     if len(feasible) == 0:
         return np.empty(0, int)
