@@ -21,6 +21,7 @@ from . import __version__
 from .errors import CosimOptError, StudyError
 from .evaluate import Evaluator, grid_of
 from .fmu import check_runnable, describe_fmu, read_variables
+from .export import read_parameter_set
 from .study import Study, _suggest, load_study, paper_study
 
 
@@ -154,11 +155,14 @@ def _runs(args: argparse.Namespace) -> int:
 def _simulate(args: argparse.Namespace) -> int:
     study = _study(args)
     fmu = _fmu_path(args, study)
-    overrides = parse_assignments(args.set or [])
+    overrides: dict[str, float] = {}
+    for path in args.parameters or []:  # parameter sets first, then --set on top
+        overrides.update(read_parameter_set(path))
+    overrides.update(parse_assignments(args.set or []))
     with Evaluator(study, fmu) as evaluator:
         names = [d.parameter for d in study.design_variables]
         parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
-        unknown = [f"--set {n}: {Path(fmu).name} has no parameter '{n}'{_suggest(n, parameters)}"
+        unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{_suggest(n, parameters)}"
                    for n in overrides if n not in parameters]
         if unknown:
             raise StudyError(unknown)
@@ -222,6 +226,17 @@ def _write_series(path: Path, response, road_inputs: dict[str, np.ndarray], ever
     columns.update(response.outputs)
     data = np.column_stack(list(columns.values()))
     np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+
+
+def _export(args: argparse.Namespace) -> int:
+    from . import export, runs
+    run_dir = Path(args.run_dir)
+    study = runs.recorded_study(run_dir)
+    label, design = export.chosen_design(run_dir, study, args.design)
+    values = export.parameter_values(study, design)
+    export.write_design(Path(args.out), f"{study.name} {label}", values)
+    print(f"design {label} of {run_dir}: {len(values)} parameters written to {args.out}")
+    return 0
 
 
 def _inspect(args: argparse.Namespace) -> int:
@@ -348,11 +363,19 @@ def build_parser() -> argparse.ArgumentParser:
     _study_options(simulate)
     simulate.add_argument("--set", action="append", metavar="NAME=VALUE",
                           help="set a parameter (repeatable); the rest stay at the FMU's start values")
+    simulate.add_argument("--parameters", action="append", metavar="FILE.ssv",
+                          help="apply an SSP parameter set (repeatable, before --set), e.g. from cosim-opt export")
     simulate.add_argument("--json", action="store_true",
                           help="print one JSON object: objective -> value, constraints, feasible, load_cases")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
     simulate.set_defaults(func=_simulate)
+
+    export = sub.add_parser("export", help="write a chosen design as an SSP parameter set (.ssv) or TOML")
+    export.add_argument("run_dir")
+    export.add_argument("--design", required=True, help="a pick letter (A, ..., E) or a pareto.csv row number")
+    export.add_argument("--out", required=True, help="e.ssv (SSP 1.0 ParameterSet) or e.toml ([fixed_parameters])")
+    export.set_defaults(func=_export)
 
     inspect = sub.add_parser("inspect", help="list an FMU's parameters, inputs and outputs")
     inspect.add_argument("--fmu", required=True)

@@ -1,0 +1,74 @@
+"""A chosen design leaves as an SSP parameter set that FMPy reads back, and comes back in
+through `simulate --parameters` with the objectives the run found."""
+from __future__ import annotations
+
+import csv
+import json
+import tomllib
+
+import pytest
+
+from cosim_opt.cli import main
+
+
+@pytest.fixture(scope="module")
+def small_run(halfcar_fmu, tmp_path_factory):
+    out = tmp_path_factory.mktemp("export") / "run"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--pop-size", "16", "--generations", "3",
+                 "--seed", "8", "--workers", "0"]) == 0
+    with open(out / "pareto.csv", newline="") as f:
+        return out, list(csv.DictReader(f))
+
+
+DESIGN = ("kf1", "kr1", "bf", "br", "kf2", "kr2")
+
+
+def test_an_exported_design_is_a_valid_ssp_parameter_set_that_reproduces_its_objectives(
+        small_run, halfcar_fmu, tmp_path, capsys):
+    from fmpy.ssp.ssd import read_ssv
+    run, rows = small_run
+    assert main(["export", str(run), "--design", "E", "--out", str(tmp_path / "e.ssv")]) == 0
+    parameter_set = read_ssv(str(tmp_path / "e.ssv"), validate=True)  # against the SSP schema fmpy ships
+    row = next(r for r in rows if "E" in r["label"].split(";"))
+    assert {p.name: float(p.value) for p in parameter_set.parameters} == {k: float(row[k]) for k in DESIGN}
+    capsys.readouterr()
+    assert main(["simulate", "--fmu", str(halfcar_fmu), "--parameters", str(tmp_path / "e.ssv"), "--json",
+                 "--out", str(tmp_path / "sim")]) == 0
+    values = json.loads(capsys.readouterr().out)
+    for name in ("J1", "J2", "J3", "J4"):
+        assert values[name] == pytest.approx(float(row[name]), rel=1e-9)
+
+
+def test_set_is_applied_over_a_parameter_set(small_run, halfcar_fmu, tmp_path, capsys):
+    run, rows = small_run
+    assert main(["export", str(run), "--design", "0", "--out", str(tmp_path / "first.ssv")]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--fmu", str(halfcar_fmu), "--parameters", str(tmp_path / "first.ssv"),
+                 "--set", "kf1=10000", "--set", "kr1=10000", "--set", "bf=1000", "--set", "br=1000",
+                 "--set", "kf2=100000", "--set", "kr2=100000", "--json", "--out", str(tmp_path / "s")]) == 0
+    assert json.loads(capsys.readouterr().out)["J1"] == pytest.approx(26.1225, rel=1e-4)  # the reference again
+
+
+def test_a_design_as_a_studys_fixed_parameters(small_run, tmp_path):
+    run, rows = small_run
+    assert main(["export", str(run), "--design", "2", "--out", str(tmp_path / "d.toml")]) == 0
+    values = tomllib.loads((tmp_path / "d.toml").read_text())["fixed_parameters"]
+    assert values == {k: float(rows[2][k]) for k in DESIGN}
+
+
+def test_export_mistakes_are_one_message(small_run, tmp_path, capsys):
+    run, rows = small_run
+    assert main(["export", str(run), "--design", "Q", "--out", str(tmp_path / "q.ssv")]) == 1
+    assert "the run's picks are A, B, C, D, E" in capsys.readouterr().err
+    assert main(["export", str(run), "--design", "999", "--out", str(tmp_path / "q.ssv")]) == 1
+    assert f"pareto.csv has rows 0..{len(rows) - 1}" in capsys.readouterr().err
+    assert main(["export", str(run), "--design", "E", "--out", str(tmp_path / "q.json")]) == 1
+    assert "give a .ssv" in capsys.readouterr().err
+
+
+def test_a_parameter_set_that_is_not_one_is_refused(halfcar_fmu, tmp_path, capsys):
+    (tmp_path / "bad.ssv").write_text("<ssv:ParameterSet xmlns:ssv='nope'/>")
+    assert main(["simulate", "--fmu", str(halfcar_fmu), "--parameters", str(tmp_path / "bad.ssv"),
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "not a valid SSP parameter set" in err and "Traceback" not in err
