@@ -6,7 +6,6 @@ message and exit 2 (study) or 1 (anything else); never a traceback.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import signal
@@ -174,16 +173,13 @@ def _simulate(args: argparse.Namespace) -> int:
                 x[names.index(name)] = value
             else:
                 fixed[name] = value
-        if fixed:
-            evaluator.study = dataclasses.replace(study, fixed_parameters={**study.fixed_parameters, **fixed})
-        evaluation = evaluator.evaluate(x)
+        evaluation = evaluator.evaluate(x, fixed=fixed)
         if not evaluation.ok:
             raise CosimOptError(f"the design does not simulate: {evaluation.error}")
         cases = [case.name for case in evaluator.cases]
-        designs = {case: evaluator.response(x, case=case) for case in cases}
-        road = {case: evaluator.road_inputs(evaluator.parameters(x), case)[0] for case in cases}
+        designs = {case: evaluator.response(x, case=case, fixed=fixed) for case in cases}
+        road = {case: evaluator.road_inputs(evaluator.parameters(x, fixed), case)[0] for case in cases}
         every = {case.name: grid_of(case).output_every for case in evaluator.cases}
-        evaluator.study = study
         references = {case: evaluator.response(reference, case=case) for case in cases}
         units, descriptions = evaluator.describe(list(dict.fromkeys(
             n for case in cases for n in evaluator.outputs_of(case))))

@@ -88,9 +88,10 @@ class Evaluator:
         """The FMU variables that the objectives and constraints read in a load case."""
         return list(dict.fromkeys(output for _, output, _ in self._needs[self.case(case).name]))
 
-    def parameters(self, x: np.ndarray | None) -> dict[str, float]:
-        """FMU parameter values of design x (None: leave the design variables at their start values)."""
-        params = dict(self.study.fixed_parameters)
+    def parameters(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, float]:
+        """FMU parameter values of design x (None: leave the design variables at their start values),
+        with `fixed` over the study's fixed parameters."""
+        params = {**self.study.fixed_parameters, **(fixed or {})}
         if x is not None:
             for dv, value in zip(self.study.design_variables, x, strict=True):
                 params[dv.parameter] = float(value)
@@ -134,23 +135,24 @@ class Evaluator:
         self._road_cache[(load_case.name, wheelbase)] = (inputs, rates)
         return inputs, rates
 
-    def response(self, x: np.ndarray | None, outputs: list[str] | None = None, case: str | None = None) -> Response:
+    def response(self, x: np.ndarray | None, outputs: list[str] | None = None, case: str | None = None,
+                 fixed: dict[str, float] | None = None) -> Response:
         """Simulate design x in a load case (default: the first) and return the named variables
         (default: those its objectives and constraints read)."""
         load_case = self.case(case)
         names = list(outputs or self.outputs_of(load_case.name))
-        params = self.parameters(x)
+        params = self.parameters(x, fixed)
         inputs, rates = self.road_inputs(params, load_case.name)
         grid = grid_of(load_case)
         samples = self.runner.simulate(grid=grid, parameters=params, inputs=inputs, outputs=names,
                                        input_rates=rates)
         return Response(grid.output_times, {n: samples[:, i] for i, n in enumerate(names)})
 
-    def case_values(self, x: np.ndarray | None) -> dict[str, dict[str, float]]:
+    def case_values(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, dict[str, float]]:
         """Load case -> {objective or constraint name: its metric in that case}; raises on failure."""
         values = {}
         for case in self.cases:
-            response = self.response(x, case=case.name)
+            response = self.response(x, case=case.name, fixed=fixed)
             dt = case.simulation.output_interval_s
             values[case.name] = {name: METRICS[metric](response.outputs[output], dt)
                                  for name, output, metric in self._needs[case.name]}
@@ -170,11 +172,12 @@ class Evaluator:
             g.append(violations[worst])
         return f, np.array(c), np.array(g)
 
-    def evaluate(self, x: np.ndarray, worker: str = "") -> Evaluation:
-        """Simulate one design in every load case; any failure becomes a failed Evaluation with its reason."""
+    def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None) -> Evaluation:
+        """Simulate one design in every load case (`fixed`: parameters set over the study's fixed
+        ones); any failure becomes a failed Evaluation with its reason."""
         t0 = time.perf_counter()
         try:
-            cases = self.case_values(x)
+            cases = self.case_values(x, fixed)
             f, c, g = self.combine(cases)
             return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
         except SimulationError as e:
