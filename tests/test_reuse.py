@@ -129,7 +129,11 @@ def report_run(halfcar_fmu, tmp_path_factory):
 
 def test_the_report_is_one_self_contained_file(report_run):
     page = (report_run / "report.html").read_text()
-    assert "http://" not in page and "https://" not in page  # nothing to fetch
+    # nothing to fetch: no external src, href, stylesheet or script (XML namespace names are no fetch)
+    import re
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)|url\(\s*["']?https?:|<link|<script\s+src""", page)
+    assert set(re.findall(r"https?://[^\s\"'<>]+", page)) <= {
+        "http://www.w3.org/2000/svg", "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
     assert page.count("data:image/png;base64,") == 6
     for phrase in ("paper J1", "E (trade-off)", "FMU sha256", "Failed designs", "Convergence", "[simulation]"):
         assert phrase in page

@@ -67,7 +67,8 @@ class Front:
         return float(np.linalg.norm(normalise(f[None, :], self.picks.lower, self.picks.upper)[0]))
 
 
-def write_pareto_csv(path: Path, study: Study, front: Front) -> None:
+def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
+    """pareto.csv; returns its text."""
     names = [o.name for o in study.objectives]
     header = ["label", *[d.parameter for d in study.design_variables], *names,
               *[f"{n}_norm" for n in names], NORM, *[c.name for c in study.constraints]]
@@ -80,6 +81,7 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> None:
                     *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
                     repr(float(front.picks.norm[i])), *[repr(float(v)) for v in front.C[i]]])
     write_atomic(path, f.getvalue())
+    return f.getvalue()
 
 
 def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference) -> list[dict]:
@@ -244,8 +246,83 @@ def constraints_html(study: Study, front: Front) -> str:
             f"<th>on the front</th></tr></thead><tbody>{rows}</tbody></table>")
 
 
+MAX_SAMPLES = 600  # per time response in the explorer: keeps report.html small at any grid
+
+
+def _resampled(times: np.ndarray, values: np.ndarray) -> list[float]:
+    step = max(1, -(-len(times) // MAX_SAMPLES))
+    return [float(f"{v:.6g}") for v in values[::step]]
+
+
+def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict, units: dict[str, str]) -> str:
+    """The interactive Level Diagrams explorer: the front's data as JSON and plain JavaScript
+    (explorer.js), inside report.html; no library, no network.
+
+    responses: {"cases": {case: {"times", "outputs": [...], "designs": [per front design
+    {output: samples}], "reference": {output: samples}}}}."""
+    from importlib import resources
+    lines = pareto_text.rstrip("\r\n").split("\r\n")
+    cases = responses["cases"]
+    data = {
+        "study": study.name,
+        "objectives": [{"name": o.name, "unit": o.unit} for o in study.objectives],
+        "variables": [{"name": d.parameter, "unit": d.unit} for d in study.design_variables],
+        "constraints": [{"name": c.name, "unit": c.unit, "lower": c.lower, "upper": c.upper}
+                        for c in study.constraints],
+        "X": front.X.tolist(), "F": front.F.tolist(), "C": front.C.tolist(),
+        "labels": [front.picks.label_of(i) for i in range(len(front.F))],
+        "lower": front.picks.lower.tolist(), "upper": front.picks.upper.tolist(),
+        "fixed": dict(study.fixed_parameters), "csv_header": lines[0], "csv_rows": lines[1:],
+        "responses": {
+            "cases": list(cases), "units": units,
+            "outputs": {c: r["outputs"] for c, r in cases.items()},
+            "times": {c: _resampled(r["times"], r["times"]) for c, r in cases.items()},
+            "designs": [{c: {o: _resampled(r["times"], r["designs"][i][o]) for o in r["outputs"]}
+                         for c, r in cases.items()} for i in range(len(front.F))],
+            "reference": {c: {o: _resampled(r["times"], r["reference"][o]) for o in r["outputs"]}
+                          for c, r in cases.items()}},
+    }
+    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    script = resources.files("cosim_opt").joinpath("explorer.js").read_text(encoding="utf-8")
+    return f"""<h2>Explore the front</h2>
+<p class="controls"><label>y-axis: <select id="norm"><option value="1">1-norm of J̄</option>
+<option value="2" selected>2-norm of J̄</option><option value="inf">∞-norm of J̄</option></select></label>
+<button id="reset" type="button">reset the selection</button>
+<button id="export-csv" type="button">download the selection as CSV</button>
+<span id="selection-count"></span></p>
+<p class="note">Drag a rectangle in any panel to select the designs inside it; rectangles in further panels
+narrow the selection. Click a design for its values, its time responses and its SSP parameter set. The
+norm switch moves every mark and label; the picks A–E stay those the run computed (with the 2-norm).</p>
+<div id="level-panels"></div>
+<div id="design-detail"><p>Click a design to see it here.</p></div>
+<h3>Scatter matrix of the objectives</h3><div id="scatter-view"></div>
+<h3>Parallel coordinates: design variables, then objectives</h3><div id="parallel-view"></div>
+<script type="application/json" id="explorer-data">{payload}</script>
+<script>{script}</script>
+"""
+
+
+EXPLORER_CSS = """
+#level-panels svg, #scatter-view svg { margin: 2px; background: #fff; }
+.plot-area { fill: #fafafa; stroke: #bbb; }
+.mark { fill: #1f77b4; fill-opacity: 0.75; cursor: pointer; }
+.mark.pick { fill: #d62728; stroke: #000; stroke-width: 0.8; }
+.mark[data-selected="true"], .line[data-selected="true"] { fill: #ff7f0e; stroke: #000; stroke-width: 0.6; fill-opacity: 1; }
+.faded { opacity: 0.15; }
+.line { fill: none; stroke: #1f77b4; stroke-opacity: 0.5; cursor: pointer; }
+.line[data-selected="true"] { stroke: #ff7f0e; stroke-opacity: 1; stroke-width: 2; fill: none; }
+.axis { stroke: #888; } .brush { fill: #ff7f0e; fill-opacity: 0.12; stroke: #ff7f0e; }
+.pick-label { font-size: 11px; font-weight: bold; } svg text { font-size: 10px; fill: #333; }
+.axis-title { font-size: 11px; } .design-line { fill: none; stroke: #d62728; stroke-width: 1.3; }
+.reference-line { fill: none; stroke: #555; stroke-dasharray: 4 3; }
+#design-detail { border: 1px solid #ddd; padding: 0.5rem 1rem; margin: 1rem 0; }
+.controls select, .controls button { margin-right: 0.8rem; } .note { color: #555; font-size: 0.9rem; }
+"""
+
+
 def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: dict,
-               failures: list[tuple[str, str, int]], figures: list[str], constraints: str = "") -> Path:
+               failures: list[tuple[str, str, int]], figures: list[str], constraints: str = "",
+               explorer: str = "") -> Path:
     """report.html: one self-contained file (figures embedded), readable offline."""
     import base64
     import html
@@ -289,6 +366,7 @@ th, td {{ border: 1px solid #ccc; padding: 0.25rem 0.6rem; text-align: right; }}
 th {{ background: #f2f2f2; }} td:first-child, th:first-child {{ text-align: left; }}
 figure {{ margin: 1.5rem 0; }} img {{ max-width: 100%; border: 1px solid #eee; }}
 figcaption {{ color: #555; font-size: 0.9rem; }} pre {{ background: #f7f7f7; padding: 1rem; overflow-x: auto; }}
+{EXPLORER_CSS}
 </style></head>
 <body>
 <h1>Study “{html.escape(study.name)}”</h1>
@@ -297,6 +375,7 @@ figcaption {{ color: #555; font-size: 0.9rem; }} pre {{ background: #f7f7f7; pad
 <h2>Summary: Level-Diagram picks and the reference design</h2>
 {_table_html(summary_md)}
 {constraints}
+{explorer}
 <h2>Figures</h2>
 {"".join(figs)}
 <h2>Failed designs</h2>

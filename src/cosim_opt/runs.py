@@ -271,7 +271,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
     units, descriptions = evaluator.describe(outputs)
     history = store.history()
-    report.write_pareto_csv(run_dir / "pareto.csv", study, front)
+    pareto_text = report.write_pareto_csv(run_dir / "pareto.csv", study, front)
     summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference))
     report.write_history(run_dir / "history.csv", study, history)
     figures = report.write_figures(run_dir, study, front, history, responses, units, descriptions)
@@ -290,10 +290,23 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
         "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(population), **extra}
     if state is not None:
         provenance["state"] = state
-    report.write_html(run_dir, study, summary, provenance, failures, figures, report.constraints_html(study, front))
+    explorer = report.explorer_html(study, front, pareto_text, _front_responses(evaluator, front.X), units)
+    report.write_html(run_dir, study, summary, provenance, failures, figures, report.constraints_html(study, front),
+                      explorer)
     provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
     report.write_json(run_dir / "provenance.json", provenance)
     return summary
+
+
+def _front_responses(evaluator: Evaluator, X: np.ndarray) -> dict:
+    """Every front design's time responses and the reference design's, per load case, for the explorer."""
+    cases = {}
+    for case in evaluator.cases:
+        outputs = evaluator.outputs_of(case.name)
+        cases[case.name] = {"times": grid_of(case).output_times, "outputs": outputs,
+                            "designs": [evaluator.response(x, outputs, case.name).outputs for x in X],
+                            "reference": evaluator.response(evaluator.reference_design, outputs, case.name).outputs}
+    return {"cases": cases}
 
 
 def _no_front_message(run_dir: Path, study: Study, population: list) -> str:

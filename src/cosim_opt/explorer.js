@@ -1,0 +1,294 @@
+// The Level Diagrams explorer of report.html: plain JavaScript and SVG, no library, no
+// network. Reads the run's front from <script id="explorer-data">; every design is one
+// mark (data-design = its row in pareto.csv) in every panel and view.
+(function () {
+  "use strict";
+  const D = JSON.parse(document.getElementById("explorer-data").textContent);
+  const SVG = "http://www.w3.org/2000/svg";
+  const n = D.F.length;
+  const W = 300, H = 210, M = { l: 54, r: 10, t: 22, b: 34 };
+  const brushes = new Map();  // panel name -> Set of design indices inside its rectangle
+  let norm = "2";
+
+  function el(name, attrs, parent) {
+    const e = document.createElementNS(SVG, name);
+    for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, v);
+    if (parent) parent.appendChild(e);
+    return e;
+  }
+  function fmt(v) {
+    if (v === null || v === undefined || !isFinite(v)) return "-";
+    const a = Math.abs(v);
+    return a !== 0 && (a >= 1e5 || a < 1e-3) ? v.toExponential(4) : (+v.toPrecision(5)).toString();
+  }
+  function span(lo, hi) { return hi > lo ? [lo, hi] : [lo - 0.5, hi + 0.5]; }
+
+  // ||Jbar||_p with Jbar normalised to [0, 1] over the front, as the run normalised it
+  function jbar(i) {
+    return D.F[i].map((f, k) => (D.upper[k] > D.lower[k] ? (f - D.lower[k]) / (D.upper[k] - D.lower[k]) : 0));
+  }
+  function normOf(i, p) {
+    const j = jbar(i);
+    if (p === "1") return j.reduce((s, v) => s + Math.abs(v), 0);
+    if (p === "inf") return Math.max(...j.map(Math.abs));
+    return Math.sqrt(j.reduce((s, v) => s + v * v, 0));
+  }
+
+  const columns = [
+    ...D.objectives.map((o, k) => ({ name: o.name, unit: o.unit, value: (i) => D.F[i][k] })),
+    ...D.variables.map((v, k) => ({ name: v.name, unit: v.unit, value: (i) => D.X[i][k] })),
+    ...D.constraints.map((c, k) => ({ name: c.name, unit: c.unit, value: (i) => D.C[i][k] })),
+  ];
+
+  // -- Level Diagram panels -------------------------------------------------------------
+  const panels = [];
+  function buildPanel(col, parent) {
+    const values = [...Array(n).keys()].map(col.value);
+    const xd = span(Math.min(...values), Math.max(...values));
+    const svg = el("svg", { width: W, height: H, viewBox: `0 0 ${W} ${H}`, "data-panel": col.name,
+                            "data-x-domain": xd.join(","), class: "panel" }, parent);
+    el("rect", { class: "plot-area", x: M.l, y: M.t, width: W - M.l - M.r, height: H - M.t - M.b }, svg);
+    const title = el("text", { x: (M.l + W - M.r) / 2, y: H - 6, "text-anchor": "middle", class: "axis-title" }, svg);
+    title.textContent = col.unit ? `${col.name} [${col.unit}]` : col.name;
+    const ylab = el("text", { x: 12, y: (M.t + H - M.b) / 2, class: "axis-title", "text-anchor": "middle",
+                              transform: `rotate(-90 12 ${(M.t + H - M.b) / 2})` }, svg);
+    ylab.textContent = "‖J̄‖";
+    const ticks = el("g", { class: "ticks" }, svg);
+    const marks = el("g", {}, svg);
+    const panel = { col, svg, xd, values, ticks, circles: [], labels: [] };
+    for (let i = 0; i < n; i++) {
+      const c = el("circle", { class: "mark", r: D.labels[i] ? 5.5 : 3.5, "data-design": i }, marks);
+      if (D.labels[i]) c.classList.add("pick");
+      c.addEventListener("click", (ev) => { ev.stopPropagation(); showDetail(i); });
+      panel.circles.push(c);
+      if (D.labels[i]) {
+        const t = el("text", { class: "pick-label", "data-label-of": i }, marks);
+        t.textContent = D.labels[i];
+        panel.labels.push([i, t]);
+      }
+    }
+    attachBrush(panel);
+    panels.push(panel);
+  }
+  function xpix(p, v) { return M.l + (v - p.xd[0]) / (p.xd[1] - p.xd[0]) * (W - M.l - M.r); }
+  function ypix(p, v) { return H - M.b - (v - p.yd[0]) / (p.yd[1] - p.yd[0]) * (H - M.t - M.b); }
+  function drawTicks(p) {
+    p.ticks.replaceChildren();
+    for (const [axis, d] of [["x", p.xd], ["y", p.yd]]) {
+      for (let k = 0; k <= 3; k++) {
+        const v = d[0] + (d[1] - d[0]) * k / 3;
+        const t = axis === "x" ? el("text", { x: xpix(p, v), y: H - M.b + 13, "text-anchor": "middle" }, p.ticks)
+                               : el("text", { x: M.l - 4, y: ypix(p, v) + 4, "text-anchor": "end" }, p.ticks);
+        t.textContent = fmt(v);
+      }
+    }
+  }
+  function layout() {
+    const norms = [...Array(n).keys()].map((i) => normOf(i, norm));
+    const yd = [0, Math.max(...norms) * 1.05 || 1];
+    for (const p of panels) {
+      p.yd = yd;
+      p.norms = norms;
+      p.svg.setAttribute("data-y-domain", yd.join(","));
+      p.svg.setAttribute("data-norm", norm);
+      p.circles.forEach((c, i) => { c.setAttribute("cx", xpix(p, p.values[i])); c.setAttribute("cy", ypix(p, norms[i])); });
+      for (const [i, t] of p.labels) { t.setAttribute("x", xpix(p, p.values[i]) + 6); t.setAttribute("y", ypix(p, norms[i]) - 6); }
+      drawTicks(p);
+    }
+  }
+
+  // -- brushing: rectangles select, several panels intersect ------------------------------
+  function svgPoint(svg, ev) {
+    const pt = svg.createSVGPoint();
+    pt.x = ev.clientX; pt.y = ev.clientY;
+    return pt.matrixTransform(svg.getScreenCTM().inverse());
+  }
+  function attachBrush(p) {
+    let start = null, rect = null;
+    p.svg.addEventListener("pointerdown", (ev) => {
+      if (ev.target.classList && ev.target.classList.contains("mark")) return;
+      start = svgPoint(p.svg, ev);
+      rect = el("rect", { class: "brush", x: start.x, y: start.y, width: 0, height: 0 }, p.svg);
+      p.svg.setPointerCapture(ev.pointerId);
+    });
+    p.svg.addEventListener("pointermove", (ev) => {
+      if (!start) return;
+      const q = svgPoint(p.svg, ev);
+      rect.setAttribute("x", Math.min(start.x, q.x)); rect.setAttribute("y", Math.min(start.y, q.y));
+      rect.setAttribute("width", Math.abs(q.x - start.x)); rect.setAttribute("height", Math.abs(q.y - start.y));
+    });
+    p.svg.addEventListener("pointerup", (ev) => {
+      if (!start) return;
+      const q = svgPoint(p.svg, ev);
+      const [x0, x1] = [Math.min(start.x, q.x), Math.max(start.x, q.x)];
+      const [y0, y1] = [Math.min(start.y, q.y), Math.max(start.y, q.y)];
+      start = null;
+      p.svg.querySelectorAll("rect.brush").forEach((r) => r.remove());
+      if (x1 - x0 < 3 && y1 - y0 < 3) return;  // a click, not a rectangle
+      el("rect", { class: "brush", x: x0, y: y0, width: x1 - x0, height: y1 - y0 }, p.svg);
+      const inside = new Set();
+      for (let i = 0; i < n; i++) {
+        const cx = xpix(p, p.values[i]), cy = ypix(p, p.norms[i]);
+        if (cx >= x0 && cx <= x1 && cy >= y0 && cy <= y1) inside.add(i);
+      }
+      brushes.set(p.col.name, inside);
+      refreshSelection();
+    });
+  }
+  function selection() {
+    if (brushes.size === 0) return null;
+    let out = null;
+    for (const s of brushes.values()) out = out === null ? new Set(s) : new Set([...out].filter((i) => s.has(i)));
+    return out;
+  }
+  function refreshSelection() {
+    const sel = selection();
+    document.querySelectorAll("[data-design]").forEach((e) => {
+      const i = +e.getAttribute("data-design");
+      const on = sel !== null && sel.has(i);
+      e.setAttribute("data-selected", on ? "true" : "false");
+      e.classList.toggle("faded", sel !== null && !on);
+    });
+    document.getElementById("selection-count").textContent =
+      sel === null ? `no selection (${n} designs)` : `${sel.size} of ${n} designs selected`;
+    document.getElementById("export-csv").disabled = sel === null || sel.size === 0;
+  }
+  function reset() {
+    brushes.clear();
+    document.querySelectorAll("rect.brush").forEach((r) => r.remove());
+    refreshSelection();
+  }
+
+  // -- scatter matrix and parallel coordinates of the same designs --------------------------
+  function buildScatter(parent) {
+    const k = D.objectives.length, S = 150, m = 8;
+    for (let a = 0; a < k; a++) {
+      for (let b = 0; b < k; b++) {
+        const svg = el("svg", { width: S, height: S, "data-view": "scatter", "data-pair": `${D.objectives[b].name},${D.objectives[a].name}`,
+                                class: "scatter" }, parent);
+        el("rect", { class: "plot-area", x: m, y: m, width: S - 2 * m, height: S - 2 * m }, svg);
+        if (a === b) {
+          const t = el("text", { x: S / 2, y: S / 2, "text-anchor": "middle", class: "axis-title" }, svg);
+          t.textContent = D.objectives[a].name;
+          continue;
+        }
+        const xs = D.F.map((f) => f[b]), ys = D.F.map((f) => f[a]);
+        const xd = span(Math.min(...xs), Math.max(...xs)), yd = span(Math.min(...ys), Math.max(...ys));
+        for (let i = 0; i < n; i++) {
+          const c = el("circle", { class: "mark", r: 2.5, "data-design": i,
+                                   cx: m + (xs[i] - xd[0]) / (xd[1] - xd[0]) * (S - 2 * m),
+                                   cy: S - m - (ys[i] - yd[0]) / (yd[1] - yd[0]) * (S - 2 * m) }, svg);
+          c.addEventListener("click", () => showDetail(i));
+        }
+      }
+      parent.appendChild(document.createElement("br"));
+    }
+  }
+  function buildParallel(parent) {
+    const axes = [...D.variables.map((v, k) => ({ name: v.name, value: (i) => D.X[i][k] })),
+                  ...D.objectives.map((o, k) => ({ name: o.name, value: (i) => D.F[i][k] }))];
+    const PW = Math.max(600, 90 * axes.length), PH = 260, m = { l: 40, r: 40, t: 20, b: 30 };
+    const svg = el("svg", { width: PW, height: PH, "data-view": "parallel", class: "parallel" }, parent);
+    const xs = axes.map((_, j) => m.l + j * (PW - m.l - m.r) / Math.max(1, axes.length - 1));
+    const domains = axes.map((a) => { const v = [...Array(n).keys()].map(a.value); return span(Math.min(...v), Math.max(...v)); });
+    axes.forEach((a, j) => {
+      el("line", { x1: xs[j], x2: xs[j], y1: m.t, y2: PH - m.b, class: "axis" }, svg);
+      const t = el("text", { x: xs[j], y: PH - 10, "text-anchor": "middle", class: "axis-title" }, svg);
+      t.textContent = a.name;
+    });
+    for (let i = 0; i < n; i++) {
+      const pts = axes.map((a, j) => `${xs[j]},${PH - m.b - (a.value(i) - domains[j][0]) / (domains[j][1] - domains[j][0]) * (PH - m.t - m.b)}`);
+      const line = el("polyline", { points: pts.join(" "), class: "line", "data-design": i }, svg);
+      line.addEventListener("click", () => showDetail(i));
+    }
+  }
+
+  // -- one design in detail: values, its letter, its time responses, its SSV -------------------
+  function ssv(i) {
+    const esc = (s) => String(s).replace(/&/g, "&amp;").replace(/"/g, "&quot;").replace(/</g, "&lt;");
+    const values = { ...D.fixed };
+    D.variables.forEach((v, k) => { values[v.name] = D.X[i][k]; });
+    const rows = Object.entries(values).map(([k, v]) =>
+      `    <ssv:Parameter name="${esc(k)}"><ssv:Real value="${v}"/></ssv:Parameter>`);
+    return ['<?xml version="1.0" encoding="UTF-8"?>',
+            `<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="${esc(D.study + " " + (D.labels[i] || "row" + i))}">`,
+            "  <ssv:Parameters>", ...rows, "  </ssv:Parameters>", "</ssv:ParameterSet>", ""].join("\n");
+  }
+  function chart(parent, title, times, design, reference, unit) {
+    const CW = 420, CH = 150, m = { l: 56, r: 8, t: 18, b: 22 };
+    const svg = el("svg", { width: CW, height: CH, class: "response" }, parent);
+    const all = design.concat(reference);
+    const yd = span(Math.min(...all), Math.max(...all)), xd = span(times[0], times[times.length - 1]);
+    const px = (t) => m.l + (t - xd[0]) / (xd[1] - xd[0]) * (CW - m.l - m.r);
+    const py = (v) => CH - m.b - (v - yd[0]) / (yd[1] - yd[0]) * (CH - m.t - m.b);
+    el("rect", { class: "plot-area", x: m.l, y: m.t, width: CW - m.l - m.r, height: CH - m.t - m.b }, svg);
+    const path = (ys) => ys.map((v, k) => `${px(times[k]).toFixed(1)},${py(v).toFixed(1)}`).join(" ");
+    el("polyline", { points: path(reference), class: "reference-line" }, svg);
+    el("polyline", { points: path(design), class: "design-line" }, svg);
+    const t = el("text", { x: m.l, y: 12, class: "axis-title" }, svg);
+    t.textContent = `${title} [${unit || "-"}]`;
+    for (const v of yd) { const l = el("text", { x: m.l - 4, y: py(v) + 4, "text-anchor": "end" }, svg); l.textContent = fmt(v); }
+    const l = el("text", { x: CW - m.r, y: CH - 6, "text-anchor": "end" }, svg);
+    l.textContent = `time [s], 0-${fmt(xd[1])}`;
+  }
+  function showDetail(i) {
+    const box = document.getElementById("design-detail");
+    box.replaceChildren();
+    box.setAttribute("data-design", i);
+    const h = document.createElement("h3");
+    h.textContent = `Design ${i} (row ${i} of pareto.csv)` + (D.labels[i] ? `: Table-2 design ${D.labels[i]}` : "");
+    box.appendChild(h);
+    const table = document.createElement("table");
+    const rows = [...D.variables.map((v, k) => ["design variable", v.name, D.X[i][k], v.unit]),
+                  ...D.objectives.map((o, k) => ["objective", o.name, D.F[i][k], o.unit]),
+                  ...D.constraints.map((c, k) => ["constraint", c.name, D.C[i][k], c.unit])];
+    table.innerHTML = "<thead><tr><th>kind</th><th>name</th><th>value</th><th>unit</th></tr></thead>";
+    const body = document.createElement("tbody");
+    for (const [kind, name, value, unit] of rows) {
+      const tr = document.createElement("tr");
+      for (const cell of [kind, name, fmt(value), unit || ""]) { const td = document.createElement("td"); td.textContent = cell; tr.appendChild(td); }
+      tr.setAttribute("data-name", name);
+      tr.setAttribute("data-value", String(value));
+      body.appendChild(tr);
+    }
+    table.appendChild(body);
+    box.appendChild(table);
+    const a = document.createElement("a");
+    a.id = "download-ssv";
+    a.textContent = "download this design as an SSP parameter set (.ssv)";
+    a.download = `${D.study}_${D.labels[i] || "row" + i}.ssv`.replace(/[^A-Za-z0-9._-]/g, "_");
+    a.href = "data:application/xml;charset=utf-8," + encodeURIComponent(ssv(i));
+    box.appendChild(a);
+    const R = D.responses;
+    for (const c of R.cases) {
+      const head = document.createElement("h4");
+      head.textContent = `load case ${c}: this design (solid) against the reference design (dashed)`;
+      box.appendChild(head);
+      for (const o of R.outputs[c]) chart(box, o, R.times[c], R.designs[i][c][o], R.reference[c][o], R.units[o]);
+    }
+  }
+
+  // -- CSV of the selection, in pareto.csv's columns ----------------------------------------
+  function exportCsv() {
+    const sel = selection();
+    if (!sel) return;
+    const text = [D.csv_header, ...[...sel].sort((a, b) => a - b).map((i) => D.csv_rows[i])].join("\r\n") + "\r\n";
+    const a = document.createElement("a");
+    a.download = `${D.study}_selection.csv`;
+    a.href = "data:text/csv;charset=utf-8," + encodeURIComponent(text);
+    document.body.appendChild(a);
+    a.click();
+    a.remove();
+  }
+
+  const grid = document.getElementById("level-panels");
+  columns.forEach((col) => buildPanel(col, grid));
+  buildScatter(document.getElementById("scatter-view"));
+  buildParallel(document.getElementById("parallel-view"));
+  document.getElementById("norm").addEventListener("change", (ev) => { norm = ev.target.value; layout(); });
+  document.getElementById("reset").addEventListener("click", reset);
+  document.getElementById("export-csv").addEventListener("click", exportCsv);
+  layout();
+  refreshSelection();
+  document.body.setAttribute("data-explorer", "ready");
+})();
