@@ -66,6 +66,41 @@ def test_export_mistakes_are_one_message(small_run, tmp_path, capsys):
     assert "give a .ssv" in capsys.readouterr().err
 
 
+def test_fmucontainer_builds_an_fmu_that_carries_the_design_as_its_start_values(small_run, halfcar_fmu, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    run, rows = small_run
+    shutil.copy(halfcar_fmu, tmp_path / "halfcar.fmu")
+    assert main(["export", str(run), "--design", "E", "--out", str(tmp_path / "e.csv")]) == 0
+    tool = Path(sys.executable).parent / "fmucontainer"  # fmu-manipulation-toolbox, a test dependency
+    done = subprocess.run([str(tool), "-container", "e.csv:0.01", "-fmu-directory", str(tmp_path)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and (tmp_path / "e.fmu").is_file(), done.stdout + done.stderr
+    # in a process of its own: a second copy of a PythonFMU library in this test process crashes it
+    script = """
+import json, sys
+import fmpy, numpy as np
+t = np.arange(451) * 0.01
+bump = lambda tt: np.where(((tt >= 0.5) & (tt <= 0.75)) | ((tt >= 3) & (tt <= 3.25)), 0.04 * (1 - np.cos(8 * np.pi * tt)), 0.0)
+road = np.zeros(451, dtype=[(n, float) for n in ("time", "z01", "z02", "dz01", "dz02")])
+road["time"], road["z01"], road["z02"] = t, bump(t), bump(t - 2.7 / 30)
+road["dz01"][:-1], road["dz02"][:-1] = np.diff(road["z01"]) / 0.01, np.diff(road["z02"]) / 0.01
+r = fmpy.simulate_fmu(sys.argv[1], input=road, stop_time=4.5, step_size=0.01, output_interval=0.01,
+                      output=["acc_front", "defl_rear"])
+print(json.dumps([float(np.linalg.norm(r["acc_front"])), float(np.linalg.norm(r["defl_rear"]))]))
+"""
+    simulated = subprocess.run([sys.executable, "-c", script, str(tmp_path / "e.fmu")], capture_output=True,
+                               text=True, timeout=300)
+    assert simulated.returncode == 0, simulated.stderr
+    j1, j4 = json.loads(simulated.stdout.strip().splitlines()[-1])
+    row = next(r for r in rows if "E" in r["label"].split(";"))
+    assert j1 == pytest.approx(float(row["J1"]), rel=1e-9) and j4 == pytest.approx(float(row["J4"]), rel=1e-9)
+    assert j1 != pytest.approx(26.1225, rel=1e-3)  # not the FMU's own start values: the design took effect
+
+
 def test_a_parameter_set_that_is_not_one_is_refused(halfcar_fmu, tmp_path, capsys):
     (tmp_path / "bad.ssv").write_text("<ssv:ParameterSet xmlns:ssv='nope'/>")
     assert main(["simulate", "--fmu", str(halfcar_fmu), "--parameters", str(tmp_path / "bad.ssv"),

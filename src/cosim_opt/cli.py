@@ -230,7 +230,7 @@ def _export(args: argparse.Namespace) -> int:
     study = runs.recorded_study(run_dir)
     label, design = export.chosen_design(run_dir, study, args.design)
     values = export.parameter_values(study, design)
-    export.write_design(Path(args.out), f"{study.name} {label}", values)
+    export.write_design(Path(args.out), f"{study.name} {label}", values, Path(study.fmu or "model.fmu").name)
     print(f"design {label} of {run_dir}: {len(values)} parameters written to {args.out}")
     return 0
 
@@ -370,7 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     export = sub.add_parser("export", help="write a chosen design as an SSP parameter set (.ssv) or TOML")
     export.add_argument("run_dir")
     export.add_argument("--design", required=True, help="a pick letter (A, ..., E) or a pareto.csv row number")
-    export.add_argument("--out", required=True, help="e.ssv (SSP 1.0 ParameterSet) or e.toml ([fixed_parameters])")
+    export.add_argument("--out", required=True, help="e.ssv (SSP 1.0 ParameterSet), e.toml ([fixed_parameters]) or "
+                                                     "e.csv (for fmucontainer: an FMU with the design as start values)")
     export.set_defaults(func=_export)
 
     inspect = sub.add_parser("inspect", help="list an FMU's parameters, inputs and outputs")

@@ -1,5 +1,7 @@
 """A chosen design leaves as a standard file: an SSP 1.0 parameter set (SSV), which FMPy,
-OMSimulator and libcosim read, or a study's [fixed_parameters] table."""
+OMSimulator and libcosim read; a study's [fixed_parameters] table; or a description for
+fmu-manipulation-toolbox's `fmucontainer`, which builds an FMU that carries the design as
+its start values."""
 from __future__ import annotations
 
 import csv
@@ -58,13 +60,23 @@ def toml_text(name: str, values: dict[str, float]) -> str:
     return f"# design {name}, as a study's fixed parameters\n" + tomli_w.dumps({"fixed_parameters": values})
 
 
-def write_design(path: Path, name: str, values: dict[str, float]) -> None:
+def container_text(fmu_name: str, values: dict[str, float]) -> str:
+    """An fmucontainer CSV: the FMU, and a START rule for each value."""
+    rows = ["rule;from_fmu;from_port;to_fmu;to_port", f"FMU;{fmu_name};;;"]
+    rows += [f"START;{fmu_name};{name};{value!r};" for name, value in values.items()]
+    return "\n".join(rows) + "\n"
+
+
+def write_design(path: Path, name: str, values: dict[str, float], fmu_name: str) -> None:
     if path.suffix == ".ssv":
         write_atomic(path, ssv_text(name, values))
     elif path.suffix == ".toml":
         write_atomic(path, toml_text(name, values))
+    elif path.suffix == ".csv":
+        write_atomic(path, container_text(fmu_name, values))
     else:
-        raise CosimOptError(f"--out {path}: give a .ssv (an SSP parameter set) or a .toml file")
+        raise CosimOptError(f"--out {path}: give a .ssv (an SSP parameter set), a .toml (a study's "
+                            "fixed parameters) or a .csv (an fmucontainer description) file")
 
 
 def read_parameter_set(path: str | Path) -> dict[str, float]:
