@@ -156,3 +156,11 @@ def native_fmu(tmp_path_factory) -> Path:
     aborts by region of p, and integrates its input from the input derivatives it is sent."""
     folder = tmp_path_factory.mktemp("native")
     return build_native_fmu(FMUS / "native_fmi2.c", NATIVE_XML, "native", folder / "native.fmu")
+
+
+@pytest.fixture(scope="session")
+def ishigami_fmu(tmp_path_factory) -> Path:
+    """Its output is the Ishigami function of its three parameters."""
+    from pythonfmu import FmuBuilder
+    dest = tmp_path_factory.mktemp("ishigami") / "ishigami.fmu"
+    return Path(FmuBuilder.build_FMU(FMUS / "ishigami_slave.py", dest=dest, project_files=[FMUS / "fmu_xml.py"]))

@@ -117,8 +117,42 @@ def _run(args: argparse.Namespace) -> int:
     return _report_outcome(outcome, study.name)
 
 
+def _analysis_progress(label: str):
+    """The progress line of a sensitivity analysis or a DOE."""
+    def show(done, total, simulated, seconds, failed, runner) -> None:
+        rate = simulated / seconds if seconds > 0 else 0.0
+        left = (total - done) / rate if rate > 0 else 0.0
+        print(f"{label}: {done:>6}/{total} samples  {rate:6.1f} ev/s  failed {failed}  "
+              f"[{runner.name}, {runner.live_workers} live]  left {_duration(left)}", file=sys.stderr, flush=True)
+    return show
+
+
+def _analysis_outcome(outcome, kind: str) -> int:
+    if outcome.failed:
+        print(f"warning: {outcome.failed} samples failed; {outcome.left_out} samples were left out of the "
+              f"analysis (each failed sample takes its block with it)" if kind == "sensitivity" else
+              f"warning: {outcome.failed} designs failed; doe.csv says why", file=sys.stderr)
+    print(outcome.table)
+    print(f"\n{outcome.simulated} simulated in this session; outputs in {outcome.run_dir}/")
+    return 0
+
+
+def _analyse(args: argparse.Namespace) -> int:
+    from . import sensitivity
+    study = _study(args)
+    fmu = _fmu_path(args, study)
+    plan = sensitivity.Plan(args.command, args.method, args.samples, args.seed)
+    outcome = sensitivity.start(args.command, study, fmu, plan, args.out, workers=args.workers, dask=args.dask,
+                                on_progress=_analysis_progress(f"{args.command} {args.method}"))
+    return _analysis_outcome(outcome, args.command)
+
+
 def _resume(args: argparse.Namespace) -> int:
-    from . import runs
+    from . import runs, sensitivity
+    if sensitivity.is_analysis(args.run_dir):
+        return _analysis_outcome(sensitivity.resume(args.run_dir, fmu=args.fmu, workers=args.workers,
+                                                    dask=args.dask, on_progress=_analysis_progress("resume")),
+                                 "sensitivity")
     study = load_study(args.study) if args.study else None
     recorded = runs.recorded_study(args.run_dir)
     progress = Progress(recorded)
@@ -128,7 +162,12 @@ def _resume(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from . import runs
+    from . import runs, sensitivity
+    if sensitivity.is_analysis(args.run_dir):
+        outcome = sensitivity.resume(args.run_dir, fmu=args.fmu, simulate=False)
+        print(outcome.table)
+        print(f"\noutputs rebuilt in {args.run_dir}/")
+        return 0
     summary = runs.rebuild(args.run_dir, args.fmu)
     print(summary)
     print(f"\noutputs rebuilt in {args.run_dir}/")
@@ -366,6 +405,20 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
     simulate.set_defaults(func=_simulate)
+
+    for name, methods, text in (
+            ("sensitivity", ("sobol", "morris"), "global sensitivity analysis of every objective and constraint (SALib)"),
+            ("doe", ("lhs", "sobol", "factorial"), "a design of experiments: sampled designs with their values")):
+        analysis = sub.add_parser(name, help=text)
+        _study_options(analysis)
+        analysis.add_argument("--method", choices=methods, required=True)
+        analysis.add_argument("--samples", type=_positive_int, required=True,
+                              help="sobol: base samples N (a power of 2; N (D + 2) simulations); morris: "
+                                   "trajectories (N (D + 1) simulations); doe: designs (factorial: levels^D <= N)")
+        analysis.add_argument("--seed", type=_non_negative_int, default=1)
+        analysis.add_argument("--out", help=f"output directory (default: runs/<timestamp>-<study>-{name})")
+        _runner_options(analysis)
+        analysis.set_defaults(func=_analyse)
 
     export = sub.add_parser("export", help="write a chosen design as an SSP parameter set (.ssv) or TOML")
     export.add_argument("run_dir")

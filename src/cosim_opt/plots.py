@@ -145,3 +145,45 @@ def convergence(generations: np.ndarray, hypervolume: np.ndarray, n_front: np.nd
     ax.set_title(title)
     fig.subplots_adjust(left=0.1, right=0.9, top=0.9, bottom=0.13)
     return fig
+
+
+def main_effects(X: np.ndarray, Y: np.ndarray, variables: list[str], outputs: list[str], title: str) -> Figure:
+    """Each output (rows) against each variable (columns) over the samples."""
+    rows, cols = len(outputs), len(variables)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols + 1, 1.8 * rows + 1), squeeze=False, sharex="col",
+                             sharey="row")
+    ok = np.all(np.isfinite(Y), axis=1)
+    for i in range(rows):
+        for j in range(cols):
+            ax = axes[i, j]
+            ax.scatter(X[ok, j], Y[ok, i], s=3, alpha=0.35, color="tab:blue", linewidths=0)
+            ax.grid(alpha=0.3)
+            if i == rows - 1:
+                ax.set_xlabel(variables[j], fontsize=8)
+            if j == 0:
+                ax.set_ylabel(outputs[i], fontsize=8)
+            ax.tick_params(labelsize=7)
+    fig.suptitle(title)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.1, top=0.92, wspace=0.08, hspace=0.1)
+    return fig
+
+
+def sensitivity_bars(variables: list[str], total: list[float], total_conf: list[float],
+                     first: list[float] | None, first_conf: list[float] | None, key: str, title: str) -> Figure:
+    """The variables of one output sorted by their total index (or mu*), with 95 % confidence bars."""
+    order = np.argsort(np.nan_to_num(np.asarray(total, dtype=float), nan=-np.inf))[::-1]
+    fig, ax = plt.subplots(figsize=(1.0 * len(variables) + 3, 3.6))
+    x = np.arange(len(variables))
+    width = 0.4 if first is not None else 0.6
+    ax.bar(x - (width / 2 if first is not None else 0), np.asarray(total)[order], width,
+           yerr=np.asarray(total_conf)[order], capsize=3, label=key, color="tab:blue")
+    if first is not None and first_conf is not None:
+        ax.bar(x + width / 2, np.asarray(first)[order], width, yerr=np.asarray(first_conf)[order], capsize=3,
+               label="S1", color="tab:orange")
+    ax.set_xticks(x, [variables[k] for k in order])
+    ax.set_ylabel("index" if first is not None else key)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return fig

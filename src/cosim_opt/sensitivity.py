@@ -1,0 +1,343 @@
+"""Which parameters matter: designs of experiments and global sensitivity analysis (SALib)
+over any study, on the same runners, store and run directories as an optimisation.
+
+`cosim-opt sensitivity` samples the study's design box with SALib (Saltelli/Sobol' or Morris
+trajectories), simulates every sample (each one stored as it completes, so a killed
+analysis resumes), and computes first-order and total Sobol' indices or Morris mu*, sigma
+for every objective and constraint. `cosim-opt doe` samples (Latin hypercube, scrambled
+Sobol', full factorial) and writes the designs with their values.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import report
+from .errors import StudyError
+from .evaluate import Evaluator
+from .files import sha256_of, write_atomic
+from .records import Evaluation
+from .runners import make_runner
+from .errors import CosimOptError
+from .runs import _checked_inputs, _make_dir, _now, _recorded, _workers, check_run_dir, road_file
+from .store import RunLock, RunStore
+from .study import Study, write_study
+
+SENSITIVITY_METHODS = ("sobol", "morris")
+DOE_METHODS = ("lhs", "sobol", "factorial")
+MORRIS_LEVELS = 4
+BATCH = 512  # samples handed to the runner at a time: progress, and a kill loses little
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What an analysis samples: kind ("sensitivity" or "doe"), method, size, seed."""
+
+    kind: str
+    method: str
+    samples: int
+    seed: int
+
+
+def check_plan(plan: Plan) -> None:
+    methods = SENSITIVITY_METHODS if plan.kind == "sensitivity" else DOE_METHODS
+    problems = []
+    if plan.method not in methods:
+        problems.append(f"--method {plan.method}: one of {', '.join(methods)}")
+    if plan.samples < 2:
+        problems.append(f"--samples {plan.samples}: at least 2")
+    elif plan.kind == "sensitivity" and plan.method == "sobol" and plan.samples & (plan.samples - 1):
+        low = 1 << (plan.samples.bit_length() - 1)
+        problems.append(f"--samples {plan.samples}: Saltelli's scheme needs a power of 2 "
+                        f"(e.g. {low} or {2 * low})")
+    if plan.seed < 0:
+        problems.append(f"--seed {plan.seed}: must be >= 0")
+    if problems:
+        raise StudyError(problems)
+
+
+def salib_problem(study: Study) -> dict:
+    return {"num_vars": len(study.design_variables), "names": [d.parameter for d in study.design_variables],
+            "bounds": [[d.low, d.high] for d in study.design_variables]}
+
+
+def sample(study: Study, plan: Plan) -> np.ndarray:
+    """The plan's design matrix (deterministic given the seed: a resume draws the same)."""
+    problem = salib_problem(study)
+    low = np.array([d.low for d in study.design_variables])
+    high = np.array([d.high for d in study.design_variables])
+    d = len(low)
+    if plan.kind == "sensitivity" and plan.method == "sobol":
+        from SALib.sample import sobol
+        return sobol.sample(problem, plan.samples, calc_second_order=False, seed=plan.seed)
+    if plan.kind == "sensitivity":
+        from SALib.sample import morris
+        return morris.sample(problem, plan.samples, num_levels=MORRIS_LEVELS, seed=plan.seed)
+    if plan.method == "lhs":
+        from SALib.sample import latin
+        return latin.sample(problem, plan.samples, seed=plan.seed)
+    if plan.method == "sobol":
+        from scipy.stats import qmc
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # balance: a non-power-of-2 size is the user's choice
+            unit = qmc.Sobol(d, scramble=True, seed=plan.seed).random(plan.samples)
+        return low + unit * (high - low)
+    levels = max(2, int(np.floor(plan.samples ** (1.0 / d) + 1e-9)))  # full factorial: levels^d <= samples
+    axes = [np.linspace(lo, hi, levels) for lo, hi in zip(low, high)]
+    return np.array(np.meshgrid(*axes, indexing="ij")).reshape(d, -1).T
+
+
+def block_size(study: Study, plan: Plan) -> int:
+    """Rows that belong together: a Saltelli base sample (D + 2 rows) or a Morris trajectory
+    (D + 1); a failed row takes its block out of the analysis. 1 for a DOE."""
+    d = len(study.design_variables)
+    if plan.kind != "sensitivity":
+        return 1
+    return d + 2 if plan.method == "sobol" else d + 1
+
+
+def output_names(study: Study) -> list[str]:
+    return [o.name for o in study.objectives] + [c.name for c in study.constraints]
+
+
+def values_of(evaluations: list[Evaluation]) -> np.ndarray:
+    """Objectives then constraints' worst values, one row per evaluation (NaN if it failed)."""
+    return np.array([np.concatenate([e.f, e.c]) for e in evaluations])
+
+
+def indices(study: Study, plan: Plan, X: np.ndarray, Y: np.ndarray) -> list[dict]:
+    """Rows of sensitivity.csv, for every output, from the complete blocks of (X, Y)."""
+    from SALib.analyze import morris, sobol
+    problem = salib_problem(study)
+    rows = []
+    for j, name in enumerate(output_names(study)):
+        y = Y[:, j]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a constant output gives 0/0 indices: NaN, said below
+            if plan.method == "sobol":
+                r = sobol.analyze(problem, y, calc_second_order=False, seed=plan.seed)
+                for k, variable in enumerate(problem["names"]):
+                    rows.append({"output": name, "variable": variable, "S1": r["S1"][k], "S1_conf": r["S1_conf"][k],
+                                 "ST": r["ST"][k], "ST_conf": r["ST_conf"][k]})
+            else:
+                r = morris.analyze(problem, X, y, num_levels=MORRIS_LEVELS, seed=plan.seed)
+                for k, variable in enumerate(problem["names"]):
+                    rows.append({"output": name, "variable": variable, "mu_star": r["mu_star"][k],
+                                 "mu_star_conf": r["mu_star_conf"][k], "sigma": r["sigma"][k]})
+    return rows
+
+
+def complete_blocks(evaluations: list[Evaluation], size: int) -> np.ndarray:
+    """Row indices of the blocks in which every design simulated."""
+    ok = np.array([e.ok for e in evaluations]).reshape(-1, size)
+    keep = np.flatnonzero(ok.all(axis=1))
+    return (keep[:, None] * size + np.arange(size)).ravel()
+
+
+# -- running an analysis ------------------------------------------------------------------
+@dataclass(frozen=True)
+class Outcome:
+    run_dir: Path
+    simulated: int  # in this session
+    failed: int
+    left_out: int  # rows left out of the analysis with their blocks
+    table: str  # a summary, for the terminal
+
+
+def start(kind: str, study: Study, fmu: str | Path, plan: Plan, out: str | Path | None, *,
+          workers: int | None = None, dask: str | None = None,
+          on_progress: Callable | None = None) -> Outcome:
+    """A new analysis: everything checked before anything is written, then sampled and simulated."""
+    check_plan(plan)
+    fmu = Path(fmu).absolute()
+    n_workers = _workers(study, workers)
+    with Evaluator(study, fmu) as evaluator:
+        guid = evaluator.runner.model_description.guid
+        X = sample(study, plan)
+        run_dir = Path(out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{study.name}-{kind}").absolute()
+        check_run_dir(run_dir)
+        runner = make_runner(study, fmu, workers=n_workers, dask=dask or study.execution.dask,
+                             timeout_s=study.execution.timeout_s, evaluator=evaluator)
+        try:
+            _make_dir(run_dir)
+            with RunLock(run_dir, kind):
+                check_run_dir(run_dir)
+                store = RunStore(run_dir, create=True)
+                try:
+                    road = road_file(study)
+                    resolved = dataclasses.replace(study, fmu=str(fmu))
+                    store.set_meta(kind=kind, plan=plan.__dict__, study=resolved.to_dict(), fmu=str(fmu),
+                                   fmu_sha256=sha256_of(fmu), road_sha256=sha256_of(road) if road else None,
+                                   fmu_guid=guid, seed=plan.seed, versions=report.package_versions(),
+                                   started=_now())
+                    write_study(resolved, run_dir / "study.toml")
+                    return _execute(run_dir, store, resolved, plan, X, runner, on_progress)
+                finally:
+                    store.close()
+        finally:
+            runner.close()
+
+
+def is_analysis(run_dir: str | Path) -> bool:
+    """Does this run directory hold a sensitivity analysis or a DOE (not an optimisation)?"""
+    store = RunStore(run_dir)
+    try:
+        return store.meta().get("kind") in ("sensitivity", "doe")
+    finally:
+        store.close()
+
+
+def resume(run_dir: str | Path, *, fmu: str | Path | None = None, workers: int | None = None,
+           dask: str | None = None, on_progress: Callable | None = None, simulate: bool = True) -> Outcome:
+    """Continue an analysis from its store (simulating only what it lacks), or with simulate
+    False (`cosim-opt report`) rebuild its outputs, which needs every sample stored."""
+    run_dir = Path(run_dir).absolute()
+    with RunLock(run_dir, "resume" if simulate else "report"):
+        store = RunStore(run_dir)
+        try:
+            meta, study = _recorded(run_dir, store)
+            fmu = _checked_inputs(run_dir, meta, study, fmu)
+            plan = Plan(**meta["plan"])
+            X = sample(study, plan)
+            if not simulate and len(store.known(X)) < len(X):
+                raise CosimOptError(f"{run_dir} is not complete: cosim-opt resume {run_dir} simulates the rest")
+            with Evaluator(study, fmu) as evaluator:
+                runner = make_runner(study, fmu, workers=_workers(study, workers) if simulate else 0,
+                                     dask=(dask or study.execution.dask) if simulate else None,
+                                     timeout_s=study.execution.timeout_s, evaluator=evaluator)
+                try:
+                    return _execute(run_dir, store, study, plan, X, runner, on_progress)
+                finally:
+                    runner.close()
+        finally:
+            store.close()
+
+
+def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.ndarray, runner,
+             on_progress: Callable | None) -> Outcome:
+    store.mark_running()
+    t0 = time.perf_counter()
+    evaluations: list[Evaluation | None] = [None] * len(X)
+    for i, e in store.known(X).items():
+        evaluations[i] = e
+    missing = [i for i, e in enumerate(evaluations) if e is None]
+    done = len(X) - len(missing)
+    try:
+        for start in range(0, len(missing), BATCH):
+            batch = missing[start:start + BATCH]
+
+            def on_result(j: int, e: Evaluation, batch=batch) -> None:
+                evaluations[batch[j]] = e
+                store.add_evaluation(0, e)
+
+            runner.evaluate(X[batch], on_result)
+            done += len(batch)
+            if on_progress is not None:
+                failed = sum(1 for e in evaluations if e is not None and not e.ok)
+                on_progress(done, len(X), len(missing[:start + len(batch)]), time.perf_counter() - t0, failed, runner)
+    except BaseException:
+        store.set_meta(state="interrupted")
+        raise
+    complete = [e for e in evaluations if e is not None]
+    outcome = write_outputs(run_dir, study, plan, X, complete, simulated=len(missing))
+    store.set_meta(state="finished", finished=_now())
+    return outcome
+
+
+# -- outputs ------------------------------------------------------------------------------
+def write_outputs(run_dir: Path, study: Study, plan: Plan, X: np.ndarray, evaluations: list[Evaluation],
+                  simulated: int) -> Outcome:
+    from . import plots
+    names = output_names(study)
+    Y = values_of(evaluations)
+    failed = sum(1 for e in evaluations if not e.ok)
+    units = {o.name: o.unit for o in study.objectives} | {c.name: c.unit for c in study.constraints}
+    variables = [d.parameter for d in study.design_variables]
+    figures = {"main_effects.png": plots.main_effects(
+        X, Y, variables, [f"{n} [{units[n]}]" if units[n] else n for n in names],
+        f"{study.name}: each output against each variable over the {len(X)} samples")}
+    left_out = 0
+    table = ""
+    if plan.kind == "doe":
+        write_atomic(run_dir / "doe.csv", _doe_csv(study, X, evaluations))
+        table = f"{len(X)} designs ({plan.method}), {failed} failed; doe.csv holds every one"
+    else:
+        keep = complete_blocks(evaluations, block_size(study, plan))
+        left_out = len(X) - len(keep)
+        if len(keep) == 0:
+            raise StudyError([f"every {block_size(study, plan)}-sample block holds a failed design: "
+                              "nothing to analyse (see the failures in run.sqlite)"])
+        rows = indices(study, plan, X[keep], Y[keep])
+        columns = (["output", "variable", "S1", "S1_conf", "ST", "ST_conf"] if plan.method == "sobol"
+                   else ["output", "variable", "mu_star", "mu_star_conf", "sigma"])
+        f = io.StringIO(newline="")
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(float(v)) if not isinstance(v, str) else v) for k, v in r.items()})
+        write_atomic(run_dir / "sensitivity.csv", f.getvalue())
+        key, conf = ("ST", "ST_conf") if plan.method == "sobol" else ("mu_star", "mu_star_conf")
+        first = ("S1", "S1_conf") if plan.method == "sobol" else None
+        for name in names:
+            mine = [r for r in rows if r["output"] == name]
+            figures[f"sensitivity_{name}.png"] = plots.sensitivity_bars(
+                [r["variable"] for r in mine], [r[key] for r in mine], [r[conf] for r in mine],
+                [r[first[0]] for r in mine] if first else None, [r[first[1]] for r in mine] if first else None,
+                key, f"{study.name}: {name}, {plan.method} ({len(keep)} of {len(X)} samples)")
+        table = _summary(rows, names, key)
+    for file, fig in figures.items():
+        plots.save(fig, run_dir / file)
+    _write_html(run_dir, study, plan, table, list(figures), len(X), failed, left_out)
+    return Outcome(run_dir, simulated, failed, left_out, table)
+
+
+def _doe_csv(study: Study, X: np.ndarray, evaluations: list[Evaluation]) -> str:
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow([*(d.parameter for d in study.design_variables), *output_names(study), "status", "error"])
+    for x, e in zip(X, evaluations):
+        w.writerow([*(repr(float(v)) for v in x), *(repr(float(v)) for v in np.concatenate([e.f, e.c])),
+                    e.status, (e.error or "")[:200]])
+    return f.getvalue()
+
+
+def _summary(rows: list[dict], names: list[str], key: str) -> str:
+    variables = list(dict.fromkeys(r["variable"] for r in rows))
+    lines = [f"| {key} | " + " | ".join(variables) + " |", "|" + "---|" * (len(variables) + 1)]
+    for name in names:
+        values = {r["variable"]: r[key] for r in rows if r["output"] == name}
+        lines.append(f"| {name} | " + " | ".join(f"{values[v]:.3f}" for v in variables) + " |")
+    return "\n".join(lines)
+
+
+def _write_html(run_dir: Path, study: Study, plan: Plan, table: str, figures: list[str], n: int, failed: int,
+                left_out: int) -> None:
+    import base64
+    import html
+    imgs = "".join(f'<figure><img alt="{html.escape(f)}" src="data:image/png;base64,'
+                   f'{base64.b64encode((run_dir / f).read_bytes()).decode()}"><figcaption>{html.escape(f)}'
+                   "</figcaption></figure>" for f in figures)
+    what = "Design of experiments" if plan.kind == "doe" else "Global sensitivity analysis"
+    note = (f"{n} samples ({plan.method}, seed {plan.seed}); {failed} failed"
+            + (f", {left_out} samples left out of the analysis with their blocks" if left_out else ""))
+    page = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>cosim-opt {html.escape(what.lower())}: {html.escape(study.name)}</title>
+<style>body {{ font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1250px; }}
+table {{ border-collapse: collapse; }} th, td {{ border: 1px solid #ccc; padding: 0.25rem 0.6rem; text-align: right; }}
+img {{ max-width: 100%; }}</style></head><body>
+<h1>{html.escape(what)}: study “{html.escape(study.name)}”</h1>
+<p>{html.escape(note)}.</p>
+<h2>Sensitivity</h2>
+{report._table_html(table) if plan.kind != "doe" else "<p>See doe.csv.</p>"}
+<h2>Figures</h2>{imgs}
+</body></html>
+"""
+    write_atomic(run_dir / "report.html", page)
