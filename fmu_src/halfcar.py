@@ -1,8 +1,9 @@
 """The nonlinear 4-DOF half car (SPEC section 1) as a PythonFMU co-simulation slave.
 
-The road arrives only through the inputs z01/z02 (heights under the tyres) and
-dz01/dz02 (their rates over the coming communication step, so the FMU can ramp
-the road across the step: PythonFMU cannot receive FMI input derivatives).
+The road arrives only through the inputs z01/z02 (heights under the tyres), dz01/dz02
+(their slopes) and ddz01/ddz02 (their curvatures) at the start of the coming communication
+step: the FMU integrates the road as that quadratic across the step, exactly (PythonFMU
+cannot receive FMI input derivatives). Curvatures of 0 make it a ramp, slopes of 0 a hold.
 """
 from __future__ import annotations
 
@@ -43,8 +44,10 @@ FIXED = {"g": (9.80665, "m/s2", "gravitational acceleration, for the static tyre
 INPUTS = {
     "z01": ("m", "road height under the front tyre"),
     "z02": ("m", "road height under the rear tyre"),
-    "dz01": ("m/s", "rate of z01 over the coming communication step (0 holds z01)"),
-    "dz02": ("m/s", "rate of z02 over the coming communication step (0 holds z02)"),
+    "dz01": ("m/s", "slope of z01 at the start of the coming communication step (0 holds z01)"),
+    "dz02": ("m/s", "slope of z02 at the start of the coming communication step (0 holds z02)"),
+    "ddz01": ("m/s2", "curvature (second derivative) of z01 across the coming communication step (0: a ramp)"),
+    "ddz02": ("m/s2", "curvature (second derivative) of z02 across the coming communication step (0: a ramp)"),
 }
 
 OUTPUTS = {
@@ -226,15 +229,15 @@ class HalfCar(Fmi2Slave):
         return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        z01, z02, dz01, dz02 = self.z01, self.z02, self.dz01, self.dz02
+        z01, z02, dz01, dz02, ddz01, ddz02 = self.z01, self.z02, self.dz01, self.dz02, self.ddz01, self.ddz02
         # one test on the hot path for all that could be wrong
-        if self._integrator is None or not isfinite(z01 + z02 + dz01 + dz02):
+        if self._integrator is None or not isfinite(z01 + z02 + dz01 + dz02 + ddz01 + ddz02):
             if not self._ready():
                 return False
         if not step_size >= 0:
             self._error(f"communication step {step_size!r} s must be >= 0")
             return False
-        self._integrator.advance(step_size, z01, z02, dz01, dz02)
+        self._integrator.advance(step_size, z01, z02, dz01, dz02, ddz01, ddz02)
         self.outputs = outputs = self._integrator.outputs
         if not isfinite(outputs[0]):  # every state feeds acc_front: one test catches them all
             self._error(f"the state became non-finite at t = {current_time + step_size} s")

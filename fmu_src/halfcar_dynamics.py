@@ -69,16 +69,21 @@ def expm(X: np.ndarray) -> np.ndarray:
     return result
 
 
+N_ROAD = 2  # the first forcing channels, the road heights, may also curve across a step
+
+
 def step_matrix(A: np.ndarray, W: np.ndarray, h: float) -> np.ndarray:
-    """[E | P0 | P1] (8x20) such that, for forcing w(s) = w0 + s w1 on [0, h],
-    x(h) = E x(0) + P0 w0 + P1 w1 exactly."""
+    """[E | P0 | P1 | P2] (8x22) such that, for forcing w(s) = w0 + s w1 + s^2/2 w2 on [0, h]
+    (w2 only in the road channels), x(h) = E x(0) + P0 w0 + P1 w1 + P2 w2 exactly."""
     n, m = W.shape
-    C = np.zeros((n + 2 * m, n + 2 * m))
+    size = n + 2 * m + N_ROAD
+    C = np.zeros((size, size))
     C[:n, :n] = A * h
     C[:n, n:n + m] = W * h
-    C[n:n + m, n + m:] = np.eye(m) * h
-    # exp(C) solves x' = A x + W w, w' = w1, w1' = 0 over [0, h]: its top rows
-    # are E, int e^{A(h-s)} W ds and int e^{A(h-s)} W s ds
+    C[n:n + m, n + m:n + 2 * m] = np.eye(m) * h
+    C[n + m:n + m + N_ROAD, n + 2 * m:] = np.eye(N_ROAD) * h
+    # exp(C) solves x' = A x + W w, w' = w1, w1' = w2 (road channels), w2' = 0 over [0, h]:
+    # its top rows are E, int e^{A(h-s)} W ds, int e^{A(h-s)} W s ds, int e^{A(h-s)} W s^2/2 ds
     return expm(C)[:n, :].copy()
 
 
@@ -153,22 +158,25 @@ class HalfCarIntegrator:
             self._matrices[key] = m
         return m
 
-    def advance(self, step_s: float, z01: float, z02: float, dz01: float, dz02: float) -> None:
-        """Advance by step_s with the road z0(t0 + s) = z0 + s dz0."""
+    def advance(self, step_s: float, z01: float, z02: float, dz01: float, dz02: float,
+                ddz01: float = 0.0, ddz02: float = 0.0) -> None:
+        """Advance by step_s with the road z0(t0 + s) = z0 + s dz0 + s^2/2 ddz0."""
         if step_s <= self.max_step_s:  # the usual case: one step, no sub-step arithmetic
             g = self.g
-            v = np.fromiter([*self.x, z01, z02, *g, dz01, dz02, *self.g_prev], float, 20)
+            v = np.fromiter([*self.x, z01, z02, *g, dz01, dz02, *self.g_prev, ddz01, ddz02], float, 22)
             self.x = self._matrix(step_s, self.h_prev).dot(v).tolist()
             self.g_prev, self.h_prev = g, step_s
-            self._evaluate(z01 + step_s * dz01, z02 + step_s * dz02)
+            half = 0.5 * step_s * step_s
+            self._evaluate(z01 + step_s * dz01 + half * ddz01, z02 + step_s * dz02 + half * ddz02)
             return
         n_sub = ceil(step_s / self.max_step_s - 1e-9)
         h = step_s / n_sub
         for i in range(n_sub):
-            u1 = z01 + i * h * dz01
-            u2 = z02 + i * h * dz02
+            s = i * h  # the road's height and slope where this sub-step starts
+            u1, u2 = z01 + s * dz01 + 0.5 * s * s * ddz01, z02 + s * dz02 + 0.5 * s * s * ddz02
+            r1, r2 = dz01 + s * ddz01, dz02 + s * ddz02
             g = self.g
-            v = np.fromiter([*self.x, u1, u2, *g, dz01, dz02, *self.g_prev], float, 20)
+            v = np.fromiter([*self.x, u1, u2, *g, r1, r2, *self.g_prev, ddz01, ddz02], float, 22)
             self.x = self._matrix(h, self.h_prev).dot(v).tolist()
             self.g_prev, self.h_prev = g, h
-            self._evaluate(u1 + h * dz01, u2 + h * dz02)
+            self._evaluate(u1 + h * r1 + 0.5 * h * h * ddz01, u2 + h * r2 + 0.5 * h * h * ddz02)

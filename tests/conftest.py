@@ -126,15 +126,16 @@ NATIVE_XML = """<?xml version="1.0" encoding="UTF-8"?>
     <ScalarVariable name="y" valueReference="3" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="area" valueReference="4" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="last_du" valueReference="5" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="u_mid" valueReference="6" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
-    <Outputs><Unknown index="4"/><Unknown index="5"/><Unknown index="6"/></Outputs>
+    <Outputs><Unknown index="4"/><Unknown index="5"/><Unknown index="6"/><Unknown index="7"/></Outputs>
   </ModelStructure>
 </fmiModelDescription>
 """
 
 
-def build_native_fmu(source: Path, xml: str, model_identifier: str, dest: Path) -> Path:
+def build_native_fmu(source: Path, xml: str, model_identifier: str, dest: Path, defines: tuple[str, ...] = ()) -> Path:
     """Compile a C FMU with the machine's gcc against the FMI headers that fmpy ships."""
     import subprocess
     import zipfile
@@ -142,7 +143,8 @@ def build_native_fmu(source: Path, xml: str, model_identifier: str, dest: Path) 
     import fmpy
     headers = Path(fmpy.__file__).parent / "c-code"
     library = dest.parent / f"{model_identifier}.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", f"-I{headers}", str(source), "-o", str(library), "-lm"],
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", *(f"-D{d}" for d in defines), f"-I{headers}", str(source),
+                    "-o", str(library), "-lm"],
                    check=True, capture_output=True, text=True)
     with zipfile.ZipFile(dest, "w") as z:
         z.writestr("modelDescription.xml", xml)
@@ -156,6 +158,13 @@ def native_fmu(tmp_path_factory) -> Path:
     aborts by region of p, and integrates its input from the input derivatives it is sent."""
     folder = tmp_path_factory.mktemp("native")
     return build_native_fmu(FMUS / "native_fmi2.c", NATIVE_XML, "native", folder / "native.fmu")
+
+
+@pytest.fixture(scope="session")
+def first_order_fmu(tmp_path_factory) -> Path:
+    """The native FMU built to refuse second input derivatives."""
+    folder = tmp_path_factory.mktemp("native1")
+    return build_native_fmu(FMUS / "native_fmi2.c", NATIVE_XML, "native", folder / "native.fmu", ("FIRST_ORDER_ONLY",))
 
 
 @pytest.fixture(scope="session")

@@ -28,7 +28,7 @@ def test_simulate_json_prints_one_object_and_writes_series_and_figure(halfcar_fm
     assert (out / "responses.png").stat().st_size > 10_000
     # the settings took effect: the reference design gives another J1
     assert main(["simulate", "--fmu", str(halfcar_fmu), "--json", "--out", str(tmp_path / "ref")]) == 0
-    assert json.loads(capsys.readouterr().out)["J1"] == pytest.approx(26.1225, rel=1e-4)
+    assert json.loads(capsys.readouterr().out)["J1"] == pytest.approx(26.2486, rel=1e-4)
 
 
 def test_simulate_refuses_unknown_parameters_with_a_suggestion(halfcar_fmu, tmp_path, capsys):

@@ -112,7 +112,7 @@ def test_a_failing_simulation_raises_with_the_fmus_log_and_the_next_one_runs(hal
             evaluator.objectives(evaluator.reference_design)
         evaluator.study = paper_study()
         np.testing.assert_allclose(evaluator.objectives(evaluator.reference_design),
-                                   [26.12, 30.14, 0.4075, 0.4120], rtol=1e-3)
+                                   [26.249, 30.277, 0.4083, 0.4128], rtol=1e-3)
 
 
 def test_the_wheelbase_comes_from_the_fmus_parameters(halfcar_fmu):
@@ -121,7 +121,7 @@ def test_the_wheelbase_comes_from_the_fmus_parameters(halfcar_fmu):
         assert evaluator.wheelbase_m({}) == pytest.approx(2.7)
         assert evaluator.wheelbase_m({"a": 1.0}) == pytest.approx(2.45)
         inputs, rates = evaluator.road_inputs({})
-    assert set(inputs) == {"z01", "z02", "dz01", "dz02"} and rates == {}
+    assert set(inputs) == {"z01", "z02", "dz01", "dz02", "ddz01", "ddz02"} and rates == {}
     t = np.arange(451) * 0.01
     np.testing.assert_allclose(inputs["z02"], double_bump(t - 0.09, 0.08))
 
@@ -145,8 +145,10 @@ def test_an_fmu_that_can_interpolate_inputs_gets_the_road_rate_as_input_derivati
     study = load_study(FMUS / "quartercar.toml")
     with Evaluator(study, fmu) as evaluator:
         assert evaluator.runner.can_interpolate_inputs
-        with pytest.raises(SimulationError, match="fmi2SetRealInputDerivatives"):
-            evaluator.objectives(np.array([20000.0, 1500.0]))
+        # the second derivatives are refused first (one warning), then the first as well
+        with pytest.warns(RuntimeWarning, match="refuses second input derivatives"):
+            with pytest.raises(SimulationError, match="fmi2SetRealInputDerivatives"):
+                evaluator.objectives(np.array([20000.0, 1500.0]))
 
 
 def raised_cosine_bumps(t: np.ndarray, amplitude: float = 0.08) -> np.ndarray:
@@ -164,19 +166,28 @@ def test_each_design_gets_the_rear_delay_of_its_own_wheelbase(halfcar_fmu, a, b)
         DesignVariable("a", 1.0, 1.5), DesignVariable("b", 1.2, 1.7)))
     x = np.array([9000.0, 11000.0, 900.0, 1200.0, 90000.0, 120000.0, a, b])
     t = np.arange(451) * 0.01
-    front, rear = raised_cosine_bumps(t), raised_cosine_bumps(t - (a + b) / 30.0)
+    delay = (a + b) / 30.0
+    front, rear = raised_cosine_bumps(t), raised_cosine_bumps(t - delay)
     with Evaluator(study, halfcar_fmu) as evaluator:
         inputs, _ = evaluator.road_inputs(evaluator.parameters(x))
         np.testing.assert_allclose(inputs["z01"], front, atol=1e-15)
         np.testing.assert_allclose(inputs["z02"], rear, atol=1e-15)
         got = evaluator.response(x, ["defl_front", "defl_rear", "acc_rear"])
-    # the same design driven by hand with that road: the evaluator passed it all through
+    # the same design driven by hand with that road as a quadratic per step (through each
+    # step's start, middle and end): the evaluator passed it all through
     driver = PlainFmpyDriver(halfcar_fmu)
     try:
-        rates = {f"d{k}": np.append(np.diff(v) / 0.01, 0.0) for k, v in (("z01", front), ("z02", rear))}
+        road = {}
+        for name, shift in (("z01", 0.0), ("z02", delay)):
+            z0, zm = raised_cosine_bumps(t - shift), raised_cosine_bumps(t + 0.005 - shift)
+            z1 = np.append(z0[1:], z0[-1])
+            road[name], road["d" + name], road["dd" + name] = z0, (-3 * z0 + 4 * zm - z1) / 0.01, \
+                4 * (z0 - 2 * zm + z1) / 0.01**2
+            road["d" + name][-1] = road["dd" + name][-1] = 0.0
+        np.testing.assert_allclose(inputs["dz02"], road["dz02"], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(inputs["ddz02"], road["ddz02"], rtol=1e-12, atol=1e-9)
         parameters = dict(zip(["kf1", "kr1", "bf", "br", "kf2", "kr2", "a", "b"], x))
-        by_hand = driver.run(0.01, 4.5, parameters, {"z01": front, "z02": rear, **rates},
-                             ("defl_front", "defl_rear", "acc_rear"))
+        by_hand = driver.run(0.01, 4.5, parameters, road, ("defl_front", "defl_rear", "acc_rear"))
     finally:
         driver.close()
     for j, name in enumerate(["defl_front", "defl_rear", "acc_rear"]):

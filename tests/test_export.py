@@ -46,7 +46,7 @@ def test_set_is_applied_over_a_parameter_set(small_run, halfcar_fmu, tmp_path, c
     assert main(["simulate", "--fmu", str(halfcar_fmu), "--parameters", str(tmp_path / "first.ssv"),
                  "--set", "kf1=10000", "--set", "kr1=10000", "--set", "bf=1000", "--set", "br=1000",
                  "--set", "kf2=100000", "--set", "kr2=100000", "--json", "--out", str(tmp_path / "s")]) == 0
-    assert json.loads(capsys.readouterr().out)["J1"] == pytest.approx(26.1225, rel=1e-4)  # the reference again
+    assert json.loads(capsys.readouterr().out)["J1"] == pytest.approx(26.2486, rel=1e-4)  # the reference again
 
 
 def test_a_design_as_a_studys_fixed_parameters(small_run, tmp_path):
@@ -85,9 +85,13 @@ import json, sys
 import fmpy, numpy as np
 t = np.arange(451) * 0.01
 bump = lambda tt: np.where(((tt >= 0.5) & (tt <= 0.75)) | ((tt >= 3) & (tt <= 3.25)), 0.04 * (1 - np.cos(8 * np.pi * tt)), 0.0)
-road = np.zeros(451, dtype=[(n, float) for n in ("time", "z01", "z02", "dz01", "dz02")])
-road["time"], road["z01"], road["z02"] = t, bump(t), bump(t - 2.7 / 30)
-road["dz01"][:-1], road["dz02"][:-1] = np.diff(road["z01"]) / 0.01, np.diff(road["z02"]) / 0.01
+road = np.zeros(451, dtype=[(n, float) for n in ("time", "z01", "z02", "dz01", "dz02", "ddz01", "ddz02")])
+road["time"] = t
+for name, shift in (("z01", 0.0), ("z02", 2.7 / 30)):  # a quadratic across each step, as cosim-opt drives it
+    z0, zm = bump(t - shift), bump(t + 0.005 - shift)
+    z1 = np.append(z0[1:], z0[-1])
+    road[name], road["d" + name], road["dd" + name] = z0, (-3 * z0 + 4 * zm - z1) / 0.01, 4 * (z0 - 2 * zm + z1) / 1e-4
+    road["d" + name][-1] = road["dd" + name][-1] = 0.0
 r = fmpy.simulate_fmu(sys.argv[1], input=road, stop_time=4.5, step_size=0.01, output_interval=0.01,
                       output=["acc_front", "defl_rear"])
 print(json.dumps([float(np.linalg.norm(r["acc_front"])), float(np.linalg.norm(r["defl_rear"]))]))
@@ -98,7 +102,7 @@ print(json.dumps([float(np.linalg.norm(r["acc_front"])), float(np.linalg.norm(r[
     j1, j4 = json.loads(simulated.stdout.strip().splitlines()[-1])
     row = next(r for r in rows if "E" in r["label"].split(";"))
     assert j1 == pytest.approx(float(row["J1"]), rel=1e-9) and j4 == pytest.approx(float(row["J4"]), rel=1e-9)
-    assert j1 != pytest.approx(26.1225, rel=1e-3)  # not the FMU's own start values: the design took effect
+    assert j1 != pytest.approx(26.2486, rel=1e-3)  # not the FMU's own start values: the design took effect
 
 
 def test_a_parameter_set_that_is_not_one_is_refused(halfcar_fmu, tmp_path, capsys):

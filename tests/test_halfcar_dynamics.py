@@ -60,3 +60,5 @@ def test_step_matrix_blocks_are_the_exact_integrals(h):
     P1 = sum(w * si * scipy_expm(A * (h - si)) @ W for si, w in zip(s, weights)) * 0.5 * h
     np.testing.assert_allclose(m[:, 8:14], P0, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(m[:, 14:20], P1, rtol=1e-9, atol=1e-15)
+    P2 = sum(w * si**2 / 2 * scipy_expm(A * (h - si)) @ W[:, :2] for si, w in zip(s, weights)) * 0.5 * h
+    np.testing.assert_allclose(m[:, 20:22], P2, rtol=1e-9, atol=1e-17)  # the road's curvature

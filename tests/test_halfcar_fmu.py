@@ -13,6 +13,7 @@ TABLE_1 = dict(M=580.0, I=910.0, mf=40.0, mr=30.0, a=1.25, b=1.45,
 BOUNDS = dict(kf1=(5000.0, 15000.0), kr1=(5000.0, 15000.0), bf=(500.0, 2000.0),
               br=(500.0, 2000.0), kf2=(50000.0, 150000.0), kr2=(50000.0, 150000.0))
 OUTPUTS = ("acc_front", "acc_rear", "defl_front", "defl_rear")
+ROAD_INPUTS = ("z01", "z02", "dz01", "dz02", "ddz01", "ddz02")
 AMPLITUDE = 0.08
 SPEED = 30.0
 
@@ -74,6 +75,32 @@ def piecewise_linear_road(t, inputs):
     return lambda tt: (np.interp(tt, t, inputs["z01"]), np.interp(tt, t, inputs["z02"]))
 
 
+def quadratic_road_inputs(p, step_s, stop_s=4.5):
+    """The exact road as a quadratic across each step, through its heights at the step's start,
+    middle and end: heights, initial slopes and curvatures (written again here, not the tool's)."""
+    t = np.arange(int(round(stop_s / step_s)) + 1) * step_s
+    road = exact_road(p)
+    z0 = np.array([road(tk) for tk in t])
+    zm = np.array([road(tk + step_s / 2) for tk in t])
+    z1 = np.vstack([z0[1:], z0[-1:]])
+    slope = (-3 * z0 + 4 * zm - z1) / step_s
+    curvature = 4 * (z0 - 2 * zm + z1) / step_s**2
+    slope[-1], curvature[-1] = 0.0, 0.0
+    inputs = {"z01": z0[:, 0], "z02": z0[:, 1], "dz01": slope[:, 0], "dz02": slope[:, 1],
+              "ddz01": curvature[:, 0], "ddz02": curvature[:, 1]}
+    return t, inputs
+
+
+def piecewise_quadratic_road(t, inputs):
+    h = t[1] - t[0]
+
+    def road(tt):
+        k = min(int(tt / h + 1e-9), len(t) - 1)
+        s = tt - t[k]
+        return tuple(inputs[z][k] + s * inputs["d" + z][k] + 0.5 * s * s * inputs["dd" + z][k] for z in ("z01", "z02"))
+    return road
+
+
 def norms(samples):
     return np.linalg.norm(samples, axis=0)
 
@@ -102,8 +129,9 @@ def test_interface_names_units_and_start_values(halfcar_fmu):
         assert v[name].unit and v[name].description
     for name in ("zc_0", "theta_0", "z1_0", "z2_0"):
         assert v[name].causality == "parameter" and float(v[name].start) == 0.0
-    for name in ("z01", "z02", "dz01", "dz02"):
+    for name in ROAD_INPUTS:
         assert v[name].causality == "input" and float(v[name].start) == 0.0
+    assert v["ddz01"].unit == "m/s2"
     assert {v["z01"].unit, v["dz01"].unit, v["acc_front"].unit, v["theta"].unit} == {"m", "m/s", "m/s2", "rad"}
     assert v["g"].causality == "parameter" and v["g"].variability == "fixed" and float(v["g"].start) == 9.80665
     outputs = {x.name for x in md.modelVariables if x.causality == "output"}
@@ -131,6 +159,27 @@ def test_own_integration_error_is_below_3e_6_pointwise(fmpy_driver, design):
     ref = reference_outputs(p, piecewise_linear_road(t, inputs), t)
     assert_same_signals(fmu, ref, 3e-6)
     np.testing.assert_allclose(norms(fmu), norms(ref), rtol=1e-5)
+
+
+@pytest.mark.parametrize("design", ["reference", "all-high"])
+def test_a_quadratic_road_is_integrated_exactly_across_each_step(fmpy_driver, design):
+    p = {**TABLE_1, **DESIGNS[design]}
+    t, inputs = quadratic_road_inputs(p, 0.01)
+    fmu = fmpy_driver.run(0.01, 4.5, DESIGNS[design], inputs, OUTPUTS)
+    ref = reference_outputs(p, piecewise_quadratic_road(t, inputs), t)
+    assert_same_signals(fmu, ref, 3e-6)  # the FMU's own error, on the road its inputs describe
+
+
+def test_the_quadratic_road_brings_the_reference_design_within_0_05_percent_of_the_exact_road(fmpy_driver):
+    t = np.arange(451) * 0.01
+    exact = norms(reference_outputs(TABLE_1, exact_road(TABLE_1), t))
+    _, quadratic = quadratic_road_inputs(TABLE_1, 0.01)
+    ours = norms(fmpy_driver.run(0.01, 4.5, {}, quadratic, OUTPUTS))
+    np.testing.assert_allclose(ours, exact, rtol=1e-4)  # measured 2e-5; the goal is 5e-4 (SPEC: 26.249, ...)
+    np.testing.assert_allclose(exact, [26.249, 30.277, 0.4083, 0.4128], rtol=2e-4)
+    _, linear = road_inputs(TABLE_1, 0.01)
+    ramp = norms(fmpy_driver.run(0.01, 4.5, {}, linear, OUTPUTS))
+    assert np.max(np.abs(ramp / exact - 1)) > 4e-3  # a ramp across each step is off by ~0.5 %
 
 
 def test_long_communication_steps_are_substepped(fmpy_driver):
@@ -195,7 +244,7 @@ def test_the_nonlinear_remainder_is_integrated_to_second_order(fmpy_driver):
 
 def test_zero_road_keeps_every_output_exactly_zero(fmpy_driver):
     outputs = [v for v in fmpy_driver.vr if v not in TABLE_1 and not v.endswith("_0") and v != "g"
-               and v not in ("z01", "z02", "dz01", "dz02") and not v.startswith("tyre_load")]
+               and v not in ROAD_INPUTS and not v.startswith("tyre_load")]
     zero = {k: np.zeros(451) for k in ("z01", "z02", "dz01", "dz02")}
     out = fmpy_driver.run(0.01, 4.5, {}, zero, tuple(outputs))
     assert len(outputs) == 14 and np.all(out == 0.0)

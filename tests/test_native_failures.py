@@ -89,3 +89,33 @@ def test_input_derivatives_reach_the_fmu_with_the_roads_slope(native_fmu, tmp_pa
     # each step's derivative is the secant slope of the road over that step
     np.testing.assert_allclose(response.outputs["last_du"][1:], (t[1:] ** 2 - t[:-1] ** 2) / 0.01, rtol=1e-12)
     np.testing.assert_allclose(response.outputs["u"], t**2, atol=1e-14)
+
+
+def bump_study(tmp_path, name: str = "u_mid"):
+    (tmp_path / "study.toml").write_text(STUDY.read_text().replace('output = "y"', f'output = "{name}"'))
+    return load_study(tmp_path / "study.toml")
+
+
+def raised_cosine(t):
+    return np.where(((t >= 0.5) & (t <= 0.75)) | ((t >= 3) & (t <= 3.25)), 0.04 * (1 - np.cos(8 * np.pi * t)), 0.0)
+
+
+def test_the_road_reaches_an_interpolating_fmu_as_a_quadratic_across_each_step(native_fmu, tmp_path):
+    with Evaluator(bump_study(tmp_path), native_fmu) as evaluator:
+        response = evaluator.response(np.array([0.9, 1.0]), ["u_mid", "u"])
+    t = np.arange(101) * 0.01
+    # the middle of each step is where a ramp errs most: with the curvature the FMU is on the road there
+    np.testing.assert_allclose(response.outputs["u_mid"][1:], raised_cosine(t[:-1] + 0.005), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(response.outputs["u"], raised_cosine(t), rtol=0, atol=1e-13)
+
+
+def test_an_fmu_that_refuses_second_derivatives_gets_the_ramp_with_one_warning(first_order_fmu, tmp_path):
+    t = np.arange(101) * 0.01
+    with Evaluator(bump_study(tmp_path), first_order_fmu) as evaluator:
+        with pytest.warns(RuntimeWarning, match="refuses second input derivatives"):
+            first = evaluator.response(np.array([0.9, 1.0]), ["u_mid"]).outputs["u_mid"]
+        again = evaluator.response(np.array([0.95, 1.0]), ["u_mid"]).outputs["u_mid"]  # no second warning
+    ramp = (raised_cosine(t[:-1]) + raised_cosine(t[1:])) / 2
+    np.testing.assert_allclose(first[1:], ramp, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(again, first)
+    assert np.max(np.abs(ramp - raised_cosine(t[:-1] + 0.005))) > 1e-4  # the ramp really is off the road

@@ -63,8 +63,8 @@ def test_the_summary_sets_the_picks_beside_the_papers_table(small_run):
     assert "paper J1" in md and "| A (min J1) |" in md and "20.37" in md and "reference" in md
     rows = read_csv(small_run / "table2.csv")
     assert [r["design"] for r in rows] == ["A", "B", "C", "D", "E", "reference"]
-    # the reference design is the paper's: J1 of about 26.1 at the FMU's start values
-    assert float(rows[-1]["J1"]) == pytest.approx(26.12, rel=1e-3)
+    # the reference design is the paper's: J1 of 26.249 at the FMU's start values over the exact road (SPEC)
+    assert float(rows[-1]["J1"]) == pytest.approx(26.249, rel=2e-4)
 
 
 def test_same_seed_same_study_same_fmu_gives_the_identical_front(small_run, halfcar_fmu, tmp_path):

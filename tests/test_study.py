@@ -155,4 +155,4 @@ def test_a_study_may_name_its_fmu_relative_to_itself(halfcar_fmu, tmp_path):
     study = load_study(tmp_path / "study.toml")
     assert Path(study.fmu) == tmp_path / "car.fmu"
     with Evaluator(study) as evaluator:
-        assert evaluator.objectives(None)[0] == pytest.approx(26.12, rel=1e-3)
+        assert evaluator.objectives(None)[0] == pytest.approx(26.249, rel=1e-3)

@@ -107,8 +107,13 @@ class Evaluator:
                          for n in road.wheelbase_parameters))
 
     def road_inputs(self, params: dict[str, float], case: str | None = None
-                    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """(inputs, input rates) of a load case at every communication point; cached by wheelbase."""
+                    ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, ...]]]:
+        """(inputs, input derivatives) of a load case at every communication point; cached by wheelbase.
+
+        Mapped rate and curvature inputs receive the road across each step as a quadratic
+        (initial slope, curvature); a rate input without a curvature input, the slope of the
+        ramp to the next point. An input with neither gets FMI input derivatives where the
+        FMU can interpolate: (ramp slope, initial slope, curvature), order 2 where it takes it."""
         load_case = self.case(case)
         wheelbase = self.wheelbase_m(params, load_case.name)
         cached = self._road_cache.get((load_case.name, wheelbase))
@@ -117,21 +122,24 @@ class Evaluator:
         road, sim = load_case.road, load_case.simulation
         profile = roads.front_profile(road, sim.stop_time_s, sim.step_s, wheelbase)
         t = grid_of(load_case).times
-        front = profile(t)
-        rear = profile(t - wheelbase / road.speed_m_s)
-        inputs = {road.front_input: front}
-        # FMI input derivatives: used only where the FMU can interpolate and no rate input is mapped
-        rates = {}
-        for name, rate_name, height in ((road.front_input, road.front_rate_input, front),
-                                        (road.rear_input, road.rear_rate_input, rear)):
+        delay = wheelbase / road.speed_m_s
+        inputs: dict[str, np.ndarray] = {}
+        rates: dict[str, tuple[np.ndarray, ...]] = {}
+        for name, rate_name, curvature_name, wheel_profile in (
+                (road.front_input, road.front_rate_input, road.front_curvature_input, profile),
+                (road.rear_input, road.rear_rate_input, road.rear_curvature_input,
+                 lambda tt: profile(np.asarray(tt) - delay))):
             if name is None:
                 continue
+            height, slope, curvature = roads.quadratic_steps(wheel_profile, t, sim.step_s)
             inputs[name] = height
-            rate = roads.secant_rates(height, sim.step_s)
-            if rate_name:
-                inputs[rate_name] = rate
+            secant = roads.secant_rates(height, sim.step_s)
+            if rate_name and curvature_name:
+                inputs[rate_name], inputs[curvature_name] = slope, curvature
+            elif rate_name:
+                inputs[rate_name] = secant
             else:
-                rates[name] = rate
+                rates[name] = (secant, slope, curvature)
         self._road_cache[(load_case.name, wheelbase)] = (inputs, rates)
         return inputs, rates
 

@@ -9,6 +9,7 @@ FMI 2.0 and 3.0 co-simulation FMUs are supported.
 from __future__ import annotations
 
 import shutil
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,10 @@ import numpy as np
 from .errors import FmuError, SimulationError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+class _NoSecondOrder(Exception):
+    """The FMU refused a second input derivative: go on with first derivatives only."""
 
 
 class _CallFailed(Exception):
@@ -153,6 +158,7 @@ class FmuRunner:
         self.fmi3 = self.model_description.fmiVersion.startswith("3.")
         self.can_interpolate_inputs = bool(self.model_description.coSimulation.canInterpolateInputs) \
             and not self.fmi3
+        self.second_order_inputs = True  # until the FMU refuses them
         try:
             self._unzipdir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="cosim-opt-", dir=workdir))
             self._fresh = False
@@ -210,12 +216,14 @@ class FmuRunner:
         return [self.variables[n].value_reference for n in names]
 
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
-                 outputs: list[str], input_rates: dict[str, np.ndarray] | None = None) -> np.ndarray:
+                 outputs: list[str], input_rates: dict[str, tuple[np.ndarray, ...]] | None = None) -> np.ndarray:
         """Simulate one design; returns outputs sampled at grid.output_times, shape (n, len(outputs)).
 
         inputs maps an input name to its value at each communication point (n_steps + 1
-        values); the value at t_k is set before the step from t_k to t_k+1. input_rates
-        (same shape) are sent as first input derivatives when the FMU can interpolate inputs.
+        values); the value at t_k is set before the step from t_k to t_k+1. input_rates maps
+        an input to (ramp slopes, initial slopes, curvatures), each of that shape: where the FMU
+        can interpolate inputs, it gets the initial slope and the curvature as first and second
+        input derivatives, or the ramp's slope alone if it refuses the second (one warning).
         """
         if self._fmu is None:
             self._instantiate()
@@ -234,6 +242,13 @@ class FmuRunner:
                 self._step_with_fmpy(fmu, grid, list(inputs), U, rates, outputs, Y)
             else:
                 self._step_fmi2_fast(fmu, grid, list(inputs), U, outputs, Y)
+        except _NoSecondOrder:
+            self._discard_instance()  # the refused call may have left it in an error state
+            self.second_order_inputs = False
+            warnings.warn(f"{self.path.name} refuses second input derivatives: it gets the road as a ramp "
+                          "across each step (first derivatives only)", RuntimeWarning, stacklevel=2)
+            return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
+                                 input_rates=input_rates)
         except Exception as e:
             # after a failed call the instance state is undefined: the next run gets a new one
             self._discard_instance()
@@ -272,7 +287,14 @@ class FmuRunner:
         set_real, get_real = (fmu.setFloat64, fmu.getFloat64) if self.fmi3 else (fmu.setReal, fmu.getReal)
         in_vr, out_vr = self.references(input_names), self.references(outputs)
         rate_vr = self.references(rates)
-        rate_rows = np.column_stack(list(rates.values())).tolist() if rates else []
+        second = bool(rates) and self.second_order_inputs
+        n = len(rate_vr)
+        if second:  # orders 1 and 2 in one call: initial slopes, then curvatures
+            derivative_vr, orders = rate_vr + rate_vr, [1] * n + [2] * n
+            derivative_rows = np.column_stack([r[1] for r in rates.values()] + [r[2] for r in rates.values()]).tolist()
+        elif rates:
+            derivative_vr, orders = rate_vr, [1] * n
+            derivative_rows = np.column_stack([r[0] for r in rates.values()]).tolist()
         rows = U.tolist()
         t, h, every = grid.times, grid.step_s, grid.output_every
         Y[0] = get_real(out_vr)
@@ -281,8 +303,15 @@ class FmuRunner:
                 set_real(in_vr, rows[k])
             try:
                 if rate_vr:
-                    fmu.setRealInputDerivatives(rate_vr, [1] * len(rate_vr), rate_rows[k])
+                    try:
+                        fmu.setRealInputDerivatives(derivative_vr, orders, derivative_rows[k])
+                    except Exception:
+                        if second and k == 0:
+                            raise _NoSecondOrder from None
+                        raise
                 fmu.doStep(t[k], h)
+            except _NoSecondOrder:
+                raise
             except Exception as e:
                 status = getattr(e, "status", 3)
                 raise _CallFailed(getattr(e, "function", "fmi2DoStep"), status if isinstance(status, int) else 3,

@@ -146,6 +146,21 @@ def front_profile(road: Road, stop_time_s: float, step_s: float,
     raise StudyError([f"road.kind = {road.kind!r} is unknown"])
 
 
+def quadratic_steps(profile: Callable[[np.ndarray], np.ndarray], t: np.ndarray, step_s: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The road as a quadratic across each communication step, through its heights at the
+    step's start, middle and end: (heights z_k, initial slopes, curvatures), so that
+    z(t_k + s) ~ z_k + s slope_k + s^2/2 curvature_k for 0 <= s <= step_s (the last point holds).
+    Third-order accurate per step where the road is smooth, exact where it is a quadratic."""
+    z0 = profile(t)
+    zm = profile(t + 0.5 * step_s)
+    z1 = np.append(z0[1:], z0[-1])
+    slope = (-3.0 * z0 + 4.0 * zm - z1) / step_s
+    curvature = 4.0 * (z0 - 2.0 * zm + z1) / step_s**2
+    slope[-1] = curvature[-1] = 0.0
+    return z0, slope, curvature
+
+
 def secant_rates(heights: np.ndarray, step_s: float) -> np.ndarray:
     """Slope of the road over each communication step (the last point holds)."""
     rates = np.zeros_like(heights, dtype=float)

@@ -60,6 +60,8 @@ class Road:
     wheelbase_parameters: tuple[str, ...] = ()
     front_rate_input: str | None = None
     rear_rate_input: str | None = None
+    front_curvature_input: str | None = None
+    rear_curvature_input: str | None = None
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,8 @@ def paper_study() -> Study:
         name="paper",
         simulation=Simulation(stop_time_s=4.5, step_s=0.01, output_interval_s=0.01),
         road=Road(kind="double_bump", amplitude_m=0.08, speed_m_s=30.0, wheelbase_parameters=("a", "b"),
-                  front_input="z01", rear_input="z02", front_rate_input="dz01", rear_rate_input="dz02"),
+                  front_input="z01", rear_input="z02", front_rate_input="dz01", rear_rate_input="dz02",
+                  front_curvature_input="ddz01", rear_curvature_input="ddz02"),
         design_variables=(
             DesignVariable("kf1", 5000.0, 15000.0, "N/m", "front suspension stiffness"),
             DesignVariable("kr1", 5000.0, 15000.0, "N/m", "rear suspension stiffness"),
@@ -389,6 +392,10 @@ def _road_problems(road: Road) -> list[str]:
             p.append(f"road.csv_by = {road.csv_by!r} must be 'time' or 'distance'")
     if road.wheelbase_m is not None and not (math.isfinite(road.wheelbase_m) and road.wheelbase_m >= 0):
         p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be a finite number >= 0")
+    for wheel in ("front", "rear"):
+        if getattr(road, f"{wheel}_curvature_input") and not getattr(road, f"{wheel}_rate_input"):
+            p.append(f"road.{wheel}_curvature_input needs road.{wheel}_rate_input too: the FMU gets the road "
+                     "across a step as height, slope and curvature")
     if road.rear_input is not None and road.wheelbase_m is None and not road.wheelbase_parameters:
         p.append("road: give wheelbase_m or wheelbase_parameters (FMU parameters that sum to it)")
     return p
@@ -515,12 +522,14 @@ def fmu_problems(study: Study, variables: dict, *, fmu_name: str = "the FMU") ->
         if v.max is not None and value > float(v.max):
             p.append(f"fixed parameter {name} = {value!r} is above its declared max {v.max}")
     roads = {(c.road.wheelbase_m, c.road.wheelbase_parameters, c.road.front_input, c.road.rear_input,
-              c.road.front_rate_input, c.road.rear_rate_input): c.road for c in study.cases()}
+              c.road.front_rate_input, c.road.rear_rate_input, c.road.front_curvature_input,
+              c.road.rear_curvature_input): c.road for c in study.cases()}
     for road in roads.values():  # each distinct mapping once
         if road.wheelbase_m is None:
             for name in road.wheelbase_parameters:
                 lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
-        for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input"):
+        for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input",
+                    "front_curvature_input", "rear_curvature_input"):
             name = getattr(road, key)
             if name is not None:
                 lookup(name, f"road.{key}", ("input",), "an input")

@@ -4,9 +4,11 @@
  *   p < 0.6   output y becomes +infinity at t >= 0.05 s
  *   p < 0.8   the process aborts in fmi2DoStep (a crash inside the FMU)
  *   else      y = p * q * t, and area = the integral of the input u over time, computed
- *             exactly for u linear across each step from its value and first derivative
- *             (canInterpolateInputs), so the derivative values the importer sends show.
- * Value references: 0 p, 1 q, 2 u, 3 y, 4 area, 5 last_du (the last derivative received). */
+ *             exactly for u quadratic across each step from its value and its first and
+ *             second derivatives (canInterpolateInputs), so the values the importer sends show;
+ *             u_mid = u in the middle of the last step.
+ * Compiled with -DFIRST_ORDER_ONLY it refuses second derivatives, as many FMUs do.
+ * Value references: 0 p, 1 q, 2 u, 3 y, 4 area, 5 last_du (the last derivative received), 6 u_mid. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -15,8 +17,8 @@
 typedef struct {
     fmi2CallbackFunctions cb;
     fmi2String name;
-    double v[6];
-    double du;
+    double v[7];
+    double du, ddu;
 } Inst;
 
 static void say(Inst *s, fmi2Status status, const char *message) {
@@ -44,12 +46,12 @@ fmi2Status fmi2Reset(fmi2Component c) {
     Inst *s = c;
     double p = s->v[0], q = s->v[1];
     memset(s->v, 0, sizeof s->v);
-    s->v[0] = p; s->v[1] = q; s->du = 0.0;
+    s->v[0] = p; s->v[1] = q; s->du = s->ddu = 0.0;
     return fmi2OK;
 }
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
     Inst *s = c;
-    for (size_t i = 0; i < n; i++) { if (vr[i] > 5) return fmi2Error; value[i] = s->v[vr[i]]; }
+    for (size_t i = 0; i < n; i++) { if (vr[i] > 6) return fmi2Error; value[i] = s->v[vr[i]]; }
     return fmi2OK;
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
@@ -61,9 +63,12 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        const fmi2Integer order[], const fmi2Real value[]) {
     Inst *s = c;
     for (size_t i = 0; i < n; i++) {
+#ifdef FIRST_ORDER_ONLY
         if (vr[i] != 2 || order[i] != 1) { say(s, fmi2Error, "only du/dt of u (order 1)"); return fmi2Error; }
-        s->du = value[i];
-        s->v[5] = value[i];
+#else
+        if (vr[i] != 2 || order[i] < 1 || order[i] > 2) { say(s, fmi2Error, "only u's derivatives 1, 2"); return fmi2Error; }
+#endif
+        if (order[i] == 1) { s->du = value[i]; s->v[5] = value[i]; } else { s->ddu = value[i]; }
     }
     return fmi2OK;
 }
@@ -75,9 +80,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         if (p < 0.4) { say(s, fmi2Fatal, "planted fatal: p < 0.4"); return fmi2Fatal; }
         if (p >= 0.6 && p < 0.8) abort();
     }
-    s->v[4] += s->v[2] * h + 0.5 * s->du * h * h;  /* exact for u linear across the step */
-    s->v[2] += s->du * h;
-    s->du = 0.0;  /* a derivative holds for one step: the importer sends it again */
+    s->v[6] = s->v[2] + 0.5 * h * s->du + 0.125 * h * h * s->ddu;
+    s->v[4] += s->v[2] * h + 0.5 * s->du * h * h + s->ddu * h * h * h / 6.0;  /* exact for u quadratic */
+    s->v[2] += s->du * h + 0.5 * s->ddu * h * h;
+    s->du = s->ddu = 0.0;  /* derivatives hold for one step: the importer sends them again */
     s->v[3] = (p >= 0.4 && p < 0.6 && t >= 0.05 - 1e-12) ? INFINITY : p * s->v[1] * (t + h);
     return fmi2OK;
 }
