@@ -8,6 +8,7 @@ FMI 2.0 and 3.0 co-simulation FMUs are supported.
 """
 from __future__ import annotations
 
+import os
 import shutil
 import warnings
 from dataclasses import dataclass
@@ -19,6 +20,71 @@ import numpy as np
 from .errors import FmuError, SimulationError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+_FUNCTIONS = {False: ("fmi2SetReal", "fmi2SetRealInputDerivatives", "fmi2DoStep", "fmi2GetReal"),
+              True: ("fmi3SetFloat64", "-", "fmi3DoStep", "fmi3GetFloat64")}
+_compiled: Any = None  # the C master loop's library once loaded; False where it cannot be
+
+
+def compiled_loop():
+    """The C master loop (master.c), compiled once per machine with its C compiler and cached;
+    None where that is impossible (then the Python loops run, after one warning)."""
+    global _compiled
+    if _compiled is None:
+        problem = None
+        try:
+            _compiled = _load_master()
+        except Exception as e:  # no compiler, a failed build, no writable folder
+            problem = f"{type(e).__name__}: {e}"
+        if problem is not None or _compiled is None:
+            _compiled = False
+            if not os.environ.get("COSIM_OPT_PYTHON_LOOP"):
+                warnings.warn(f"the compiled co-simulation loop is not available ({problem}); simulating with the "
+                              "Python loop, which is slower per communication step", RuntimeWarning, stacklevel=2)
+    return _compiled or None
+
+
+def _load_master():
+    import ctypes
+    import hashlib
+    import platform
+    import subprocess
+    import sysconfig
+    import tempfile
+    from importlib import resources
+    if os.environ.get("COSIM_OPT_PYTHON_LOOP"):  # the reference loops, on request (tests, benchmarks)
+        return None
+    source = resources.files("cosim_opt").joinpath("master.c").read_bytes()
+    compiler = shutil.which(sysconfig.get_config_var("CC").split()[0] if sysconfig.get_config_var("CC") else "cc") \
+        or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise RuntimeError("no C compiler (cc, gcc) on PATH")
+    tag = hashlib.sha256(source + platform.machine().encode() + platform.system().encode()).hexdigest()[:16]
+    suffix = ".dll" if platform.system() == "Windows" else ".so"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cosim-opt"
+    for folder in (cache, Path(tempfile.gettempdir()) / "cosim-opt"):
+        library = folder / f"master-{tag}{suffix}"
+        try:
+            if not library.exists():
+                folder.mkdir(parents=True, exist_ok=True)
+                c_file = folder / f"master-{tag}.{os.getpid()}.c"
+                partial = folder / f"master-{tag}.{os.getpid()}{suffix}"
+                c_file.write_bytes(source)
+                subprocess.run([compiler, "-O2", "-shared", "-fPIC", str(c_file), "-o", str(partial)], check=True,
+                               capture_output=True, timeout=120)
+                c_file.unlink()
+                os.replace(partial, library)  # atomic: workers compiling at once agree on one file
+        except OSError:
+            continue  # an unwritable folder: the next one
+        lib = ctypes.CDLL(str(library))
+        p, n, i, d = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_double
+        ip = ctypes.POINTER(ctypes.c_int)
+        lib.run_fmi2.argtypes = [p, p, p, p, p, p, n, p, p, p, n, p, p, p, n, p, i, i, p, d, ip, ip]
+        lib.run_fmi3.argtypes = [p, p, p, p, p, n, p, p, p, n, p, i, i, p, d, ip, ip]
+        lib.run_fmi2.restype = lib.run_fmi3.restype = i
+        return lib
+    raise RuntimeError("no writable folder for the compiled loop")
 
 
 class _NoSecondOrder(Exception):
@@ -159,6 +225,7 @@ class FmuRunner:
         self.can_interpolate_inputs = bool(self.model_description.coSimulation.canInterpolateInputs) \
             and not self.fmi3
         self.second_order_inputs = True  # until the FMU refuses them
+        self.use_compiled_loop = True  # False: the Python loops (the reference the tests compare with)
         try:
             self._unzipdir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="cosim-opt-", dir=workdir))
             self._fresh = False
@@ -238,7 +305,10 @@ class FmuRunner:
                 fmu.reset()
             self._fresh = False
             self._initialise(fmu, grid, parameters, list(inputs), U[0])
-            if self.fmi3 or rates:
+            loop = compiled_loop() if self.use_compiled_loop else None
+            if loop is not None:
+                self._step_compiled(loop, fmu, grid, list(inputs), U, rates, outputs, Y)
+            elif self.fmi3 or rates:
                 self._step_with_fmpy(fmu, grid, list(inputs), U, rates, outputs, Y)
             else:
                 self._step_fmi2_fast(fmu, grid, list(inputs), U, outputs, Y)
@@ -318,6 +388,48 @@ class FmuRunner:
                                   t[k]) from None
             if (k + 1) % every == 0:
                 Y[(k + 1) // every] = get_real(out_vr)
+
+    def _step_compiled(self, loop, fmu, grid: Grid, input_names, U, rates, outputs, Y) -> None:
+        """The whole stepping loop in C (master.c), the FMU's functions called by address."""
+        from ctypes import byref, c_int, c_void_p, cast
+        n = len(rates)
+        second = bool(rates) and self.second_order_inputs
+        in_vr = np.array(self.references(input_names), dtype=np.uint32)
+        out_vr = np.array(self.references(outputs), dtype=np.uint32)
+        changed = np.ones(grid.n_steps + 1, dtype=np.uint8)
+        if not rates:  # an input keeps its value: set it only when it changes (row 0 at initialisation)
+            changed[0] = 0
+            changed[1:] = np.any(U[1:] != U[:-1], axis=1) if len(input_names) else 0
+        if second:
+            der_vr = np.array(self.references(rates) * 2, dtype=np.uint32)
+            orders = np.array([1] * n + [2] * n, dtype=np.int32)
+            D = np.column_stack([r[1] for r in rates.values()] + [r[2] for r in rates.values()])
+        elif rates:
+            der_vr, orders = np.array(self.references(rates), dtype=np.uint32), np.ones(n, dtype=np.int32)
+            D = np.column_stack([r[0] for r in rates.values()])
+        else:
+            der_vr, orders, D = np.zeros(0, np.uint32), np.zeros(0, np.int32), np.zeros((grid.n_steps + 1, 0))
+        D = np.ascontiguousarray(D, dtype=float)
+        t = np.ascontiguousarray(grid.times, dtype=float)
+        where, which = c_int(0), c_int(0)
+        address = lambda name: cast(fmu.dll[name], c_void_p).value  # noqa: E731
+        if self.fmi3:
+            status = loop.run_fmi3(fmu.component, address("fmi3SetFloat64"), address("fmi3DoStep"),
+                                   address("fmi3GetFloat64"), in_vr.ctypes.data, len(in_vr), U.ctypes.data,
+                                   changed.ctypes.data, out_vr.ctypes.data, len(out_vr), Y.ctypes.data,
+                                   grid.output_every, grid.n_steps, t.ctypes.data, grid.step_s,
+                                   byref(where), byref(which))
+        else:
+            status = loop.run_fmi2(fmu.component, address("fmi2SetReal"), address("fmi2SetRealInputDerivatives"),
+                                   address("fmi2DoStep"), address("fmi2GetReal"), in_vr.ctypes.data, len(in_vr),
+                                   U.ctypes.data, changed.ctypes.data, der_vr.ctypes.data, len(der_vr),
+                                   orders.ctypes.data, D.ctypes.data, out_vr.ctypes.data, len(out_vr), Y.ctypes.data,
+                                   grid.output_every, grid.n_steps, t.ctypes.data, grid.step_s,
+                                   byref(where), byref(which))
+        if status > 1:
+            if which.value == 1 and second and where.value == 0:
+                raise _NoSecondOrder
+            raise _CallFailed(_FUNCTIONS[self.fmi3][which.value], status, float(t[where.value]))
 
     def _fmi2_functions(self, fmu):
         """fmi2SetReal, fmi2GetReal, fmi2DoStep of fmpy's loaded library, typed for raw

@@ -1,0 +1,113 @@
+"""A native FMU at its own speed: time per design of cosim-opt's evaluator over a hand-written
+C half car (benchmarks/halfcar_native.c: FMI 2.0, canInterpolateInputs, RK4 inside, the
+road through input derivatives of orders 1 and 2), side by side with
+
+    (a) a master loop written in C (benchmarks/c_master.c) doing the same FMI calls, and
+    (b) the evaluator's Python loop (fmpy's setReal / setRealInputDerivatives / doStep / getReal),
+    (c) the evaluator's compiled loop (master.c), the default.
+
+Both are built here with the machine's gcc. Medians (min-max) of interleaved rounds.
+
+    python benchmarks/bench_native.py [--rounds 15] [--designs 20]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from common import interleaved_times, ratio_spread, spread
+
+from cosim_opt.evaluate import Evaluator
+from cosim_opt.study import study_from_dict
+
+HERE = Path(__file__).resolve().parent
+NAMES = ["M", "I", "mf", "mr", "a", "b", "kf1", "kr1", "bf", "br", "kf2", "kr2"]
+START = [580, 910, 40, 30, 1.25, 1.45, 10000, 10000, 1000, 1000, 100000, 100000]
+OUTPUTS = ["acc_front", "acc_rear", "defl_front", "defl_rear"]
+
+
+def model_description() -> str:
+    rows = [f'<ScalarVariable name="{n}" valueReference="{i}" causality="parameter" variability="tunable">'
+            f'<Real start="{s}"/></ScalarVariable>' for i, (n, s) in enumerate(zip(NAMES, START))]
+    rows += [f'<ScalarVariable name="{n}" valueReference="{12 + i}" causality="input" variability="continuous">'
+             '<Real start="0"/></ScalarVariable>' for i, n in enumerate(("z01", "z02"))]
+    rows += [f'<ScalarVariable name="{n}" valueReference="{14 + i}" causality="output" variability="continuous" '
+             'initial="exact"><Real start="0"/></ScalarVariable>' for i, n in enumerate(OUTPUTS)]
+    outputs = "".join(f'<Unknown index="{15 + i}"/>' for i in range(4))
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="halfcar_native" '
+            f'guid="{{halfcar-native}}" generationTool="gcc" numberOfEventIndicators="0">'
+            '<CoSimulation modelIdentifier="halfcar_native" canHandleVariableCommunicationStepSize="true" '
+            'canInterpolateInputs="true"/><ModelVariables>' + "".join(rows) +
+            f"</ModelVariables><ModelStructure><Outputs>{outputs}</Outputs></ModelStructure></fmiModelDescription>")
+
+
+def build(folder: Path) -> tuple[Path, Path, Path]:
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    library = folder / "halfcar_native.so"
+    subprocess.run(["gcc", "-O2", "-shared", "-fPIC", f"-I{headers}", str(HERE / "halfcar_native.c"), "-o",
+                    str(library), "-lm"], check=True)
+    fmu = folder / "halfcar_native.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", model_description())
+        z.write(library, "binaries/linux64/halfcar_native.so")
+    master = folder / "c_master"
+    subprocess.run(["gcc", "-O2", f"-I{headers}", str(HERE / "c_master.c"), "-o", str(master), "-ldl", "-lm"], check=True)
+    return fmu, library, master
+
+
+def study():
+    return study_from_dict({
+        "name": "native", "simulation": {"stop_time_s": 4.5, "step_s": 0.01, "output_interval_s": 0.01},
+        "road": {"kind": "double_bump", "amplitude_m": 0.08, "speed_m_s": 30.0, "wheelbase_m": 2.7,
+                 "front_input": "z01", "rear_input": "z02"},
+        "design_variables": [{"parameter": n, "low": 1.0, "high": 1e6} for n in ("kf1", "kr1", "bf", "br", "kf2", "kr2")],
+        "objectives": [{"name": f"J{i + 1}", "output": o} for i, o in enumerate(OUTPUTS)]})
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--designs", type=int, default=20)
+    args = parser.parse_args()
+    X = np.array([[5000 + 100 * d, 6000 + 50 * d, 600 + 10 * d, 700, 80000, 120000 - 100 * d]
+                  for d in range(args.designs)], dtype=float)
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu, library, master = build(Path(tmp))
+        with Evaluator(study(), fmu) as compiled, Evaluator(study(), fmu) as python:
+            python.runner.use_compiled_loop = False
+            a, b = compiled.objectives(X[0]), python.objectives(X[0])
+            assert np.array_equal(a, b), (a, b)
+            j1_sum = sum(compiled.objectives(x)[0] for x in X)
+
+            def c_master_round():
+                done = subprocess.run([str(master), str(library), str(args.designs), "1"], capture_output=True,
+                                      text=True, check=True)
+                c_times.append(float(done.stdout.split()[0]) * 1e-3)
+                c_check.append(float(done.stdout.split()[3]))
+
+            c_times: list[float] = []
+            c_check: list[float] = []
+            times = interleaved_times({"compiled": lambda: [compiled.objectives(x) for x in X],
+                                       "python": lambda: [python.objectives(x) for x in X],
+                                       "c": c_master_round}, args.rounds)
+    per = {k: [t / args.designs for t in v] for k, v in times.items() if k != "c"}
+    c = c_times[-args.rounds:]  # the C master's own timing of its designs (without process start-up)
+    print(f"time per design, paper settings, {args.designs} designs a round, median (min-max) of {args.rounds} rounds:")
+    print(f"  (a) C master loop                 {spread(c)}")
+    print(f"  (b) evaluator, Python loop        {spread(per['python'])}")
+    print(f"  (c) evaluator, compiled loop      {spread(per['compiled'])}")
+    print(f"  (c)/(a) = {ratio_spread(per['compiled'], c)} (goal <= 1.5x)")
+    print(f"  (b)/(a) = {ratio_spread(per['python'], c)}")
+    print(f"  (b)/(c) = {ratio_spread(per['python'], per['compiled'])} faster with the compiled loop")
+    print(f"  J1 summed over the designs: evaluator {j1_sum:.9f}, C master {statistics.median(c_check):.9f}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

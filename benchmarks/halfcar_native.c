@@ -1,0 +1,127 @@
+/* A hand-written native half car (FMI 2.0 co-simulation, canInterpolateInputs): SPEC section 1's
+ * nonlinear equations, classic RK4 with 20 sub-steps per communication step, the road across a
+ * step from its height and its first and second input derivatives. For benchmarks/bench_native.py.
+ * Value references: 0..11 M I mf mr a b kf1 kr1 bf br kf2 kr2, 12 z01, 13 z02,
+ * 14 acc_front, 15 acc_rear, 16 defl_front, 17 defl_rear. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+#define NP 12
+static const double START[NP] = {580, 910, 40, 30, 1.25, 1.45, 10000, 10000, 1000, 1000, 100000, 100000};
+typedef struct { double p[NP], x[8], u[2], du[2], ddu[2], y[4]; } Car;
+
+static void rhs(const double *p, const double *x, const double *z, double *dx, double *acc) {
+    double M = p[0], I = p[1], mf = p[2], mr = p[3], a = p[4], b = p[5];
+    double s = sin(x[1]), c = cos(x[1]);
+    double ff = p[6] * (x[2] - x[0] - a * s) + p[8] * (x[6] - x[4] - a * x[5] * c);
+    double fr = p[7] * (x[3] - x[0] + b * s) + p[9] * (x[7] - x[4] + b * x[5] * c);
+    dx[0] = x[4]; dx[1] = x[5]; dx[2] = x[6]; dx[3] = x[7];
+    dx[4] = (ff + fr) / M;
+    dx[5] = (ff * a - fr * b) * c / I;
+    dx[6] = (-p[10] * (x[2] - z[0]) - ff) / mf;
+    dx[7] = (-p[11] * (x[3] - z[1]) - fr) / mr;
+    if (acc) { acc[0] = dx[4] + a * dx[5]; acc[1] = dx[4] - b * dx[5]; }
+}
+static void road(const Car *car, double s, double *z) {
+    for (int i = 0; i < 2; i++) z[i] = car->u[i] + s * car->du[i] + 0.5 * s * s * car->ddu[i];
+}
+static void outputs(Car *car, double s) {
+    double z[2], dx[8], acc[2];
+    road(car, s, z);
+    rhs(car->p, car->x, z, dx, acc);
+    double a = car->p[4], b = car->p[5], sn = sin(car->x[1]);
+    car->y[0] = acc[0]; car->y[1] = acc[1];
+    car->y[2] = car->x[2] - car->x[0] - a * sn; car->y[3] = car->x[3] - car->x[0] + b * sn;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) { return fmi2OK; }
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
+                              const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
+    Car *car = calloc(1, sizeof(Car));
+    memcpy(car->p, START, sizeof START);
+    return car;
+}
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol, fmi2Real t, fmi2Real t0, fmi2Boolean stop, fmi2Real t1) { return fmi2OK; }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { outputs(c, 0.0); return fmi2OK; }
+fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Reset(fmi2Component c) {
+    Car *car = c;
+    memset(car, 0, sizeof *car);
+    memcpy(car->p, START, sizeof START);
+    return fmi2OK;
+}
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Car *car = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] < NP) value[i] = car->p[vr[i]];
+        else if (vr[i] < 14) value[i] = car->u[vr[i] - 12];
+        else if (vr[i] < 18) value[i] = car->y[vr[i] - 14];
+        else return fmi2Error;
+    }
+    return fmi2OK;
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Car *car = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] < NP) car->p[vr[i]] = value[i];
+        else if (vr[i] < 14) car->u[vr[i] - 12] = value[i];
+        else return fmi2Error;
+    }
+    return fmi2OK;
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    Car *car = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] < 12 || vr[i] > 13 || order[i] < 1 || order[i] > 2) return fmi2Error;
+        if (order[i] == 1) car->du[vr[i] - 12] = value[i]; else car->ddu[vr[i] - 12] = value[i];
+    }
+    return fmi2OK;
+}
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet) {
+    Car *car = c;
+    const int n = 20;
+    double dt = h / n, k1[8], k2[8], k3[8], k4[8], xt[8], z[2];
+    for (int j = 0; j < n; j++) {
+        double s = j * dt;
+        road(car, s, z); rhs(car->p, car->x, z, k1, NULL);
+        for (int i = 0; i < 8; i++) xt[i] = car->x[i] + 0.5 * dt * k1[i];
+        road(car, s + 0.5 * dt, z); rhs(car->p, xt, z, k2, NULL);
+        for (int i = 0; i < 8; i++) xt[i] = car->x[i] + 0.5 * dt * k2[i];
+        rhs(car->p, xt, z, k3, NULL);
+        for (int i = 0; i < 8; i++) xt[i] = car->x[i] + dt * k3[i];
+        road(car, s + dt, z); rhs(car->p, xt, z, k4, NULL);
+        for (int i = 0; i < 8; i++) car->x[i] += dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+    for (int i = 0; i < 2; i++) { car->u[i] += h * car->du[i] + 0.5 * h * h * car->ddu[i]; car->du[i] = car->ddu[i] = 0; }
+    outputs(car, 0.0);
+    return fmi2OK;
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) { return fmi2Error; }
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) { return fmi2Error; }
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) { return fmi2Error; }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) { return fmi2Error; }
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) { return fmi2Error; }
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) { return fmi2Error; }
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n) { return fmi2Error; }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n) { return fmi2Error; }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) { return fmi2Error; }
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) { return fmi2Error; }
+fmi2Status fmi2CancelStep(fmi2Component c) { return fmi2Error; }
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { return fmi2Error; }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) { return fmi2Error; }
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) { return fmi2Error; }
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) { return fmi2Error; }
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) { return fmi2Error; }

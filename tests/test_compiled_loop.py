@@ -1,0 +1,62 @@
+"""The compiled co-simulation loop (master.c) gives the Python loops' answers exactly, keeps
+their failure reports, and falls back to them, with one warning, where it cannot be built."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim_opt import fmu as fmu_module
+from cosim_opt.evaluate import Evaluator
+from cosim_opt.study import load_study, paper_study
+
+FMUS = Path(__file__).resolve().parent / "fmus"
+
+
+def both_loops(study, fmu, x, outputs):
+    with Evaluator(study, fmu) as evaluator:
+        assert fmu_module.compiled_loop() is not None, "the compiled loop should build on this machine"
+        compiled = evaluator.response(x, outputs).outputs
+        evaluator.runner.use_compiled_loop = False
+        python = evaluator.response(x, outputs).outputs
+    return compiled, python
+
+
+@pytest.mark.parametrize("case", ["halfcar, rate and curvature inputs", "native, input derivatives 1 and 2",
+                                  "quarter car, FMI 3.0"])
+def test_the_compiled_loop_gives_the_python_loops_answer(case, halfcar_fmu, native_fmu, quartercar3_fmu):
+    if case.startswith("halfcar"):
+        study, fmu, x = paper_study(), halfcar_fmu, np.array([7000.0, 12000.0, 1500.0, 800.0, 120000.0, 70000.0])
+        outputs = ["acc_front", "defl_rear", "tyre_load_front", "theta"]
+    elif case.startswith("native"):
+        study, fmu, x, outputs = load_study(FMUS / "native.toml"), native_fmu, np.array([0.9, 1.2]), ["area", "u_mid", "y"]
+    else:
+        study, fmu = load_study(FMUS / "quartercar.toml"), quartercar3_fmu
+        x, outputs = np.array([20000.0, 1500.0]), None
+    compiled, python = both_loops(study, fmu, x, outputs)
+    assert compiled.keys() == python.keys()
+    for name in compiled:
+        np.testing.assert_array_equal(compiled[name], python[name])  # the same calls: the same bits
+        assert np.abs(compiled[name]).max() > 0
+
+
+def test_a_failure_in_the_compiled_loop_names_the_call_and_the_time(native_fmu):
+    from cosim_opt.errors import SimulationError
+    with Evaluator(load_study(FMUS / "native.toml"), native_fmu) as evaluator:
+        with pytest.raises(SimulationError, match=r"fmi2DoStep failed with status 3 \(ERROR\) at t = 0.05 s") as e:
+            evaluator.objectives(np.array([0.1, 1.0]))
+    assert (e.value.function, e.value.status, e.value.time_s) == ("fmi2DoStep", "ERROR", 0.05)
+
+
+def test_without_a_compiler_the_python_loop_runs_after_one_warning(halfcar_fmu, monkeypatch):
+    monkeypatch.setattr(fmu_module, "_compiled", None)
+    monkeypatch.setattr(fmu_module.shutil, "which", lambda name: None)
+    monkeypatch.setenv("PATH", "")
+    with Evaluator(paper_study(), halfcar_fmu) as evaluator:
+        with pytest.warns(RuntimeWarning, match="compiled co-simulation loop is not available"):
+            first = evaluator.objectives(evaluator.reference_design)
+        again = evaluator.objectives(evaluator.reference_design)  # no second warning
+    np.testing.assert_allclose(first, [26.2486, 30.2760, 0.408284, 0.412755], rtol=1e-5)
+    np.testing.assert_array_equal(first, again)
+    monkeypatch.setattr(fmu_module, "_compiled", None)  # let the next test build it again
