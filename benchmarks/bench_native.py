@@ -1,5 +1,5 @@
 """A native FMU at its own speed: time per design of cosim-opt's evaluator over a hand-written
-C half car (benchmarks/halfcar_native.c: FMI 2.0, canInterpolateInputs, RK4 inside, the
+C half car (tests/fmus/halfcar_native.c: FMI 2.0, canInterpolateInputs, RK4 inside, the
 road through input derivatives of orders 1 and 2), side by side with
 
     (a) a master loop written in C (benchmarks/c_master.c) doing the same FMI calls, and
@@ -17,7 +17,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -27,36 +26,17 @@ from cosim_opt.evaluate import Evaluator
 from cosim_opt.study import study_from_dict
 
 HERE = Path(__file__).resolve().parent
-NAMES = ["M", "I", "mf", "mr", "a", "b", "kf1", "kr1", "bf", "br", "kf2", "kr2"]
-START = [580, 910, 40, 30, 1.25, 1.45, 10000, 10000, 1000, 1000, 100000, 100000]
-OUTPUTS = ["acc_front", "acc_rear", "defl_front", "defl_rear"]
-
-
-def model_description() -> str:
-    rows = [f'<ScalarVariable name="{n}" valueReference="{i}" causality="parameter" variability="tunable">'
-            f'<Real start="{s}"/></ScalarVariable>' for i, (n, s) in enumerate(zip(NAMES, START))]
-    rows += [f'<ScalarVariable name="{n}" valueReference="{12 + i}" causality="input" variability="continuous">'
-             '<Real start="0"/></ScalarVariable>' for i, n in enumerate(("z01", "z02"))]
-    rows += [f'<ScalarVariable name="{n}" valueReference="{14 + i}" causality="output" variability="continuous" '
-             'initial="exact"><Real start="0"/></ScalarVariable>' for i, n in enumerate(OUTPUTS)]
-    outputs = "".join(f'<Unknown index="{15 + i}"/>' for i in range(4))
-    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="halfcar_native" '
-            f'guid="{{halfcar-native}}" generationTool="gcc" numberOfEventIndicators="0">'
-            '<CoSimulation modelIdentifier="halfcar_native" canHandleVariableCommunicationStepSize="true" '
-            'canInterpolateInputs="true"/><ModelVariables>' + "".join(rows) +
-            f"</ModelVariables><ModelStructure><Outputs>{outputs}</Outputs></ModelStructure></fmiModelDescription>")
+TESTS = HERE.parent / "tests"
+sys.path.insert(0, str(TESTS))
+from native_fmus import OUTPUTS, build_native_fmu, halfcar_native_xml  # noqa: E402
 
 
 def build(folder: Path) -> tuple[Path, Path, Path]:
     import fmpy
     headers = Path(fmpy.__file__).parent / "c-code"
+    fmu = build_native_fmu(TESTS / "fmus" / "halfcar_native.c", halfcar_native_xml(), "halfcar_native",
+                           folder / "halfcar_native.fmu")
     library = folder / "halfcar_native.so"
-    subprocess.run(["gcc", "-O2", "-shared", "-fPIC", f"-I{headers}", str(HERE / "halfcar_native.c"), "-o",
-                    str(library), "-lm"], check=True)
-    fmu = folder / "halfcar_native.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", model_description())
-        z.write(library, "binaries/linux64/halfcar_native.so")
     master = folder / "c_master"
     subprocess.run(["gcc", "-O2", f"-I{headers}", str(HERE / "c_master.c"), "-o", str(master), "-ldl", "-lm"], check=True)
     return fmu, library, master

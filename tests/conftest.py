@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import build_fmu  # noqa: E402
+from native_fmus import NATIVE_XML, build_native_fmu, halfcar_native_xml  # noqa: E402
 
 
 FMUS = Path(__file__).resolve().parent / "fmus"
@@ -113,45 +114,6 @@ def fmpy_driver(halfcar_fmu):
         pass  # a test may have left the instance in an error state on purpose
 
 
-NATIVE_XML = """<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="native" guid="{{7d1c5e2a-native-test}}"
-    generationTool="gcc (cosim-opt tests)" variableNamingConvention="flat" numberOfEventIndicators="0">
-  <CoSimulation modelIdentifier="native" canHandleVariableCommunicationStepSize="true"
-      canInterpolateInputs="true" maxOutputDerivativeOrder="0"/>
-  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.01"/>
-  <ModelVariables>
-    <ScalarVariable name="p" valueReference="0" causality="parameter" variability="tunable"><Real start="0.9"/></ScalarVariable>
-    <ScalarVariable name="q" valueReference="1" causality="parameter" variability="tunable"><Real start="1.0"/></ScalarVariable>
-    <ScalarVariable name="u" valueReference="2" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="y" valueReference="3" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="area" valueReference="4" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="last_du" valueReference="5" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="u_mid" valueReference="6" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
-  </ModelVariables>
-  <ModelStructure>
-    <Outputs><Unknown index="4"/><Unknown index="5"/><Unknown index="6"/><Unknown index="7"/></Outputs>
-  </ModelStructure>
-</fmiModelDescription>
-"""
-
-
-def build_native_fmu(source: Path, xml: str, model_identifier: str, dest: Path, defines: tuple[str, ...] = ()) -> Path:
-    """Compile a C FMU with the machine's gcc against the FMI headers that fmpy ships."""
-    import subprocess
-    import zipfile
-
-    import fmpy
-    headers = Path(fmpy.__file__).parent / "c-code"
-    library = dest.parent / f"{model_identifier}.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", *(f"-D{d}" for d in defines), f"-I{headers}", str(source),
-                    "-o", str(library), "-lm"],
-                   check=True, capture_output=True, text=True)
-    with zipfile.ZipFile(dest, "w") as z:
-        z.writestr("modelDescription.xml", xml)
-        z.write(library, f"binaries/linux64/{model_identifier}.so")
-    return dest
-
-
 @pytest.fixture(scope="session")
 def native_fmu(tmp_path_factory) -> Path:
     """A native FMI 2.0 FMU (C, gcc) that returns fmi2Error, fmi2Fatal, infinite outputs or
@@ -173,3 +135,19 @@ def ishigami_fmu(tmp_path_factory) -> Path:
     from pythonfmu import FmuBuilder
     dest = tmp_path_factory.mktemp("ishigami") / "ishigami.fmu"
     return Path(FmuBuilder.build_FMU(FMUS / "ishigami_slave.py", dest=dest, project_files=[FMUS / "fmu_xml.py"]))
+
+
+@pytest.fixture(scope="session")
+def halfcar_native_fmu(tmp_path_factory) -> Path:
+    """A hand-written C half car: FMI 2.0, canInterpolateInputs, RK4 inside, other names."""
+    folder = tmp_path_factory.mktemp("halfcar_native")
+    return build_native_fmu(FMUS / "halfcar_native.c", halfcar_native_xml(), "halfcar_native",
+                            folder / "halfcar_native.fmu")
+
+
+@pytest.fixture(scope="session")
+def native3_fmu(tmp_path_factory) -> Path:
+    """A native FMI 3.0 co-simulation FMU written in C."""
+    from native_fmus import NATIVE3_XML
+    folder = tmp_path_factory.mktemp("native3")
+    return build_native_fmu(FMUS / "native_fmi3.c", NATIVE3_XML, "native3", folder / "native3.fmu")

@@ -60,3 +60,27 @@ def test_without_a_compiler_the_python_loop_runs_after_one_warning(halfcar_fmu, 
     np.testing.assert_allclose(first, [26.2486, 30.2760, 0.408284, 0.412755], rtol=1e-5)
     np.testing.assert_array_equal(first, again)
     monkeypatch.setattr(fmu_module, "_compiled", None)  # let the next test build it again
+
+
+def test_a_native_half_car_driven_through_input_derivatives_meets_the_exact_road(halfcar_native_fmu):
+    # orders 1 and 2 every step: the reference design's J1..J4 within 0.05 % of SPEC's exact-road values
+    with Evaluator(load_study(FMUS / "halfcar_native.toml"), halfcar_native_fmu) as evaluator:
+        assert evaluator.runner.can_interpolate_inputs and evaluator.runner.second_order_inputs
+        values = evaluator.objectives(evaluator.reference_design)
+    np.testing.assert_allclose(values, [26.249, 30.277, 0.4083, 0.4128], rtol=5e-4)
+
+
+def test_a_native_fmi3_fmu_runs_in_the_compiled_loop_as_in_the_python_loop(native3_fmu):
+    from cosim_opt.errors import SimulationError
+    study = load_study(FMUS / "native3.toml")
+    compiled, python = both_loops(study, native3_fmu, np.array([0.7]), ["y", "area"])
+    for name in ("y", "area"):
+        np.testing.assert_array_equal(compiled[name], python[name])
+    t = np.arange(101) * 0.01
+    np.testing.assert_allclose(compiled["y"], 0.7 * t, rtol=1e-12, atol=1e-15)
+    road = np.where((t >= 0.5) & (t <= 0.75), 0.04 * (1 - np.cos(8 * np.pi * t)), 0.0)
+    np.testing.assert_allclose(compiled["area"][1:], np.cumsum(road[:-1]) * 0.01, atol=1e-15)  # held across steps
+    with Evaluator(study, native3_fmu) as evaluator:
+        with pytest.raises(SimulationError, match=r"fmi3DoStep failed with status 3 \(ERROR\) at t = 0.05 s") as e:
+            evaluator.objectives(np.array([0.1]))
+    assert "planted FMI 3 error" in str(e.value)

@@ -1,6 +1,6 @@
 /* A hand-written native half car (FMI 2.0 co-simulation, canInterpolateInputs): SPEC section 1's
  * nonlinear equations, classic RK4 with 20 sub-steps per communication step, the road across a
- * step from its height and its first and second input derivatives. For benchmarks/bench_native.py.
+ * step from its height and its first and second input derivatives. For the tests and benchmarks/bench_native.py.
  * Value references: 0..11 M I mf mr a b kf1 kr1 bf br kf2 kr2, 12 z01, 13 z02,
  * 14 acc_front, 15 acc_rear, 16 defl_front, 17 defl_rear. */
 #include <math.h>
