@@ -153,3 +153,12 @@ def test_analysis_mistakes_are_one_message(halfcar_fmu, tmp_path, capsys):
     assert main(["sensitivity", "--fmu", str(halfcar_fmu), "--method", "sobol", "--samples", "1000",
                  "--out", str(tmp_path / "x")]) == 2
     assert "needs a power of 2 (e.g. 512 or 1024)" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_runs_lists_an_analysis_with_its_kind(ishigami_fmu, tmp_path, capsys):
+    assert main(["doe", "--fmu", str(ishigami_fmu), "--study", str(ISHIGAMI), "--method", "lhs", "--samples", "8",
+                 "--workers", "0", "--out", str(tmp_path / "d")]) == 0
+    capsys.readouterr()
+    assert main(["runs", str(tmp_path)]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if str(tmp_path / "d") in x)
+    assert " doe " in line and " finished " in line and "    8" in line

@@ -364,6 +364,7 @@ class RunInfo:
     generations: int
     evaluations: int
     best: dict[str, float]
+    kind: str = "run"  # or "sensitivity", "doe"
 
 
 def list_runs(folder: str | Path = "runs") -> tuple[list[RunInfo], list[tuple[Path, str]]]:
@@ -380,7 +381,7 @@ def list_runs(folder: str | Path = "runs") -> tuple[list[RunInfo], list[tuple[Pa
             names = [o["name"] for o in meta.get("study", {}).get("objectives", [])]
             best = dict(zip(names, history[-1].best.tolist())) if history else {}
             runs.append(RunInfo(db.parent, meta.get("study", {}).get("name", "?"), store.state(),
-                                len(history), store.evaluation_count(), best))
+                                len(history), store.evaluation_count(), best, meta.get("kind", "run")))
         except CosimOptError as e:
             unreadable.append((db.parent, str(e)))
         finally:
