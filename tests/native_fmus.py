@@ -57,8 +57,8 @@ def halfcar_native_xml() -> str:
     rows += [f'<ScalarVariable name="{n}" valueReference="{14 + i}" causality="output" variability="continuous" '
              'initial="exact"><Real start="0"/></ScalarVariable>' for i, n in enumerate(OUTPUTS)]
     outputs = "".join(f'<Unknown index="{15 + i}"/>' for i in range(4))
-    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="halfcar_native" '
-            f'guid="{{halfcar-native}}" generationTool="gcc" numberOfEventIndicators="0">'
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="halfcar_native" '
+            'guid="{halfcar-native}" generationTool="gcc" numberOfEventIndicators="0">'
             '<CoSimulation modelIdentifier="halfcar_native" canHandleVariableCommunicationStepSize="true" '
             'canInterpolateInputs="true"/><ModelVariables>' + "".join(rows) +
             f"</ModelVariables><ModelStructure><Outputs>{outputs}</Outputs></ModelStructure></fmiModelDescription>")

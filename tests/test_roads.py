@@ -6,7 +6,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cosim_opt.errors import StudyError
 from cosim_opt.roads import problems as road_problems
 from cosim_opt.roads import ISO8608_GD0, double_bump, front_profile, iso8608_profile, secant_rates
 from cosim_opt.study import Road

@@ -6,6 +6,7 @@ the runner) is checked before anything is written.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import os
@@ -13,7 +14,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -41,8 +42,8 @@ def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
 
-def default_run_dir(study: Study) -> Path:
-    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{study.name}"
+def default_run_dir(study: Study, suffix: str = "") -> Path:
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{study.name}{suffix}"
 
 
 def _stillborn(run_dir: Path) -> bool:
@@ -126,36 +127,65 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     n_workers = _workers(study, workers)
     # the run's one FMU instance in this process: every problem of the study is found opening it,
     # before anything is written; it then serves a serial run and the report
-    with Evaluator(study, fmu) as evaluator:
-        return _start(study, fmu, settings, out, evaluator, n_workers, dask, on_start, on_generation)
+    with Evaluator(study, fmu) as evaluator, \
+            new_run(study, fmu, evaluator, out, "run", n_workers, dask, seed=settings.seed,
+                    settings=asdict(settings)) as (run_dir, store, resolved, runner):
+        return _execute(run_dir, store, resolved, evaluator, settings, runner, on_start, on_generation)
 
 
-def _start(study, fmu, settings, out, evaluator, n_workers, dask, on_start, on_generation) -> RunOutcome:
-    guid = evaluator.runner.model_description.guid
-    run_dir = Path(out or default_run_dir(study)).absolute()
+@contextlib.contextmanager
+def new_run(study: Study, fmu: Path, evaluator: Evaluator, out: str | Path | None, command: str, workers: int,
+            dask: str | None, suffix: str = "", **meta) -> Iterator[tuple[Path, RunStore, Study, Any]]:
+    """A fresh run directory, locked by this process, its store holding the resolved study, the
+    FMU's and road file's hashes and `meta`; with the runner. The directory is made only once the
+    runner is up (a scheduler without workers, say, leaves nothing behind)."""
+    run_dir = Path(out or default_run_dir(study, suffix)).absolute()
     check_run_dir(run_dir)
-    runner = make_runner(study, fmu, workers=n_workers, dask=dask or study.execution.dask,
+    runner = make_runner(study, fmu, workers=workers, dask=dask or study.execution.dask,
                          timeout_s=study.execution.timeout_s, evaluator=evaluator)
     try:
         _make_dir(run_dir)
-        with RunLock(run_dir, "run"):
+        with RunLock(run_dir, command):
             check_run_dir(run_dir)  # again, now that no other process can start here
-            for name in _STARTUP_FILES - {LOCK}:
+            for name in _STARTUP_FILES - {LOCK}:  # a run killed while starting: start it again
                 (run_dir / name).unlink(missing_ok=True)
             resolved = dataclasses.replace(study, fmu=str(fmu))
             road = road_file(study)
             store = RunStore(run_dir, create=True)
             try:
                 store.set_meta(study=resolved.to_dict(), fmu=str(fmu), fmu_sha256=sha256_of(fmu),
-                               road_sha256=sha256_of(road) if road else None, fmu_guid=guid,
-                               seed=settings.seed, settings=asdict(settings),
-                               versions=report.package_versions(), started=_now())
+                               road_sha256=sha256_of(road) if road else None,
+                               fmu_guid=evaluator.runner.model_description.guid,
+                               versions=report.package_versions(), started=_now(), **meta)
                 write_study(resolved, run_dir / "study.toml")
-                return _execute(run_dir, store, resolved, evaluator, settings, runner, on_start, on_generation)
+                yield run_dir, store, resolved, runner
             finally:
                 store.close()
     finally:
         runner.close()
+
+
+@contextlib.contextmanager
+def opened_run(run_dir: str | Path, command: str, fmu: str | Path | None = None, expected: Study | None = None,
+               check: Callable[[Path, RunStore], None] | None = None
+               ) -> Iterator[tuple[Path, RunStore, dict, Study, Path]]:
+    """An existing run directory, locked by this process: (run_dir, store, meta, recorded study,
+    FMU path), the study checked against `expected`, then `check(run_dir, store)`, then the FMU
+    and road file against their recorded hashes."""
+    run_dir = Path(run_dir).absolute()
+    RunStore(run_dir).close()  # is it a run at all, before a lock file is put into it
+    with RunLock(run_dir, command):
+        store = RunStore(run_dir)
+        try:
+            meta, recorded = _recorded(run_dir, store)
+            if expected is not None and expected.problem() != recorded.problem():
+                raise StudyError([f"the study differs from the one {run_dir} was run with "
+                                  f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
+            if check is not None:
+                check(run_dir, store)
+            yield run_dir, store, meta, recorded, _checked_inputs(run_dir, meta, recorded, fmu)
+        finally:
+            store.close()
 
 
 def _recorded(run_dir: Path, store: RunStore) -> tuple[dict, Study]:
@@ -189,35 +219,23 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
            workers: int | None = None, dask: str | None = None,
            on_start: Callable | None = None, on_generation: Callable | None = None) -> RunOutcome:
     """Continue a run from its store; refuses another FMU, another road file or another study."""
-    run_dir = Path(run_dir).absolute()
-    RunStore(run_dir).close()  # is it a run at all, before a lock file is put into it
-    with RunLock(run_dir, "resume"):
-        store = RunStore(run_dir)
-        try:
-            meta, recorded = _recorded(run_dir, store)
-            if study is not None and study.problem() != recorded.problem():
-                raise StudyError([f"the study differs from the one {run_dir} was run with "
-                                  f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
-            fmu = _checked_inputs(run_dir, meta, recorded, fmu)
-            settings = Settings(**meta["settings"])
-            if meta.get("state") == "finished":  # nothing to simulate: just derive the outputs again
-                history = store.history()
-                population = final_population(store)
-                result = Result(population, front_of(population), history, bool(meta.get("converged")),
-                                0.0, 0.0, 0)
-                with Evaluator(recorded, fmu) as evaluator:
-                    summary = write_outputs(run_dir, store, recorded, evaluator, result)
-                return RunOutcome(run_dir, result, summary, store.failures())
-            n_workers = _workers(recorded, workers)
+    with opened_run(run_dir, "resume", fmu, study) as (run_dir, store, meta, recorded, fmu):
+        settings = Settings(**meta["settings"])
+        if meta.get("state") == "finished":  # nothing to simulate: just derive the outputs again
+            population = final_population(store)
+            result = Result(population, front_of(population), store.history(), bool(meta.get("converged")),
+                            0.0, 0.0, 0)
             with Evaluator(recorded, fmu) as evaluator:
-                runner = make_runner(recorded, fmu, workers=n_workers, dask=dask or recorded.execution.dask,
-                                     timeout_s=recorded.execution.timeout_s, evaluator=evaluator)
-                try:
-                    return _execute(run_dir, store, recorded, evaluator, settings, runner, on_start, on_generation)
-                finally:
-                    runner.close()
-        finally:
-            store.close()
+                summary = write_outputs(run_dir, store, recorded, evaluator, result)
+            return RunOutcome(run_dir, result, summary, store.failures())
+        n_workers = _workers(recorded, workers)
+        with Evaluator(recorded, fmu) as evaluator:
+            runner = make_runner(recorded, fmu, workers=n_workers, dask=dask or recorded.execution.dask,
+                                 timeout_s=recorded.execution.timeout_s, evaluator=evaluator)
+            try:
+                return _execute(run_dir, store, recorded, evaluator, settings, runner, on_start, on_generation)
+            finally:
+                runner.close()
 
 
 def _execute(run_dir, store, study, evaluator, settings, runner, on_start, on_generation) -> RunOutcome:
@@ -263,11 +281,10 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     reference = evaluator.evaluate(reference_x)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
-    trade_off = front.X[front.picks.trade_off]
-    responses = {case.name: {"times": grid_of(case).output_times,
-                             "trade_off": evaluator.response(trade_off, case=case.name).outputs,
-                             "reference": evaluator.response(reference_x, case=case.name).outputs}
-                 for case in evaluator.cases}
+    # every front design's time responses, once: the explorer shows them all, the figures E's
+    front_responses = _front_responses(evaluator, front.X)
+    responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],
+                        "reference": r["reference"]} for case, r in front_responses["cases"].items()}
     outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
     units, descriptions = evaluator.describe(outputs)
     history = store.history()
@@ -290,7 +307,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
         "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(population), **extra}
     if state is not None:
         provenance["state"] = state
-    explorer = report.explorer_html(study, front, pareto_text, _front_responses(evaluator, front.X), units)
+    explorer = report.explorer_html(study, front, pareto_text, front_responses, units)
     report.write_html(run_dir, study, summary, provenance, failures, figures, report.constraints_html(study, front),
                       explorer)
     provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
@@ -341,19 +358,14 @@ def recorded_study(run_dir: str | Path) -> Study:
 
 def rebuild(run_dir: str | Path, fmu: str | Path | None = None) -> str:
     """`cosim-opt report`: derive every output again from the store (never writing into it)."""
-    run_dir = Path(run_dir).absolute()
-    RunStore(run_dir).close()
-    with RunLock(run_dir, "report"):
-        store = RunStore(run_dir)
-        try:
-            meta, study = _recorded(run_dir, store)
-            if store.last_algorithm() is None:
-                raise CosimOptError(f"{run_dir} has no finished generation yet: nothing to report "
-                                    f"(cosim-opt resume {run_dir} continues it)")
-            with Evaluator(study, _checked_inputs(run_dir, meta, study, fmu)) as evaluator:
-                return write_outputs(run_dir, store, study, evaluator)
-        finally:
-            store.close()
+    def has_a_generation(run_dir: Path, store: RunStore) -> None:
+        if store.last_algorithm() is None:
+            raise CosimOptError(f"{run_dir} has no finished generation yet: nothing to report "
+                                f"(cosim-opt resume {run_dir} continues it)")
+
+    with opened_run(run_dir, "report", fmu, check=has_a_generation) as (run_dir, store, meta, study, fmu):
+        with Evaluator(study, fmu) as evaluator:
+            return write_outputs(run_dir, store, study, evaluator)
 
 
 @dataclass(frozen=True)

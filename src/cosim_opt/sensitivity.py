@@ -21,15 +21,14 @@ from typing import Callable
 import numpy as np
 
 from . import report
-from .errors import StudyError
+from .errors import CosimOptError, StudyError
 from .evaluate import Evaluator
-from .files import sha256_of, write_atomic
+from .files import write_atomic
 from .records import Evaluation
 from .runners import make_runner
-from .errors import CosimOptError
-from .runs import _checked_inputs, _make_dir, _now, _recorded, _workers, check_run_dir, road_file
-from .store import RunLock, RunStore
-from .study import Study, write_study
+from .runs import _now, _workers, new_run, opened_run
+from .store import RunStore
+from .study import Study
 
 SENSITIVITY_METHODS = ("sobol", "morris")
 DOE_METHODS = ("lhs", "sobol", "factorial")
@@ -160,30 +159,10 @@ def start(kind: str, study: Study, fmu: str | Path, plan: Plan, out: str | Path 
     fmu = Path(fmu).absolute()
     n_workers = _workers(study, workers)
     with Evaluator(study, fmu) as evaluator:
-        guid = evaluator.runner.model_description.guid
         X = sample(study, plan)
-        run_dir = Path(out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{study.name}-{kind}").absolute()
-        check_run_dir(run_dir)
-        runner = make_runner(study, fmu, workers=n_workers, dask=dask or study.execution.dask,
-                             timeout_s=study.execution.timeout_s, evaluator=evaluator)
-        try:
-            _make_dir(run_dir)
-            with RunLock(run_dir, kind):
-                check_run_dir(run_dir)
-                store = RunStore(run_dir, create=True)
-                try:
-                    road = road_file(study)
-                    resolved = dataclasses.replace(study, fmu=str(fmu))
-                    store.set_meta(kind=kind, plan=plan.__dict__, study=resolved.to_dict(), fmu=str(fmu),
-                                   fmu_sha256=sha256_of(fmu), road_sha256=sha256_of(road) if road else None,
-                                   fmu_guid=guid, seed=plan.seed, versions=report.package_versions(),
-                                   started=_now())
-                    write_study(resolved, run_dir / "study.toml")
-                    return _execute(run_dir, store, resolved, plan, X, runner, on_progress)
-                finally:
-                    store.close()
-        finally:
-            runner.close()
+        with new_run(study, fmu, evaluator, out, kind, n_workers, dask, suffix=f"-{kind}", kind=kind,
+                     plan=dataclasses.asdict(plan), seed=plan.seed) as (run_dir, store, resolved, runner):
+            return _execute(run_dir, store, resolved, plan, X, runner, on_progress)
 
 
 def is_analysis(run_dir: str | Path) -> bool:
@@ -199,26 +178,19 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, workers: int |
            dask: str | None = None, on_progress: Callable | None = None, simulate: bool = True) -> Outcome:
     """Continue an analysis from its store (simulating only what it lacks), or with simulate
     False (`cosim-opt report`) rebuild its outputs, which needs every sample stored."""
-    run_dir = Path(run_dir).absolute()
-    with RunLock(run_dir, "resume" if simulate else "report"):
-        store = RunStore(run_dir)
-        try:
-            meta, study = _recorded(run_dir, store)
-            fmu = _checked_inputs(run_dir, meta, study, fmu)
-            plan = Plan(**meta["plan"])
-            X = sample(study, plan)
-            if not simulate and len(store.known(X)) < len(X):
-                raise CosimOptError(f"{run_dir} is not complete: cosim-opt resume {run_dir} simulates the rest")
-            with Evaluator(study, fmu) as evaluator:
-                runner = make_runner(study, fmu, workers=_workers(study, workers) if simulate else 0,
-                                     dask=(dask or study.execution.dask) if simulate else None,
-                                     timeout_s=study.execution.timeout_s, evaluator=evaluator)
-                try:
-                    return _execute(run_dir, store, study, plan, X, runner, on_progress)
-                finally:
-                    runner.close()
-        finally:
-            store.close()
+    with opened_run(run_dir, "resume" if simulate else "report", fmu) as (run_dir, store, meta, study, fmu):
+        plan = Plan(**meta["plan"])
+        X = sample(study, plan)
+        if not simulate and len(store.known(X)) < len(X):
+            raise CosimOptError(f"{run_dir} is not complete: cosim-opt resume {run_dir} simulates the rest")
+        with Evaluator(study, fmu) as evaluator:
+            runner = make_runner(study, fmu, workers=_workers(study, workers) if simulate else 0,
+                                 dask=(dask or study.execution.dask) if simulate else None,
+                                 timeout_s=study.execution.timeout_s, evaluator=evaluator)
+            try:
+                return _execute(run_dir, store, study, plan, X, runner, on_progress)
+            finally:
+                runner.close()
 
 
 def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.ndarray, runner,
