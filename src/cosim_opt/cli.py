@@ -127,10 +127,10 @@ def _analysis_progress(label: str):
     return show
 
 
-def _analysis_outcome(outcome, kind: str) -> int:
+def _analysis_outcome(outcome) -> int:
     if outcome.failed:
         print(f"warning: {outcome.failed} samples failed; {outcome.left_out} samples were left out of the "
-              f"analysis (each failed sample takes its block with it)" if kind == "sensitivity" else
+              f"analysis (each failed sample takes its block with it)" if outcome.kind == "sensitivity" else
               f"warning: {outcome.failed} designs failed; doe.csv says why", file=sys.stderr)
     print(outcome.table)
     print(f"\n{outcome.simulated} simulated in this session; outputs in {outcome.run_dir}/")
@@ -144,15 +144,14 @@ def _analyse(args: argparse.Namespace) -> int:
     plan = sensitivity.Plan(args.command, args.method, args.samples, args.seed)
     outcome = sensitivity.start(args.command, study, fmu, plan, args.out, workers=args.workers, dask=args.dask,
                                 on_progress=_analysis_progress(f"{args.command} {args.method}"))
-    return _analysis_outcome(outcome, args.command)
+    return _analysis_outcome(outcome)
 
 
 def _resume(args: argparse.Namespace) -> int:
     from . import runs, sensitivity
     if sensitivity.is_analysis(args.run_dir):
         return _analysis_outcome(sensitivity.resume(args.run_dir, fmu=args.fmu, workers=args.workers,
-                                                    dask=args.dask, on_progress=_analysis_progress("resume")),
-                                 "sensitivity")
+                                                    dask=args.dask, on_progress=_analysis_progress("resume")))
     study = load_study(args.study) if args.study else None
     recorded = runs.recorded_study(args.run_dir)
     progress = Progress(recorded)

@@ -50,14 +50,12 @@ def _load_master():
     import hashlib
     import platform
     import subprocess
-    import sysconfig
     import tempfile
     from importlib import resources
     if os.environ.get("COSIM_OPT_PYTHON_LOOP"):  # the reference loops, on request (tests, benchmarks)
         return None
     source = resources.files("cosim_opt").joinpath("master.c").read_bytes()
-    compiler = shutil.which(sysconfig.get_config_var("CC").split()[0] if sysconfig.get_config_var("CC") else "cc") \
-        or shutil.which("cc") or shutil.which("gcc")
+    compiler = shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         raise RuntimeError("no C compiler (cc, gcc) on PATH")
     tag = hashlib.sha256(source + platform.machine().encode() + platform.system().encode()).hexdigest()[:16]
@@ -412,16 +410,19 @@ class FmuRunner:
         D = np.ascontiguousarray(D, dtype=float)
         t = np.ascontiguousarray(grid.times, dtype=float)
         where, which = c_int(0), c_int(0)
-        address = lambda name: cast(fmu.dll[name], c_void_p).value  # noqa: E731
+        address = getattr(fmu, "_cosim_opt_addresses", None)
+        if address is None:  # the FMU's functions, looked up once per loaded library
+            address = fmu._cosim_opt_addresses = {name: cast(fmu.dll[name], c_void_p).value
+                                                  for name in _FUNCTIONS[self.fmi3] if name != "-"}
         if self.fmi3:
-            status = loop.run_fmi3(fmu.component, address("fmi3SetFloat64"), address("fmi3DoStep"),
-                                   address("fmi3GetFloat64"), in_vr.ctypes.data, len(in_vr), U.ctypes.data,
+            status = loop.run_fmi3(fmu.component, address["fmi3SetFloat64"], address["fmi3DoStep"],
+                                   address["fmi3GetFloat64"], in_vr.ctypes.data, len(in_vr), U.ctypes.data,
                                    changed.ctypes.data, out_vr.ctypes.data, len(out_vr), Y.ctypes.data,
                                    grid.output_every, grid.n_steps, t.ctypes.data, grid.step_s,
                                    byref(where), byref(which))
         else:
-            status = loop.run_fmi2(fmu.component, address("fmi2SetReal"), address("fmi2SetRealInputDerivatives"),
-                                   address("fmi2DoStep"), address("fmi2GetReal"), in_vr.ctypes.data, len(in_vr),
+            status = loop.run_fmi2(fmu.component, address["fmi2SetReal"], address["fmi2SetRealInputDerivatives"],
+                                   address["fmi2DoStep"], address["fmi2GetReal"], in_vr.ctypes.data, len(in_vr),
                                    U.ctypes.data, changed.ctypes.data, der_vr.ctypes.data, len(der_vr),
                                    orders.ctypes.data, D.ctypes.data, out_vr.ctypes.data, len(out_vr), Y.ctypes.data,
                                    grid.output_every, grid.n_steps, t.ctypes.data, grid.step_s,

@@ -145,6 +145,7 @@ def complete_blocks(evaluations: list[Evaluation], size: int) -> np.ndarray:
 @dataclass(frozen=True)
 class Outcome:
     run_dir: Path
+    kind: str  # "sensitivity" or "doe"
     simulated: int  # in this session
     failed: int
     left_out: int  # rows left out of the analysis with their blocks
@@ -268,7 +269,7 @@ def write_outputs(run_dir: Path, study: Study, plan: Plan, X: np.ndarray, evalua
     for file, fig in figures.items():
         plots.save(fig, run_dir / file)
     _write_html(run_dir, study, plan, table, list(figures), len(X), failed, left_out)
-    return Outcome(run_dir, simulated, failed, left_out, table)
+    return Outcome(run_dir, plan.kind, simulated, failed, left_out, table)
 
 
 def _doe_csv(study: Study, X: np.ndarray, evaluations: list[Evaluation]) -> str:
