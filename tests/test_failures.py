@@ -41,7 +41,7 @@ def test_a_faulty_fmu_costs_only_its_failing_designs(faulty_fmu, tmp_path, capsy
     front = np.genfromtxt(out / "pareto.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert len(front) > 0 and np.all((front["p1"] >= 0.15) & (front["p1"] <= 0.85))
     printed = capsys.readouterr().out
-    assert "designs failed (infeasible for NSGA-II)" in printed and "timeout" in printed
+    assert "designs failed (infeasible for the optimiser)" in printed and "timeout" in printed
 
 
 def test_a_hanging_worker_is_killed_and_replaced(faulty_fmu):

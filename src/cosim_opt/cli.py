@@ -21,7 +21,7 @@ from .errors import CosimOptError, StudyError
 from .evaluate import Evaluator, grid_of
 from .fmu import check_runnable, describe_fmu, read_variables
 from .export import read_parameter_set
-from .study import Study, _suggest, load_study, paper_study
+from .study import ALGORITHMS, Study, _suggest, load_study, paper_study
 
 
 def _study(args: argparse.Namespace) -> Study:
@@ -71,12 +71,17 @@ class Progress:
     def __call__(self, g, settings) -> None:
         total = settings.generations or settings.max_generations
         left = g.seconds / g.number * (total - g.number)
-        bound = "" if settings.generations else "<= "
+        if settings.max_evaluations:  # the budget may end the run first
+            left = min(left, g.seconds / g.evaluations * (settings.max_evaluations - g.evaluations))
+        bound = "" if settings.generations and not settings.max_evaluations else "<= "
         best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.names, g.best))
         failed = f"  failed {g.failed}" if g.failed else ""
+        model = f"  model error {100 * g.model_error:.2g} %" if g.model_error is not None else ""
         runner = f"  [{self.runner.name}, {self.runner.live_workers} live]" if self.runner is not None else ""
-        print(f"gen {g.number:>4}/{total}  evals {g.evaluations:>6}  {g.evaluations / g.seconds:6.1f} ev/s  "
-              f"front {g.n_front:>4}  best {best}  HV {g.hypervolume:.5g}{failed}{runner}  "
+        evals = f"{g.evaluations:>6}" + (f"/{settings.max_evaluations}" if settings.max_evaluations else "")
+        label = "round" if settings.algorithm == "surrogate" else "gen"
+        print(f"{label} {g.number:>4}/{total}  evals {evals}  {g.evaluations / g.seconds:6.1f} ev/s  "
+              f"front {g.n_front:>4}  best {best}  HV {g.hypervolume:.5g}{model}{failed}{runner}  "
               f"left {bound}{_duration(left)}", file=self.stream or sys.stderr, flush=True)
 
 
@@ -85,20 +90,23 @@ def _duration(seconds: float) -> str:
     return f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _settings(args: argparse.Namespace):
+def _settings(args: argparse.Namespace, study: Study):
     from .optimize import Settings
     extra = {"max_generations": args.max_generations} if args.max_generations else {}
-    return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed, **extra)
+    return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
+                    algorithm=args.algorithm or study.optimiser.algorithm,
+                    max_evaluations=args.max_evaluations or study.optimiser.max_evaluations,
+                    batch_size=args.batch_size, **extra)
 
 
 def _report_outcome(outcome, study_name: str) -> int:
     r = outcome.result
-    print(f"\n{study_name}: {len(r.front)} non-dominated designs of {len(r.X)} after {len(r.history)} generations "
-          f"({'converged' if r.converged else 'generation limit'}); {r.history[-1].evaluations} designs, "
+    print(f"\n{study_name}: {len(r.front)} non-dominated designs after {len(r.history)} generations "
+          f"({'converged' if r.converged else 'limit reached'}); {r.history[-1].evaluations} designs, "
           f"{r.simulated} simulated in this session, {_duration(r.seconds)}")
     if outcome.failures:
         total = sum(n for _, _, n in outcome.failures)
-        print(f"{total} designs failed (infeasible for NSGA-II):")
+        print(f"{total} designs failed (infeasible for the optimiser):")
         for status, reason, n in outcome.failures[:8]:
             print(f"  {n:>5} x {status}: {reason}")
     print(outcome.summary)
@@ -110,7 +118,7 @@ def _run(args: argparse.Namespace) -> int:
     from . import runs
     study = _study(args)
     fmu = _fmu_path(args, study)
-    settings = _settings(args)
+    settings = _settings(args, study)
     progress = Progress(study)
     outcome = runs.start(study, fmu, settings, args.out, workers=args.workers, dask=args.dask,
                          on_start=progress.attach, on_generation=progress)
@@ -366,8 +374,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cosim-opt {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="optimise a study with NSGA-II (default: the paper's)")
+    run = sub.add_parser("run", help="optimise a study (default: the paper's, with NSGA-II)")
     _study_options(run)
+    run.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                     help="nsga2 (the paper's, default), nsga3, smsemoa, or surrogate: Gaussian-process models "
+                          "propose each batch, for FMUs costing seconds a simulation (default: the study's "
+                          "[optimiser] algorithm)")
+    run.add_argument("--max-evaluations", type=_positive_int, default=None,
+                     help="evaluate at most this many designs (next to the convergence rule)")
+    run.add_argument("--batch-size", type=_positive_int, default=None,
+                     help="surrogate: designs per round (default: twice the workers, at least 4)")
     run.add_argument("--generations", type=_positive_int, default=None,
                      help="run exactly this many generations (default: until the best hypervolume "
                           "improves < 0.1%% over 20 generations, at most --max-generations)")

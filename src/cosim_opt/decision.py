@@ -65,3 +65,32 @@ def pick(F: np.ndarray) -> Picks:
     extremes = tuple(int(np.lexsort((order, norm, F[:, i]))[0]) for i in range(F.shape[1]))
     trade_off = int(np.lexsort((order, norm))[0])
     return Picks(norm, extremes, trade_off, lower, upper)
+
+
+def hypervolume_subset(F: np.ndarray, size: int) -> np.ndarray:
+    """Indices (ascending) of at most `size` rows of a non-dominated F with a greedily largest
+    hypervolume: each objective's minimum first, then each step the row that adds the most.
+
+    F is normalised to [0, 1] by its own minima and maxima, the reference point 1.1. A row's
+    gain can only shrink as the subset grows, so stale gains are upper bounds (lazy greedy).
+    """
+    import heapq
+    from moocore import hypervolume
+    F = np.asarray(F, dtype=float)
+    if len(F) <= size:
+        return np.arange(len(F))
+    Z = normalise(F)
+    ref = np.full(F.shape[1], 1.1)
+    chosen = list(dict.fromkeys(int(i) for i in np.argmin(F, axis=0)))[:size]
+    base = float(hypervolume(Z[chosen], ref=ref))
+    heap = [(-float(np.prod(ref - z)), i) for i, z in enumerate(Z) if i not in chosen]
+    heapq.heapify(heap)
+    while len(chosen) < size and heap:
+        _, i = heapq.heappop(heap)
+        gain = float(hypervolume(np.vstack([Z[chosen], Z[i]]), ref=ref)) - base
+        if not heap or gain >= -heap[0][0]:
+            chosen.append(i)
+            base += gain
+        else:
+            heapq.heappush(heap, (-gain, i))
+    return np.sort(np.array(chosen, dtype=int))

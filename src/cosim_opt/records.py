@@ -69,6 +69,7 @@ class Generation:
     n_front: int
     hypervolume: float
     best: np.ndarray
+    model_error: float | None = None  # the surrogate's, on this generation's designs
 
 
 @dataclass(frozen=True)

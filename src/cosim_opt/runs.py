@@ -22,7 +22,7 @@ from . import report
 from .errors import AllDesignsFailed, CosimOptError, StudyError
 from .evaluate import Evaluator, grid_of
 from .files import sha256_of
-from .optimize import Result, Settings, final_population, front_of, optimise
+from .optimize import ALGORITHMS, Result, Settings, batch_size_for, optimise, result_set
 from .runners import make_runner
 from .store import DATABASE, LOCK, RunLock, RunStore
 from .study import Study, study_from_dict, write_study
@@ -109,7 +109,19 @@ def check_settings(settings: Settings) -> None:
     if settings.seed < 0:
         problems.append(f"seed = {settings.seed}: must be an integer >= 0")
     if settings.pop_size < 2:
-        problems.append(f"pop_size = {settings.pop_size}: NSGA-II needs a population of at least 2")
+        problems.append(f"pop_size = {settings.pop_size}: the optimisers need a population of at least 2")
+    if settings.algorithm not in ALGORITHMS:
+        problems.append(f"algorithm = {settings.algorithm!r}: choose one of {', '.join(ALGORITHMS)}")
+    if settings.max_evaluations is not None and settings.max_evaluations < 1:
+        problems.append(f"max_evaluations = {settings.max_evaluations}: must be an integer >= 1")
+    elif settings.algorithm != "surrogate" and (settings.max_evaluations or settings.pop_size) < settings.pop_size:
+        problems.append(f"max_evaluations = {settings.max_evaluations} is less than one generation of "
+                        f"{settings.algorithm} ({settings.pop_size} designs): raise it, lower --pop-size, "
+                        "or use --algorithm surrogate")
+    if settings.batch_size is not None and settings.batch_size < 1:
+        problems.append(f"batch_size = {settings.batch_size}: must be an integer >= 1")
+    if settings.initial_designs < 2:
+        problems.append(f"initial_designs = {settings.initial_designs}: the surrogate needs at least 2 to start")
     if problems:
         raise StudyError(problems)
 
@@ -125,6 +137,8 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     fmu = Path(fmu).absolute()
     check_settings(settings)
     n_workers = _workers(study, workers)
+    if settings.algorithm == "surrogate" and settings.batch_size is None:  # recorded: a resume proposes the same
+        settings = dataclasses.replace(settings, batch_size=batch_size_for(n_workers))
     # the run's one FMU instance in this process: every problem of the study is found opening it,
     # before anything is written; it then serves a serial run and the report
     with Evaluator(study, fmu) as evaluator, \
@@ -222,8 +236,7 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
     with opened_run(run_dir, "resume", fmu, study) as (run_dir, store, meta, recorded, fmu):
         settings = Settings(**meta["settings"])
         if meta.get("state") == "finished":  # nothing to simulate: just derive the outputs again
-            population = final_population(store)
-            result = Result(population, front_of(population), store.history(), bool(meta.get("converged")),
+            result = Result(result_set(store, settings.pop_size), store.history(), bool(meta.get("converged")),
                             0.0, 0.0, 0)
             with Evaluator(recorded, fmu) as evaluator:
                 summary = write_outputs(run_dir, store, recorded, evaluator, result)
@@ -269,11 +282,10 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     """pareto.csv, the summary, history, figures and provenance, all from the store; each
     file is written whole or not at all."""
     t0 = time.perf_counter()
-    population = final_population(store)
-    front_index = front_of(population)
-    if len(front_index) == 0:
-        raise CosimOptError(_no_front_message(run_dir, study, population))
-    members = [population[i] for i in front_index]
+    meta = store.meta()
+    members = result_set(store, Settings(**meta["settings"]).pop_size)
+    if not members:
+        raise CosimOptError(_no_front_message(run_dir, study, store.evaluations()))
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
                             np.array([e.c for e in members]).reshape(len(members), -1),
                             np.array([e.g for e in members]).reshape(len(members), -1))
@@ -292,7 +304,6 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference))
     report.write_history(run_dir / "history.csv", study, history)
     figures = report.write_figures(run_dir, study, front, history, responses, units, descriptions)
-    meta = store.meta()
     extra = {}
     if result is not None:
         extra = {"seconds_this_session": round(result.seconds, 2),
@@ -304,7 +315,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
                                     "versions", "started", "finished", "state", "converged")},
         "study": study.name, "generations": len(history), "evaluations": store.evaluation_count(),
         "seconds": round(history[-1].seconds, 2) if history else 0.0,
-        "failed": sum(n for _, _, n in failures), "front_size": len(front_index), "population": len(population), **extra}
+        "failed": sum(n for _, _, n in failures), "front_size": len(members), **extra}
     if state is not None:
         provenance["state"] = state
     explorer = report.explorer_html(study, front, pareto_text, front_responses, units)
@@ -326,14 +337,13 @@ def _front_responses(evaluator: Evaluator, X: np.ndarray) -> dict:
     return {"cases": cases}
 
 
-def _no_front_message(run_dir: Path, study: Study, population: list) -> str:
-    simulated = [e for e in population if e.ok]
+def _no_front_message(run_dir: Path, study: Study, evaluations: list) -> str:
+    simulated = [e for e in evaluations if e.ok]
     if not simulated:
-        return ("no design of the final population simulated successfully; "
-                f"see the failures in {run_dir / DATABASE}")
+        return f"no design of the run simulated successfully; see the failures in {run_dir / DATABASE}"
     closest = sorted(simulated, key=lambda e: float(np.sum(np.maximum(e.g, 0))))[:5]
-    lines = [f"no design of the final population meets every constraint; the least violating "
-             f"({len(simulated)} simulated):"]
+    lines = [f"no design of the run meets every constraint; the least violating "
+             f"(of {len(simulated)} simulated):"]
     for e in closest:
         values = ", ".join(f"{c.name} = {v:.4g}{(' ' + c.unit) if c.unit else ''} "
                            f"({'upper ' + format(c.upper, 'g') if c.upper is not None else ''}"

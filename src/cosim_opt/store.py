@@ -64,7 +64,8 @@ CREATE TABLE IF NOT EXISTS generations (
     hypervolume REAL NOT NULL,
     best TEXT NOT NULL,
     algorithm BLOB NOT NULL,
-    finished_at REAL NOT NULL
+    finished_at REAL NOT NULL,
+    model_error REAL
 );
 CREATE TABLE IF NOT EXISTS population (
     generation INTEGER NOT NULL,
@@ -184,15 +185,17 @@ class RunStore:
         found = {}
         for start in range(0, len(keys), 500):
             chunk = list(keys)[start:start + 500]
-            rows = self._read(
-                f"SELECT x_key, x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, "
-                f"fmi_time, fmi_log FROM evaluations WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id",
-                chunk)
-            for key, x, f, g, c, cases, status, error, seconds, worker, *fmi in rows:
+            rows = self._read(f"SELECT x_key, {_EVALUATION} FROM evaluations "
+                              f"WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id", chunk)
+            for key, *row in rows:
                 for i in keys[key]:
-                    found[i] = Evaluation(_array(x), _array(f), status, error, seconds, worker or "",
-                                          _array(g), _array(c), json.loads(cases) if cases else {}, _fmi_of(*fmi))
+                    found[i] = _evaluation(*row)
         return found
+
+    def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
+        """Every stored evaluation (of the generations before `before_generation`), in the order stored."""
+        where = "" if before_generation is None else f" WHERE generation < {int(before_generation)}"
+        return [_evaluation(*row) for row in self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")]
 
     def evaluation_count(self) -> int:
         return self._read("SELECT COUNT(*) FROM evaluations")[0][0]
@@ -211,9 +214,14 @@ class RunStore:
         """The generation's record, its population (design vectors, as rows) and the optimiser, at once."""
         try:
             with self.db:
-                self.db.execute("INSERT OR REPLACE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                if not self._has_model_error():  # a store of an earlier version, resumed
+                    self.db.execute("ALTER TABLE generations ADD COLUMN model_error REAL")
+                self.db.execute("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, "
+                                "hypervolume, best, algorithm, finished_at, model_error) "
+                                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                                 (record.number, record.evaluations, record.failed, record.seconds,
-                                 record.n_front, record.hypervolume, _floats(record.best), algorithm, time.time()))
+                                 record.n_front, record.hypervolume, _floats(record.best), algorithm, time.time(),
+                                 record.model_error))
                 self.db.execute("DELETE FROM population WHERE generation = ?", (record.number,))
                 self.db.executemany("INSERT INTO population VALUES (?, ?, ?)",
                                     [(record.number, i, design_key(x)) for i, x in enumerate(population)])
@@ -234,10 +242,22 @@ class RunStore:
         known = self.known(X)
         return [known[i] for i in range(len(X))]
 
+    def _has_model_error(self) -> bool:
+        return any(row[1] == "model_error" for row in self._read("PRAGMA table_info(generations)"))
+
     def history(self) -> list[Generation]:
-        rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best "
+        error = "model_error" if self._has_model_error() else "NULL"
+        rows = self._read(f"SELECT number, evaluations, failed, seconds, n_front, hypervolume, best, {error} "
                           "FROM generations ORDER BY number")
-        return [Generation(n, e, f, s, nf, hv, _array(best)) for n, e, f, s, nf, hv, best in rows]
+        return [Generation(n, e, f, s, nf, hv, _array(best), me) for n, e, f, s, nf, hv, best, me in rows]
+
+
+_EVALUATION = ("x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, fmi_time, fmi_log")
+
+
+def _evaluation(x, f, g, c, cases, status, error, seconds, worker, *fmi) -> Evaluation:
+    return Evaluation(_array(x), _array(f), status, error, seconds, worker or "", _array(g), _array(c),
+                      json.loads(cases) if cases else {}, _fmi_of(*fmi))
 
 
 def _reason(error: str, log: list[str]) -> str:

@@ -133,6 +133,21 @@ class Execution:
     timeout_s: float = 60.0
 
 
+ALGORITHMS = ("nsga2", "nsga3", "smsemoa", "surrogate")
+
+
+@dataclass(frozen=True)
+class Optimiser:
+    """Which optimiser, and its budget (the command line's --algorithm, --max-evaluations win).
+
+    algorithm: nsga2 (the paper's), nsga3, smsemoa, or surrogate (for expensive FMUs);
+    max_evaluations: the most designs a run evaluates (default: until converged).
+    """
+
+    algorithm: str = "nsga2"
+    max_evaluations: int | None = None
+
+
 @dataclass(frozen=True)
 class Study:
     name: str
@@ -145,14 +160,15 @@ class Study:
     execution: Execution = field(default_factory=Execution)
     load_cases: tuple[LoadCase, ...] = ()
     constraints: tuple[Constraint, ...] = ()
+    optimiser: Optimiser = field(default_factory=Optimiser)
 
     def cases(self) -> tuple[LoadCase, ...]:
         """The load cases; a study without [[load_cases]] is one, named "default"."""
         return self.load_cases or (LoadCase("default", self.road, self.simulation),)
 
     def problem(self) -> "Study":
-        """The study without what does not change the answer (FMU path, execution)."""
-        return dataclasses.replace(self, fmu=None, execution=Execution())
+        """The study without what does not change the problem (FMU path, execution, optimiser)."""
+        return dataclasses.replace(self, fmu=None, execution=Execution(), optimiser=Optimiser())
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (TOML-writable: no None values)."""
@@ -257,6 +273,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
     objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
                   for i, d in enumerate(_list(data, "objectives", source, problems))]
     execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
+    optimiser = _build(Optimiser, data.get("optimiser", {}), f"{source}: [optimiser]", problems)
     constraints = [_build(Constraint, d, f"{source}: [[constraints]] #{i + 1}", problems)
                    for i, d in enumerate(_list(data, "constraints", source, problems))]
     load_cases = []
@@ -295,7 +312,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
     return Study(name=name, fmu=fmu, simulation=simulation, road=road,
                  design_variables=tuple(dvs), fixed_parameters={k: float(v) for k, v in fixed.items()},
                  objectives=tuple(objectives), execution=execution, load_cases=tuple(load_cases),
-                 constraints=tuple(constraints))
+                 constraints=tuple(constraints), optimiser=optimiser)
 
 
 def _list(data, key, source, problems) -> list:
@@ -441,6 +458,12 @@ def _execution_and_design_problems(study: Study) -> list[str]:
         p.append(f"execution.workers = {ex.workers} must be >= 0 (0: evaluate in the main process)")
     if not (math.isfinite(ex.timeout_s) and ex.timeout_s > 0):
         p.append(f"execution.timeout_s = {ex.timeout_s!r} must be a positive number of seconds")
+    op = study.optimiser
+    if op.algorithm not in ALGORITHMS:
+        p.append(f"optimiser.algorithm = {op.algorithm!r}{_suggest(op.algorithm, ALGORITHMS)}: "
+                 f"choose one of {', '.join(ALGORITHMS)}")
+    if op.max_evaluations is not None and op.max_evaluations < 1:
+        p.append(f"optimiser.max_evaluations = {op.max_evaluations} must be >= 1")
     if not study.design_variables:
         p.append("the study has no [[design_variables]]")
     if not study.objectives:

@@ -1,0 +1,296 @@
+"""A surrogate-assisted optimiser for expensive FMUs: fewer simulations for the same front.
+
+A Gaussian process per objective and per constraint (scikit-learn) learns from every
+successful evaluation; each round, NSGA-II on the models' prediction finds a predicted
+front, and a batch is chosen from it by greedy hypervolume improvement over the evaluated
+front, each pick believed (added with its predicted values) before the next. The start is
+a scrambled Sobol design. Failed designs teach the models nothing, but every evaluated
+design, failed or not, keeps proposals at least `min_distance` (in the unit box) away.
+
+A round is a pure function of the seed, the round number and the evaluations told so far,
+so a run resumed from its last saved state proposes what the uninterrupted run would.
+The cost of a round does not grow with the number of evaluations: the models condition on
+at most `max_conditioning` designs (the best Pareto ranks first), and their hyperparameters
+are fitted only when the number of evaluations has doubled, on at most `max_fitting`
+designs, starting from the previous fit.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .decision import non_dominated
+from .records import Evaluation
+
+
+@dataclass(frozen=True)
+class SurrogateSettings:
+    batch_size: int = 8  # designs proposed per round
+    initial_designs: int = 32  # the Sobol start
+    inner_generations: int = 40  # of NSGA-II on the prediction, per round
+    inner_pop_size: int = 100
+    confidence: float = 0.0  # > 0: minimise the lower bound mean - confidence * std (rough FMUs)
+    min_distance: float = 1e-3  # to any evaluated design, in the unit box
+    max_conditioning: int = 1000
+    max_fitting: int = 200
+
+
+@dataclass
+class _Pending:
+    U: np.ndarray  # the proposed batch in the unit box
+    predicted: np.ndarray | None  # its predicted objectives (None for the Sobol start)
+
+
+@dataclass
+class Surrogate:
+    """Ask for a batch, tell its evaluations; picklable between rounds (no fitted model kept)."""
+
+    xl: np.ndarray
+    xu: np.ndarray
+    n_objectives: int
+    n_constraints: int
+    seed: int
+    settings: SurrogateSettings = field(default_factory=SurrogateSettings)
+    round: int = 0
+    evaluations: list[Evaluation] = field(default_factory=list)
+    kernels: list | None = None  # fitted hyperparameters, one kernel per modelled column
+    fitted_at: int = 0  # evaluations when they were fitted
+    inner_population: np.ndarray | None = None
+    model_error: float | None = None  # of the last batch told: median |simulated - predicted| / |simulated|
+    pending: _Pending | None = None
+
+    # -- the ask/tell protocol ---------------------------------------------------------
+    def ask(self, limit: int | None = None) -> np.ndarray:
+        """The next batch (at most `limit` designs), in the variables' own units."""
+        first = self.round == 0
+        q = self.settings.initial_designs if first else self.settings.batch_size
+        q = q if limit is None else min(q, limit)
+        rng = np.random.default_rng([self.seed, self.round])
+        if first:
+            self.pending = _Pending(self._initial(q, rng), None)
+        else:
+            self.pending = self._propose(q, rng)
+        return self.xl + self.pending.U * (self.xu - self.xl)
+
+    def tell(self, evaluations: list[Evaluation]) -> None:
+        self.model_error = None
+        if self.pending is not None and self.pending.predicted is not None:
+            ok = [i for i, e in enumerate(evaluations) if e.ok]
+            if ok:
+                F = np.array([evaluations[i].f for i in ok])
+                scale = np.maximum(np.abs(F), 1e-12)
+                self.model_error = float(np.median(np.abs(F - self.pending.predicted[ok]) / scale))
+        self.evaluations.extend(evaluations)
+        self.pending = None
+        self.round += 1
+
+    @property
+    def population(self) -> list[Evaluation]:
+        """What the optimiser holds: the evaluated feasible non-dominated designs."""
+        feasible = [e for e in self.evaluations if e.feasible]
+        if not feasible:
+            return []
+        return [feasible[i] for i in non_dominated(np.array([e.f for e in feasible]))]
+
+    # -- the start ---------------------------------------------------------------------
+    def _initial(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        from scipy.stats import qmc
+        d = len(self.xl)
+        corners = np.empty((0, d))
+        if 2 ** d <= q // 2:  # few enough to take them all: the extremes of such problems often lie there
+            corners = np.array(np.meshgrid(*[[0.0, 1.0]] * d, indexing="ij")).reshape(d, -1).T
+        n = q - len(corners)
+        sobol = qmc.Sobol(d, scramble=True, seed=rng).random_base2(max(0, int(np.ceil(np.log2(max(n, 1))))))
+        return np.vstack([corners, sobol[:n]])
+
+    # -- a round -----------------------------------------------------------------------
+    def _unit(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.xl) / (self.xu - self.xl)
+
+    def _propose(self, q: int, rng: np.random.Generator) -> _Pending:
+        evaluated = _canonical(self.evaluations)  # the order they were stored in is the workers'
+        ok = [e for e in evaluated if e.ok]
+        U_all = self._unit(np.array([e.x for e in evaluated]))
+        if len(ok) < 2:  # nothing to learn from yet: space-filling points away from the failures
+            return _Pending(_spread(rng.random((256, len(self.xl))), U_all, q, self.settings.min_distance), None)
+        U = self._unit(np.array([e.x for e in ok]))
+        F = np.array([e.f for e in ok])
+        Y = np.column_stack([F, np.array([e.g for e in ok]).reshape(len(ok), -1)]) if self.n_constraints else F
+        model = self._model(U, Y, rng)
+        candidates = self._inner_search(model, U, F, ok, rng)
+        mean, _ = model.predict(candidates)
+        feasible = np.all(mean[:, self.n_objectives:] <= 0, axis=1)
+        chosen = _select(candidates[feasible], mean[feasible, :self.n_objectives], U_all, F[_feasible_front(ok)],
+                         q, self.settings.min_distance)
+        if len(chosen) < q:  # the prediction has no more to offer: spread the rest
+            rest = _spread(rng.random((256, len(self.xl))), np.vstack([U_all, *chosen]) if chosen else U_all,
+                           q - len(chosen), self.settings.min_distance)
+            chosen.extend(rest)
+        batch = np.array(chosen).reshape(-1, len(self.xl))
+        return _Pending(batch, model.predict(batch)[0][:, :self.n_objectives])
+
+    def _model(self, U: np.ndarray, Y: np.ndarray, rng: np.random.Generator) -> "_Models":
+        s = self.settings
+        refit = self.kernels is None or len(U) >= 2 * self.fitted_at
+        if refit:
+            subset = _best_ranked(Y[:, :self.n_objectives], s.max_fitting, rng)
+            self.kernels = _fit_kernels(U[subset], Y[subset], self.kernels, int(rng.integers(2 ** 31)))
+            self.fitted_at = len(U)
+        conditioning = _best_ranked(Y[:, :self.n_objectives], s.max_conditioning, rng)
+        return _Models(U[conditioning], Y[conditioning], self.kernels)
+
+    def _inner_search(self, model: "_Models", U: np.ndarray, F: np.ndarray, ok: list[Evaluation],
+                      rng: np.random.Generator) -> np.ndarray:
+        """NSGA-II on the prediction, started from the evaluated front and the last round's population."""
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.problem import Problem
+        from pymoo.optimize import minimize
+
+        s = self.settings
+        n_obj, n_constr, confidence = self.n_objectives, self.n_constraints, s.confidence
+
+        class Predicted(Problem):
+            def _evaluate(self, X, out, *args, **kwargs):
+                mean, std = model.predict(X, with_std=confidence > 0)
+                values = mean - confidence * std if confidence > 0 else mean
+                out["F"] = values[:, :n_obj]
+                if n_constr:
+                    out["G"] = mean[:, n_obj:]
+
+        start = U[_feasible_front(ok)]
+        if self.inner_population is not None:
+            start = np.vstack([start, self.inner_population])
+        start = np.unique(start, axis=0)
+        if len(start) > s.inner_pop_size:
+            start = start[np.sort(rng.choice(len(start), s.inner_pop_size, replace=False))]
+        start = np.vstack([start, rng.random((s.inner_pop_size - len(start), len(self.xl)))])
+        d = len(self.xl)
+        problem = Predicted(n_var=d, n_obj=n_obj, n_ieq_constr=n_constr, xl=np.zeros(d), xu=np.ones(d))
+        result = minimize(problem, NSGA2(pop_size=s.inner_pop_size, sampling=start),
+                          ("n_gen", s.inner_generations), seed=int(rng.integers(2 ** 31)), verbose=False)
+        self.inner_population = result.pop.get("X")
+        return self.inner_population
+
+
+class _Models:
+    """One Gaussian process per column of Y, with fixed hyperparameters."""
+
+    def __init__(self, U: np.ndarray, Y: np.ndarray, kernels: list):
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        self.gps = []
+        for j, kernel in enumerate(kernels):
+            gp = GaussianProcessRegressor(kernel=kernel, optimizer=None, normalize_y=True)
+            self.gps.append(gp.fit(U, Y[:, j]))
+
+    def predict(self, U: np.ndarray, with_std: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        means, stds = [], []
+        for gp in self.gps:
+            if with_std:
+                m, sd = gp.predict(U, return_std=True)
+                stds.append(sd)
+            else:
+                m = gp.predict(U)
+            means.append(m)
+        mean = np.column_stack(means)
+        return mean, (np.column_stack(stds) if with_std else np.zeros_like(mean))
+
+
+def _fit_kernels(U: np.ndarray, Y: np.ndarray, previous: list | None, seed: int) -> list:
+    """Maximum-likelihood hyperparameters per column, from the previous ones when there are."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+    d = U.shape[1]
+    kernels = []
+    for j in range(Y.shape[1]):
+        kernel = previous[j] if previous is not None else \
+            ConstantKernel(1.0, (1e-3, 1e3)) * Matern(np.full(d, 0.5), (1e-2, 1e2), nu=2.5) + \
+            WhiteKernel(1e-6, (1e-10, 1e-2))
+        gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, random_state=seed,
+                                      n_restarts_optimizer=0 if previous is not None else 2)
+        with warnings.catch_warnings():  # a hyperparameter at its bound is no error: the fit is still the best found
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            kernels.append(gp.fit(U, Y[:, j]).kernel_)
+    return kernels
+
+
+def _canonical(evaluations: list[Evaluation]) -> list[Evaluation]:
+    X = np.array([e.x for e in evaluations])
+    return [evaluations[i] for i in np.lexsort(X.T[::-1])]
+
+
+def _best_ranked(F: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of at most `size` rows: the best Pareto ranks first, ties in a seeded random order."""
+    if len(F) <= size:
+        return np.arange(len(F))
+    from moocore import pareto_rank
+    order = np.lexsort((rng.random(len(F)), pareto_rank(F)))
+    return np.sort(order[:size])
+
+
+def _feasible_front(ok: list[Evaluation]) -> np.ndarray:
+    """Indices (into ok) of the feasible non-dominated evaluations."""
+    feasible = np.flatnonzero([e.feasible for e in ok])
+    if len(feasible) == 0:
+        return feasible
+    return feasible[non_dominated(np.array([ok[i].f for i in feasible]))]
+
+
+def _select(U: np.ndarray, F: np.ndarray, evaluated: np.ndarray, front: np.ndarray, q: int,
+            min_distance: float) -> list[np.ndarray]:
+    """Greedy hypervolume improvement of the predicted F over the evaluated front, each pick
+    added to the front before the next; candidates near an evaluated or picked design dropped."""
+    from moocore import hypervolume
+    if len(U) == 0:
+        return []
+    if len(front) == 0:  # nothing feasible evaluated yet: improve on the candidates' own front
+        front = F[non_dominated(F)]
+    ideal, nadir = front.min(axis=0), front.max(axis=0)
+    span = np.where(nadir > ideal, nadir - ideal, 1.0)
+    ref = np.full(F.shape[1], 1.1)
+    R = (front - ideal) / span
+    C = (F - ideal) / span
+    alive = _far_from(U, evaluated, min_distance)
+    chosen: list[np.ndarray] = []
+    base = float(hypervolume(R, ref=ref))
+    for _ in range(q):
+        index = np.flatnonzero(alive & np.any(C < ref, axis=1))
+        if len(index) == 0:
+            break
+        gains = np.array([hypervolume(np.vstack([R, C[i]]), ref=ref) for i in index]) - base
+        best = int(np.argmax(gains))
+        if gains[best] <= 1e-12 * max(base, 1e-300):
+            break
+        i = index[best]
+        chosen.append(U[i])
+        R = np.vstack([R, C[i]])
+        base += float(gains[best])
+        alive &= _far_from(U, U[i][None, :], min_distance)
+    return chosen
+
+
+def _far_from(U: np.ndarray, others: np.ndarray, min_distance: float) -> np.ndarray:
+    if len(others) == 0:
+        return np.ones(len(U), bool)
+    distance = np.sqrt(((U[:, None, :] - others[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+    return distance >= min_distance
+
+
+def _spread(candidates: np.ndarray, evaluated: np.ndarray, q: int, min_distance: float) -> list[np.ndarray]:
+    """Greedy maximin: each pick the candidate farthest from everything evaluated or picked."""
+    chosen: list[np.ndarray] = []
+    others = evaluated.reshape(-1, candidates.shape[1])
+    for _ in range(q):
+        if len(others):
+            distance = np.sqrt(((candidates[:, None, :] - others[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+        else:
+            distance = np.ones(len(candidates))
+        best = int(np.argmax(distance))
+        if distance[best] < min_distance:
+            break
+        chosen.append(candidates[best])
+        others = np.vstack([others, candidates[best]])
+    return chosen
