@@ -136,7 +136,7 @@ def test_a_run_with_no_feasible_design_says_so_and_exits_non_zero(halfcar_fmu, t
     assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(tmp_path / "s.toml"), "--out", str(out),
                  "--pop-size", "8", "--generations", "2", "--workers", "0"]) == 1
     err = capsys.readouterr().err
-    assert "no design of the final population meets every constraint" in err
+    assert "no design of the run meets every constraint" in err
     assert "the least violating" in err and "rattle_front = " in err and "(upper 0.001)" in err
     assert "Traceback" not in err
 

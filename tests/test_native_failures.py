@@ -70,7 +70,7 @@ def test_a_run_over_the_native_fmu_stores_every_failure_and_finishes(native_fmu,
     assert by_region[3][:3] == (None, None, None)  # the worker died: nothing reported back
     front = np.genfromtxt(out / "pareto.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert np.all(np.atleast_1d(front["p"]) >= 0.8)
-    assert "designs failed (infeasible for NSGA-II)" in capsys.readouterr().out
+    assert "designs failed (infeasible for the optimiser)" in capsys.readouterr().out
 
 
 def test_input_derivatives_reach_the_fmu_with_the_roads_slope(native_fmu, tmp_path):

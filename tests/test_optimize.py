@@ -17,7 +17,7 @@ def value(v) -> float:
 
 
 def test_the_operators_are_nsga2_sbx_and_polynomial_mutation_with_the_papers_numbers():
-    algorithm = new_algorithm(paper_study(), Settings())
+    algorithm = new_algorithm(paper_study(), Settings()).algorithm
     assert isinstance(algorithm, NSGA2) and algorithm.pop_size == 120
     crossover, mutation = algorithm.mating.crossover, algorithm.mating.mutation
     assert isinstance(crossover, SBX) and isinstance(mutation, PM)
@@ -28,7 +28,7 @@ def test_the_operators_are_nsga2_sbx_and_polynomial_mutation_with_the_papers_num
 
 
 def test_the_mutation_changes_one_variable_in_ten():
-    algorithm = new_algorithm(paper_study(), Settings(seed=7))
+    algorithm = new_algorithm(paper_study(), Settings(seed=7)).algorithm
     problem = algorithm.problem
     rng = np.random.default_rng(3)
     X = problem.xl + rng.random((20000, problem.n_var)) * (problem.xu - problem.xl)

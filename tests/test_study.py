@@ -25,7 +25,7 @@ def test_a_written_study_reads_back_equal(tmp_path):
 
 BROKEN = """
 name = "broken"
-optimiser = "nsga2"
+optimizer = "nsga2"
 
 [simulation]
 stop_time_s = 4.5
@@ -72,9 +72,9 @@ def test_every_problem_is_reported_at_once(halfcar_fmu, tmp_path):
     with pytest.raises(StudyError) as structural:
         load_study(path)
     assert len(structural.value.problems) == 1
-    assert "unknown key 'optimiser'" in structural.value.problems[0]
+    assert "unknown key 'optimizer' (did you mean 'optimiser'?)" in structural.value.problems[0]
 
-    path.write_text(BROKEN.replace('optimiser = "nsga2"', ""))
+    path.write_text(BROKEN.replace('optimizer = "nsga2"', ""))
     study = load_study(path)
     with pytest.raises(StudyError) as e:
         Evaluator(study, halfcar_fmu)

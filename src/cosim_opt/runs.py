@@ -25,7 +25,7 @@ from .files import sha256_of
 from .optimize import ALGORITHMS, Result, Settings, batch_size_for, optimise, result_set
 from .runners import make_runner
 from .store import DATABASE, LOCK, RunLock, RunStore
-from .study import Study, study_from_dict, write_study
+from .study import Study, _suggest, study_from_dict, write_study
 
 MAX_WORKERS_PER_CPU = 4
 
@@ -111,7 +111,8 @@ def check_settings(settings: Settings) -> None:
     if settings.pop_size < 2:
         problems.append(f"pop_size = {settings.pop_size}: the optimisers need a population of at least 2")
     if settings.algorithm not in ALGORITHMS:
-        problems.append(f"algorithm = {settings.algorithm!r}: choose one of {', '.join(ALGORITHMS)}")
+        problems.append(f"algorithm = {settings.algorithm!r}{_suggest(settings.algorithm, ALGORITHMS)}: "
+                        f"choose one of {', '.join(ALGORITHMS)} ([optimiser] algorithm or --algorithm)")
     if settings.max_evaluations is not None and settings.max_evaluations < 1:
         problems.append(f"max_evaluations = {settings.max_evaluations}: must be an integer >= 1")
     elif settings.algorithm != "surrogate" and (settings.max_evaluations or settings.pop_size) < settings.pop_size:

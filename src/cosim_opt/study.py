@@ -458,12 +458,6 @@ def _execution_and_design_problems(study: Study) -> list[str]:
         p.append(f"execution.workers = {ex.workers} must be >= 0 (0: evaluate in the main process)")
     if not (math.isfinite(ex.timeout_s) and ex.timeout_s > 0):
         p.append(f"execution.timeout_s = {ex.timeout_s!r} must be a positive number of seconds")
-    op = study.optimiser
-    if op.algorithm not in ALGORITHMS:
-        p.append(f"optimiser.algorithm = {op.algorithm!r}{_suggest(op.algorithm, ALGORITHMS)}: "
-                 f"choose one of {', '.join(ALGORITHMS)}")
-    if op.max_evaluations is not None and op.max_evaluations < 1:
-        p.append(f"optimiser.max_evaluations = {op.max_evaluations} must be >= 1")
     if not study.design_variables:
         p.append("the study has no [[design_variables]]")
     if not study.objectives:

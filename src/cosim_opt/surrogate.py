@@ -114,7 +114,8 @@ class Surrogate:
         ok = [e for e in evaluated if e.ok]
         U_all = self._unit(np.array([e.x for e in evaluated]))
         if len(ok) < 2:  # nothing to learn from yet: space-filling points away from the failures
-            return _Pending(_spread(rng.random((256, len(self.xl))), U_all, q, self.settings.min_distance), None)
+            return _Pending(np.array(_spread(rng.random((256, len(self.xl))), U_all, q, self.settings.min_distance)),
+                            None)
         U = self._unit(np.array([e.x for e in ok]))
         F = np.array([e.f for e in ok])
         Y = np.column_stack([F, np.array([e.g for e in ok]).reshape(len(ok), -1)]) if self.n_constraints else F
@@ -133,13 +134,13 @@ class Surrogate:
 
     def _model(self, U: np.ndarray, Y: np.ndarray, rng: np.random.Generator) -> "_Models":
         s = self.settings
-        refit = self.kernels is None or len(U) >= 2 * self.fitted_at
-        if refit:
+        kernels = self.kernels
+        if kernels is None or len(U) >= 2 * self.fitted_at:
             subset = _best_ranked(Y[:, :self.n_objectives], s.max_fitting, rng)
-            self.kernels = _fit_kernels(U[subset], Y[subset], self.kernels, int(rng.integers(2 ** 31)))
+            kernels = self.kernels = _fit_kernels(U[subset], Y[subset], kernels, int(rng.integers(2 ** 31)))
             self.fitted_at = len(U)
         conditioning = _best_ranked(Y[:, :self.n_objectives], s.max_conditioning, rng)
-        return _Models(U[conditioning], Y[conditioning], self.kernels)
+        return _Models(U[conditioning], Y[conditioning], kernels)
 
     def _inner_search(self, model: "_Models", U: np.ndarray, F: np.ndarray, ok: list[Evaluation],
                       rng: np.random.Generator) -> np.ndarray:

@@ -1,0 +1,239 @@
+"""The optimisers: the surrogate finds a known front from few evaluations, never proposes a
+design twice, resumes to the same proposals; every algorithm's state survives a resume;
+a run's result is the hypervolume-best subset of every evaluation."""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim_opt.cli import main
+from cosim_opt.decision import hypervolume_subset, non_dominated
+from cosim_opt.optimize import Settings, _dumps, _loaded, new_algorithm
+from cosim_opt.records import Evaluation
+from cosim_opt.study import paper_study
+from cosim_opt.surrogate import Surrogate, SurrogateSettings
+
+TRUE_DTLZ2_HV = 1.1 ** 4 - np.pi ** 2 / 32  # the dominated volume above the unit sphere's orthant, ref 1.1
+
+
+def dtlz2(x: np.ndarray, m: int = 4) -> np.ndarray:
+    """Deb's DTLZ2, written out: the front is the unit sphere's positive orthant, at x[m-1:] = 0.5."""
+    g = float(np.sum((x[m - 1:] - 0.5) ** 2))
+    angles = x[:m - 1] * np.pi / 2
+    f = np.empty(m)
+    for i in range(m):
+        f[i] = (1 + g) * np.prod(np.cos(angles[:m - 1 - i])) * (np.sin(angles[m - 1 - i]) if i else 1.0)
+    return f
+
+
+def hypervolume(F: np.ndarray, ref: float = 1.1) -> float:
+    from moocore import hypervolume as exact
+    return float(exact(F, ref=np.full(F.shape[1], ref)))
+
+
+def drive(surrogate: Surrogate, function, budget: int, check=None) -> list[Evaluation]:
+    """Ask and tell until the budget is spent; `check(batch, told_so_far)` sees every batch."""
+    told: list[Evaluation] = []
+    while len(told) < budget:
+        X = surrogate.ask(budget - len(told))
+        assert 0 < len(X) <= budget - len(told)
+        if check is not None:
+            check(X, told)
+        batch = [Evaluation(x, *function(x)) for x in X]
+        surrogate.tell(batch)
+        told += batch
+    return told
+
+
+def ok(f):
+    return f, "ok", None, 0.0
+
+
+@pytest.fixture(scope="module")
+def dtlz2_run() -> tuple[Surrogate, list[Evaluation], list[np.ndarray]]:
+    surrogate = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=3,
+                          settings=SurrogateSettings(batch_size=8, initial_designs=24))
+    batches: list[np.ndarray] = []
+    told = drive(surrogate, lambda x: ok(dtlz2(x)), 120, check=lambda X, _: batches.append(X.copy()))
+    return surrogate, told, batches
+
+
+def test_the_surrogate_finds_the_dtlz2_front_from_120_evaluations(dtlz2_run):
+    _, told, _ = dtlz2_run
+    F = np.array([e.f for e in told])
+    # covering the front: hypervolume against the exact value (measured 0.79; seeds 1, 2: 0.76, 0.73)
+    assert hypervolume(F) > 0.72 * TRUE_DTLZ2_HV
+    # the last proposals lie near it (the unit sphere; measured median distance 0.06)
+    assert np.median(np.linalg.norm(F[-48:], axis=1) - 1) < 0.1
+    # as many random designs reach much less (measured 0.55)
+    random = np.array([dtlz2(x) for x in np.random.default_rng(3).random((120, 5))])
+    assert hypervolume(F) > hypervolume(random) + 0.15 * TRUE_DTLZ2_HV
+    # the model's error on the last batch (median |simulated - predicted| / |simulated|) is known
+    assert dtlz2_run[0].model_error is not None and dtlz2_run[0].model_error < 0.2
+
+
+def test_a_batch_never_holds_a_design_twice_nor_one_already_evaluated(dtlz2_run):
+    _, told, batches = dtlz2_run
+    seen = np.empty((0, 5))
+    for X in batches:
+        within = [np.linalg.norm(a - b) for a, b in itertools.combinations(X, 2)]
+        assert min(within) >= 1e-3
+        if len(seen):
+            assert np.linalg.norm(X[:, None, :] - seen[None, :, :], axis=2).min() >= 1e-3
+        seen = np.vstack([seen, X])
+    assert len(seen) == len(told) == 120
+
+
+def test_failed_designs_teach_nothing_and_are_not_proposed_again():
+    # a hole in the box: every design with x0 < 0.3 fails
+    def function(x):
+        if x[0] < 0.3:
+            return np.full(4, np.nan), "failed", "fmi2Error in fmi2DoStep", 0.0
+        return ok(dtlz2(x))
+
+    surrogate = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=1,
+                          settings=SurrogateSettings(batch_size=6, initial_designs=16))
+    told = drive(surrogate, function, 46)
+    failed = np.array([e.x for e in told if not e.ok])
+    assert len(failed) > 0
+    X = np.array([e.x for e in told])
+    assert len(np.unique(X, axis=0)) == len(X)
+    assert all(np.isfinite(e.f).all() for e in surrogate.population)
+
+
+def test_the_surrogate_respects_constraints_in_what_it_keeps():
+    # DTLZ2 with the constraint f0 >= 0.5 (g = 0.5 - f0 <= 0)
+    def function(x):
+        f = dtlz2(x)
+        return f, "ok", None, 0.0, "", np.array([0.5 - f[0]]), np.array([f[0]])
+
+    surrogate = Surrogate(np.zeros(5), np.ones(5), 4, 1, seed=2,
+                          settings=SurrogateSettings(batch_size=8, initial_designs=24))
+    told = drive(surrogate, function, 64)
+    kept = surrogate.population
+    assert kept and all(e.f[0] >= 0.5 for e in kept)
+    assert np.mean([e.feasible for e in told[24:]]) > np.mean([e.feasible for e in told[:24]])
+
+
+def test_a_surrogate_saved_between_rounds_proposes_what_the_uninterrupted_one_does():
+    first = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=4, settings=SurrogateSettings(batch_size=8,
+                                                                                          initial_designs=16))
+    told = drive(first, lambda x: ok(dtlz2(x)), 40)
+    state = _dumps(first)  # what the store keeps
+    resumed = _loaded(state, paper_study())
+    resumed.evaluations = list(reversed(told))  # from the store, in another order
+    assert np.array_equal(resumed.ask(), first.ask())
+
+
+@pytest.mark.parametrize("name", ["nsga2", "nsga3", "smsemoa"])
+def test_every_pymoo_algorithm_continues_identically_after_its_state_is_saved(name):
+    study = paper_study()
+    algorithm = new_algorithm(study, Settings(algorithm=name, pop_size=12, seed=3))
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        X = algorithm.ask()
+        algorithm.tell([Evaluation(x, rng.random(4), "ok", None, 0.0, "", np.zeros(0), np.zeros(0)) for x in X])
+    copy = _loaded(_dumps(algorithm), study)
+    assert np.array_equal(copy.ask(), algorithm.ask())
+
+
+def test_the_hypervolume_subset_is_the_greedy_one_and_keeps_every_objectives_best():
+    rng = np.random.default_rng(7)
+    P = rng.random((400, 3))
+    F = P / np.linalg.norm(P, axis=1, keepdims=True)  # all non-dominated
+    chosen = hypervolume_subset(F, 12)
+    assert len(chosen) == 12 and set(np.argmin(F, axis=0)) <= set(chosen)
+    # plain greedy, written here: the extremes, then each step the largest hypervolume
+    Z = (F - F.min(axis=0)) / (F.max(axis=0) - F.min(axis=0))
+    greedy = list(dict.fromkeys(np.argmin(F, axis=0).tolist()))
+    while len(greedy) < 12:
+        gains = [hypervolume(Z[greedy + [i]]) if i not in greedy else -1 for i in range(len(Z))]
+        greedy.append(int(np.argmax(gains)))
+    assert sorted(greedy) == chosen.tolist()
+    assert hypervolume(Z[chosen]) > max(hypervolume(Z[rng.choice(400, 12, replace=False)]) for _ in range(50))
+    assert hypervolume_subset(F[:10], 12).tolist() == list(range(10))
+
+
+# -- through the command line -----------------------------------------------------------------------
+SURROGATE = ["--algorithm", "surrogate", "--max-evaluations", "72", "--batch-size", "8", "--seed", "3",
+             "--workers", "2"]
+
+
+def rows(run_dir: Path, sql: str):
+    with sqlite3.connect(run_dir / "run.sqlite") as db:
+        return db.execute(sql).fetchall()
+
+
+@pytest.fixture(scope="module")
+def surrogate_run(halfcar_fmu, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("surrogate") / "whole"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), *SURROGATE]) == 0
+    return out
+
+
+def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(surrogate_run):
+    assert rows(surrogate_run, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
+    generations = rows(surrogate_run, "SELECT number, evaluations, model_error FROM generations ORDER BY number")
+    assert [n for _, n, _ in generations] == list(range(32, 73, 8))  # the Sobol start, then batches of 8
+    assert generations[0][2] is None and all(0 <= e < 0.1 for *_, e in generations[1:])
+    front = np.genfromtxt(surrogate_run / "pareto.csv", delimiter=",", names=True)
+    assert 0 < len(front) <= 72
+    assert (surrogate_run / "report.html").stat().st_size > 0
+
+
+def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_twice(
+        halfcar_fmu, surrogate_run, tmp_path):
+    out = tmp_path / "killed"
+    process = subprocess.Popen([sys.executable, "-m", "cosim_opt.cli", "run", "--fmu", str(halfcar_fmu),
+                                "--out", str(out), *SURROGATE], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, start_new_session=True)
+    try:  # kill it in the middle of a batch
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            try:
+                if rows(out, "SELECT COUNT(*) FROM evaluations WHERE generation = 4")[0][0] >= 3:
+                    break
+            except sqlite3.OperationalError:
+                pass
+            time.sleep(0.01)
+        os.killpg(process.pid, signal.SIGKILL)
+    finally:
+        process.wait()
+    before = rows(out, "SELECT COUNT(*) FROM evaluations")[0][0]
+    assert 40 < before < 72, "the kill came too late to test anything"
+    assert main(["resume", str(out), "--workers", "1"]) == 0
+    assert rows(out, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
+    same = "SELECT x_key FROM evaluations ORDER BY x_key"
+    assert rows(out, same) == rows(surrogate_run, same)  # the same proposals, round after round
+    assert (out / "pareto.csv").read_bytes() == (surrogate_run / "pareto.csv").read_bytes()
+
+
+def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfcar_fmu, tmp_path, capsys):
+    study = tmp_path / "s.toml"
+    from cosim_opt.study import write_study
+    import dataclasses
+    from cosim_opt.study import Optimiser
+    write_study(dataclasses.replace(paper_study(), optimiser=Optimiser("smsemoa", 250)), study)
+    out = tmp_path / "sms"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(out), "--seed", "2",
+                 "--workers", "0"]) == 0
+    settings = json.loads(dict(rows(out, "SELECT key, value FROM meta"))["settings"])
+    assert settings["algorithm"] == "smsemoa" and settings["max_evaluations"] == 250
+    assert rows(out, "SELECT COUNT(*) FROM evaluations") == [(240,)]  # two generations: a third would pass 250
+    assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(tmp_path / "x"),
+                 "--algorithm", "nsga2", "--max-evaluations", "100"]) == 2
+    assert "less than one generation of nsga2" in capsys.readouterr().err
+    study.write_text(study.read_text().replace('algorithm = "smsemoa"', 'algorithm = "nsga-2"'))
+    assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(tmp_path / "y")]) == 2
+    assert "algorithm = 'nsga-2' (did you mean 'nsga2'" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
