@@ -11,12 +11,14 @@ Two targets, medians over the seeds: NSGA-II's converged final population, and t
 simulations needed to reach 99 % of each target, the optimiser's own time (the run's time
 minus the time spent waiting for simulations), and the wall time each algorithm would take
 to the first target for an FMU costing 0.1, 1 and 10 s a simulation on N workers
-(own time + simulations x cost / N). Writes a figure of the curves and a JSON of the numbers.
+(own time + simulations x cost / N). Writes a figure of the curves and a JSON of the numbers;
+each run's figures are cached in --out, so an interrupted benchmark continues where it stopped.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import sqlite3
 import statistics
 import sys
@@ -51,8 +53,11 @@ def best_subset(F: np.ndarray, size: int = 120) -> np.ndarray:
     return front[hypervolume_subset(front, size)]
 
 
-def run_one(study, fmu: Path, settings: Settings, out: Path, workers: int) -> dict:
-    """One run; per generation: evaluations so far, own time so far."""
+def run_one(study, fmu: Path, settings: Settings, out: Path, workers: int, cache: Path) -> dict:
+    """One run (or its cached figures, from an earlier invocation); per generation: evaluations
+    so far, own time so far."""
+    if cache.exists():
+        return pickle.loads(cache.read_bytes())
     waited = [0.0]
     curve: list[tuple[int, float]] = []
 
@@ -77,8 +82,10 @@ def run_one(study, fmu: Path, settings: Settings, out: Path, workers: int) -> di
         "SELECT e.f FROM population p JOIN evaluations e ON e.x_key = p.x_key "
         "WHERE p.generation = (SELECT MAX(number) FROM generations) GROUP BY p.position").fetchall()
     db.close()
-    return {"generation_of": [g for g, _ in rows], "F": np.array([json.loads(f) for _, f in rows]),
-            "population_F": np.array([json.loads(f) for (f,) in population]), "curve": curve}
+    result = {"generation_of": [g for g, _ in rows], "F": np.array([json.loads(f) for _, f in rows]),
+              "population_F": np.array([json.loads(f) for (f,) in population]), "curve": curve}
+    cache.write_bytes(pickle.dumps(result))
+    return result
 
 
 def curve_points(run: dict, ideal, nadir, checkpoints) -> list[tuple[int, float, float]]:
@@ -104,7 +111,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--surrogate-budget", type=int, default=400)
-    parser.add_argument("--long-budget", type=int, default=2600, help="one surrogate run this long (model time)")
+    parser.add_argument("--long-budget", type=int, default=2600, help="surrogate runs this long (model time)")
+    parser.add_argument("--long-batches", type=int, nargs="+", default=[0, 8],
+                        help="batch sizes of the long runs (0: the default for --workers)")
     parser.add_argument("--batches", type=int, nargs="+", default=[8, 16], help="other surrogate batch sizes")
     parser.add_argument("--out", type=Path, default=Path("bench-algorithms"))
     args = parser.parse_args()
@@ -123,12 +132,14 @@ def main() -> None:
                 s = Settings(**{**settings.__dict__, "seed": seed})
                 t0 = time.perf_counter()
                 results.setdefault(label, {})[seed] = run_one(study, fmu, s, Path(tmp) / f"{label}-{seed}",
-                                                              args.workers)
+                                                              args.workers, args.out / f"{label}-{seed}.pickle")
                 print(f"{label} seed {seed}: {results[label][seed]['curve'][-1][0]} simulations, "
                       f"{time.perf_counter() - t0:.0f} s", flush=True)
-        long_run = run_one(study, fmu, Settings(algorithm="surrogate", max_evaluations=args.long_budget,
-                                                seed=args.seeds[0], hv_window=10 ** 6),
-                           Path(tmp) / "surrogate-long", args.workers)
+        long_runs = {q: run_one(study, fmu, Settings(algorithm="surrogate", max_evaluations=args.long_budget,
+                                                     seed=args.seeds[0], hv_window=10 ** 6, max_generations=10 ** 6,
+                                                     batch_size=q or None),
+                                Path(tmp) / f"surrogate-long-{q}", args.workers,
+                                args.out / f"surrogate-long-q{q}.pickle") for q in args.long_batches}
 
     nadir = np.max([r["population_F"][non_dominated(r["population_F"])].max(axis=0)
                     for r in results["nsga2"].values()], axis=0)
@@ -155,14 +166,24 @@ def main() -> None:
             table.append({"algorithm": label, "seed": seed, "simulations": total, "final_hv": points[-1][1],
                           "to_99pct_final_population": n_a, "to_99pct_best_120": n_b,
                           "own_seconds": round(own_total, 1), "own_seconds_to_target": own_a})
-    long_points = curve_points(long_run, ideal, nadir, {n for n, _ in long_run["curve"]})
-    own = [o for _, o in long_run["curve"]]
-    n_long = [n for n, _ in long_run["curve"]]
-    rounds = np.diff([0.0] + own)
-    print(f"\nsurrogate, {n_long[-1]} simulations: own time {own[-1]:.1f} s; per round: median "
-          f"{np.median(rounds[:len(rounds) // 2]):.2f} s in the first half, {np.median(rounds[len(rounds) // 2:]):.2f} s "
-          f"in the second; own time at 400 simulations "
-          f"{next(o for n, o in long_run['curve'] if n >= 400):.1f} s; final hypervolume {long_points[-1][1]:.5f}")
+    print()
+    long_summary = {}
+    for q, long_run in long_runs.items():
+        n_long = np.array([n for n, _ in long_run["curve"]])
+        own = np.array([o for _, o in long_run["curve"]])
+        rounds = np.diff(own, prepend=0.0)
+        label = f"q={q}" if q else f"default q ({args.workers} workers)"
+        bands = [(0, 500), (500, 1000), (1000, 1500), (1500, 2000), (2000, 10 ** 9)]
+        per_round = {f"{a}-{b if b < 10 ** 9 else ''}": round(float(np.median(rounds[(n_long > a) & (n_long <= b)])), 3)
+                     for a, b in bands if np.any((n_long > a) & (n_long <= b))}
+        long_summary[label] = {"simulations": int(n_long[-1]), "own_seconds": round(float(own[-1]), 1),
+                               "own_seconds_at_400": round(float(own[np.searchsorted(n_long, 400)]), 1),
+                               "median_round_seconds_by_evaluations": per_round}
+        print(f"surrogate {label}, {n_long[-1]} simulations in {len(n_long)} rounds: own time {own[-1]:.1f} s "
+              f"({long_summary[label]['own_seconds_at_400']} s at 400); median seconds a round by evaluations so far: "
+              + ", ".join(f"{k}: {v}" for k, v in per_round.items()))
+    long_points = curve_points(long_runs[args.long_batches[0]], ideal, nadir,
+                               {n for n, _ in long_runs[args.long_batches[0]]["curve"]})
 
     print("\n| algorithm | seed | simulations | final HV | to 99 % of NSGA-II final pop. | to 99 % of NSGA-II best 120 "
           "| own time [s] |")
@@ -194,7 +215,7 @@ def main() -> None:
     (args.out / "bench_algorithms.json").write_text(json.dumps(
         {"ideal": ideal.tolist(), "nadir": nadir.tolist(), "targets": {"final_population": final_population,
                                                                        "best_120": best_120},
-         "table": table, "long": {"simulations": n_long, "own_seconds": own}}, indent=1))
+         "table": table, "long": long_summary}, indent=1))
     print(f"\nfigure: {args.out / 'algorithms.png'}")
 
 

@@ -237,3 +237,36 @@ def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfc
     assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(tmp_path / "y")]) == 2
     assert "algorithm = 'nsga-2' (did you mean 'nsga2'" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
+
+
+def test_a_lower_confidence_bound_changes_the_proposals_and_keeps_them_apart():
+    def proposals(confidence: float) -> np.ndarray:
+        surrogate = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=5, settings=SurrogateSettings(
+            batch_size=8, initial_designs=16, confidence=confidence))
+        told = drive(surrogate, lambda x: ok(dtlz2(x)), 16)
+        X = surrogate.ask()
+        assert np.linalg.norm(X[:, None, :] - np.array([e.x for e in told])[None, :, :], axis=2).min() >= 1e-3
+        return X
+
+    mean, bound = proposals(0.0), proposals(2.0)
+    assert mean.shape == bound.shape == (8, 5) and not np.allclose(mean, bound)
+
+
+def test_a_batch_is_the_greedy_hypervolume_improvement_each_pick_believed():
+    from cosim_opt.surrogate import _select
+    rng = np.random.default_rng(11)
+    front = rng.random((30, 3))
+    front = front[non_dominated(front)]
+    U = rng.random((60, 4))
+    F = rng.random((60, 3)) * 0.9
+    picks = _select(U, F, np.empty((0, 4)), front, 5, 1e-3)
+    # written here: normalise by the evaluated front, then each step the largest exact gain
+    ideal, span = front.min(axis=0), front.max(axis=0) - front.min(axis=0)
+    R, C = (front - ideal) / span, (F - ideal) / span
+    expected = []
+    for _ in range(5):
+        gains = [hypervolume(np.vstack([R, c])) - hypervolume(R) for c in C]
+        best = int(np.argmax(gains))
+        expected.append(best)
+        R, C[best] = np.vstack([R, C[best]]), np.inf
+    assert [int(np.flatnonzero((U == p).all(axis=1))[0]) for p in picks] == expected

@@ -8,6 +8,9 @@ process that needs only the evaluator does not pay for the optimiser and the plo
     with Evaluator(study, "my_car.fmu") as problem:   # the problem: objectives, constraints, load cases
         evaluation = problem.evaluate(problem.reference_design)   # an Evaluation: f, g, c, status, cases
     outcome = start(study, "my_car.fmu", Settings(pop_size=40, generations=10), "runs/mine")
+    outcome = start(study, "my_car.fmu", Settings(algorithm="surrogate", max_evaluations=300))
+
+The surrogate also serves any Python function through its ask/tell (Surrogate.ask, .tell).
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ _EXPORTS = {
     "Response": "records", "Settings": "optimize", "start": "runs", "resume": "runs", "rebuild": "runs",
     "RunOutcome": "runs", "RunStore": "store", "CosimOptError": "errors", "StudyError": "errors",
     "FmuError": "errors", "SimulationError": "errors", "AllDesignsFailed": "errors",
+    "Optimiser": "study", "Surrogate": "surrogate", "SurrogateSettings": "surrogate",
 }
 __all__ = ["__version__", *_EXPORTS]
 
@@ -33,7 +37,9 @@ if TYPE_CHECKING:
     from .records import Evaluation, FmiFailure, Generation, Response
     from .runs import RunOutcome, rebuild, resume, start
     from .store import RunStore
-    from .study import Constraint, DesignVariable, LoadCase, Objective, Study, load_study, paper_study, write_study
+    from .study import (Constraint, DesignVariable, LoadCase, Objective, Optimiser, Study, load_study, paper_study,
+                        write_study)
+    from .surrogate import Surrogate, SurrogateSettings
 
 
 def __getattr__(name: str) -> Any:

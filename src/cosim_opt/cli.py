@@ -96,7 +96,7 @@ def _settings(args: argparse.Namespace, study: Study):
     return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
                     algorithm=args.algorithm or study.optimiser.algorithm,
                     max_evaluations=args.max_evaluations or study.optimiser.max_evaluations,
-                    batch_size=args.batch_size, **extra)
+                    batch_size=args.batch_size, confidence=args.confidence, **extra)
 
 
 def _report_outcome(outcome, study_name: str) -> int:
@@ -384,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="evaluate at most this many designs (next to the convergence rule)")
     run.add_argument("--batch-size", type=_positive_int, default=None,
                      help="surrogate: designs per round (default: twice the workers, at least 4)")
+    run.add_argument("--confidence", type=float, default=0.0, metavar="K",
+                     help="surrogate: minimise the models' lower bound mean - K std instead of their mean "
+                          "(default 0; try 1-2 for a rough or noisy FMU)")
     run.add_argument("--generations", type=_positive_int, default=None,
                      help="run exactly this many generations (default: until the best hypervolume "
                           "improves < 0.1%% over 20 generations, at most --max-generations)")

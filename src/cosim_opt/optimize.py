@@ -40,7 +40,8 @@ class Settings:
     every offspring goes through polynomial mutation, each of its variables with 10 %.
     NSGA-III and SMS-EMOA use the same population and operators. pop_size is also the
     most designs a run's result holds, for every algorithm. batch_size is the surrogate's
-    designs per round (None: twice the workers, at least 4), initial_designs its Sobol start.
+    designs per round (None: twice the workers, at least 4), initial_designs its Sobol start,
+    confidence > 0 makes it minimise the lower bound mean - confidence x std (rough FMUs).
     """
 
     pop_size: int = 120
@@ -57,6 +58,7 @@ class Settings:
     max_evaluations: int | None = None
     batch_size: int | None = None
     initial_designs: int = 32
+    confidence: float = 0.0
 
 
 def batch_size_for(workers: int) -> int:
@@ -152,7 +154,8 @@ def new_algorithm(study: Study, settings: Settings):
         xl, xu = bounds(study)
         return Surrogate(xl, xu, n_obj, n_constr, settings.seed,
                          SurrogateSettings(batch_size=settings.batch_size or batch_size_for(1),
-                                           initial_designs=settings.initial_designs))
+                                           initial_designs=settings.initial_designs,
+                                           confidence=settings.confidence))
     operators = dict(pop_size=settings.pop_size,
                      crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))

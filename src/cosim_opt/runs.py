@@ -121,6 +121,8 @@ def check_settings(settings: Settings) -> None:
                         "or use --algorithm surrogate")
     if settings.batch_size is not None and settings.batch_size < 1:
         problems.append(f"batch_size = {settings.batch_size}: must be an integer >= 1")
+    if not (settings.confidence >= 0 and np.isfinite(settings.confidence)):
+        problems.append(f"confidence = {settings.confidence}: must be a number >= 0 (0: the models' mean)")
     if settings.initial_designs < 2:
         problems.append(f"initial_designs = {settings.initial_designs}: the surrogate needs at least 2 to start")
     if problems:

@@ -8,8 +8,9 @@ A run directory holds `run.sqlite` with
   worker, generation — one row per design evaluated;
 - generations: the convergence record (hypervolume, front size, best objectives) and the
   optimiser's pickled state, kept only for resuming;
-- population: each generation's population as rows (design keys), so that pareto.csv and
-  the figures are derived from plain rows (`cosim-opt report`), never from a pickle.
+- population: each generation's population as rows (design keys; the surrogate's: its
+  evaluated front). pareto.csv and the figures come from the evaluations' plain rows
+  (`cosim-opt report`), never from a pickle.
 
 One process owns a run directory at a time: `RunLock` holds an OS file lock on its
 `.lock` file, which dies with the process (a SIGKILL leaves no stale lock).
@@ -232,15 +233,6 @@ class RunStore:
     def last_algorithm(self) -> bytes | None:
         rows = self._read("SELECT algorithm FROM generations ORDER BY number DESC LIMIT 1")
         return rows[0][0] if rows else None
-
-    def last_population(self) -> list[Evaluation]:
-        """The last saved generation's population, each member's stored Evaluation, in order."""
-        rows = self._read("SELECT p.x_key, e.x FROM population p JOIN evaluations e ON e.x_key = p.x_key "
-                          "WHERE p.generation = (SELECT MAX(number) FROM generations) GROUP BY p.position "
-                          "ORDER BY p.position")
-        X = np.array([_array(x) for _, x in rows]).reshape(len(rows), -1)
-        known = self.known(X)
-        return [known[i] for i in range(len(X))]
 
     def _has_model_error(self) -> bool:
         return any(row[1] == "model_error" for row in self._read("PRAGMA table_info(generations)"))

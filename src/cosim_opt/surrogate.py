@@ -29,7 +29,7 @@ from .records import Evaluation
 class SurrogateSettings:
     batch_size: int = 8  # designs proposed per round
     initial_designs: int = 32  # the Sobol start
-    inner_generations: int = 40  # of NSGA-II on the prediction, per round
+    inner_generations: int = 30  # of NSGA-II on the prediction, per round
     inner_pop_size: int = 100
     confidence: float = 0.0  # > 0: minimise the lower bound mean - confidence * std (rough FMUs)
     min_distance: float = 1e-3  # to any evaluated design, in the unit box
@@ -243,8 +243,11 @@ def _feasible_front(ok: list[Evaluation]) -> np.ndarray:
 def _select(U: np.ndarray, F: np.ndarray, evaluated: np.ndarray, front: np.ndarray, q: int,
             min_distance: float) -> list[np.ndarray]:
     """Greedy hypervolume improvement of the predicted F over the evaluated front, each pick
-    added to the front before the next; candidates near an evaluated or picked design dropped."""
-    from moocore import hypervolume
+    added to the front before the next; candidates near an evaluated or picked design dropped.
+
+    A candidate's gain can only shrink as picks join the front, so a stale gain bounds the
+    fresh one (lazy greedy): few gains are computed again after the first pass."""
+    import heapq
     if len(U) == 0:
         return []
     if len(front) == 0:  # nothing feasible evaluated yet: improve on the candidates' own front
@@ -255,22 +258,38 @@ def _select(U: np.ndarray, F: np.ndarray, evaluated: np.ndarray, front: np.ndarr
     R = (front - ideal) / span
     C = (F - ideal) / span
     alive = _far_from(U, evaluated, min_distance)
+    heap = [(-gain, i) for i in np.flatnonzero(alive) if (gain := _gain(C[i], R, ref)) > 0]
+    heapq.heapify(heap)
     chosen: list[np.ndarray] = []
-    base = float(hypervolume(R, ref=ref))
-    for _ in range(q):
-        index = np.flatnonzero(alive & np.any(C < ref, axis=1))
-        if len(index) == 0:
-            break
-        gains = np.array([hypervolume(np.vstack([R, C[i]]), ref=ref) for i in index]) - base
-        best = int(np.argmax(gains))
-        if gains[best] <= 1e-12 * max(base, 1e-300):
-            break
-        i = index[best]
+    while heap and len(chosen) < q:
+        _, i = heapq.heappop(heap)
+        if not alive[i]:
+            continue
+        gain = _gain(C[i], R, ref)
+        if gain <= 0:
+            continue
+        if heap and gain < -heap[0][0]:
+            heapq.heappush(heap, (-gain, i))
+            continue
         chosen.append(U[i])
-        R = np.vstack([R, C[i]])
-        base += float(gains[best])
+        R = np.vstack([R, C[i]])  # believed: its predicted values join the front
         alive &= _far_from(U, U[i][None, :], min_distance)
     return chosen
+
+
+def _gain(c: np.ndarray, R: np.ndarray, ref: np.ndarray) -> float:
+    """Hypervolume that point c adds to the set R: its box to ref less the part R already
+    dominates (the hypervolume of R limited to c's box)."""
+    from moocore import hypervolume, is_nondominated
+    if np.any(c >= ref):
+        return 0.0
+    limited = np.maximum(R, c)
+    limited = limited[np.all(limited < ref, axis=1)]
+    if len(limited) and np.any(np.all(limited <= c, axis=1)):
+        return 0.0  # c is dominated (or equalled) by the front
+    if len(limited):
+        limited = limited[is_nondominated(limited)]
+    return float(np.prod(ref - c) - (hypervolume(limited, ref=ref) if len(limited) else 0.0))
 
 
 def _far_from(U: np.ndarray, others: np.ndarray, min_distance: float) -> np.ndarray:
