@@ -131,10 +131,11 @@ def main() -> None:
             for seed in args.seeds:
                 s = Settings(**{**settings.__dict__, "seed": seed})
                 t0 = time.perf_counter()
+                cached = (args.out / f"{label}-{seed}.pickle").exists()
                 results.setdefault(label, {})[seed] = run_one(study, fmu, s, Path(tmp) / f"{label}-{seed}",
                                                               args.workers, args.out / f"{label}-{seed}.pickle")
                 print(f"{label} seed {seed}: {results[label][seed]['curve'][-1][0]} simulations, "
-                      f"{time.perf_counter() - t0:.0f} s", flush=True)
+                      + ("(cached)" if cached else f"{time.perf_counter() - t0:.0f} s"), flush=True)
         long_runs = {q: run_one(study, fmu, Settings(algorithm="surrogate", max_evaluations=args.long_budget,
                                                      seed=args.seeds[0], hv_window=10 ** 6, max_generations=10 ** 6,
                                                      batch_size=q or None),
@@ -239,8 +240,10 @@ def _figure(curves, long_points, final_population, best_120, path: Path) -> None
     ax.plot(n, np.array(value) / final_population, color="k", lw=0.8, ls=":", label="surrogate, long run")
     ax.axhline(0.99, color="grey", lw=0.8, ls="--")
     ax.axhline(0.99 * best_120 / final_population, color="grey", lw=0.8, ls="-.")
-    ax.text(ax.get_xlim()[0] if False else 20, 0.99, "99 % of NSGA-II's final population", va="bottom", fontsize=8)
-    ax.text(20, 0.99 * best_120 / final_population, "99 % of NSGA-II's best 120", va="bottom", fontsize=8)
+    ax.text(0.99, 0.99, "99 % of NSGA-II's final population", va="top", ha="right", fontsize=8,
+            transform=ax.get_yaxis_transform())
+    ax.text(0.99, 0.99 * best_120 / final_population, "99 % of NSGA-II's best 120", va="bottom", ha="right",
+            fontsize=8, transform=ax.get_yaxis_transform())
     ax.set_xscale("log")
     ax.set_ylim(0.5, 1.12 * best_120 / final_population)
     ax.set_xlabel("simulations")

@@ -270,3 +270,21 @@ def test_a_batch_is_the_greedy_hypervolume_improvement_each_pick_believed():
         expected.append(best)
         R, C[best] = np.vstack([R, C[best]]), np.inf
     assert [int(np.flatnonzero((U == p).all(axis=1))[0]) for p in picks] == expected
+
+
+def test_the_models_posterior_is_scikit_learns():
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from cosim_opt.surrogate import _Models, _fit_kernels
+    rng = np.random.default_rng(2)
+    U = rng.random((60, 5))
+    Y = np.array([dtlz2(u) for u in U]) * [1.0, 10.0, 0.1, 3.0]
+    kernels = _fit_kernels(U, Y, None, seed=0)
+    models = _Models(U, Y, kernels)
+    X = rng.random((25, 5))
+    mean, std = models.predict(X, with_std=True)
+    for j, kernel in enumerate(kernels):
+        gp = GaussianProcessRegressor(kernel=kernel, optimizer=None, normalize_y=True).fit(U, Y[:, j])
+        m, s = gp.predict(X, return_std=True)
+        assert np.allclose(mean[:, j], m, rtol=1e-7, atol=1e-9 * np.abs(Y[:, j]).max())
+        assert np.allclose(std[:, j], s, rtol=1e-5, atol=1e-9 * np.abs(Y[:, j]).max())
+    assert np.array_equal(models.predict(X)[0], mean)

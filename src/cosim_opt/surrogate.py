@@ -176,24 +176,37 @@ class Surrogate:
 
 
 class _Models:
-    """One Gaussian process per column of Y, with fixed hyperparameters."""
+    """One Gaussian process per column of Y, with fixed hyperparameters (scikit-learn kernels).
+
+    The posterior is written out (one Cholesky factor per column, y normalised as scikit-learn's
+    normalize_y does): scikit-learn's fit would factorise twice, once more for the likelihood,
+    which is not needed here; tests pin it to GaussianProcessRegressor's prediction."""
 
     def __init__(self, U: np.ndarray, Y: np.ndarray, kernels: list):
-        from sklearn.gaussian_process import GaussianProcessRegressor
-        self.gps = []
+        from scipy.linalg import cho_factor, cho_solve
+        self.U, self.kernels = U, kernels
+        self.offset = Y.mean(axis=0)
+        std = Y.std(axis=0)
+        self.scale = np.where(std > 0, std, 1.0)
+        Z = (Y - self.offset) / self.scale
+        self.factors, self.alphas = [], []
         for j, kernel in enumerate(kernels):
-            gp = GaussianProcessRegressor(kernel=kernel, optimizer=None, normalize_y=True)
-            self.gps.append(gp.fit(U, Y[:, j]))
+            K = kernel(U)
+            K[np.diag_indices_from(K)] += 1e-10  # scikit-learn's default jitter (alpha)
+            factor = cho_factor(K, lower=True, check_finite=False)
+            self.factors.append(factor)
+            self.alphas.append(cho_solve(factor, Z[:, j], check_finite=False))
 
     def predict(self, U: np.ndarray, with_std: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        from scipy.linalg import solve_triangular
         means, stds = [], []
-        for gp in self.gps:
+        for j, kernel in enumerate(self.kernels):
+            cross = kernel(U, self.U)
+            means.append(cross @ self.alphas[j] * self.scale[j] + self.offset[j])
             if with_std:
-                m, sd = gp.predict(U, return_std=True)
-                stds.append(sd)
-            else:
-                m = gp.predict(U)
-            means.append(m)
+                v = solve_triangular(self.factors[j][0], cross.T, lower=True, check_finite=False)
+                variance = np.maximum(kernel.diag(U) - np.einsum("ij,ij->j", v, v), 0.0)
+                stds.append(np.sqrt(variance) * self.scale[j])
         mean = np.column_stack(means)
         return mean, (np.column_stack(stds) if with_std else np.zeros_like(mean))
 
