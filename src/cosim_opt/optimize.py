@@ -239,8 +239,8 @@ def optimise(study: Study, runner, settings: Settings, store, *,
                             front_F.min(axis=0) if len(front_F) else np.full(len(study.objectives), np.nan),
                             algorithm.model_error)
         history.append(record)
-        store.save_generation(record, np.array([e.x for e in population]).reshape(len(population), -1),
-                              _state(algorithm))
+        kept = np.empty((0, len(X[0]))) if isinstance(algorithm, Surrogate) else np.array([e.x for e in population])
+        store.save_generation(record, kept, _state(algorithm))  # the surrogate keeps no population
         if on_generation is not None:
             on_generation(record, settings)
         if failed.all():  # the next generation would fail the same way: stop and say why

@@ -8,8 +8,8 @@ A run directory holds `run.sqlite` with
   worker, generation — one row per design evaluated;
 - generations: the convergence record (hypervolume, front size, best objectives) and the
   optimiser's pickled state, kept only for resuming;
-- population: each generation's population as rows (design keys; the surrogate's: its
-  evaluated front). pareto.csv and the figures come from the evaluations' plain rows
+- population: each generation's population as rows (design keys; none for the surrogate,
+  which keeps no population). pareto.csv and the figures come from the evaluations' plain rows
   (`cosim-opt report`), never from a pickle.
 
 One process owns a run directory at a time: `RunLock` holds an OS file lock on its

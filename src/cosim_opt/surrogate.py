@@ -120,7 +120,7 @@ class Surrogate:
         F = np.array([e.f for e in ok])
         Y = np.column_stack([F, np.array([e.g for e in ok]).reshape(len(ok), -1)]) if self.n_constraints else F
         model = self._model(U, Y, rng)
-        candidates = self._inner_search(model, U, F, ok, rng)
+        candidates = self._inner_search(model, U, ok, rng)
         mean, _ = model.predict(candidates)
         feasible = np.all(mean[:, self.n_objectives:] <= 0, axis=1)
         chosen = _select(candidates[feasible], mean[feasible, :self.n_objectives], U_all, F[_feasible_front(ok)],
@@ -142,7 +142,7 @@ class Surrogate:
         conditioning = _best_ranked(Y[:, :self.n_objectives], s.max_conditioning, rng)
         return _Models(U[conditioning], Y[conditioning], kernels)
 
-    def _inner_search(self, model: "_Models", U: np.ndarray, F: np.ndarray, ok: list[Evaluation],
+    def _inner_search(self, model: "_Models", U: np.ndarray, ok: list[Evaluation],
                       rng: np.random.Generator) -> np.ndarray:
         """NSGA-II on the prediction, started from the evaluated front and the last round's population."""
         from pymoo.algorithms.moo.nsga2 import NSGA2
