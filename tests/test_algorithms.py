@@ -181,7 +181,7 @@ def surrogate_run(halfcar_fmu, tmp_path_factory) -> Path:
     return out
 
 
-def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(surrogate_run):
+def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(surrogate_run, capsys):
     assert rows(surrogate_run, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
     generations = rows(surrogate_run, "SELECT number, evaluations, model_error FROM generations ORDER BY number")
     assert [n for _, n, _ in generations] == list(range(32, 73, 8))  # the Sobol start, then batches of 8
@@ -189,6 +189,9 @@ def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(
     front = np.genfromtxt(surrogate_run / "pareto.csv", delimiter=",", names=True)
     assert 0 < len(front) <= 72
     assert (surrogate_run / "report.html").stat().st_size > 0
+    assert main(["runs", str(surrogate_run.parent)]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if str(surrogate_run) in x)
+    assert " surrogate " in line and " 72 " in line
 
 
 def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_twice(

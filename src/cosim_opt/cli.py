@@ -188,11 +188,13 @@ def _runs(args: argparse.Namespace) -> int:
         print(f"no runs under {args.folder}/")
         return 0
     if found:
-        print(f"{'run directory':<48} {'study':<12} {'kind':<11} {'state':<12} {'gen':>5} {'evals':>7}  best")
+        print(f"{'run directory':<48} {'study':<12} {'kind':<11} {'algorithm':<10} {'state':<12} {'gen':>5} "
+              f"{'evals':>7}  best")
     for r in found:
         best = " ".join(f"{k} {v:.4g}" for k, v in r.best.items())
         generations = str(r.generations) if r.kind == "run" else "-"
-        print(f"{str(r.run_dir):<48} {r.study:<12} {r.kind:<11} {r.state:<12} {generations:>5} {r.evaluations:>7}  {best}")
+        print(f"{str(r.run_dir):<48} {r.study:<12} {r.kind:<11} {r.algorithm or '-':<10} {r.state:<12} "
+              f"{generations:>5} {r.evaluations:>7}  {best}")
     for run_dir, why in unreadable:
         print(f"unreadable: {run_dir}: {why}")
     return 0

@@ -390,6 +390,7 @@ class RunInfo:
     evaluations: int
     best: dict[str, float]
     kind: str = "run"  # or "sensitivity", "doe"
+    algorithm: str | None = None  # a run's optimiser
 
 
 def list_runs(folder: str | Path = "runs") -> tuple[list[RunInfo], list[tuple[Path, str]]]:
@@ -405,8 +406,10 @@ def list_runs(folder: str | Path = "runs") -> tuple[list[RunInfo], list[tuple[Pa
             meta, history = store.meta(), store.history()
             names = [o["name"] for o in meta.get("study", {}).get("objectives", [])]
             best = dict(zip(names, history[-1].best.tolist())) if history else {}
+            kind = meta.get("kind", "run")
+            algorithm = meta.get("settings", {}).get("algorithm", "nsga2") if kind == "run" else None
             runs.append(RunInfo(db.parent, meta.get("study", {}).get("name", "?"), store.state(),
-                                len(history), store.evaluation_count(), best, meta.get("kind", "run")))
+                                len(history), store.evaluation_count(), best, kind, algorithm))
         except CosimOptError as e:
             unreadable.append((db.parent, str(e)))
         finally:
