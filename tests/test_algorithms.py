@@ -236,6 +236,8 @@ def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfc
     assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(tmp_path / "x"),
                  "--algorithm", "nsga2", "--max-evaluations", "100"]) == 2
     assert "less than one generation of nsga2" in capsys.readouterr().err
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "z"), "--batch-size", "8"]) == 2
+    assert "batch_size and confidence are the surrogate's" in capsys.readouterr().err
     study.write_text(study.read_text().replace('algorithm = "smsemoa"', 'algorithm = "nsga-2"'))
     assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(tmp_path / "y")]) == 2
     assert "algorithm = 'nsga-2' (did you mean 'nsga2'" in capsys.readouterr().err
@@ -291,3 +293,12 @@ def test_the_models_posterior_is_scikit_learns():
         assert np.allclose(mean[:, j], m, rtol=1e-7, atol=1e-9 * np.abs(Y[:, j]).max())
         assert np.allclose(std[:, j], s, rtol=1e-5, atol=1e-9 * np.abs(Y[:, j]).max())
     assert np.array_equal(models.predict(X)[0], mean)
+
+
+def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu, tmp_path):
+    out = tmp_path / "three"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--algorithm", "surrogate",
+                 "--max-evaluations", "44", "--workers", "3"]) == 0
+    settings = json.loads(dict(rows(out, "SELECT key, value FROM meta"))["settings"])
+    assert settings["batch_size"] == 6
+    assert [n for (n,) in rows(out, "SELECT evaluations FROM generations ORDER BY number")] == [32, 38, 44]

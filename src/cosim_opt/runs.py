@@ -123,6 +123,9 @@ def check_settings(settings: Settings) -> None:
         problems.append(f"batch_size = {settings.batch_size}: must be an integer >= 1")
     if not (settings.confidence >= 0 and np.isfinite(settings.confidence)):
         problems.append(f"confidence = {settings.confidence}: must be a number >= 0 (0: the models' mean)")
+    if settings.algorithm != "surrogate" and (settings.batch_size is not None or settings.confidence):
+        problems.append(f"batch_size and confidence are the surrogate's: {settings.algorithm} proposes whole "
+                        "generations (use --algorithm surrogate, or leave them out)")
     if settings.initial_designs < 2:
         problems.append(f"initial_designs = {settings.initial_designs}: the surrogate needs at least 2 to start")
     if problems:
@@ -140,13 +143,16 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     fmu = Path(fmu).absolute()
     check_settings(settings)
     n_workers = _workers(study, workers)
-    if settings.algorithm == "surrogate" and settings.batch_size is None:  # recorded: a resume proposes the same
-        settings = dataclasses.replace(settings, batch_size=batch_size_for(n_workers))
     # the run's one FMU instance in this process: every problem of the study is found opening it,
     # before anything is written; it then serves a serial run and the report
     with Evaluator(study, fmu) as evaluator, \
             new_run(study, fmu, evaluator, out, "run", n_workers, dask, seed=settings.seed,
                     settings=asdict(settings)) as (run_dir, store, resolved, runner):
+        if settings.algorithm == "surrogate" and settings.batch_size is None:
+            # two designs per worker the runner has (a Dask cluster's too); recorded, so a resume
+            # elsewhere proposes the same batches
+            settings = dataclasses.replace(settings, batch_size=batch_size_for(runner.live_workers))
+            store.set_meta(settings=asdict(settings))
         return _execute(run_dir, store, resolved, evaluator, settings, runner, on_start, on_generation)
 
 
