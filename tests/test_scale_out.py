@@ -53,6 +53,20 @@ def test_a_dask_cluster_gives_the_serial_answer(halfcar_fmu, serial_front, clust
     assert "[dask, 2 live]" in capsys.readouterr().err
 
 
+def test_a_surrogate_run_on_dask_batches_for_the_cluster_and_gives_the_serial_answer(halfcar_fmu, cluster, tmp_path):
+    import json
+    import sqlite3
+    surrogate = ["--algorithm", "surrogate", "--max-evaluations", "44", "--seed", "2"]
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "d"), *surrogate,
+                 "--dask", cluster.scheduler_address]) == 0
+    with sqlite3.connect(tmp_path / "d" / "run.sqlite") as db:
+        settings = json.loads(db.execute("SELECT value FROM meta WHERE key = 'settings'").fetchone()[0])
+    assert settings["batch_size"] == 4  # two designs per cluster worker, at least 4
+    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "s"), *surrogate, "--workers", "0",
+                 "--batch-size", "4"]) == 0
+    assert (tmp_path / "d" / "pareto.csv").read_bytes() == (tmp_path / "s" / "pareto.csv").read_bytes()
+
+
 def worker_pids(address: str) -> dict[str, int]:
     from distributed import Client
     with Client(address) as client:
