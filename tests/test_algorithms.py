@@ -302,3 +302,19 @@ def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu
     settings = json.loads(dict(rows(out, "SELECT key, value FROM meta"))["settings"])
     assert settings["batch_size"] == 6
     assert [n for (n,) in rows(out, "SELECT evaluations FROM generations ORDER BY number")] == [32, 38, 44]
+
+
+def test_a_constrained_surrogate_run_keeps_only_designs_within_every_limit(halfcar_fmu, tmp_path):
+    import csv
+    ride = Path(__file__).resolve().parents[1] / "examples" / "ride_and_handling.toml"
+    out = tmp_path / "ride"
+    assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(ride), "--out", str(out), "--algorithm",
+                 "surrogate", "--max-evaluations", "56", "--batch-size", "8", "--workers", "2"]) == 0
+    g = [json.loads(x) for (x,) in rows(out, "SELECT g FROM evaluations WHERE status = 'ok'")]
+    assert sum(max(v) > 0 for v in g) > 0, "the constraints never bit: the test shows nothing"
+    with open(out / "pareto.csv", newline="") as f:
+        kept = list(csv.DictReader(f))
+    assert kept
+    for r in kept:
+        assert float(r["rattle_front"]) <= 0.075 and float(r["rattle_rear"]) <= 0.075
+        assert float(r["contact_front"]) >= 600.0 and float(r["contact_rear"]) >= 600.0
