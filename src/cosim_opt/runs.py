@@ -22,10 +22,10 @@ from . import report
 from .errors import AllDesignsFailed, CosimOptError, StudyError
 from .evaluate import Evaluator, grid_of
 from .files import sha256_of
-from .optimize import ALGORITHMS, Result, Settings, batch_size_for, optimise, result_set
+from .optimize import Result, Settings, batch_size_for, optimise, result_set
 from .runners import make_runner
 from .store import DATABASE, LOCK, RunLock, RunStore
-from .study import Study, _suggest, study_from_dict, write_study
+from .study import ALGORITHMS, Study, _suggest, study_from_dict, write_study
 
 MAX_WORKERS_PER_CPU = 4
 
