@@ -22,30 +22,32 @@ def halfcar_fmu(tmp_path_factory) -> Path:
     return build_fmu.build(tmp_path_factory.mktemp("fmu") / "halfcar.fmu")
 
 
+def python_fmu(tmp_path_factory, name: str, slave: str, *project_files: str, fmi3: bool = False) -> Path:
+    """tests/fmus/<slave> built into <name>.fmu by PythonFMU (pythonfmu3 for FMI 3.0)."""
+    if fmi3:
+        from pythonfmu3 import FmuBuilder
+    else:
+        from pythonfmu import FmuBuilder
+    dest = tmp_path_factory.mktemp(name) / f"{name}.fmu"
+    return Path(FmuBuilder.build_FMU(FMUS / slave, dest=dest, project_files=[FMUS / f for f in project_files]))
+
+
 @pytest.fixture(scope="session")
 def quartercar_fmu(tmp_path_factory) -> Path:
     """A vehicle FMU that is not ours: FMI 2.0, other model, other names."""
-    from pythonfmu import FmuBuilder
-    dest = tmp_path_factory.mktemp("quartercar2") / "quartercar2.fmu"
-    return Path(FmuBuilder.build_FMU(FMUS / "quartercar_fmi2.py", dest=dest,
-                                     project_files=[FMUS / "quartercar_model.py", FMUS / "fmu_xml.py"]))
+    return python_fmu(tmp_path_factory, "quartercar2", "quartercar_fmi2.py", "quartercar_model.py", "fmu_xml.py")
 
 
 @pytest.fixture(scope="session")
 def faulty_fmu(tmp_path_factory) -> Path:
     """Errors, raises, returns NaN or hangs, by region of its parameter space."""
-    from pythonfmu import FmuBuilder
-    dest = tmp_path_factory.mktemp("faulty") / "faulty.fmu"
-    return Path(FmuBuilder.build_FMU(FMUS / "faulty_slave.py", dest=dest, project_files=[FMUS / "fmu_xml.py"]))
+    return python_fmu(tmp_path_factory, "faulty", "faulty_slave.py", "fmu_xml.py")
 
 
 @pytest.fixture(scope="session")
 def quartercar3_fmu(tmp_path_factory) -> Path:
     """The same quarter car as an FMI 3.0 co-simulation FMU."""
-    from pythonfmu3 import FmuBuilder
-    dest = tmp_path_factory.mktemp("quartercar3") / "quartercar3.fmu"
-    return Path(FmuBuilder.build_FMU(FMUS / "quartercar_fmi3.py", dest=dest,
-                                     project_files=[FMUS / "quartercar_model.py"]))
+    return python_fmu(tmp_path_factory, "quartercar3", "quartercar_fmi3.py", "quartercar_model.py", fmi3=True)
 
 
 class PlainFmpyDriver:
@@ -132,9 +134,7 @@ def first_order_fmu(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def ishigami_fmu(tmp_path_factory) -> Path:
     """Its output is the Ishigami function of its three parameters."""
-    from pythonfmu import FmuBuilder
-    dest = tmp_path_factory.mktemp("ishigami") / "ishigami.fmu"
-    return Path(FmuBuilder.build_FMU(FMUS / "ishigami_slave.py", dest=dest, project_files=[FMUS / "fmu_xml.py"]))
+    return python_fmu(tmp_path_factory, "ishigami", "ishigami_slave.py", "fmu_xml.py")
 
 
 @pytest.fixture(scope="session")

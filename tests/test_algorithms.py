@@ -5,12 +5,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
-import signal
-import sqlite3
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +16,7 @@ from cosim_opt.optimize import Settings, _dumps, _loaded, new_algorithm
 from cosim_opt.records import Evaluation
 from cosim_opt.study import paper_study
 from cosim_opt.surrogate import Surrogate, SurrogateSettings
+from processes import kill_when, rows
 
 TRUE_DTLZ2_HV = 1.1 ** 4 - np.pi ** 2 / 32  # the dominated volume above the unit sphere's orthant, ref 1.1
 
@@ -169,11 +164,6 @@ SURROGATE = ["--algorithm", "surrogate", "--max-evaluations", "72", "--batch-siz
              "--workers", "2"]
 
 
-def rows(run_dir: Path, sql: str):
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
-        return db.execute(sql).fetchall()
-
-
 @pytest.fixture(scope="module")
 def surrogate_run(halfcar_fmu, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("surrogate") / "whole"
@@ -197,21 +187,9 @@ def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(
 def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_twice(
         halfcar_fmu, surrogate_run, tmp_path):
     out = tmp_path / "killed"
-    process = subprocess.Popen([sys.executable, "-m", "cosim_opt.cli", "run", "--fmu", str(halfcar_fmu),
-                                "--out", str(out), *SURROGATE], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, start_new_session=True)
-    try:  # kill it in the middle of a batch
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            try:
-                if rows(out, "SELECT COUNT(*) FROM evaluations WHERE generation = 4")[0][0] >= 3:
-                    break
-            except sqlite3.OperationalError:
-                pass
-            time.sleep(0.01)
-        os.killpg(process.pid, signal.SIGKILL)
-    finally:
-        process.wait()
+    # kill it in the middle of a batch
+    kill_when(["run", "--fmu", str(halfcar_fmu), "--out", str(out), *SURROGATE], out,
+              "SELECT COUNT(*) FROM evaluations WHERE generation = 4", 3)
     before = rows(out, "SELECT COUNT(*) FROM evaluations")[0][0]
     assert 40 < before < 72, "the kill came too late to test anything"
     assert main(["resume", str(out), "--workers", "1"]) == 0

@@ -5,18 +5,14 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import signal
 import sqlite3
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cosim_opt.cli import main
+from processes import kill_when
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 ISHIGAMI = FMUS / "ishigami.toml"
@@ -104,21 +100,7 @@ def test_a_killed_analysis_resumes_to_the_same_indices_without_simulating_twice(
     args = ["sensitivity", "--fmu", str(halfcar_fmu), "--method", "sobol", "--samples", "256", "--workers", "0"]
     assert main([*args, "--out", str(tmp_path / "whole")]) == 0
     out = tmp_path / "killed"
-    process = subprocess.Popen([sys.executable, "-m", "cosim_opt.cli", *args, "--out", str(out)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            try:
-                with sqlite3.connect(out / "run.sqlite") as db:
-                    if db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0] >= 600:
-                        break
-            except sqlite3.OperationalError:
-                pass
-            time.sleep(0.02)
-        os.killpg(process.pid, signal.SIGKILL)
-    finally:
-        process.wait()
+    kill_when([*args, "--out", str(out)], out, "SELECT COUNT(*) FROM evaluations", 600)
     with sqlite3.connect(out / "run.sqlite") as db:
         before = db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
     assert 600 <= before < 2048 and not (out / "sensitivity.csv").exists()

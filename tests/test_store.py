@@ -1,29 +1,21 @@
 """Nothing lost: the run store, resume after SIGKILL, refusals, the runs listing, report."""
 from __future__ import annotations
 
-import os
 import shutil
-import signal
 import sqlite3
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from cosim_opt.cli import main
+from processes import kill_when, rows
 
 ARGS = ["--pop-size", "30", "--generations", "6", "--seed", "5", "--workers", "2"]
 
 
 def cli(*args: str) -> int:
     return main(list(args))
-
-
-def rows(run_dir: Path, sql: str):
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
-        return db.execute(sql).fetchall()
 
 
 @pytest.fixture(scope="module")
@@ -47,24 +39,9 @@ def test_every_evaluation_and_generation_is_in_the_store(uninterrupted):
 def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulating(
         halfcar_fmu, uninterrupted, tmp_path, monkeypatch):
     out = tmp_path / "killed"
-    process = subprocess.Popen([sys.executable, "-m", "cosim_opt.cli", "run", "--fmu", str(halfcar_fmu),
-                                "--out", str(out), *ARGS], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
-        # wait until generation 3 is saved and generation 4 is partly simulated, then SIGKILL
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            if (out / "run.sqlite").exists():
-                try:
-                    done = rows(out, "SELECT COUNT(*) FROM evaluations WHERE generation = 4")[0][0]
-                except sqlite3.OperationalError:
-                    done = 0
-                if done >= 5:
-                    break
-            time.sleep(0.02)
-        os.killpg(process.pid, signal.SIGKILL)
-    finally:
-        process.wait()
+    # wait until generation 3 is saved and generation 4 is partly simulated, then SIGKILL
+    kill_when(["run", "--fmu", str(halfcar_fmu), "--out", str(out), *ARGS], out,
+              "SELECT COUNT(*) FROM evaluations WHERE generation = 4", 5)
     before = rows(out, "SELECT COUNT(*) FROM evaluations")[0][0]
     generations_before = rows(out, "SELECT COUNT(*) FROM generations")[0][0]
     assert 3 <= generations_before < 6 and before < 180, "the kill came too late to test anything"

@@ -209,22 +209,10 @@ def optimise(study: Study, runner, settings: Settings, store, *,
         X = algorithm.ask(left)
         if len(X) == 0:
             break  # the next generation would pass the budget
-        evaluations: list[Evaluation | None] = [None] * len(X)
-        for i, e in store.known(X).items():  # simulated before this process was killed
-            evaluations[i] = e
-        missing = [i for i, e in enumerate(evaluations) if e is None]
-
-        def on_result(j: int, e) -> None:
-            evaluations[missing[j]] = e
-            store.add_evaluation(generation, e)
-
         t0 = time.perf_counter()
-        if missing:
-            runner.evaluate(X[missing], on_result)
+        done, simulated_now = store.evaluate(runner, X, generation)
         waited += time.perf_counter() - t0
-        simulated += len(missing)
-        done = [e for e in evaluations if e is not None]
-        assert len(done) == len(X), "the runner left designs unevaluated"
+        simulated += simulated_now
         algorithm.tell(done)
         failed = np.array([not e.ok for e in done])
         population = _members(algorithm, store)
@@ -240,7 +228,7 @@ def optimise(study: Study, runner, settings: Settings, store, *,
                             algorithm.model_error)
         history.append(record)
         kept = np.empty((0, len(X[0]))) if isinstance(algorithm, Surrogate) else np.array([e.x for e in population])
-        store.save_generation(record, kept, _state(algorithm))  # the surrogate keeps no population
+        store.save_generation(record, kept, _dumps(algorithm))  # the surrogate keeps no population
         if on_generation is not None:
             on_generation(record, settings)
         if failed.all():  # the next generation would fail the same way: stop and say why
@@ -249,16 +237,6 @@ def optimise(study: Study, runner, settings: Settings, store, *,
     return Result(result_set(store, settings.pop_size), history,
                   settings.generations is None and _converged(history, settings),
                   time.perf_counter() - start, waited, simulated)
-
-
-def _state(algorithm) -> bytes:
-    if isinstance(algorithm, Surrogate):
-        evaluations, algorithm.evaluations = algorithm.evaluations, []
-        try:
-            return _dumps(algorithm)
-        finally:
-            algorithm.evaluations = evaluations
-    return _dumps(algorithm)
 
 
 def _dumps(obj) -> bytes:

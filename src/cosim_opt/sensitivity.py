@@ -198,29 +198,20 @@ def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.nda
              on_progress: Callable | None) -> Outcome:
     store.mark_running()
     t0 = time.perf_counter()
-    evaluations: list[Evaluation | None] = [None] * len(X)
-    for i, e in store.known(X).items():
-        evaluations[i] = e
-    missing = [i for i, e in enumerate(evaluations) if e is None]
-    done = len(X) - len(missing)
+    complete: list[Evaluation] = []
+    simulated = 0
     try:
-        for start in range(0, len(missing), BATCH):
-            batch = missing[start:start + BATCH]
-
-            def on_result(j: int, e: Evaluation, batch=batch) -> None:
-                evaluations[batch[j]] = e
-                store.add_evaluation(0, e)
-
-            runner.evaluate(X[batch], on_result)
-            done += len(batch)
-            if on_progress is not None:
-                failed = sum(1 for e in evaluations if e is not None and not e.ok)
-                on_progress(done, len(X), len(missing[:start + len(batch)]), time.perf_counter() - t0, failed, runner)
+        for start in range(0, len(X), BATCH):
+            batch, simulated_now = store.evaluate(runner, X[start:start + BATCH], 0)
+            complete += batch
+            simulated += simulated_now
+            if on_progress is not None and simulated_now:
+                failed = sum(1 for e in complete if not e.ok)
+                on_progress(len(complete), len(X), simulated, time.perf_counter() - t0, failed, runner)
     except BaseException:
         store.set_meta(state="interrupted")
         raise
-    complete = [e for e in evaluations if e is not None]
-    outcome = write_outputs(run_dir, study, plan, X, complete, simulated=len(missing))
+    outcome = write_outputs(run_dir, study, plan, X, complete, simulated=simulated)
     store.set_meta(state="finished", finished=_now())
     return outcome
 

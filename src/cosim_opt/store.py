@@ -198,6 +198,24 @@ class RunStore:
         where = "" if before_generation is None else f" WHERE generation < {int(before_generation)}"
         return [_evaluation(*row) for row in self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")]
 
+    def evaluate(self, runner, X: np.ndarray, generation: int) -> tuple[list[Evaluation], int]:
+        """X's Evaluations, in order: those stored before from here, the others from `runner`, each
+        stored the moment it arrives (a killed process loses none); and how many were simulated."""
+        evaluations: list[Evaluation | None] = [None] * len(X)
+        for i, e in self.known(X).items():
+            evaluations[i] = e
+        missing = [i for i, e in enumerate(evaluations) if e is None]
+
+        def on_result(j: int, e: Evaluation) -> None:
+            evaluations[missing[j]] = e
+            self.add_evaluation(generation, e)
+
+        if missing:
+            runner.evaluate(X[missing], on_result)
+        done = [e for e in evaluations if e is not None]
+        assert len(done) == len(X), "the runner left designs unevaluated"
+        return done, len(missing)
+
     def evaluation_count(self) -> int:
         return self._read("SELECT COUNT(*) FROM evaluations")[0][0]
 
@@ -217,6 +235,7 @@ class RunStore:
             with self.db:
                 if not self._has_model_error():  # a store of an earlier version, resumed
                     self.db.execute("ALTER TABLE generations ADD COLUMN model_error REAL")
+                    self._model_error_column = True
                 self.db.execute("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, "
                                 "hypervolume, best, algorithm, finished_at, model_error) "
                                 "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -235,7 +254,10 @@ class RunStore:
         return rows[0][0] if rows else None
 
     def _has_model_error(self) -> bool:
-        return any(row[1] == "model_error" for row in self._read("PRAGMA table_info(generations)"))
+        if getattr(self, "_model_error_column", None) is None:
+            self._model_error_column = any(row[1] == "model_error"
+                                           for row in self._read("PRAGMA table_info(generations)"))
+        return self._model_error_column
 
     def history(self) -> list[Generation]:
         error = "model_error" if self._has_model_error() else "NULL"

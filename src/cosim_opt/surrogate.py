@@ -61,6 +61,10 @@ class Surrogate:
     model_error: float | None = None  # of the last batch told: median |simulated - predicted| / |simulated|
     pending: _Pending | None = None
 
+    def __getstate__(self) -> dict:
+        # what it saves between rounds: the evaluations are the store's, handed back on resume
+        return {**self.__dict__, "evaluations": []}
+
     # -- the ask/tell protocol ---------------------------------------------------------
     def ask(self, limit: int | None = None) -> np.ndarray:
         """The next batch (at most `limit` designs), in the variables' own units."""
@@ -119,11 +123,12 @@ class Surrogate:
         U = self._unit(np.array([e.x for e in ok]))
         F = np.array([e.f for e in ok])
         Y = np.column_stack([F, np.array([e.g for e in ok]).reshape(len(ok), -1)]) if self.n_constraints else F
+        front = _feasible_front(ok)
         model = self._model(U, Y, rng)
-        candidates = self._inner_search(model, U, ok, rng)
+        candidates = self._inner_search(model, U[front], rng)
         mean, _ = model.predict(candidates)
         feasible = np.all(mean[:, self.n_objectives:] <= 0, axis=1)
-        chosen = _select(candidates[feasible], mean[feasible, :self.n_objectives], U_all, F[_feasible_front(ok)],
+        chosen = _select(candidates[feasible], mean[feasible, :self.n_objectives], U_all, F[front],
                          q, self.settings.min_distance)
         if len(chosen) < q:  # the prediction has no more to offer: spread the rest
             rest = _spread(rng.random((256, len(self.xl))), np.vstack([U_all, *chosen]) if chosen else U_all,
@@ -142,8 +147,7 @@ class Surrogate:
         conditioning = _best_ranked(Y[:, :self.n_objectives], s.max_conditioning, rng)
         return _Models(U[conditioning], Y[conditioning], kernels)
 
-    def _inner_search(self, model: "_Models", U: np.ndarray, ok: list[Evaluation],
-                      rng: np.random.Generator) -> np.ndarray:
+    def _inner_search(self, model: "_Models", front: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """NSGA-II on the prediction, started from the evaluated front and the last round's population."""
         from pymoo.algorithms.moo.nsga2 import NSGA2
         from pymoo.core.problem import Problem
@@ -160,7 +164,7 @@ class Surrogate:
                 if n_constr:
                     out["G"] = mean[:, n_obj:]
 
-        start = U[_feasible_front(ok)]
+        start = front
         if self.inner_population is not None:
             start = np.vstack([start, self.inner_population])
         start = np.unique(start, axis=0)
