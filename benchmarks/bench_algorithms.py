@@ -2,7 +2,7 @@
 
     python benchmarks/bench_algorithms.py [--seeds 1 2 3] [--workers 2] [--out bench-algorithms]
 
-Every run goes through cosim_opt.runs.start (the product's path) on local workers. Fronts are
+Every run goes through cosim_opt.campaigns.runs.start (the product's path) on local workers. Fronts are
 normalised one way for all: by the true single-objective minima (RESULTS.md, from
 examples/check_extremes.py) and a common nadir point (the worst values of NSGA-II's converged
 final fronts over the seeds); the hypervolume's reference point is 1.1 in every objective.
@@ -33,9 +33,9 @@ from common import ROOT, build_fmu  # noqa: F401
 sys.path.insert(0, str(ROOT / "src"))
 
 from cosim_opt import runs  # noqa: E402
-from cosim_opt.decision import hypervolume_subset, non_dominated  # noqa: E402
-from cosim_opt.optimize import Settings  # noqa: E402
-from cosim_opt.study import paper_study  # noqa: E402
+from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated  # noqa: E402
+from cosim_opt.optimisers.loop import Settings  # noqa: E402
+from cosim_opt.problem.study import paper_study  # noqa: E402
 
 # the single-objective minima over the bounds (RESULTS.md, examples/check_extremes.py)
 IDEAL = np.array([13.323, 15.124, 0.31342, 0.30703])

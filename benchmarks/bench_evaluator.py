@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from common import build_floor_fmu, build_fmu, interleaved_times, ratio_spread, spread
 
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import paper_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import paper_study
 
 
 def main() -> None:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from common import build_floor_fmu, build_fmu, interleaved_medians
 
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import paper_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import paper_study
 
 
 def fmpy_api_loop(evaluator: Evaluator):

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 from common import build_fmu, interleaved_times, ratio_spread, spread
 
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import Constraint, LoadCase, paper_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import Constraint, LoadCase, paper_study
 
 
 def main() -> None:

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 from common import interleaved_times, ratio_spread, spread
 
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import study_from_dict
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import study_from_dict
 
 HERE = Path(__file__).resolve().parent
 TESTS = HERE.parent / "tests"

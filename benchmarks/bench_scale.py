@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 from common import build_fmu
 
-from cosim_opt.runners import DaskRunner, ProcessRunner
-from cosim_opt.study import paper_study
+from cosim_opt.execution.cluster import DaskRunner
+from cosim_opt.execution.local import ProcessRunner
+from cosim_opt.problem.study import paper_study
 
 
 def _spin(n: int) -> int:

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from cosim_opt.cli import main
-from cosim_opt.decision import hypervolume_subset, non_dominated
-from cosim_opt.optimize import Settings, _dumps, _loaded, new_algorithm
-from cosim_opt.records import Evaluation
-from cosim_opt.study import paper_study
-from cosim_opt.surrogate import Surrogate, SurrogateSettings
+from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated
+from cosim_opt.optimisers.loop import Settings, _dumps, _loaded, new_algorithm
+from cosim_opt.problem.records import Evaluation
+from cosim_opt.problem.study import paper_study
+from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 from processes import kill_when, rows
 
 TRUE_DTLZ2_HV = 1.1 ** 4 - np.pi ** 2 / 32  # the dominated volume above the unit sphere's orthant, ref 1.1
@@ -201,9 +201,9 @@ def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_tw
 
 def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfcar_fmu, tmp_path, capsys):
     study = tmp_path / "s.toml"
-    from cosim_opt.study import write_study
+    from cosim_opt.problem.study import write_study
     import dataclasses
-    from cosim_opt.study import Optimiser
+    from cosim_opt.problem.study import Optimiser
     write_study(dataclasses.replace(paper_study(), optimiser=Optimiser("smsemoa", 250)), study)
     out = tmp_path / "sms"
     assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(out), "--seed", "2",
@@ -236,7 +236,7 @@ def test_a_lower_confidence_bound_changes_the_proposals_and_keeps_them_apart():
 
 
 def test_a_batch_is_the_greedy_hypervolume_improvement_each_pick_believed():
-    from cosim_opt.surrogate import _select
+    from cosim_opt.optimisers.surrogate import _select
     rng = np.random.default_rng(11)
     front = rng.random((30, 3))
     front = front[non_dominated(front)]
@@ -257,7 +257,7 @@ def test_a_batch_is_the_greedy_hypervolume_improvement_each_pick_believed():
 
 def test_the_models_posterior_is_scikit_learns():
     from sklearn.gaussian_process import GaussianProcessRegressor
-    from cosim_opt.surrogate import _Models, _fit_kernels
+    from cosim_opt.optimisers.surrogate import _Models, _fit_kernels
     rng = np.random.default_rng(2)
     U = rng.random((60, 5))
     Y = np.array([dtlz2(u) for u in U]) * [1.0, 10.0, 0.1, 3.0]

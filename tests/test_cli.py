@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cosim_opt.cli import main
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import load_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim_opt import fmu as fmu_module
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import load_study, paper_study
+from cosim_opt.fmi import runner as fmu_module
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import load_study, paper_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 

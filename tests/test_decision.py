@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cosim_opt.decision import non_dominated, normalise, pick
+from cosim_opt.optimisers.pareto import non_dominated, normalise, pick
 
 
 def test_non_dominated_keeps_exactly_the_undominated_rows():

@@ -11,9 +11,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from cosim_opt.errors import FmuError, SimulationError, StudyError
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.roads import double_bump
-from cosim_opt.study import load_study, paper_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.roads import double_bump
+from cosim_opt.problem.study import load_study, paper_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 QUARTER = dict(sprung_mass=300.0, unsprung_mass=40.0, spring_rate=20000.0, damper_rate=1500.0,
@@ -159,7 +159,7 @@ def raised_cosine_bumps(t: np.ndarray, amplitude: float = 0.08) -> np.ndarray:
 
 @pytest.mark.parametrize("a, b", [(1.0, 1.6), (1.5, 1.7)])  # neither sums to the start values' 2.7
 def test_each_design_gets_the_rear_delay_of_its_own_wheelbase(halfcar_fmu, a, b):
-    from cosim_opt.study import DesignVariable
+    from cosim_opt.problem.study import DesignVariable
     from conftest import PlainFmpyDriver
     paper = paper_study()
     study = dataclasses.replace(paper, design_variables=paper.design_variables + (

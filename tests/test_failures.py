@@ -11,8 +11,8 @@ import pytest
 
 from cosim_opt.cli import main
 from cosim_opt.errors import FmuError
-from cosim_opt.runners import ProcessRunner
-from cosim_opt.study import load_study
+from cosim_opt.execution.local import ProcessRunner
+from cosim_opt.problem.study import load_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 
@@ -59,7 +59,7 @@ def test_a_hanging_worker_is_killed_and_replaced(faulty_fmu):
 
 
 def test_a_worker_that_dies_costs_only_its_designs_in_flight(halfcar_fmu):
-    from cosim_opt.study import paper_study
+    from cosim_opt.problem.study import paper_study
     study = paper_study()
     runner = ProcessRunner(study, halfcar_fmu, 2, batch_size=10)
     results = {}
@@ -109,7 +109,7 @@ def test_a_corrupt_fmu_gets_one_clear_message(tmp_path, capsys):
     assert "is not a readable FMU" in err and err.count("\n") == 1
     assert not (tmp_path / "out").exists()
     with pytest.raises(FmuError, match="no modelDescription.xml"):
-        from cosim_opt.fmu import describe_fmu
+        from cosim_opt.fmi.runner import describe_fmu
         with zipfile.ZipFile(tmp_path / "empty.fmu", "w") as z:
             z.writestr("readme.txt", "x")
         describe_fmu(tmp_path / "empty.fmu")

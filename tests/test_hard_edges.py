@@ -58,7 +58,7 @@ def with_study(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
 # 1. one process per run directory ---------------------------------------------------------
 def hold_lock(run_dir: Path) -> subprocess.Popen:
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from cosim_opt.store import RunLock; RunLock(sys.argv[1], 'resume'); "
+        "import sys, time; from cosim_opt.campaigns.store import RunLock; RunLock(sys.argv[1], 'resume'); "
         "print('locked', flush=True); time.sleep(120)"), str(run_dir)], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"
     return holder
@@ -258,8 +258,8 @@ def test_a_generation_of_failures_stops_the_run_and_prints_the_reasons(halfcar_f
 
 # 5. no traceback: damaged stores, bad output folders, closed pipes ---------------------------
 def test_report_of_a_run_with_no_finished_generation_says_so(halfcar_fmu, tmp_path, capsys):
-    from cosim_opt.store import RunStore
-    from cosim_opt.study import paper_study
+    from cosim_opt.campaigns.store import RunStore
+    from cosim_opt.problem.study import paper_study
     (tmp_path / "young").mkdir()
     store = RunStore(tmp_path / "young", create=True)  # started, killed before its first generation
     store.set_meta(study=paper_study().to_dict(), fmu=str(halfcar_fmu), fmu_sha256="0" * 64)
@@ -329,7 +329,7 @@ def test_a_closed_pipe_ends_quietly(halfcar_fmu, finished):
 
 # 6. a kill while starting leaves a directory to start again ---------------------------------
 def test_a_run_killed_while_starting_can_be_started_again_in_its_directory(halfcar_fmu, tmp_path, capsys):
-    from cosim_opt.store import RunStore
+    from cosim_opt.campaigns.store import RunStore
     out = tmp_path / "stillborn"
     out.mkdir()
     RunStore(out, create=True).close()  # killed right after the store was created
@@ -341,7 +341,7 @@ def test_a_run_killed_while_starting_can_be_started_again_in_its_directory(halfc
 
 # 9. the rest: outputs whole or not at all, no leftovers, the skeleton's path ------------------
 def test_a_run_stopped_while_reporting_is_not_finished_and_resumes(halfcar_fmu, tmp_path, monkeypatch, capsys):
-    from cosim_opt import report
+    from cosim_opt.outputs import report
     real = report.write_figures
 
     def killed(*args, **kwargs):
@@ -371,8 +371,8 @@ def test_an_atomic_write_leaves_the_old_file_when_it_fails(tmp_path):
 
 def test_killed_and_timed_out_workers_leave_no_fmu_copy_behind(faulty_fmu, tmp_path, monkeypatch):
     import tempfile
-    from cosim_opt.runners import ProcessRunner
-    from cosim_opt.study import load_study
+    from cosim_opt.execution.local import ProcessRunner
+    from cosim_opt.problem.study import load_study
     monkeypatch.setenv("TMPDIR", str(tmp_path))  # the spawned workers' temporary folder too
     monkeypatch.setattr(tempfile, "tempdir", None)
     runner = ProcessRunner(load_study(ROOT / "tests" / "fmus" / "faulty.toml"), faulty_fmu, 2, timeout_s=1.0)
@@ -391,5 +391,5 @@ def test_the_skeleton_names_its_fmu_by_an_absolute_path(halfcar_fmu, tmp_path, m
     assert main(["inspect", "--fmu", "car.fmu", "--skeleton"]) == 0
     (tmp_path / "studies").mkdir()
     path = with_study(tmp_path / "studies", capsys.readouterr().out, "car.toml")
-    from cosim_opt.study import load_study
+    from cosim_opt.problem.study import load_study
     assert Path(load_study(path).fmu) == tmp_path / "car.fmu"

@@ -12,9 +12,9 @@ import pytest
 
 from cosim_opt.cli import main
 from cosim_opt.errors import StudyError
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.metrics import iso2631_wk_rms
-from cosim_opt.study import load_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.metrics import iso2631_wk_rms
+from cosim_opt.problem.study import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 RIDE = ROOT / "examples" / "ride_and_handling.toml"
@@ -142,8 +142,8 @@ def test_a_run_with_no_feasible_design_says_so_and_exits_non_zero(halfcar_fmu, t
 
 
 def test_a_failed_design_is_worse_for_nsga2_than_any_violation():
-    from cosim_opt.optimize import FAILED_VIOLATION, pymoo_values
-    from cosim_opt.records import Evaluation
+    from cosim_opt.optimisers.loop import FAILED_VIOLATION, pymoo_values
+    from cosim_opt.problem.records import Evaluation
     ok = Evaluation(np.zeros(2), np.ones(2), "ok", None, 0.0, g=np.array([1e6, -1.0]), c=np.zeros(2))
     failed = Evaluation.failure(np.zeros(2), 2, 2, "failed", "boom")
     F, G = pymoo_values([ok, failed], 2, 2)
@@ -168,7 +168,7 @@ def test_simulate_reports_every_load_case_and_writes_their_series(halfcar_fmu, t
 
 
 def test_a_study_without_load_cases_is_one_named_default():
-    from cosim_opt.study import paper_study
+    from cosim_opt.problem.study import paper_study
     study = paper_study()
     (case,) = study.cases()
     assert case.name == "default" and case.road == study.road and case.simulation == study.simulation

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim_opt.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, wk
+from cosim_opt.problem.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, wk
 
 # ISO 2631-1:1997 Table 3 (SPEC section 7): |Wk| at the one-third-octave centre frequencies
 WK_TABLE = {0.5: 0.418, 0.63: 0.459, 0.8: 0.477, 1.0: 0.482, 1.25: 0.485, 1.6: 0.494, 2.0: 0.531,

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from cosim_opt.cli import main
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.runners import ProcessRunner
-from cosim_opt.study import load_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.execution.local import ProcessRunner
+from cosim_opt.problem.study import load_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 STUDY = FMUS / "native.toml"

@@ -8,8 +8,8 @@ from pymoo.core.population import Population
 from pymoo.operators.crossover.sbx import SBX
 from pymoo.operators.mutation.pm import PM
 
-from cosim_opt.optimize import Settings, new_algorithm
-from cosim_opt.study import paper_study
+from cosim_opt.optimisers.loop import Settings, new_algorithm
+from cosim_opt.problem.study import paper_study
 
 
 def value(v) -> float:

@@ -20,7 +20,7 @@ OUTPUTS = ("acc_front", "acc_rear", "defl_front", "defl_rear", "theta", "z1")
 
 
 def paper_road():
-    from cosim_opt.roads import double_bump, secant_rates
+    from cosim_opt.problem.roads import double_bump, secant_rates
     t = np.arange(451) * 0.01
     front, rear = double_bump(t, 0.08), double_bump(t - 0.09, 0.08)
     return {"z01": front, "z02": rear, "dz01": secant_rates(front, 0.01), "dz02": secant_rates(rear, 0.01)}

@@ -6,9 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cosim_opt.roads import problems as road_problems
-from cosim_opt.roads import ISO8608_GD0, double_bump, front_profile, iso8608_profile, secant_rates
-from cosim_opt.study import Road
+from cosim_opt.problem.roads import problems as road_problems
+from cosim_opt.problem.roads import ISO8608_GD0, double_bump, front_profile, iso8608_profile, secant_rates
+from cosim_opt.problem.study import Road
 
 ROAD = Road(front_input="zf", rear_input="zr")
 

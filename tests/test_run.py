@@ -107,8 +107,8 @@ def test_a_modest_run_beats_the_reference_design_and_nears_the_global_minima(hal
 
     from scipy.optimize import minimize
 
-    from cosim_opt.evaluate import Evaluator
-    from cosim_opt.study import paper_study
+    from cosim_opt.problem.evaluator import Evaluator
+    from cosim_opt.problem.study import paper_study
     study = paper_study()
     low = np.array([d.low for d in study.design_variables])
     high = np.array([d.high for d in study.design_variables])

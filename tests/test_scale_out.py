@@ -127,9 +127,9 @@ def test_a_worker_that_joined_mid_run_takes_over_when_the_first_dies(
 
 
 def test_two_studies_on_one_live_cluster_each_get_their_own_answer(halfcar_fmu, cluster):
-    from cosim_opt.cluster import DaskRunner
-    from cosim_opt.evaluate import Evaluator
-    from cosim_opt.study import paper_study
+    from cosim_opt.execution.cluster import DaskRunner
+    from cosim_opt.problem.evaluator import Evaluator
+    from cosim_opt.problem.study import paper_study
     paper = paper_study()
     low = dataclasses.replace(paper, road=dataclasses.replace(paper.road, amplitude_m=0.02))
     x = np.array([[10000.0, 10000.0, 1000.0, 1000.0, 100000.0, 100000.0]])
@@ -148,7 +148,7 @@ def test_two_studies_on_one_live_cluster_each_get_their_own_answer(halfcar_fmu, 
 
 
 def with_timeouts(monkeypatch, **timeouts) -> None:
-    from cosim_opt import cluster as cluster_module
+    from cosim_opt.execution import cluster as cluster_module
     real = cluster_module.DaskRunner.__init__
     monkeypatch.setattr(cluster_module.DaskRunner, "__init__",
                         lambda self, *a, **k: real(self, *a, **{**k, **timeouts}))

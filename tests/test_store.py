@@ -48,7 +48,7 @@ def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulat
     assert not (out / "pareto.csv").exists()
     assert cli("runs", str(tmp_path)) == 0
     # count what the resuming process really hands to the FMU, not what it stores
-    from cosim_opt.runners import SerialRunner
+    from cosim_opt.execution.local import SerialRunner
     simulated = []
     real = SerialRunner.evaluate
     monkeypatch.setattr(SerialRunner, "evaluate", lambda self, X, on_result: (simulated.extend(X), real(self, X, on_result)))
@@ -102,7 +102,7 @@ def test_a_directory_that_is_no_run_is_refused(tmp_path, capsys):
 
 
 def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfcar_fmu, tmp_path, monkeypatch, capsys):
-    from cosim_opt import store as store_module
+    from cosim_opt.campaigns import store as store_module
     real = store_module._floats
     calls = []
 

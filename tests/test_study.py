@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from cosim_opt.errors import FmuError, StudyError
-from cosim_opt.evaluate import Evaluator
-from cosim_opt.study import load_study, paper_study, write_study
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.study import load_study, paper_study, write_study
 
 ROOT = Path(__file__).resolve().parents[1]
 

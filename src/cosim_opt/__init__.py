@@ -20,26 +20,28 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "Study": "study", "LoadCase": "study", "Objective": "study", "Constraint": "study",
-    "DesignVariable": "study", "load_study": "study", "paper_study": "study", "write_study": "study",
-    "Evaluator": "evaluate", "Evaluation": "records", "FmiFailure": "records", "Generation": "records",
-    "Response": "records", "Settings": "optimize", "start": "runs", "resume": "runs", "rebuild": "runs",
-    "RunOutcome": "runs", "RunStore": "store", "CosimOptError": "errors", "StudyError": "errors",
-    "FmuError": "errors", "SimulationError": "errors", "AllDesignsFailed": "errors",
-    "Optimiser": "study", "Surrogate": "surrogate", "SurrogateSettings": "surrogate",
+    **dict.fromkeys(("Study", "LoadCase", "Objective", "Constraint", "DesignVariable", "Optimiser", "load_study",
+                     "paper_study", "write_study"), "problem.study"),
+    **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
+    "Evaluator": "problem.evaluator",
+    "Settings": "optimisers.loop",
+    **dict.fromkeys(("Surrogate", "SurrogateSettings"), "optimisers.surrogate"),
+    **dict.fromkeys(("start", "resume", "rebuild", "RunOutcome"), "campaigns.runs"),
+    "RunStore": "campaigns.store",
+    **dict.fromkeys(("CosimOptError", "StudyError", "FmuError", "SimulationError", "AllDesignsFailed"), "errors"),
 }
 __all__ = ["__version__", *_EXPORTS]
 
 if TYPE_CHECKING:
-    from .errors import AllDesignsFailed, CosimOptError, FmuError, SimulationError, StudyError
-    from .evaluate import Evaluator
-    from .optimize import Settings
-    from .records import Evaluation, FmiFailure, Generation, Response
-    from .runs import RunOutcome, rebuild, resume, start
-    from .store import RunStore
-    from .study import (Constraint, DesignVariable, LoadCase, Objective, Optimiser, Study, load_study, paper_study,
+    from cosim_opt.errors import AllDesignsFailed, CosimOptError, FmuError, SimulationError, StudyError
+    from cosim_opt.problem.evaluator import Evaluator
+    from cosim_opt.optimisers.loop import Settings
+    from cosim_opt.problem.records import Evaluation, FmiFailure, Generation, Response
+    from cosim_opt.campaigns.runs import RunOutcome, rebuild, resume, start
+    from cosim_opt.campaigns.store import RunStore
+    from cosim_opt.problem.study import (Constraint, DesignVariable, LoadCase, Objective, Optimiser, Study, load_study, paper_study,
                         write_study)
-    from .surrogate import Surrogate, SurrogateSettings
+    from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 
 
 def __getattr__(name: str) -> Any:

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import CosimOptError, StudyError
-from .evaluate import Evaluator, grid_of
-from .fmu import check_runnable, describe_fmu, read_variables
-from .export import read_parameter_set
-from .study import ALGORITHMS, Study, _suggest, load_study, paper_study
+from cosim_opt import __version__
+from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
+from cosim_opt.outputs.export import read_parameter_set
+from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, load_study, paper_study
 
 
 def _study(args: argparse.Namespace) -> Study:
@@ -91,7 +91,7 @@ def _duration(seconds: float) -> str:
 
 
 def _settings(args: argparse.Namespace, study: Study):
-    from .optimize import Settings
+    from cosim_opt.optimisers.loop import Settings
     extra = {"max_generations": args.max_generations} if args.max_generations else {}
     return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
                     algorithm=args.algorithm or study.optimiser.algorithm,
@@ -115,7 +115,7 @@ def _report_outcome(outcome, study_name: str) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import runs
+    from cosim_opt.campaigns import runs
     study = _study(args)
     fmu = _fmu_path(args, study)
     settings = _settings(args, study)
@@ -146,7 +146,7 @@ def _analysis_outcome(outcome) -> int:
 
 
 def _analyse(args: argparse.Namespace) -> int:
-    from . import sensitivity
+    from cosim_opt.campaigns import sensitivity
     study = _study(args)
     fmu = _fmu_path(args, study)
     plan = sensitivity.Plan(args.command, args.method, args.samples, args.seed)
@@ -156,7 +156,8 @@ def _analyse(args: argparse.Namespace) -> int:
 
 
 def _resume(args: argparse.Namespace) -> int:
-    from . import runs, sensitivity
+    from cosim_opt.campaigns import runs
+    from cosim_opt.campaigns import sensitivity
     if sensitivity.is_analysis(args.run_dir):
         return _analysis_outcome(sensitivity.resume(args.run_dir, fmu=args.fmu, workers=args.workers,
                                                     dask=args.dask, on_progress=_analysis_progress("resume")))
@@ -169,7 +170,8 @@ def _resume(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from . import runs, sensitivity
+    from cosim_opt.campaigns import runs
+    from cosim_opt.campaigns import sensitivity
     if sensitivity.is_analysis(args.run_dir):
         outcome = sensitivity.resume(args.run_dir, fmu=args.fmu, simulate=False)
         print(outcome.table)
@@ -182,7 +184,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _runs(args: argparse.Namespace) -> int:
-    from . import runs
+    from cosim_opt.campaigns import runs
     found, unreadable = runs.list_runs(args.folder)
     if not found and not unreadable:
         print(f"no runs under {args.folder}/")
@@ -241,7 +243,7 @@ def _simulate(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CosimOptError(f"cannot create the output directory {out}: {e.strerror}; choose another --out") from None
-    from . import plots
+    from cosim_opt.outputs import figures as plots
     label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
     for case in cases:
         suffix = f"_{case}" if study.load_cases else ""
@@ -274,7 +276,8 @@ def _write_series(path: Path, response, road_inputs: dict[str, np.ndarray], ever
 
 
 def _export(args: argparse.Namespace) -> int:
-    from . import export, runs
+    from cosim_opt.outputs import export
+    from cosim_opt.campaigns import runs
     run_dir = Path(args.run_dir)
     study = runs.recorded_study(run_dir)
     label, design = export.chosen_design(run_dir, study, args.design)

@@ -20,15 +20,16 @@ from typing import Callable
 
 import numpy as np
 
-from . import report
-from .errors import CosimOptError, StudyError
-from .evaluate import Evaluator
-from .files import write_atomic
-from .records import Evaluation
-from .runners import make_runner
-from .runs import _now, _workers, new_run, opened_run
-from .store import RunStore
-from .study import Study
+from cosim_opt.outputs import report
+from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.files import write_atomic
+from cosim_opt.problem.records import Evaluation
+from cosim_opt.execution import make_runner
+from cosim_opt.execution.protocol import evaluate_missing
+from cosim_opt.campaigns.runs import _now, _workers, new_run, opened_run
+from cosim_opt.campaigns.store import RunStore
+from cosim_opt.problem.study import Study
 
 SENSITIVITY_METHODS = ("sobol", "morris")
 DOE_METHODS = ("lhs", "sobol", "factorial")
@@ -202,7 +203,7 @@ def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.nda
     simulated = 0
     try:
         for start in range(0, len(X), BATCH):
-            batch, simulated_now = store.evaluate(runner, X[start:start + BATCH], 0)
+            batch, simulated_now = evaluate_missing(store, runner, X[start:start + BATCH], 0)
             complete += batch
             simulated += simulated_now
             if on_progress is not None and simulated_now:
@@ -219,7 +220,7 @@ def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.nda
 # -- outputs ------------------------------------------------------------------------------
 def write_outputs(run_dir: Path, study: Study, plan: Plan, X: np.ndarray, evaluations: list[Evaluation],
                   simulated: int) -> Outcome:
-    from . import plots
+    from cosim_opt.outputs import figures as plots
     names = output_names(study)
     Y = values_of(evaluations)
     failed = sum(1 for e in evaluations if not e.ok)

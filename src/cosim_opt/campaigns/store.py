@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CosimOptError
-from .records import Evaluation, FmiFailure, Generation
+from cosim_opt.errors import CosimOptError
+from cosim_opt.problem.records import Evaluation, FmiFailure, Generation
 
 DATABASE = "run.sqlite"
 LOCK = ".lock"
@@ -197,24 +197,6 @@ class RunStore:
         """Every stored evaluation (of the generations before `before_generation`), in the order stored."""
         where = "" if before_generation is None else f" WHERE generation < {int(before_generation)}"
         return [_evaluation(*row) for row in self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")]
-
-    def evaluate(self, runner, X: np.ndarray, generation: int) -> tuple[list[Evaluation], int]:
-        """X's Evaluations, in order: those stored before from here, the others from `runner`, each
-        stored the moment it arrives (a killed process loses none); and how many were simulated."""
-        evaluations: list[Evaluation | None] = [None] * len(X)
-        for i, e in self.known(X).items():
-            evaluations[i] = e
-        missing = [i for i, e in enumerate(evaluations) if e is None]
-
-        def on_result(j: int, e: Evaluation) -> None:
-            evaluations[missing[j]] = e
-            self.add_evaluation(generation, e)
-
-        if missing:
-            runner.evaluate(X[missing], on_result)
-        done = [e for e in evaluations if e is not None]
-        assert len(done) == len(X), "the runner left designs unevaluated"
-        return done, len(missing)
 
     def evaluation_count(self) -> int:
         return self._read("SELECT COUNT(*) FROM evaluations")[0][0]

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CosimOptError
-from .evaluate import Evaluator
-from .runners import OnResult, evaluate_one, lost
-from .study import Study
+from cosim_opt.errors import CosimOptError
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.execution.protocol import OnResult, lost
+from cosim_opt.problem.study import Study
 
 try:
     from distributed import Client, KilledWorker, wait
@@ -78,7 +78,7 @@ def _dask_evaluate(batch: list, study: Study, sha256: str, key: str) -> list:
                 raise CosimOptError(f"the FMU {sha256[:12]}... is not installed on this Dask worker")
             evaluator = _dask_evaluators[(sha256, key)] = Evaluator(study, path)
         name = f"dask pid {os.getpid()}"
-        return [(index, evaluate_one(evaluator, x, name)) for index, x in batch]
+        return [(index, evaluator.evaluate(x, name)) for index, x in batch]
 
 
 class DaskRunner:

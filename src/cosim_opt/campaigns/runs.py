@@ -18,14 +18,15 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from . import report
-from .errors import AllDesignsFailed, CosimOptError, StudyError
-from .evaluate import Evaluator, grid_of
-from .files import sha256_of
-from .optimize import Result, Settings, batch_size_for, optimise, result_set
-from .runners import make_runner
-from .store import DATABASE, LOCK, RunLock, RunStore
-from .study import ALGORITHMS, Study, _suggest, study_from_dict, write_study
+from cosim_opt.outputs import report
+from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
+from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.files import sha256_of
+from cosim_opt.optimisers.loop import Result, Settings, batch_size_for, optimise, result_set
+from cosim_opt.execution import make_runner
+from cosim_opt.execution.protocol import evaluate_missing
+from cosim_opt.campaigns.store import DATABASE, LOCK, RunLock, RunStore
+from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, study_from_dict, write_study
 
 MAX_WORKERS_PER_CPU = 4
 
@@ -262,7 +263,7 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
 
 def _execute(run_dir, store, study, evaluator, settings, runner, on_start, on_generation) -> RunOutcome:
     # matplotlib takes a second to import: do it while the main process waits for simulations
-    threading.Thread(target=importlib.import_module, args=("cosim_opt.plots",), daemon=True).start()
+    threading.Thread(target=importlib.import_module, args=("cosim_opt.outputs.figures",), daemon=True).start()
     store.mark_running()
     try:
         if on_start is not None:

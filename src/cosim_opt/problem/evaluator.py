@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import roads
-from .errors import CosimOptError, SimulationError, StudyError
-from .fmu import FmuRunner, Grid
-from .metrics import AGGREGATES, METRICS
-from .records import Evaluation, FmiFailure, Response
-from .study import Constraint, LoadCase, Objective, Study, consistency_problems, fmu_problems
+from cosim_opt.problem import roads
+from cosim_opt.errors import CosimOptError, SimulationError, StudyError
+from cosim_opt.fmi.runner import FmuRunner, Grid
+from cosim_opt.problem.metrics import AGGREGATES, METRICS
+from cosim_opt.problem.records import Evaluation, FmiFailure, Response
+from cosim_opt.problem.study import Constraint, LoadCase, Objective, Study, consistency_problems, fmu_problems
 
 __all__ = ["Evaluator", "Response", "grid_of"]
 

@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import StudyError
-from .files import write_atomic
-from .metrics import AGGREGATES, METRICS
+from cosim_opt.errors import StudyError
+from cosim_opt.files import write_atomic
+from cosim_opt.problem.metrics import AGGREGATES, METRICS
 
 ROAD_KINDS = ("double_bump", "iso8608", "csv")
 ISO_CLASSES = "ABCDEFGH"

@@ -22,11 +22,12 @@ from typing import Callable
 
 import numpy as np
 
-from .decision import hypervolume_subset, non_dominated
-from .errors import AllDesignsFailed, CosimOptError
-from .records import Evaluation, Generation
-from .study import ALGORITHMS, Study
-from .surrogate import Surrogate, SurrogateSettings
+from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated
+from cosim_opt.errors import AllDesignsFailed, CosimOptError
+from cosim_opt.execution.protocol import evaluate_missing
+from cosim_opt.problem.records import Evaluation, Generation
+from cosim_opt.problem.study import ALGORITHMS, Study
+from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 
 
 @dataclass(frozen=True)
@@ -210,7 +211,7 @@ def optimise(study: Study, runner, settings: Settings, store, *,
         if len(X) == 0:
             break  # the next generation would pass the budget
         t0 = time.perf_counter()
-        done, simulated_now = store.evaluate(runner, X, generation)
+        done, simulated_now = evaluate_missing(store, runner, X, generation)
         waited += time.perf_counter() - t0
         simulated += simulated_now
         algorithm.tell(done)

@@ -10,8 +10,8 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import StudyError
-from .study import Road
+from cosim_opt.errors import StudyError
+from cosim_opt.problem.study import Road
 
 # ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m, geometric mean of each class (m^3)
 ISO8608_GD0 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}

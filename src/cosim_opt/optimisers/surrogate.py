@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .decision import non_dominated
-from .records import Evaluation
+from cosim_opt.optimisers.pareto import non_dominated
+from cosim_opt.problem.records import Evaluation
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,9 @@ import csv
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from .errors import CosimOptError, StudyError
-from .files import write_atomic
-from .study import Study
+from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.files import write_atomic
+from cosim_opt.problem.study import Study
 
 SSV_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 

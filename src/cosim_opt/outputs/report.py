@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .decision import Picks, normalise, pick
-from .files import write_atomic
-from .study import Study
+from cosim_opt.optimisers.pareto import Picks, normalise, pick
+from cosim_opt.files import write_atomic
+from cosim_opt.problem.study import Study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
 PAPER_TABLE_2 = {
@@ -171,7 +171,7 @@ def write_history(path: Path, study: Study, history) -> None:
 def write_figures(run_dir: Path, study: Study, front: Front, history, responses: dict, units: dict,
                   descriptions: dict | None = None) -> list[str]:
     """The run's PNG figures; returns their file names."""
-    from . import plots
+    from cosim_opt.outputs import figures as plots
     labels = front.picks.labels()
     obj_cols = [(f"{o.name} [{o.unit}]" if o.unit else o.name, front.F[:, i]) for i, o in enumerate(study.objectives)]
     dv_cols = [(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter, front.X[:, i])
@@ -283,7 +283,7 @@ def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict,
                           for c, r in cases.items()}},
     }
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
-    script = resources.files("cosim_opt").joinpath("explorer.js").read_text(encoding="utf-8")
+    script = resources.files("cosim_opt.outputs").joinpath("explorer.js").read_text(encoding="utf-8")
     return f"""<h2>Explore the front</h2>
 <p class="controls"><label>y-axis: <select id="norm"><option value="1">1-norm of J̄</option>
 <option value="2" selected>2-norm of J̄</option><option value="inf">∞-norm of J̄</option></select></label>

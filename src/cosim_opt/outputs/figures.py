@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from .files import atomic_path  # noqa: E402
+from cosim_opt.files import atomic_path  # noqa: E402
 
 
 def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],

@@ -21,27 +21,14 @@ import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from .errors import CosimOptError
-from .evaluate import Evaluator
-from .records import Evaluation
-from .study import Study
-
-OnResult = Callable[[int, "Evaluation"], None]
-
-
-def evaluate_one(evaluator: Evaluator, x: np.ndarray, worker: str) -> Evaluation:
-    """Simulate one design in every load case; a failure is a failed Evaluation with its reason."""
-    return evaluator.evaluate(x, worker)
-
-
-def lost(study: Study, x: np.ndarray, status: str, error: str, seconds: float, worker: str) -> Evaluation:
-    """The Evaluation of a design whose simulation never reported back."""
-    return Evaluation.failure(x, len(study.objectives), len(study.constraints), status, error, seconds, worker)
-
+from cosim_opt.errors import CosimOptError
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.execution.protocol import OnResult, lost
+from cosim_opt.problem.study import Study
 
 class SerialRunner:
     """Evaluates in this process, with the run's own evaluator when given one (it stays open)."""
@@ -58,7 +45,7 @@ class SerialRunner:
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         for i, x in enumerate(X):
-            on_result(i, evaluate_one(self.evaluator, x, "main"))
+            on_result(i, self.evaluator.evaluate(x, "main"))
 
     def close(self) -> None:
         if self._owned:
@@ -81,7 +68,7 @@ def _worker_main(conn, study: Study, fmu: str, workdir: str) -> None:
             if batch is None:
                 break
             for index, x in batch:
-                conn.send(("result", index, evaluate_one(evaluator, x, name)))
+                conn.send(("result", index, evaluator.evaluate(x, name)))
     except (EOFError, KeyboardInterrupt):
         pass
     finally:
@@ -230,14 +217,3 @@ class ProcessRunner:
             w.conn.close()
         shutil.rmtree(self._workdir, ignore_errors=True)
 
-
-def make_runner(study: Study, fmu: str | Path, *, workers: int, dask: str | None = None,
-                timeout_s: float = 60.0, evaluator: Evaluator | None = None):
-    """workers 0: in this process (with `evaluator`, if given); N: N local processes;
-    dask: that scheduler's cluster."""
-    if dask:
-        from .cluster import DaskRunner  # distributed is an optional dependency
-        return DaskRunner(study, fmu, dask)
-    if workers <= 0:
-        return SerialRunner(study, fmu, evaluator)
-    return ProcessRunner(study, fmu, workers, timeout_s=timeout_s)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import FmuError, SimulationError
+from cosim_opt.errors import FmuError, SimulationError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -54,7 +54,7 @@ def _load_master():
     from importlib import resources
     if os.environ.get("COSIM_OPT_PYTHON_LOOP"):  # the reference loops, on request (tests, benchmarks)
         return None
-    source = resources.files("cosim_opt").joinpath("master.c").read_bytes()
+    source = resources.files("cosim_opt.fmi").joinpath("master.c").read_bytes()
     compiler = shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         raise RuntimeError("no C compiler (cc, gcc) on PATH")

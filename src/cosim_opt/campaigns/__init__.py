@@ -1,0 +1,1 @@
+"""Campaigns over a study: the store, run directories and their lock, optimisation, sensitivity, DOE."""

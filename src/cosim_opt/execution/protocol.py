@@ -1,0 +1,73 @@
+"""The seam between what asks for designs to be evaluated and what evaluates them.
+
+A `Runner` turns a batch of design vectors into Evaluations, reporting each one through
+`on_result(index, evaluation)` the moment it is done (in any order), so that it can be
+stored at once. An `EvaluationJournal` is what remembers evaluations (the run store);
+`evaluate_missing` serves a batch from it, simulating only what it does not hold.
+"""
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import numpy as np
+
+from cosim_opt.problem.records import Evaluation
+from cosim_opt.problem.study import Study
+
+OnResult = Callable[[int, Evaluation], None]
+
+
+class Runner(Protocol):
+    """Evaluates designs somewhere: this process, local workers, a cluster."""
+
+    name: str  # shown in the progress line: serial, processes, dask
+
+    @property
+    def live_workers(self) -> int:
+        """Workers able to take a design now (1 for the serial runner)."""
+        ...
+
+    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        """Evaluate every row of X, calling on_result(row, evaluation) once for each, as it finishes."""
+        ...
+
+    def close(self) -> None:
+        ...
+
+
+class EvaluationJournal(Protocol):
+    """Where evaluations are kept the moment they arrive (the run store)."""
+
+    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
+        """Row index of X -> its stored Evaluation, for the rows evaluated before."""
+        ...
+
+    def add_evaluation(self, generation: int, evaluation: Evaluation) -> None:
+        ...
+
+
+def evaluate_missing(journal: EvaluationJournal, runner: Runner, X: np.ndarray,
+                     generation: int) -> tuple[list[Evaluation], int]:
+    """X's Evaluations, in order: those the journal holds from it, the others from `runner`, each
+    added to the journal the moment it arrives (a killed process loses none); and how many
+    were simulated."""
+    evaluations: list[Evaluation | None] = [None] * len(X)
+    for i, e in journal.known(X).items():
+        evaluations[i] = e
+    missing = [i for i, e in enumerate(evaluations) if e is None]
+
+    def on_result(j: int, e: Evaluation) -> None:
+        evaluations[missing[j]] = e
+        journal.add_evaluation(generation, e)
+
+    if missing:
+        runner.evaluate(X[missing], on_result)
+    done = [e for e in evaluations if e is not None]
+    if len(done) != len(X):
+        raise RuntimeError(f"the {runner.name} runner left {len(X) - len(done)} of {len(X)} designs unevaluated")
+    return done, len(missing)
+
+
+def lost(study: Study, x: np.ndarray, status: str, error: str, seconds: float, worker: str) -> Evaluation:
+    """The Evaluation of a design whose simulation never reported back."""
+    return Evaluation.failure(x, len(study.objectives), len(study.constraints), status, error, seconds, worker)

@@ -1,0 +1,1 @@
+"""Running FMUs: the FMU runner, the Python reference loop and the compiled loop (master.c). Knows nothing of studies."""

@@ -1,0 +1,124 @@
+"""The folder listing is the architecture: every sub-package of src/cosim_opt is a layer, and
+imports only point down (or within a layer); no module imports another's private names, no
+module is over 500 lines, and no function is left untyped (mypy's disallow_untyped_defs)."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cosim_opt"
+# lowest first; the modules at the package's root: errors and files under everything, the
+# public façade (__init__) and the command line over everything
+LAYERS = ["errors", "files", "fmi", "problem", "execution", "optimisers", "outputs", "campaigns", "cli"]
+TOP = {"__init__"}
+
+
+def layer_of(module: str) -> str:
+    """'cosim_opt.problem.study' -> 'problem'."""
+    return module.split(".")[1]
+
+
+def modules() -> dict[str, Path]:
+    found = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return found
+
+
+def imports_of(module: str, path: Path) -> list[tuple[str, list[str], int]]:
+    """(imported cosim_opt module, names taken from it, line) for every import in the module."""
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    result = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            result += [(a.name, [], node.lineno) for a in node.names if a.name.startswith("cosim_opt")]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.startswith("cosim_opt"):
+                result.append((target, [a.name for a in node.names], node.lineno))
+    return result
+
+
+def test_every_module_is_in_a_layer():
+    stray = [m for m in modules() if m != "cosim_opt" and layer_of(m) not in LAYERS]
+    assert not stray, f"modules outside the layers {LAYERS}: {stray}"
+
+
+def test_imports_point_down_the_layers():
+    all_modules = modules()
+    upward = []
+    for module, path in all_modules.items():
+        if module == "cosim_opt":
+            continue
+        here = LAYERS.index(layer_of(module))
+        for target, names, line in imports_of(module, path):
+            targets = [target] if target in all_modules else []
+            targets += [f"{target}.{n}" for n in names if f"{target}.{n}" in all_modules]
+            for t in targets or [target]:
+                if t == "cosim_opt":
+                    if set(names) - {"__version__"}:
+                        upward.append(f"{module}:{line} imports {names} from the façade")
+                    continue
+                if LAYERS.index(layer_of(t)) > here:
+                    upward.append(f"{module}:{line} imports {t} (layer {layer_of(t)} is above {layer_of(module)})")
+    assert not upward, "\n".join(upward)
+
+
+def test_no_module_imports_another_modules_private_names():
+    private = [f"{module}:{line} takes {n} from {target}"
+               for module, path in modules().items()
+               for target, names, line in imports_of(module, path)
+               for n in names if n.startswith("_") and n != "__version__"]
+    assert not private, "\n".join(private)
+
+
+def test_no_module_reaches_into_another_modules_private_names():
+    """`from cosim_opt.outputs import report` then `report._table_html(...)` counts too."""
+    all_modules = modules()
+    private = []
+    for module, path in all_modules.items():
+        aliases = {}
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("cosim_opt"):
+                aliases.update({a.asname or a.name: a.name for a in node.names
+                                if f"{node.module}.{a.name}" in all_modules})
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases \
+                    and node.attr.startswith("_") and not node.attr.startswith("__"):
+                private.append(f"{module}:{node.lineno} uses {node.value.id}.{node.attr}")
+    assert not private, "\n".join(private)
+
+
+def test_no_import_circle_between_modules():
+    all_modules = modules()
+    graph = {m: {t for target, names, _ in imports_of(m, p)
+                 for t in [target, *(f"{target}.{n}" for n in names)] if t in all_modules and t != m
+                 and t != "cosim_opt"}
+             for m, p in all_modules.items() if m != "cosim_opt"}
+    state: dict[str, int] = {}
+
+    def visit(m: str, path: list[str]) -> list[str] | None:
+        state[m] = 1
+        for t in sorted(graph.get(m, ())):
+            if state.get(t) == 1:
+                return path + [m, t]
+            if t not in state and (cycle := visit(t, path + [m])):
+                return cycle
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state:
+            cycle = visit(m, [])
+            assert cycle is None, " -> ".join(cycle)
+
+
+def test_no_module_is_over_500_lines():
+    long = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 500}
+    assert not long, long
