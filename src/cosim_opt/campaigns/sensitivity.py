@@ -72,8 +72,7 @@ def salib_problem(study: Study) -> dict:
 def sample(study: Study, plan: Plan) -> np.ndarray:
     """The plan's design matrix (deterministic given the seed: a resume draws the same)."""
     problem = salib_problem(study)
-    low = np.array([d.low for d in study.design_variables])
-    high = np.array([d.high for d in study.design_variables])
+    low, high = study.bounds()
     d = len(low)
     if plan.kind == "sensitivity" and plan.method == "sobol":
         from SALib.sample import sobol

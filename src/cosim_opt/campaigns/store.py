@@ -151,6 +151,14 @@ class RunStore:
         except ValueError as e:
             raise CosimOptError(f"{self.path} is damaged: {e}") from None
 
+    def hv_scale(self) -> np.ndarray | None:
+        """The run's fixed hypervolume normalisation (the first front's worst values), once set."""
+        scale = self.meta().get("hv_scale")
+        return None if scale is None else np.array(scale, dtype=float)
+
+    def set_hv_scale(self, scale: np.ndarray) -> None:
+        self.set_meta(hv_scale=np.asarray(scale, dtype=float).tolist())
+
     def mark_running(self) -> None:
         self.set_meta(state="running", heartbeat=time.time())
 

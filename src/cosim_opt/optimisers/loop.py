@@ -98,13 +98,9 @@ def pymoo_problem(study: Study):
     """The study as a pymoo Problem: its objectives, one inequality column per constraint
     (one in all when it has none: a failed design must still be infeasible)."""
     from pymoo.core.problem import Problem
-    xl, xu = bounds(study)
+    xl, xu = study.bounds()
     return Problem(n_var=len(xl), n_obj=len(study.objectives), n_ieq_constr=max(1, len(study.constraints)),
                    xl=xl, xu=xu)
-
-
-def bounds(study: Study) -> tuple[np.ndarray, np.ndarray]:
-    return (np.array([d.low for d in study.design_variables]), np.array([d.high for d in study.design_variables]))
 
 
 def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
@@ -152,7 +148,7 @@ def new_algorithm(study: Study, settings: Settings):
 
     n_obj, n_constr = len(study.objectives), len(study.constraints)
     if settings.algorithm == "surrogate":
-        xl, xu = bounds(study)
+        xl, xu = study.bounds()
         return Surrogate(xl, xu, n_obj, n_constr, settings.seed,
                          SurrogateSettings(batch_size=settings.batch_size or batch_size_for(1),
                                            initial_designs=settings.initial_designs,
@@ -196,8 +192,7 @@ def optimise(study: Study, runner, settings: Settings, store, *,
     history = store.history()
     if isinstance(algorithm, Surrogate):  # its evaluations are the store's, not part of its saved state
         algorithm.evaluations = store.evaluations(before_generation=len(history) + 1)
-    scale = store.meta().get("hv_scale")
-    scale = None if scale is None else np.array(scale)
+    scale = store.hv_scale()
     waited, simulated = 0.0, 0
     elapsed_before = history[-1].seconds if history else 0.0
     generation_limit = settings.generations or settings.max_generations
@@ -221,7 +216,7 @@ def optimise(study: Study, runner, settings: Settings, store, *,
         if scale is None and len(front_F):
             # normalise the hypervolume by the first front's worst values: fixed for the run
             scale = np.where(front_F.max(axis=0) > 0, front_F.max(axis=0), 1.0)
-            store.set_meta(hv_scale=scale.tolist())
+            store.set_hv_scale(scale)
         record = Generation(generation, done_before + len(X), int(failed.sum()),
                             elapsed_before + time.perf_counter() - start, len(front_F),
                             hypervolume(front_F, scale) if scale is not None else 0.0,

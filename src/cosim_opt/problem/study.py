@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
@@ -165,6 +167,11 @@ class Study:
     def cases(self) -> tuple[LoadCase, ...]:
         """The load cases; a study without [[load_cases]] is one, named "default"."""
         return self.load_cases or (LoadCase("default", self.road, self.simulation),)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The design box: the design variables' lower and upper bounds, in their order."""
+        return (np.array([d.low for d in self.design_variables], dtype=float),
+                np.array([d.high for d in self.design_variables], dtype=float))
 
     def problem(self) -> "Study":
         """The study without what does not change the problem (FMU path, execution, optimiser)."""
