@@ -16,6 +16,18 @@ from native_fmus import NATIVE_XML, build_native_fmu, halfcar_native_xml  # noqa
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 
+# a test that needs one of these builds an FMU (PythonFMU or gcc) in its session: the slow layer
+FMU_FIXTURES = {"halfcar_fmu", "quartercar_fmu", "faulty_fmu", "quartercar3_fmu", "native_fmu", "first_order_fmu",
+                "ishigami_fmu", "halfcar_native_fmu", "native3_fmu", "fmpy_driver"}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests on a built FMU are slow whether or not they say so: `pytest -m "not slow"` is the
+    fast layer of fakes and analytic problems."""
+    for item in items:
+        if FMU_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(scope="session")
 def halfcar_fmu(tmp_path_factory) -> Path:
