@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import html
 import io
 import time
 import warnings
@@ -20,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from cosim_opt.outputs import report
+from cosim_opt.outputs import page
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.files import write_atomic
@@ -284,24 +285,10 @@ def _summary(rows: list[dict], names: list[str], key: str) -> str:
 
 def _write_html(run_dir: Path, study: Study, plan: Plan, table: str, figures: list[str], n: int, failed: int,
                 left_out: int) -> None:
-    import base64
-    import html
-    imgs = "".join(f'<figure><img alt="{html.escape(f)}" src="data:image/png;base64,'
-                   f'{base64.b64encode((run_dir / f).read_bytes()).decode()}"><figcaption>{html.escape(f)}'
-                   "</figcaption></figure>" for f in figures)
     what = "Design of experiments" if plan.kind == "doe" else "Global sensitivity analysis"
     note = (f"{n} samples ({plan.method}, seed {plan.seed}); {failed} failed"
             + (f", {left_out} samples left out of the analysis with their blocks" if left_out else ""))
-    page = f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>cosim-opt {html.escape(what.lower())}: {html.escape(study.name)}</title>
-<style>body {{ font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1250px; }}
-table {{ border-collapse: collapse; }} th, td {{ border: 1px solid #ccc; padding: 0.25rem 0.6rem; text-align: right; }}
-img {{ max-width: 100%; }}</style></head><body>
-<h1>{html.escape(what)}: study “{html.escape(study.name)}”</h1>
-<p>{html.escape(note)}.</p>
-<h2>Sensitivity</h2>
-{report._table_html(table) if plan.kind != "doe" else "<p>See doe.csv.</p>"}
-<h2>Figures</h2>{imgs}
-</body></html>
-"""
-    write_atomic(run_dir / "report.html", page)
+    body = (f"<h1>{html.escape(what)}: study “{html.escape(study.name)}”</h1>\n<p>{html.escape(note)}.</p>\n"
+            f"<h2>Sensitivity</h2>\n{page.tables_html(table) if plan.kind != 'doe' else '<p>See doe.csv.</p>'}\n"
+            f"<h2>Figures</h2>{page.figures_html(run_dir, figures)}")
+    page.write_page(run_dir / "report.html", f"cosim-opt {what.lower()}: {study.name}", body)

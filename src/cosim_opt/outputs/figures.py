@@ -1,12 +1,16 @@
 """The only module that imports matplotlib: figures are built and returned, never shown."""
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import matplotlib
 
 matplotlib.use("Agg")  # files only: no screen is assumed
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from cosim_opt.files import atomic_path  # noqa: E402
@@ -35,7 +39,7 @@ def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
     return fig
 
 
-def save(fig: Figure, path) -> None:
+def save(fig: Figure, path: Path) -> None:
     try:
         with atomic_path(path) as partial:
             fig.savefig(partial, dpi=110, format="png")
@@ -43,11 +47,11 @@ def save(fig: Figure, path) -> None:
         plt.close(fig)
 
 
-PICK_STYLE = {"marker": "*", "s": 180, "edgecolor": "black", "linewidth": 0.8, "zorder": 5}
+PICK_STYLE: dict[str, Any] = {"marker": "*", "s": 180, "edgecolor": "black", "linewidth": 0.8, "zorder": 5}
 PICK_COLOURS = ["tab:red", "tab:orange", "tab:green", "tab:purple", "gold", "tab:brown", "tab:pink"]
 
 
-def _mark_picks(ax, xs, ys, labels: dict[str, int]) -> None:
+def _mark_picks(ax: Axes, xs: np.ndarray, ys: np.ndarray, labels: dict[str, int]) -> None:
     for i, (letter, j) in enumerate(labels.items()):
         ax.scatter([xs[j]], [ys[j]], color=PICK_COLOURS[i % len(PICK_COLOURS)], label=letter, **PICK_STYLE)
         ax.annotate(letter, (xs[j], ys[j]), textcoords="offset points", xytext=(6, 6), fontsize=9,

@@ -2,17 +2,21 @@
 from __future__ import annotations
 
 import csv
+import html
 import io
 import json
 import platform
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
-from cosim_opt.optimisers.pareto import Picks, normalise, pick
 from cosim_opt.files import write_atomic
+from cosim_opt.optimisers.pareto import Picks, normalise, pick
+from cosim_opt.outputs import page
+from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import Study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
@@ -84,7 +88,7 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
     return f.getvalue()
 
 
-def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference) -> list[dict]:
+def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference: Evaluation) -> list[dict[str, Any]]:
     """Table-2 rows: each pick (A, B, ...) and the reference design (its Evaluation)."""
     constraints = [c.name for c in study.constraints]
     names = [o.name for o in study.objectives]
@@ -108,7 +112,7 @@ def is_paper_study(study: Study) -> bool:
     return [o.name for o in study.objectives] == ["J1", "J2", "J3", "J4"]
 
 
-def write_summary(run_dir: Path, study: Study, rows: list[dict]) -> str:
+def write_summary(run_dir: Path, study: Study, rows: list[dict[str, Any]]) -> str:
     """table2.csv and table2.md; returns the markdown."""
     names = [o.name for o in study.objectives]
     paper = is_paper_study(study)
@@ -133,7 +137,7 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}" if abs(v) >= 1 else f"{v:.4f}"
 
 
-def format_summary(study: Study, rows: list[dict]) -> str:
+def format_summary(study: Study, rows: list[dict[str, Any]]) -> str:
     names = [o.name for o in study.objectives]
     paper = is_paper_study(study)
     head = ["design", *[f"{o.name} [{o.unit}]" if o.unit else o.name for o in study.objectives], "‖Jbar‖₂",
@@ -156,7 +160,7 @@ def format_summary(study: Study, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_history(path: Path, study: Study, history) -> None:
+def write_history(path: Path, study: Study, history: Sequence[Generation]) -> None:
     names = [o.name for o in study.objectives]
     f = io.StringIO(newline="")
     w = csv.writer(f)
@@ -168,8 +172,9 @@ def write_history(path: Path, study: Study, history) -> None:
     write_atomic(path, f.getvalue())
 
 
-def write_figures(run_dir: Path, study: Study, front: Front, history, responses: dict, units: dict,
-                  descriptions: dict | None = None) -> list[str]:
+def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[Generation],
+                  responses: dict[str, dict[str, Any]], units: dict[str, str],
+                  descriptions: dict[str, str] | None = None) -> list[str]:
     """The run's PNG figures; returns their file names."""
     from cosim_opt.outputs import figures as plots
     labels = front.picks.labels()
@@ -202,37 +207,12 @@ def write_figures(run_dir: Path, study: Study, front: Front, history, responses:
     return list(figures)
 
 
-def write_json(path: Path, data: dict) -> None:
+def write_json(path: Path, data: dict[str, Any]) -> None:
     write_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
-
-
-def _table_html(markdown: str) -> str:
-    """The summary's markdown tables as HTML tables."""
-    import html
-    out: list[str] = []
-    rows: list[list[str]] = []
-
-    def flush():
-        if rows:
-            head, body = rows[0], rows[2:]
-            out.append("<table><thead><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head)
-                       + "</tr></thead><tbody>" + "".join(
-                           "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
-                       + "</tbody></table>")
-            rows.clear()
-
-    for line in markdown.splitlines():
-        if line.startswith("|"):
-            rows.append([c.strip() for c in line.strip().strip("|").split("|")])
-        else:
-            flush()
-    flush()
-    return "\n".join(out)
 
 
 def constraints_html(study: Study, front: Front) -> str:
     """Which constraints hold the front at their limits."""
-    import html
     if not study.constraints:
         return ""
     rows = "".join(
@@ -254,7 +234,8 @@ def _resampled(times: np.ndarray, values: np.ndarray) -> list[float]:
     return [float(f"{v:.6g}") for v in values[::step]]
 
 
-def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict, units: dict[str, str]) -> str:
+def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict[str, Any],
+                  units: dict[str, str]) -> str:
     """The interactive Level Diagrams explorer: the front's data as JSON and plain JavaScript
     (explorer.js), inside report.html; no library, no network.
 
@@ -320,29 +301,24 @@ EXPLORER_CSS = """
 """
 
 
-def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: dict,
+FIGURE_CAPTIONS = {
+    "level_diagrams_objectives.png": "Level Diagrams: each objective against ||Jbar||2, picks A-E marked",
+    "level_diagrams_design_variables.png": "Level Diagrams: each design variable against ||Jbar||2",
+    "responses_trade_off_vs_reference.png": "Time responses of the trade-off design against the reference design",
+    "scatter_matrix.png": "Objectives of the Pareto front, pair by pair",
+    "parallel_coordinates.png": "Pareto designs in parallel coordinates",
+    "convergence.png": "Convergence: hypervolume and non-dominated designs per generation",
+}
+
+
+def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: dict[str, Any],
                failures: list[tuple[str, str, int]], figures: list[str], constraints: str = "",
                explorer: str = "") -> Path:
     """report.html: one self-contained file (figures embedded), readable offline."""
-    import base64
-    import html
     captions = {name: f"Time responses of the trade-off design against the reference design, load case "
                 f"{name[len('responses_trade_off_vs_reference_'):-4]}"
                 for name in figures if name.startswith("responses_trade_off_vs_reference_")}
-    captions |= {
-        "level_diagrams_objectives.png": "Level Diagrams: each objective against ||Jbar||2, picks A-E marked",
-        "level_diagrams_design_variables.png": "Level Diagrams: each design variable against ||Jbar||2",
-        "responses_trade_off_vs_reference.png": "Time responses of the trade-off design against the reference design",
-        "scatter_matrix.png": "Objectives of the Pareto front, pair by pair",
-        "parallel_coordinates.png": "Pareto designs in parallel coordinates",
-        "convergence.png": "Convergence: hypervolume and non-dominated designs per generation",
-    }
-    figs = []
-    for name in figures:
-        data = base64.b64encode((run_dir / name).read_bytes()).decode("ascii")
-        figs.append(f'<figure><img alt="{html.escape(captions.get(name, name))}" '
-                    f'src="data:image/png;base64,{data}"><figcaption>{html.escape(captions.get(name, name))}'
-                    f"</figcaption></figure>")
+    captions |= FIGURE_CAPTIONS
     failed_rows = "".join(f"<tr><td>{n}</td><td>{html.escape(s)}</td><td>{html.escape(r)}</td></tr>"
                           for s, r, n in failures)
     failed = (f"<table><thead><tr><th>designs</th><th>status</th><th>reason</th></tr></thead>"
@@ -356,45 +332,19 @@ def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: di
         ("started", p.get("started")), ("finished", p.get("finished")),
         ("versions", ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items()))))
     study_toml = (run_dir / "study.toml").read_text() if (run_dir / "study.toml").exists() else ""
-    page = f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8">
-<title>cosim-opt report: {html.escape(study.name)}</title>
-<style>
-body {{ font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1250px; color: #222; }}
-table {{ border-collapse: collapse; margin: 1rem 0; font-size: 0.9rem; }}
-th, td {{ border: 1px solid #ccc; padding: 0.25rem 0.6rem; text-align: right; }}
-th {{ background: #f2f2f2; }} td:first-child, th:first-child {{ text-align: left; }}
-figure {{ margin: 1.5rem 0; }} img {{ max-width: 100%; border: 1px solid #eee; }}
-figcaption {{ color: #555; font-size: 0.9rem; }} pre {{ background: #f7f7f7; padding: 1rem; overflow-x: auto; }}
-{EXPLORER_CSS}
-</style></head>
-<body>
-<h1>Study “{html.escape(study.name)}”</h1>
+    body = f"""<h1>Study “{html.escape(study.name)}”</h1>
 <p>{len(study.design_variables)} design variables, {len(study.objectives)} objectives
 ({", ".join(html.escape(f"{o.name}: {o.metric} of {o.output}") for o in study.objectives)}).</p>
 <h2>Summary: Level-Diagram picks and the reference design</h2>
-{_table_html(summary_md)}
+{page.tables_html(summary_md)}
 {constraints}
 {explorer}
 <h2>Figures</h2>
-{"".join(figs)}
+{page.figures_html(run_dir, figures, captions)}
 <h2>Failed designs</h2>
 {failed}
 <h2>Provenance</h2>
 <table>{prov_rows}</table>
 <h2>The study</h2>
-<pre>{html.escape(study_toml)}</pre>
-<script>
-// the test reads these: every figure decoded, no script error
-window.addEventListener("error", () => document.body.dataset.scriptErrors = "1");
-window.addEventListener("load", () => {{
-  const images = [...document.images];
-  document.body.dataset.imagesLoaded = images.filter(i => i.complete && i.naturalWidth > 0).length;
-  document.body.dataset.images = images.length;
-}});
-</script>
-</body></html>
-"""
-    path = run_dir / "report.html"
-    write_atomic(path, page)
-    return path
+<pre>{html.escape(study_toml)}</pre>"""
+    return page.write_page(run_dir / "report.html", f"cosim-opt report: {study.name}", body, EXPLORER_CSS)
