@@ -111,3 +111,99 @@ def test_a_parameter_set_that_is_not_one_is_refused(halfcar_fmu, tmp_path, capsy
                  "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "not a valid SSP parameter set" in err and "Traceback" not in err
+
+
+# -- hard edges, on a run directory made without simulating: a store holding the study, and
+# the pareto.csv that the report writes for a synthetic front ------------------------------
+def stored_run(folder, kind: str | None = None):
+    """A run directory as `export` sees it: a store with the study, and its pareto.csv."""
+    import numpy as np
+
+    from cosim_opt.campaigns.store import RunStore
+    from cosim_opt.outputs import report
+    from cosim_opt.problem.study import paper_study
+
+    study = paper_study()
+    folder.mkdir()
+    store = RunStore(folder, create=True)
+    store.set_meta(study=study.to_dict(), **({"kind": kind} if kind else {}))
+    store.close()
+    if kind is None:
+        rng = np.random.default_rng(3)
+        low, high = study.bounds()
+        X = low + rng.random((12, len(low))) * (high - low)
+        F = rng.random((12, 4))
+        report.write_pareto_csv(folder / "pareto.csv", study, report.Front.of(X, F))
+    return folder
+
+
+def export_error(capsys, *args: str) -> str:
+    assert main(["export", *args]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 1, err
+    return err
+
+
+def test_export_never_writes_inside_a_run_directory(tmp_path, capsys):
+    run = stored_run(tmp_path / "run")
+    before = (run / "pareto.csv").read_bytes()
+    (run / "sub").mkdir()
+    for out in (run / "pareto.csv", run / "e.ssv", run / "sub" / "e.toml"):
+        err = export_error(capsys, str(run), "--design", "E", "--out", str(out))
+        assert f"{run} is a run directory" in err
+    assert (run / "pareto.csv").read_bytes() == before and sorted(p.name for p in run.iterdir()) == [
+        "pareto.csv", "run.sqlite", "sub"]
+    assert main(["export", str(run), "--design", "E", "--out", str(tmp_path / "e.ssv")]) == 0  # outside: fine
+
+
+def test_the_store_name_export_guards_is_the_stores():
+    from cosim_opt.campaigns.store import DATABASE
+    from cosim_opt.outputs.export import RUN_STORE
+    assert RUN_STORE == DATABASE
+
+
+def test_an_empty_design_is_refused(tmp_path, capsys):
+    run = stored_run(tmp_path / "run")
+    for design in ("", "  "):
+        err = export_error(capsys, str(run), "--design", design, "--out", str(tmp_path / "e.ssv"))
+        assert "--design is empty" in err and "A, B, C, D, E" in err and "0..11" in err
+    assert not (tmp_path / "e.ssv").exists()
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda text: text.replace("kf1", "kf_1", 1), "has no column kf1"),
+    (lambda text: text.replace(text.split("\r\n")[3].split(",")[1], "abc", 1), "row 2 (line 4), column kf1: 'abc'"),
+    (lambda text: text[:len(text) // 2], "(truncated?)"),
+    (lambda text: text.split("\r\n")[0] + "\r\n", "holds no design"),
+    (lambda text: "", "has no column label"),
+    (lambda text: text.encode("utf-16"), "not a CSV file"),
+])
+def test_a_damaged_pareto_csv_is_one_message_naming_the_file_and_the_damage(tmp_path, capsys, damage, says):
+    run = stored_run(tmp_path / "run")
+    path = run / "pareto.csv"
+    damaged = damage(path.read_bytes().decode())
+    path.write_bytes(damaged if isinstance(damaged, bytes) else damaged.encode())
+    err = export_error(capsys, str(run), "--design", "E", "--out", str(tmp_path / "e.ssv"))
+    assert f"{path} is damaged" in err and says in err and f"cosim-opt report {run}" in err
+
+
+def test_a_missing_pareto_csv_says_how_to_rebuild_it(tmp_path, capsys):
+    run = stored_run(tmp_path / "run")
+    (run / "pareto.csv").unlink()
+    err = export_error(capsys, str(run), "--design", "E", "--out", str(tmp_path / "e.ssv"))
+    assert f"cannot read {run / 'pareto.csv'}" in err and f"cosim-opt report {run}" in err
+
+
+@pytest.mark.parametrize("kind", ["sensitivity", "doe"])
+def test_an_analysis_has_no_design_to_export(tmp_path, capsys, kind):
+    run = stored_run(tmp_path / kind, kind)
+    err = export_error(capsys, str(run), "--design", "E", "--out", str(tmp_path / "e.ssv"))
+    assert "export takes a design of an optimisation run" in err and "cosim-opt report" not in err
+
+
+def test_a_missing_output_folder_is_named_with_what_to_do(tmp_path, capsys):
+    run = stored_run(tmp_path / "run")
+    out = tmp_path / "no" / "such" / "e.ssv"
+    err = export_error(capsys, str(run), "--design", "E", "--out", str(out))
+    assert f"the folder {out.parent} does not exist" in err and "create it" in err
+    assert ".tmp" not in err and "what was stored is kept" not in err

@@ -276,10 +276,14 @@ def _write_series(path: Path, response, road_inputs: dict[str, np.ndarray], ever
 
 
 def _export(args: argparse.Namespace) -> int:
+    from cosim_opt.campaigns import runs, sensitivity
     from cosim_opt.outputs import export
-    from cosim_opt.campaigns import runs
     run_dir = Path(args.run_dir)
     study = runs.recorded_study(run_dir)
+    if sensitivity.is_analysis(run_dir):
+        raise CosimOptError(f"{run_dir} holds a sensitivity analysis or a DOE, which has no Pareto front: export "
+                            "takes a design of an optimisation run (cosim-opt run), a pick letter or a row of "
+                            "its pareto.csv")
     label, design = export.chosen_design(run_dir, study, args.design)
     values = export.parameter_values(study, design)
     export.write_design(Path(args.out), f"{study.name} {label}", values, Path(study.fmu or "model.fmu").name)

@@ -5,7 +5,9 @@ its start values."""
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
+from typing import Callable
 from xml.sax.saxutils import quoteattr
 
 from cosim_opt.errors import CosimOptError, StudyError
@@ -17,26 +19,65 @@ SSV_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 def chosen_design(run_dir: Path, study: Study, design: str) -> tuple[str, dict[str, float]]:
     """(label, design variable -> value) of a pick letter ("E") or a pareto.csv row number."""
+    design = design.strip()
     path = run_dir / "pareto.csv"
-    try:
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as e:
-        raise CosimOptError(f"cannot read {path}: {e.strerror}; rebuild it with cosim-opt report {run_dir}") from None
+    rows = pareto_rows(path, study, f"cosim-opt report {run_dir}")
+    span = f"0..{len(rows) - 1}"
+    if not design:
+        raise CosimOptError(f"--design is empty: give a pick letter ({', '.join(picks_of(rows))}) "
+                            f"or a row number of pareto.csv ({span})")
     if design.isdigit():
         index = int(design)
         if index >= len(rows):
-            raise CosimOptError(f"--design {design}: pareto.csv has rows 0..{len(rows) - 1}")
+            raise CosimOptError(f"--design {design}: pareto.csv has rows {span}")
         label = rows[index]["label"] or f"row{index}"
     else:
         matches = [i for i, r in enumerate(rows) if design.upper() in r["label"].split(";")]
-        letters = sorted({x for r in rows for x in r["label"].split(";") if x})
         if not matches:
-            raise CosimOptError(f"--design {design}: no such pick; the run's picks are {', '.join(letters)}, "
-                                f"or give a row number of pareto.csv (0..{len(rows) - 1})")
+            raise CosimOptError(f"--design {design}: no such pick; the run's picks are {', '.join(picks_of(rows))}, "
+                                f"or give a row number of pareto.csv ({span})")
         index, label = matches[0], design.upper()
-    row = rows[index]
-    return label, {d.parameter: float(row[d.parameter]) for d in study.design_variables}
+    return label, {d.parameter: float(rows[index][d.parameter]) for d in study.design_variables}
+
+
+def picks_of(rows: list[dict[str, str]]) -> list[str]:
+    """The pick letters of pareto.csv's rows (a row may carry several: "C;E")."""
+    return sorted({x for r in rows for x in r["label"].split(";") if x})
+
+
+def pareto_rows(path: Path, study: Study, rebuild: str) -> list[dict[str, str]]:
+    """pareto.csv's rows, refused with one message naming the file and its damage (a missing
+    column, a cell that is not a finite number, a truncated row) and how to rebuild it."""
+    def damaged(what: str) -> CosimOptError:
+        return CosimOptError(f"{path} is damaged: {what}; rebuild it with {rebuild}")
+
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            columns = reader.fieldnames or []
+            rows = list(reader)
+    except OSError as e:
+        raise CosimOptError(f"cannot read {path}: {e.strerror}; rebuild it with {rebuild}") from None
+    except (csv.Error, UnicodeDecodeError) as e:
+        raise damaged(f"not a CSV file ({e})") from None
+    missing = [c for c in ["label", *(d.parameter for d in study.design_variables)] if c not in columns]
+    if missing:
+        raise damaged(f"it has no column {', '.join(missing)}")
+    if not rows:
+        raise damaged("it holds no design")
+    for number, row in enumerate(rows):
+        cells = sum(v is not None for k, v in row.items() if k is not None) + len(row.get(None) or [])
+        if cells != len(columns):  # DictReader leaves missing cells None and keeps extra ones under None
+            raise damaged(f"row {number} (line {number + 2}) has {cells} cells, its header {len(columns)} (truncated?)")
+        for d in study.design_variables:
+            try:
+                value = float(row[d.parameter])
+            except ValueError:
+                value = float("nan")
+            if not math.isfinite(value):
+                raise damaged(f"row {number} (line {number + 2}), column {d.parameter}: {row[d.parameter]!r} is not "
+                              "a finite number")
+    return rows
 
 
 def parameter_values(study: Study, design: dict[str, float]) -> dict[str, float]:
@@ -67,16 +108,32 @@ def container_text(fmu_name: str, values: dict[str, float]) -> str:
     return "\n".join(rows) + "\n"
 
 
+WRITERS: dict[str, Callable[[str, dict[str, float], str], str]] = {
+    ".ssv": lambda name, values, fmu_name: ssv_text(name, values),
+    ".toml": lambda name, values, fmu_name: toml_text(name, values),
+    ".csv": lambda name, values, fmu_name: container_text(fmu_name, values),
+}
+# campaigns.store.DATABASE (a layer above, so named again here; a test holds them equal)
+RUN_STORE = "run.sqlite"
+
+
 def write_design(path: Path, name: str, values: dict[str, float], fmu_name: str) -> None:
-    if path.suffix == ".ssv":
-        write_atomic(path, ssv_text(name, values))
-    elif path.suffix == ".toml":
-        write_atomic(path, toml_text(name, values))
-    elif path.suffix == ".csv":
-        write_atomic(path, container_text(fmu_name, values))
-    else:
+    """The design as the file its suffix names, never inside a run directory."""
+    writer = WRITERS.get(path.suffix)
+    if writer is None:
         raise CosimOptError(f"--out {path}: give a .ssv (an SSP parameter set), a .toml (a study's "
                             "fixed parameters) or a .csv (an fmucontainer description) file")
+    run_dir = next((d for d in path.resolve().parents if (d / RUN_STORE).is_file()), None)
+    if run_dir is not None:
+        raise CosimOptError(f"--out {path}: {run_dir} is a run directory, whose files are the run's own; "
+                            f"write the design outside it (e.g. --out {path.name})")
+    if not path.parent.is_dir():
+        raise CosimOptError(f"--out {path}: the folder {path.parent} does not exist; create it "
+                            "or choose another --out")
+    try:
+        write_atomic(path, writer(name, values, fmu_name))
+    except OSError as e:
+        raise CosimOptError(f"--out {path}: cannot write it: {e.strerror}; nothing was written") from None
 
 
 def read_parameter_set(path: str | Path) -> dict[str, float]:
