@@ -18,11 +18,38 @@ OBJECTIVES = ["J1", "J2", "J3", "J4"]
 VARIABLES = ["kf1", "kr1", "bf", "br", "kf2", "kr2"]
 
 
+pytestmark = pytest.mark.slow  # each test starts a browser (and the last one runs an optimisation)
+OUTPUTS = ["acc_front", "acc_rear", "defl_front", "defl_rear"]
+
+
 @pytest.fixture(scope="module")
-def run_dir(halfcar_fmu, tmp_path_factory):
-    out = tmp_path_factory.mktemp("explorer") / "run"
-    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--pop-size", "40", "--generations", "3",
-                 "--seed", "6", "--workers", "0"]) == 0
+def run_dir(tmp_path_factory):
+    """report.html of a synthetic front of 40 designs of the paper's study, built by the same
+    functions a run calls (no FMU, no simulation): the explorer sees what a run would give it."""
+    from cosim_opt.outputs import report
+    from cosim_opt.problem.study import paper_study
+    study, n = paper_study(), 40
+    rng = np.random.default_rng(6)
+    low, high = study.bounds()
+    X = low + rng.random((n, len(low))) * (high - low)
+    F = np.column_stack([20 + 16 * rng.random(n), 18 + 19 * rng.random(n), 0.34 + 0.15 * rng.random(n),
+                         0.34 + 0.16 * rng.random(n)])
+    front = report.Front.of(X, F)
+    out = tmp_path_factory.mktemp("explorer")
+    pareto_text = report.write_pareto_csv(out / "pareto.csv", study, front)
+    t = np.linspace(0.0, 4.5, 451)
+
+    def wave(k: int, amplitude: float) -> np.ndarray:
+        return amplitude * np.sin(2 * np.pi * (1 + k % 3) * t) * np.exp(-t)
+
+    responses = {"cases": {"default": {
+        "times": t, "outputs": OUTPUTS,
+        "designs": [{o: wave(j, (1 + front.F[i, 0] / 40) * 10 ** -(j // 2 * 2)) for j, o in enumerate(OUTPUTS)}
+                    for i in range(n)],
+        "reference": {o: wave(j, 1.2 * 10 ** -(j // 2 * 2)) for j, o in enumerate(OUTPUTS)}}}}
+    units = {"acc_front": "m/s2", "acc_rear": "m/s2", "defl_front": "m", "defl_rear": "m"}
+    explorer = report.explorer_html(study, front, pareto_text, responses, units)
+    report.write_html(out, study, report.format_summary(study, []), {}, [], [], "", explorer)
     return out
 
 
@@ -121,7 +148,7 @@ def test_the_norm_switch_moves_every_mark_where_numpy_puts_it(page, front):
         for i, y in cy:
             shown[i] = y0 + (top + height - y) / height * (y1 - y0)
         np.testing.assert_allclose(shown, front["norm"][norm], atol=1e-9 * y1)
-        assert y1 == pytest.approx(front["norm"][norm].max() * 1.05)
+        assert y0 == 0 and y1 >= front["norm"][norm].max()
 
 
 def test_clicking_a_design_shows_its_values_responses_and_parameter_set(page, front, tmp_path):
@@ -160,3 +187,76 @@ def test_the_report_stays_small_at_the_papers_size(halfcar_fmu, tmp_path):
     rows = (out / "pareto.csv").read_text().count("\n") - 1
     size = (out / "report.html").stat().st_size
     assert rows > 40 and size < 6e6 * rows / 120  # at most 6 MB for a front of 120 designs
+
+
+def assert_round_ticks(ticks: list[float], low: float, high: float, where: str) -> None:
+    """Evenly spaced multiples of a step of 1, 2 or 5 x 10^n, from at or below low to at or above high."""
+    assert len(ticks) >= 3, (where, ticks)
+    step = (ticks[-1] - ticks[0]) / (len(ticks) - 1)
+    np.testing.assert_allclose(np.diff(ticks), step, rtol=1e-6, err_msg=where)
+    mantissa = step / 10 ** np.floor(np.log10(step) + 1e-9)
+    assert min(abs(mantissa - m) for m in (1, 2, 5)) < 1e-6, (where, step)
+    multiples = np.array(ticks) / step
+    np.testing.assert_allclose(multiples, np.round(multiples), atol=1e-6, err_msg=where)
+    assert ticks[0] <= low + 1e-9 * abs(step) and ticks[-1] >= high - 1e-9 * abs(step), (where, ticks, low, high)
+
+
+def tick_values(page, selector: str) -> list[float]:
+    return [float(t) for t in page.eval_on_selector_all(selector, "els => els.map(e => e.textContent)")]
+
+
+def test_every_axis_has_rounded_ticks_that_cover_its_values(page, front):
+    columns = {name: front["F"][:, k] for k, name in enumerate(OBJECTIVES)}
+    columns |= {name: front["X"][:, k] for k, name in enumerate(VARIABLES)}
+    for norm in ("2", "inf", "1"):
+        page.select_option("#norm", norm)
+        for name, values in columns.items():
+            panel = f"svg[data-panel='{name}']"
+            assert_round_ticks(tick_values(page, f"{panel} text.x-tick"), values.min(), values.max(), name)
+            assert_round_ticks(tick_values(page, f"{panel} text.y-tick"), 0.0, front["norm"][norm].max(), name)
+            assert page.locator(f"{panel} text.y-title").text_content() == {"1": "‖J̄‖₁", "2": "‖J̄‖₂",
+                                                                              "inf": "‖J̄‖∞"}[norm]
+    e = next(i for i, r in enumerate(front["rows"]) if "E" in r["label"].split(";"))
+    page.click(f"svg[data-panel='J1'] circle[data-design='{e}']")
+    for chart in page.locator("svg.response").all():
+        assert_round_ticks([float(t) for t in chart.locator("text.x-tick").all_text_contents()], 0.0, 4.5, "time")
+        y = [float(t) for t in chart.locator("text.y-tick").all_text_contents()]
+        assert len(y) >= 3 and y[0] < 0 < y[-1]  # the synthetic responses swing about 0
+
+
+# the geometry, read from the rendered page: every label's box, each pick's mark and letter
+GEOMETRY = """() => {
+  const box = (e) => { const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; };
+  return [...document.querySelectorAll("#level-panels svg, #scatter-view svg, #parallel-view svg, svg.response")].map((svg) => ({
+    name: svg.getAttribute("data-panel") || svg.getAttribute("data-view") || svg.getAttribute("class"),
+    svg: box(svg),
+    texts: [...svg.querySelectorAll("text")].map((t) => [t.textContent, box(t), t.getAttribute("class") || ""]),
+    picks: [...svg.querySelectorAll("text.pick-label")].map((t) =>
+      [t.textContent, box(t), box(svg.querySelector(`circle[data-design='${t.getAttribute("data-label-of")}']`))]),
+  }));
+}"""
+
+
+def overlap(a: list[float], b: list[float]) -> float:
+    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+
+
+def test_labels_lie_inside_their_panels_and_clear_the_marks_they_name(page, front, tmp_path):
+    e = next(i for i, r in enumerate(front["rows"]) if "E" in r["label"].split(";"))
+    page.click(f"svg[data-panel='J1'] circle[data-design='{e}']")  # its response charts too
+    for norm in ("2", "inf", "1"):
+        page.select_option("#norm", norm)
+        page.screenshot(path=str(tmp_path / f"explorer-{norm}.png"), full_page=True)
+        views = page.evaluate(GEOMETRY)
+        assert len(views) == len(OBJECTIVES) + len(VARIABLES) + len(OBJECTIVES) ** 2 + 1 + len(OUTPUTS)
+        for view in views:
+            left, top, right, bottom = view["svg"]
+            for text, (x0, y0, x1, y1), _ in view["texts"]:
+                assert x0 >= left - 0.5 and x1 <= right + 0.5 and y0 >= top - 0.5 and y1 <= bottom + 0.5, (
+                    view["name"], text, (x0, y0, x1, y1), view["svg"])
+            x_ticks = [b for _, b, kind in view["texts"] if "x-tick" in kind]
+            assert all(overlap(a, b) == 0 for a, b in zip(x_ticks, x_ticks[1:])), view["name"]
+            for letter, label, mark in view["picks"]:
+                assert overlap(label, mark) == 0, (view["name"], norm, letter, label, mark)
+        y_title = page.locator("svg[data-panel='J1'] text.y-title")
+        assert y_title.get_attribute("transform") is None and y_title.bounding_box()["height"] >= 12

@@ -6,7 +6,8 @@
   const D = JSON.parse(document.getElementById("explorer-data").textContent);
   const SVG = "http://www.w3.org/2000/svg";
   const n = D.F.length;
-  const W = 300, H = 210, M = { l: 54, r: 10, t: 22, b: 34 };
+  const W = 300, H = 214, M = { l: 50, r: 22, t: 26, b: 36 };
+  const NORM_NAMES = { "1": "‖J̄‖₁", "2": "‖J̄‖₂", "inf": "‖J̄‖∞" };
   const brushes = new Map();  // panel name -> Set of design indices inside its rectangle
   let norm = "2";
 
@@ -22,6 +23,50 @@
     return a !== 0 && (a >= 1e5 || a < 1e-3) ? v.toExponential(4) : (+v.toPrecision(5)).toString();
   }
   function span(lo, hi) { return hi > lo ? [lo, hi] : [lo - 0.5, hi + 0.5]; }
+
+  // an axis of rounded ticks: the finest step of 1, 2 or 5 x 10^n that keeps at most
+  // `intervals` of them, the domain widened to whole steps so that the ticks cover every value
+  function niceAxis(lo, hi, intervals) {
+    [lo, hi] = span(lo, hi);
+    const base = Math.floor(Math.log10((hi - lo) / intervals));
+    for (let n = base - 1; ; n++) {
+      for (const m of [1, 2, 5]) {
+        const step = n < 0 ? m / Math.pow(10, -n) : m * Math.pow(10, n);
+        const first = Math.floor(lo / step + 1e-9), last = Math.ceil(hi / step - 1e-9);
+        if (last - first > intervals) continue;
+        const decimals = Math.max(0, -n);
+        const ticks = [];
+        for (let k = first; k <= last; k++) ticks.push(+(k * step).toFixed(Math.min(decimals, 20)));
+        return { domain: [ticks[0], ticks[ticks.length - 1]], ticks, step, decimals };
+      }
+    }
+  }
+  function tickText(v, axis) {
+    if (v === 0) return "0";
+    if (axis.step >= 1e6 || axis.step < 1e-4) {
+      return v.toExponential(Math.max(0, Math.floor(Math.log10(Math.abs(v))) - Math.floor(Math.log10(axis.step) + 1e-9)));
+    }
+    return v.toFixed(axis.decimals);
+  }
+  // every text of an svg moved (or squeezed) to lie inside it: nothing is cut at a panel's edge
+  function keepInside(svg, width, height) {
+    for (const t of svg.querySelectorAll("text")) {
+      let b = t.getBBox();
+      if (b.width > width - 2) {
+        t.setAttribute("textLength", width - 2);
+        t.setAttribute("lengthAdjust", "spacingAndGlyphs");
+        b = t.getBBox();
+      }
+      const dx = b.x < 1 ? 1 - b.x : Math.min(0, width - 1 - (b.x + b.width));
+      const dy = b.y < 1 ? 1 - b.y : Math.min(0, height - 1 - (b.y + b.height));
+      if (dx) t.setAttribute("x", +t.getAttribute("x") + dx);
+      if (dy) t.setAttribute("y", +t.getAttribute("y") + dy);
+    }
+  }
+  function overlap(a, b) {
+    return Math.max(0, Math.min(a.x + a.w, b.x + b.w) - Math.max(a.x, b.x))
+         * Math.max(0, Math.min(a.y + a.h, b.y + b.h) - Math.max(a.y, b.y));
+  }
 
   // ||Jbar||_p with Jbar normalised to [0, 1] over the front, as the run normalised it
   function jbar(i) {
@@ -44,28 +89,28 @@
   const panels = [];
   function buildPanel(col, parent) {
     const values = [...Array(n).keys()].map(col.value);
-    const xd = span(Math.min(...values), Math.max(...values));
+    const x = niceAxis(Math.min(...values), Math.max(...values), 5);
     const svg = el("svg", { width: W, height: H, viewBox: `0 0 ${W} ${H}`, "data-panel": col.name,
-                            "data-x-domain": xd.join(","), class: "panel" }, parent);
+                            "data-x-domain": x.domain.join(","), class: "panel" }, parent);
     el("rect", { class: "plot-area", x: M.l, y: M.t, width: W - M.l - M.r, height: H - M.t - M.b }, svg);
-    const title = el("text", { x: (M.l + W - M.r) / 2, y: H - 6, "text-anchor": "middle", class: "axis-title" }, svg);
+    const title = el("text", { x: (M.l + W - M.r) / 2, y: H - 5, "text-anchor": "middle", class: "axis-title" }, svg);
     title.textContent = col.unit ? `${col.name} [${col.unit}]` : col.name;
-    const ylab = el("text", { x: 12, y: (M.t + H - M.b) / 2, class: "axis-title", "text-anchor": "middle",
-                              transform: `rotate(-90 12 ${(M.t + H - M.b) / 2})` }, svg);
-    ylab.textContent = "‖J̄‖";
+    // the y-axis title horizontal, over the axis: legible without turning one's head
+    const ylab = el("text", { x: 4, y: 14, class: "axis-title y-title" }, svg);
     const ticks = el("g", { class: "ticks" }, svg);
     const marks = el("g", {}, svg);
-    const panel = { col, svg, xd, values, ticks, circles: [], labels: [] };
+    const panel = { col, svg, x, xd: x.domain, values, ticks, ylab, circles: [], labels: [] };
     for (let i = 0; i < n; i++) {
       const c = el("circle", { class: "mark", r: D.labels[i] ? 5.5 : 3.5, "data-design": i }, marks);
       if (D.labels[i]) c.classList.add("pick");
       c.addEventListener("click", (ev) => { ev.stopPropagation(); showDetail(i); });
       panel.circles.push(c);
-      if (D.labels[i]) {
-        const t = el("text", { class: "pick-label", "data-label-of": i }, marks);
-        t.textContent = D.labels[i];
-        panel.labels.push([i, t]);
-      }
+    }
+    for (let i = 0; i < n; i++) {  // over every mark: a label is never hidden under another design
+      if (!D.labels[i]) continue;
+      const t = el("text", { class: "pick-label", "data-label-of": i }, marks);
+      t.textContent = D.labels[i];
+      panel.labels.push([i, t]);
     }
     attachBrush(panel);
     panels.push(panel);
@@ -74,26 +119,52 @@
   function ypix(p, v) { return H - M.b - (v - p.yd[0]) / (p.yd[1] - p.yd[0]) * (H - M.t - M.b); }
   function drawTicks(p) {
     p.ticks.replaceChildren();
-    for (const [axis, d] of [["x", p.xd], ["y", p.yd]]) {
-      for (let k = 0; k <= 3; k++) {
-        const v = d[0] + (d[1] - d[0]) * k / 3;
-        const t = axis === "x" ? el("text", { x: xpix(p, v), y: H - M.b + 13, "text-anchor": "middle" }, p.ticks)
-                               : el("text", { x: M.l - 4, y: ypix(p, v) + 4, "text-anchor": "end" }, p.ticks);
-        t.textContent = fmt(v);
+    for (const [axis, a] of [["x", p.x], ["y", p.y]]) {
+      for (const v of a.ticks) {
+        const at = axis === "x" ? xpix(p, v) : ypix(p, v);
+        el("line", axis === "x" ? { x1: at, x2: at, y1: M.t, y2: H - M.b + 3, class: "grid" }
+                                : { x1: M.l - 3, x2: W - M.r, y1: at, y2: at, class: "grid" }, p.ticks);
+        const t = axis === "x" ? el("text", { x: at, y: H - M.b + 13, "text-anchor": "middle" }, p.ticks)
+                               : el("text", { x: M.l - 5, y: at + 3.5, "text-anchor": "end" }, p.ticks);
+        t.setAttribute("class", `tick ${axis}-tick`);
+        t.setAttribute("data-value", String(v));
+        t.textContent = tickText(v, a);
       }
     }
   }
+  // each pick's letter beside its mark, where it covers no pick's mark nor another letter
+  function placeLabels(p) {
+    const marks = p.labels.map(([i]) => ({ x: xpix(p, p.values[i]), y: ypix(p, p.norms[i]) }));
+    const boxes = marks.map((m) => ({ x: m.x - 6.5, y: m.y - 6.5, w: 13, h: 13 }));
+    const area = { x: M.l, y: M.t, w: W - M.l - M.r, h: H - M.t - M.b };
+    const placed = [];
+    p.labels.forEach(([, t], k) => {
+      t.removeAttribute("textLength");
+      t.setAttribute("x", 0); t.setAttribute("y", 0);
+      const b = t.getBBox(), w = b.width, h = b.height, g = 8.5, m = marks[k];
+      const candidates = [[g, -g - h], [g, -h / 2], [-g - w, -g - h], [-g - w, -h / 2], [g, g], [-g - w, g],
+                          [-w / 2, -g - 3 - h], [-w / 2, g + 3]].map(([dx, dy]) => ({ x: m.x + dx, y: m.y + dy, w, h }));
+      const cost = (c) => boxes.reduce((s, o) => s + overlap(c, o), 0) + placed.reduce((s, o) => s + overlap(c, o), 0)
+                        + (w * h - overlap(c, area)) * 0.5;
+      const best = candidates.reduce((a, c) => (cost(c) < cost(a) - 1e-9 ? c : a));
+      placed.push(best);
+      t.setAttribute("x", best.x - b.x); t.setAttribute("y", best.y - b.y);
+    });
+  }
   function layout() {
     const norms = [...Array(n).keys()].map((i) => normOf(i, norm));
-    const yd = [0, Math.max(...norms) * 1.05 || 1];
+    const y = niceAxis(0, Math.max(...norms) || 1, 6);
     for (const p of panels) {
-      p.yd = yd;
+      p.y = y;
+      p.yd = y.domain;
       p.norms = norms;
-      p.svg.setAttribute("data-y-domain", yd.join(","));
+      p.svg.setAttribute("data-y-domain", y.domain.join(","));
       p.svg.setAttribute("data-norm", norm);
+      p.ylab.textContent = NORM_NAMES[norm];
       p.circles.forEach((c, i) => { c.setAttribute("cx", xpix(p, p.values[i])); c.setAttribute("cy", ypix(p, norms[i])); });
-      for (const [i, t] of p.labels) { t.setAttribute("x", xpix(p, p.values[i]) + 6); t.setAttribute("y", ypix(p, norms[i]) - 6); }
       drawTicks(p);
+      placeLabels(p);
+      keepInside(p.svg, W, H);
     }
   }
 
@@ -170,6 +241,7 @@
         if (a === b) {
           const t = el("text", { x: S / 2, y: S / 2, "text-anchor": "middle", class: "axis-title" }, svg);
           t.textContent = D.objectives[a].name;
+          keepInside(svg, S, S);
           continue;
         }
         const xs = D.F.map((f) => f[b]), ys = D.F.map((f) => f[a]);
@@ -201,6 +273,7 @@
       const line = el("polyline", { points: pts.join(" "), class: "line", "data-design": i }, svg);
       line.addEventListener("click", () => showDetail(i));
     }
+    keepInside(svg, PW, PH);
   }
 
   // -- one design in detail: values, its letter, its time responses, its SSV -------------------
@@ -215,21 +288,32 @@
             "  <ssv:Parameters>", ...rows, "  </ssv:Parameters>", "</ssv:ParameterSet>", ""].join("\n");
   }
   function chart(parent, title, times, design, reference, unit) {
-    const CW = 420, CH = 150, m = { l: 56, r: 8, t: 18, b: 22 };
+    const CW = 420, CH = 166, m = { l: 56, r: 14, t: 20, b: 34 };
     const svg = el("svg", { width: CW, height: CH, class: "response" }, parent);
     const all = design.concat(reference);
-    const yd = span(Math.min(...all), Math.max(...all)), xd = span(times[0], times[times.length - 1]);
+    const y = niceAxis(Math.min(...all), Math.max(...all), 4), x = niceAxis(times[0], times[times.length - 1], 8);
+    const [yd, xd] = [y.domain, x.domain];
     const px = (t) => m.l + (t - xd[0]) / (xd[1] - xd[0]) * (CW - m.l - m.r);
     const py = (v) => CH - m.b - (v - yd[0]) / (yd[1] - yd[0]) * (CH - m.t - m.b);
     el("rect", { class: "plot-area", x: m.l, y: m.t, width: CW - m.l - m.r, height: CH - m.t - m.b }, svg);
+    for (const v of y.ticks) {
+      el("line", { x1: m.l - 3, x2: CW - m.r, y1: py(v), y2: py(v), class: "grid" }, svg);
+      const l = el("text", { x: m.l - 5, y: py(v) + 3.5, "text-anchor": "end", class: "tick y-tick", "data-value": v }, svg);
+      l.textContent = tickText(v, y);
+    }
+    for (const v of x.ticks) {
+      el("line", { x1: px(v), x2: px(v), y1: m.t, y2: CH - m.b + 3, class: "grid" }, svg);
+      const l = el("text", { x: px(v), y: CH - m.b + 13, "text-anchor": "middle", class: "tick x-tick", "data-value": v }, svg);
+      l.textContent = tickText(v, x);
+    }
     const path = (ys) => ys.map((v, k) => `${px(times[k]).toFixed(1)},${py(v).toFixed(1)}`).join(" ");
     el("polyline", { points: path(reference), class: "reference-line" }, svg);
     el("polyline", { points: path(design), class: "design-line" }, svg);
-    const t = el("text", { x: m.l, y: 12, class: "axis-title" }, svg);
+    const t = el("text", { x: m.l, y: 13, class: "axis-title" }, svg);
     t.textContent = `${title} [${unit || "-"}]`;
-    for (const v of yd) { const l = el("text", { x: m.l - 4, y: py(v) + 4, "text-anchor": "end" }, svg); l.textContent = fmt(v); }
-    const l = el("text", { x: CW - m.r, y: CH - 6, "text-anchor": "end" }, svg);
-    l.textContent = `time [s], 0-${fmt(xd[1])}`;
+    const l = el("text", { x: (m.l + CW - m.r) / 2, y: CH - 3, "text-anchor": "middle", class: "axis-title" }, svg);
+    l.textContent = "time [s]";
+    keepInside(svg, CW, CH);
   }
   function showDetail(i) {
     const box = document.getElementById("design-detail");

@@ -293,8 +293,9 @@ EXPLORER_CSS = """
 .line { fill: none; stroke: #1f77b4; stroke-opacity: 0.5; cursor: pointer; }
 .line[data-selected="true"] { stroke: #ff7f0e; stroke-opacity: 1; stroke-width: 2; fill: none; }
 .axis { stroke: #888; } .brush { fill: #ff7f0e; fill-opacity: 0.12; stroke: #ff7f0e; }
-.pick-label { font-size: 11px; font-weight: bold; } svg text { font-size: 10px; fill: #333; }
-.axis-title { font-size: 11px; } .design-line { fill: none; stroke: #d62728; stroke-width: 1.3; }
+svg text { font-size: 10px; fill: #333; pointer-events: none; } .grid { stroke: #e8e8e8; pointer-events: none; }
+.pick-label { font-size: 11px; font-weight: bold; paint-order: stroke; stroke: #fff; stroke-width: 3px; }
+.axis-title { font-size: 11px; } .y-title { font-size: 13px; } .design-line { fill: none; stroke: #d62728; stroke-width: 1.3; }
 .reference-line { fill: none; stroke: #555; stroke-dasharray: 4 3; }
 #design-detail { border: 1px solid #ddd; padding: 0.5rem 1rem; margin: 1rem 0; }
 .controls select, .controls button { margin-right: 0.8rem; } .note { color: #555; font-size: 0.9rem; }
