@@ -21,7 +21,8 @@ from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
 from cosim_opt.outputs.export import read_parameter_set
-from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, load_study, paper_study
+from cosim_opt.problem.names import suggest
+from cosim_opt.problem.study import ALGORITHMS, Study, load_study, paper_study
 
 
 def _study(args: argparse.Namespace) -> Study:
@@ -212,7 +213,7 @@ def _simulate(args: argparse.Namespace) -> int:
     with Evaluator(study, fmu) as evaluator:
         names = [d.parameter for d in study.design_variables]
         parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
-        unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{_suggest(n, parameters)}"
+        unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{suggest(n, parameters)}"
                    for n in overrides if n not in parameters]
         if unknown:
             raise StudyError(unknown)

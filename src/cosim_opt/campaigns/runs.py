@@ -26,7 +26,8 @@ from cosim_opt.optimisers.loop import Result, Settings, batch_size_for, optimise
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.protocol import evaluate_missing
 from cosim_opt.campaigns.store import DATABASE, LOCK, RunLock, RunStore
-from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, study_from_dict, write_study
+from cosim_opt.problem.names import suggest
+from cosim_opt.problem.study import ALGORITHMS, Study, study_from_dict, write_study
 
 MAX_WORKERS_PER_CPU = 4
 
@@ -112,7 +113,7 @@ def check_settings(settings: Settings) -> None:
     if settings.pop_size < 2:
         problems.append(f"pop_size = {settings.pop_size}: the optimisers need a population of at least 2")
     if settings.algorithm not in ALGORITHMS:
-        problems.append(f"algorithm = {settings.algorithm!r}{_suggest(settings.algorithm, ALGORITHMS)}: "
+        problems.append(f"algorithm = {settings.algorithm!r}{suggest(settings.algorithm, ALGORITHMS)}: "
                         f"choose one of {', '.join(ALGORITHMS)} ([optimiser] algorithm or --algorithm)")
     if settings.max_evaluations is not None and settings.max_evaluations < 1:
         problems.append(f"max_evaluations = {settings.max_evaluations}: must be an integer >= 1")

@@ -12,14 +12,44 @@ from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.runner import FmuRunner, Grid
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
-from cosim_opt.problem.study import Constraint, LoadCase, Objective, Study, consistency_problems, fmu_problems
+from cosim_opt.problem.checks import consistency_problems, fmu_problems
+from cosim_opt.problem.study import Constraint, LoadCase, Objective, Study
 
-__all__ = ["Evaluator", "Response", "grid_of"]
+__all__ = ["Evaluator", "Response", "combine", "grid_of"]
 
 
 def grid_of(case: LoadCase | Study) -> Grid:
     sim = case.simulation
     return Grid(sim.stop_time_s, sim.step_s, int(round(sim.output_interval_s / sim.step_s)))
+
+
+def combine(study: Study, cases: dict[str, dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(f, c, g) from the per-case values: each objective's aggregate over its load cases,
+    each constraint's worst value and its normalised violation over its load cases.
+
+    Raises SimulationError if any of them is not a finite number: a simulation whose outputs
+    overflow a metric (1e200 squared is inf) is a failed design, not a design with an infinite
+    objective that the front, its hypervolume and every index downstream would have to carry."""
+    kinds = {**{o.name: "objective" for o in study.objectives}, **{c.name: "constraint" for c in study.constraints}}
+    for case, metrics in cases.items():
+        for name, value in metrics.items():
+            if not np.isfinite(value):
+                on = f" on load case {case}" if study.load_cases else ""
+                raise SimulationError(f"{kinds.get(name, 'metric')} {name} is {value}{on}: the simulation overflowed")
+    f = np.array([AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
+                  for o in study.objectives])
+    c, g = [], []
+    for constraint in study.constraints:
+        values = [v[constraint.name] for v in cases.values() if constraint.name in v]
+        violations = [constraint.violation(value) for value in values]
+        worst = int(np.argmax(violations))
+        c.append(values[worst])
+        g.append(violations[worst])
+    for name, value in [*zip([o.name for o in study.objectives], f), *zip([k.name for k in study.constraints], g)]:
+        if not np.isfinite(value):
+            kind = "objective" if kinds[name] == "objective" else "violation of constraint"
+            raise SimulationError(f"{kind} {name} is {value} over its load cases: the simulation overflowed")
+    return f, np.array(c), np.array(g)
 
 
 class Evaluator:
@@ -67,7 +97,7 @@ class Evaluator:
     def __enter__(self) -> "Evaluator":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
@@ -166,27 +196,13 @@ class Evaluator:
                                  for name, output, metric in self._needs[case.name]}
         return values
 
-    def combine(self, cases: dict[str, dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(f, c, g) from the per-case values: each objective's aggregate over its load cases,
-        each constraint's worst value and its normalised violation over its load cases."""
-        f = np.array([AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
-                      for o in self.study.objectives])
-        c, g = [], []
-        for constraint in self.study.constraints:
-            values = [v[constraint.name] for v in cases.values() if constraint.name in v]
-            violations = [constraint.violation(value) for value in values]
-            worst = int(np.argmax(violations))
-            c.append(values[worst])
-            g.append(violations[worst])
-        return f, np.array(c), np.array(g)
-
     def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None) -> Evaluation:
         """Simulate one design in every load case (`fixed`: parameters set over the study's fixed
         ones); any failure becomes a failed Evaluation with its reason."""
         t0 = time.perf_counter()
         try:
             cases = self.case_values(x, fixed)
-            f, c, g = self.combine(cases)
+            f, c, g = combine(self.study, cases)
             return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
         except SimulationError as e:
             error, fmi = str(e), FmiFailure(e.function, e.status, e.time_s, tuple(e.log))
@@ -199,4 +215,4 @@ class Evaluator:
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
         """Objective values of design x, in the study's order; raises if a simulation fails."""
-        return self.combine(self.case_values(x))[0]
+        return combine(self.study, self.case_values(x))[0]

@@ -138,7 +138,7 @@ def front_profile(road: Road, stop_time_s: float, step_s: float,
         zx = iso8608_profile(road.iso_class, length, road.seed, max_frequency=1.0 / (2.0 * v * step_s))
         return lambda t: zx(v * np.asarray(t))
     if road.kind == "csv":
-        assert road.csv_path is not None  # consistency_problems: a csv road has a path
+        assert road.csv_path is not None  # checks.consistency_problems: a csv road has a path
         position, height = read_csv_profile(road.csv_path)  # its coverage: problems(), at validation
         scale = 1.0 if road.csv_by == "time" else v
         # before the profile starts (the rear wheel at t < delay) the first height holds

@@ -1,0 +1,214 @@
+"""A study checked before anything runs: on its own (`consistency_problems`: numbers, names,
+kinds) and against an FMU's variables (`fmu_problems`: every name and bound). Each returns
+every problem as one line; the caller raises them together in a StudyError."""
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+
+from cosim_opt.fmi.runner import Variable
+from cosim_opt.problem.metrics import AGGREGATES, METRICS
+from cosim_opt.problem.names import suggest
+from cosim_opt.problem.study import ISO_CLASSES, ROAD_KINDS, Road, Simulation, Study, file_name_problems
+
+MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's arrays
+
+
+def consistency_problems(study: Study) -> list[str]:
+    """Problems that need no FMU: numbers, names, kinds."""
+    p: list[str] = []
+    p += file_name_problems(study)
+    for case in study.cases():
+        where = "" if not study.load_cases else f"load case {case.name!r}: "
+        p += [where + problem for problem in _simulation_problems(case.simulation, study)]
+        p += [where + problem for problem in _road_problems(case.road)]
+    p += _load_case_problems(study)
+    p += _execution_and_design_problems(study)
+    return p
+
+
+def _simulation_problems(sim: Simulation, study: Study) -> list[str]:
+    p: list[str] = []
+    for name in ("stop_time_s", "step_s", "output_interval_s"):
+        value = getattr(sim, name)
+        if not (math.isfinite(value) and value > 0):
+            p.append(f"simulation.{name} = {value!r} must be a positive number")
+    if not p:
+        every = sim.output_interval_s / sim.step_s
+        if abs(every - round(every)) > 1e-9 * max(1.0, every) or round(every) < 1:
+            p.append(f"simulation.output_interval_s = {sim.output_interval_s} must be a whole "
+                     f"multiple of simulation.step_s = {sim.step_s}")
+        steps = sim.stop_time_s / sim.step_s
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            p.append(f"simulation.stop_time_s = {sim.stop_time_s} must be a whole multiple of "
+                     f"simulation.step_s = {sim.step_s}")
+    if not p:
+        p += _grid_problems(sim, study)
+    return p
+
+
+def _road_problems(road: Road) -> list[str]:
+    p: list[str] = []
+    if road.kind not in ROAD_KINDS:
+        p.append(f"road.kind = {road.kind!r} is not one of {', '.join(ROAD_KINDS)}{suggest(road.kind, ROAD_KINDS)}")
+    if not (math.isfinite(road.speed_m_s) and road.speed_m_s > 0):
+        p.append(f"road.speed_m_s = {road.speed_m_s!r} must be a positive number")
+    if road.kind == "iso8608":
+        if len(road.iso_class) != 1 or road.iso_class not in ISO_CLASSES:
+            p.append(f"road.iso_class = {road.iso_class!r} must be one of the ISO 8608 classes "
+                     f"{', '.join(ISO_CLASSES)}")
+        if road.length_m is not None and not (math.isfinite(road.length_m) and road.length_m > 0):
+            p.append(f"road.length_m = {road.length_m!r} must be a positive number of metres")
+    if road.kind == "double_bump" and not (math.isfinite(road.amplitude_m) and road.amplitude_m > 0):
+        p.append(f"road.amplitude_m = {road.amplitude_m!r} must be a positive number of metres")
+    if road.kind == "csv":
+        if road.csv_path is None:
+            p.append("road.kind = 'csv' needs road.csv_path")
+        if road.csv_by not in ("time", "distance"):
+            p.append(f"road.csv_by = {road.csv_by!r} must be 'time' or 'distance'")
+    if road.wheelbase_m is not None and not (math.isfinite(road.wheelbase_m) and road.wheelbase_m >= 0):
+        p.append(f"road.wheelbase_m = {road.wheelbase_m!r} must be a finite number >= 0")
+    for wheel in ("front", "rear"):
+        if getattr(road, f"{wheel}_curvature_input") and not getattr(road, f"{wheel}_rate_input"):
+            p.append(f"road.{wheel}_curvature_input needs road.{wheel}_rate_input too: the FMU gets the road "
+                     "across a step as height, slope and curvature")
+    if road.rear_input is not None and road.wheelbase_m is None and not road.wheelbase_parameters:
+        p.append("road: give wheelbase_m or wheelbase_parameters (FMU parameters that sum to it)")
+    return p
+
+
+def _load_case_problems(study: Study) -> list[str]:
+    """Load case names, and the objectives' and constraints' references to them."""
+    p: list[str] = []
+    names = [c.name for c in study.load_cases]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        p.append(f"load case {name!r} appears more than once")
+    known = [c.name for c in study.cases()]
+    for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
+        for item in items:
+            for name in item.load_cases:
+                if name not in known:
+                    p.append(f"{kind} {item.name}: no load case {name!r}{suggest(name, known)} "
+                             f"(the study has: {', '.join(known)})")
+    for o in study.objectives:
+        if o.aggregate not in AGGREGATES:
+            p.append(f"objective {o.name}: aggregate {o.aggregate!r} is not one of {', '.join(AGGREGATES)}")
+    for c in study.constraints:
+        if c.metric not in METRICS:
+            p.append(f"constraint {c.name}: metric {c.metric!r} is not one of "
+                     f"{', '.join(METRICS)}{suggest(c.metric, METRICS)}")
+        if c.upper is None and c.lower is None:
+            p.append(f"constraint {c.name}: give upper and/or lower")
+        for bound in (c.upper, c.lower):
+            if bound is not None and not math.isfinite(bound):
+                p.append(f"constraint {c.name}: limit {bound!r} must be a finite number")
+        if c.upper is not None and c.lower is not None and c.lower > c.upper:
+            p.append(f"constraint {c.name}: lower = {c.lower} is above upper = {c.upper}")
+    names = [o.name for o in study.objectives] + [c.name for c in study.constraints]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        p.append(f"the name {name!r} is used by more than one objective or constraint")
+    return p
+
+
+def _execution_and_design_problems(study: Study) -> list[str]:
+    p: list[str] = []
+    ex = study.execution
+    if ex.workers is not None and ex.workers < 0:
+        p.append(f"execution.workers = {ex.workers} must be >= 0 (0: evaluate in the main process)")
+    if not (math.isfinite(ex.timeout_s) and ex.timeout_s > 0):
+        p.append(f"execution.timeout_s = {ex.timeout_s!r} must be a positive number of seconds")
+    if not study.design_variables:
+        p.append("the study has no [[design_variables]]")
+    if not study.objectives:
+        p.append("the study has no [[objectives]]")
+    for dv in study.design_variables:
+        if not (math.isfinite(dv.low) and math.isfinite(dv.high)):
+            p.append(f"design variable {dv.parameter}: bounds must be finite numbers")
+        elif dv.low >= dv.high:
+            p.append(f"design variable {dv.parameter}: low = {dv.low} must be below high = {dv.high}")
+    for kind, names in (("design variable", [d.parameter for d in study.design_variables]),
+                        ("objective", [o.name for o in study.objectives])):
+        for name in sorted({n for n in names if names.count(n) > 1}):
+            p.append(f"{kind} {name!r} appears more than once")
+    for name, value in study.fixed_parameters.items():
+        if not math.isfinite(value):
+            p.append(f"fixed parameter {name} = {value!r} must be a finite number")
+    for dv in study.design_variables:
+        if dv.parameter in study.fixed_parameters:
+            p.append(f"{dv.parameter} is both a design variable and a fixed parameter")
+    for o in study.objectives:
+        if o.metric not in METRICS:
+            p.append(f"objective {o.name}: metric {o.metric!r} is not one of "
+                     f"{', '.join(METRICS)}{suggest(o.metric, METRICS)}")
+    return p
+
+
+
+
+def _grid_problems(sim: Simulation, study: Study) -> list[str]:
+    """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory."""
+    steps = sim.stop_time_s / sim.step_s
+    columns = 3 * (2 if study.road.rear_input else 1) + len(study.objectives) + len(study.constraints) + 1
+    needed = (steps + 1) * 8.0 * columns
+    try:
+        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        memory = 8 << 30
+    if needed > MEMORY_FRACTION * memory:
+        return [f"simulation: {steps:.3g} communication steps (stop_time_s / step_s) need about "
+                f"{needed / 2**30:.3g} GiB of arrays, more than {MEMORY_FRACTION:.0%} of this machine's "
+                f"{memory / 2**30:.3g} GiB: shorten stop_time_s or lengthen step_s"]
+    return []
+
+
+def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: str = "the FMU") -> list[str]:
+    """Every name and bound of the study checked against the FMU's variables (fmu.Variable)."""
+    p: list[str] = []
+
+    def lookup(name: str, what: str, causalities: tuple[str, ...], role: str) -> Variable | None:
+        v = variables.get(name)
+        if v is None:
+            candidates = [n for n, var in variables.items() if var.causality in causalities]
+            p.append(f"{what}: {fmu_name} has no variable '{name}'{suggest(name, candidates)}")
+            return None
+        if v.causality not in causalities:
+            p.append(f"{what}: '{name}' is {v.causality!r} in {fmu_name}, not {role}")
+            return None
+        return v
+
+    for dv in study.design_variables:
+        v = lookup(dv.parameter, f"design variable {dv.parameter}", ("parameter",), "a parameter")
+        if v is None:
+            continue
+        if v.variability == "constant":
+            p.append(f"design variable {dv.parameter}: it is a constant in {fmu_name}")
+        for bound, value in (("low", dv.low), ("high", dv.high)):
+            if v.min is not None and value < float(v.min):
+                p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
+            if v.max is not None and value > float(v.max):
+                p.append(f"design variable {dv.parameter}: {bound} = {value} is above its declared max {v.max}")
+    for name, value in study.fixed_parameters.items():
+        v = lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
+        if v is None or not math.isfinite(value):
+            continue
+        if v.min is not None and value < float(v.min):
+            p.append(f"fixed parameter {name} = {value!r} is below its declared min {v.min}")
+        if v.max is not None and value > float(v.max):
+            p.append(f"fixed parameter {name} = {value!r} is above its declared max {v.max}")
+    roads = {(c.road.wheelbase_m, c.road.wheelbase_parameters, c.road.front_input, c.road.rear_input,
+              c.road.front_rate_input, c.road.rear_rate_input, c.road.front_curvature_input,
+              c.road.rear_curvature_input): c.road for c in study.cases()}
+    for road in roads.values():  # each distinct mapping once
+        if road.wheelbase_m is None:
+            for name in road.wheelbase_parameters:
+                lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
+        for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input",
+                    "front_curvature_input", "rear_curvature_input"):
+            name = getattr(road, key)
+            if name is not None:
+                lookup(name, f"road.{key}", ("input",), "an input")
+    for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
+        for item in items:
+            lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
+    return list(dict.fromkeys(p))

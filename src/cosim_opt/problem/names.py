@@ -1,0 +1,40 @@
+"""Names the user writes: a close-match suggestion for a misspelt one, and the check on
+names that become file or directory names (a study's run directory, a load case's files)."""
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Iterable
+
+# letters, digits, '.', '_', '-', not starting with a dot: a file name on every platform that
+# cannot climb out of its directory ("..", "a/b") or hide itself (".x")
+_FILE_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,99}")
+FILE_NAME_RULE = "letters, digits, '.', '_' and '-', not starting with a dot, at most 100 characters"
+
+
+def suggest(name: str, choices: Iterable[str]) -> str:
+    """' (did you mean 'a', 'b'?)' for the choices close to a misspelt name, else ''."""
+    close = difflib.get_close_matches(name, list(choices), n=3)
+    return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+
+
+def is_file_name(name: str) -> bool:
+    """Can this name be used, as it is, as a file or directory name?"""
+    return _FILE_NAME.fullmatch(name) is not None
+
+
+def as_file_name(text: str) -> str:
+    """The nearest file name to a free text (a model name with spaces): other characters -> '_'."""
+    name = re.sub(r"[^A-Za-z0-9._-]", "_", text).lstrip(".")[:100]
+    return name or "study"
+
+
+def file_name_problem(name: str, what: str, becomes: str) -> str | None:
+    """The problem of a name that becomes a file or directory name, or None if it can.
+
+    Refused rather than mapped to a safe name: two names would map to one file ('a/b', 'a_b'),
+    and the name the user wrote is the name the run's files and report must carry."""
+    if is_file_name(name):
+        return None
+    return (f"{what} = {name!r}: {becomes}, so it must be a plain file name "
+            f"({FILE_NAME_RULE}), e.g. {as_file_name(name)!r}")
