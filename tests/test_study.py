@@ -1,6 +1,7 @@
 """Study files: the schema, and every problem reported at once before anything runs."""
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import zipfile
 from pathlib import Path
@@ -9,7 +10,9 @@ import pytest
 
 from cosim_opt.errors import FmuError, StudyError
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import load_study, paper_study, write_study
+from cosim_opt.problem.checks import consistency_problems
+from cosim_opt.problem.names import as_file_name
+from cosim_opt.problem.study import load_study, paper_study, study_from_dict, write_study
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -156,3 +159,49 @@ def test_a_study_may_name_its_fmu_relative_to_itself(halfcar_fmu, tmp_path):
     assert Path(study.fmu) == tmp_path / "car.fmu"
     with Evaluator(study) as evaluator:
         assert evaluator.objectives(None)[0] == pytest.approx(26.249, rel=1e-3)
+
+
+def _paper_with(**changes) -> dict:
+    return {**paper_study().to_dict(), **changes}
+
+
+@pytest.mark.parametrize("bad", ["a/b", "../x", ".hidden", "with space", "", "a\\b", "x" * 101])
+def test_a_load_case_name_that_cannot_be_a_file_name_is_refused_when_read(bad):
+    data = _paper_with(load_cases=[{"name": "bump"}, {"name": bad}])
+    with pytest.raises(StudyError) as e:
+        study_from_dict(data, source="s.toml")
+    (problem,) = e.value.problems
+    assert problem.startswith("s.toml: [[load_cases]] #2: ")
+    if bad:
+        assert f"name = {bad!r}" in problem and "letters, digits, '.', '_' and '-', not starting with a dot" in problem
+
+
+@pytest.mark.parametrize("good", ["bump", "rough-B.2", "case_1", "a..b"])
+def test_plain_load_case_names_are_accepted(good):
+    assert study_from_dict(_paper_with(load_cases=[{"name": good}])).load_cases[0].name == good
+
+
+def test_a_study_name_that_cannot_be_a_directory_name_is_refused_when_read(tmp_path):
+    with pytest.raises(StudyError, match=r"s.toml: name = '\.\./up': a study's name names its run directory, so it "
+                                         r"must be a plain file name .* e.g. '_up'"):
+        study_from_dict(_paper_with(name="../up"), source="s.toml")
+    unnamed = tmp_path / "my study.toml"
+    write_study(paper_study(), unnamed)
+    unnamed.write_text(unnamed.read_text().replace('name = "paper"\n', ""))
+    with pytest.raises(StudyError, match=r"name \(the file's, none is given\) = 'my study'.*e.g. 'my_study'"):
+        load_study(unnamed)
+    programmatic = dataclasses.replace(paper_study(), name="a/b")  # not read from a file: the checks see it
+    assert any("name = 'a/b'" in p for p in consistency_problems(programmatic))
+
+
+def test_a_fixed_parameter_that_is_no_number_is_refused_by_name():
+    with pytest.raises(StudyError) as e:
+        study_from_dict(_paper_with(fixed_parameters={"zc_0": 0.0, "M": "600", "on": True}), source="s.toml")
+    assert e.value.problems == [
+        "s.toml: [fixed_parameters] M = '600' must be a number, written without quotes (e.g. M = 600.0)",
+        "s.toml: [fixed_parameters] on = True must be a number, written without quotes (e.g. on = 600.0)"]
+
+
+def test_the_skeletons_study_name_of_a_model_name_with_spaces_is_a_file_name():
+    assert as_file_name("Half car (v2)") == "Half_car__v2_" and as_file_name("...") == "study"
+    assert study_from_dict(_paper_with(name=as_file_name(".my model/2"))).name == "my_model_2"

@@ -20,8 +20,8 @@ from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
-from cosim_opt.outputs.export import read_parameter_set
-from cosim_opt.problem.names import suggest
+from cosim_opt.problem.names import as_file_name, suggest
+from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
 from cosim_opt.problem.study import ALGORITHMS, Study, load_study, paper_study
 
 
@@ -206,11 +206,14 @@ def _runs(args: argparse.Namespace) -> int:
 def _simulate(args: argparse.Namespace) -> int:
     study = _study(args)
     fmu = _fmu_path(args, study)
-    overrides: dict[str, float] = {}
-    for path in args.parameters or []:  # parameter sets first, then --set on top
-        overrides.update(read_parameter_set(path))
-    overrides.update(parse_assignments(args.set or []))
+    parameter_sets = [read_parameter_set(path) for path in args.parameters or []]
+    assignments = parse_assignments(args.set or [])
     with Evaluator(study, fmu) as evaluator:
+        overrides: dict[str, float] = {}
+        definitions = fmu_units(evaluator.runner.model_description)
+        for parameter_set in parameter_sets:  # parameter sets first, in the FMU's units, then --set on top
+            overrides.update(in_fmu_units(parameter_set, evaluator.runner.variables, definitions))
+        overrides.update(assignments)
         names = [d.parameter for d in study.design_variables]
         parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
         unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{suggest(n, parameters)}"
@@ -227,6 +230,10 @@ def _simulate(args: argparse.Namespace) -> int:
                 fixed[name] = value
         evaluation = evaluator.evaluate(x, fixed=fixed)
         if not evaluation.ok:
+            if args.json:  # what a script reads: every value null, and why
+                print(json.dumps({**{o.name: None for o in study.objectives}, "feasible": False,
+                                  "constraints": {c.name: None for c in study.constraints},
+                                  "error": evaluation.error}, allow_nan=False))
             raise CosimOptError(f"the design does not simulate: {evaluation.error}")
         cases = [case.name for case in evaluator.cases]
         designs = {case: evaluator.response(x, case=case, fixed=fixed) for case in cases}
@@ -255,7 +262,7 @@ def _simulate(args: argparse.Namespace) -> int:
                                    units, f"{study.name}: design against the reference design{where}", descriptions)
         plots.save(fig, out / f"responses{suffix}.png")
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps(result, allow_nan=False))  # an ok evaluation is finite: never Infinity or NaN
     else:
         print(f"Objectives of the design ({label}):")
         for o in study.objectives:
@@ -318,7 +325,7 @@ def study_skeleton(fmu: str, md, variables) -> str:
     stop = float(ex.stopTime) if ex and ex.stopTime else 10.0
     step = float(ex.stepSize) if ex and ex.stepSize else 0.01
     lines = [f"# Study skeleton for {fmu} ({md.modelName}); check every line, delete what you do not want.",
-             f'name = "{md.modelName}"', f'fmu = "{fmu}"', "", "[simulation]",
+             f'name = "{as_file_name(md.modelName)}"', f'fmu = "{fmu}"', "", "[simulation]",
              f"stop_time_s = {stop}", f"step_s = {step}", f"output_interval_s = {step}", "",
              "[road]", 'kind = "double_bump"', "amplitude_m = 0.08", "speed_m_s = 30.0",
              "wheelbase_m = 2.7", f"# inputs of this FMU: {', '.join(inputs) or 'none'}",

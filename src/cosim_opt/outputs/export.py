@@ -8,7 +8,7 @@ import csv
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.errors import CosimOptError
 from cosim_opt.files import write_atomic
 from cosim_opt.problem.study import Study
 
@@ -78,22 +78,3 @@ def write_design(path: Path, name: str, values: dict[str, float], fmu_name: str)
         raise CosimOptError(f"--out {path}: give a .ssv (an SSP parameter set), a .toml (a study's "
                             "fixed parameters) or a .csv (an fmucontainer description) file")
 
-
-def read_parameter_set(path: str | Path) -> dict[str, float]:
-    """The Real parameters of an SSV file, validated against the SSP schema that FMPy ships."""
-    from fmpy.ssp.ssd import read_ssv
-    try:
-        parameter_set = read_ssv(str(path), validate=True)
-    except OSError as e:
-        raise StudyError([f"--parameters {path}: cannot read it: {e}"]) from None
-    except Exception as e:  # the schema's or the XML parser's own complaint
-        raise StudyError([f"--parameters {path}: not a valid SSP parameter set: {e}"]) from None
-    values, problems = {}, []
-    for p in parameter_set.parameters:
-        if p.type != "Real":
-            problems.append(f"--parameters {path}: parameter {p.name} is {p.type}, only Real is supported")
-            continue
-        values[p.name] = float(p.value)
-    if problems:
-        raise StudyError(problems)
-    return values

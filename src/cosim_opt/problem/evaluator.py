@@ -36,15 +36,16 @@ def combine(study: Study, cases: dict[str, dict[str, float]]) -> tuple[np.ndarra
             if not np.isfinite(value):
                 on = f" on load case {case}" if study.load_cases else ""
                 raise SimulationError(f"{kinds.get(name, 'metric')} {name} is {value}{on}: the simulation overflowed")
-    f = np.array([AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
-                  for o in study.objectives])
-    c, g = [], []
-    for constraint in study.constraints:
-        values = [v[constraint.name] for v in cases.values() if constraint.name in v]
-        violations = [constraint.violation(value) for value in values]
-        worst = int(np.argmax(violations))
-        c.append(values[worst])
-        g.append(violations[worst])
+    with np.errstate(over="ignore", invalid="ignore"):  # checked below
+        f = np.array([AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
+                      for o in study.objectives])
+        c, g = [], []
+        for constraint in study.constraints:
+            values = [v[constraint.name] for v in cases.values() if constraint.name in v]
+            violations = [constraint.violation(value) for value in values]
+            worst = int(np.argmax(violations))
+            c.append(values[worst])
+            g.append(violations[worst])
     for name, value in [*zip([o.name for o in study.objectives], f), *zip([k.name for k in study.constraints], g)]:
         if not np.isfinite(value):
             kind = "objective" if kinds[name] == "objective" else "violation of constraint"
@@ -192,8 +193,9 @@ class Evaluator:
         for case in self.cases:
             response = self.response(x, case=case.name, fixed=fixed)
             dt = case.simulation.output_interval_s
-            values[case.name] = {name: METRICS[metric](response.outputs[output], dt)
-                                 for name, output, metric in self._needs[case.name]}
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflow fails the design in combine()
+                values[case.name] = {name: METRICS[metric](response.outputs[output], dt)
+                                     for name, output, metric in self._needs[case.name]}
         return values
 
     def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None) -> Evaluation:
