@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from cosim_opt.problem.evaluator import Evaluator, combine
 from cosim_opt.problem.metrics import METRICS
 from cosim_opt.problem.study import Constraint, LoadCase, paper_study
 
+ROOT = Path(__file__).resolve().parents[1]
 FINITE = {"J1": 26.0, "J2": 20.0, "J3": 0.1, "J4": 0.1}
 
 
@@ -81,9 +83,16 @@ def test_an_evaluation_that_overflows_is_failed_with_its_reason():
 
 
 @pytest.mark.slow
-def test_simulate_json_of_an_overflowing_design_is_null_with_the_reason(halfcar_fmu, tmp_path, capsys):
-    assert main(["simulate", "--fmu", str(halfcar_fmu), "--set", "zc_0=1e200", "--json",
-                 "--out", str(tmp_path / "o")]) == 1
+@pytest.mark.parametrize("how", ["fixed parameter", "road"])
+def test_simulate_json_of_an_overflowing_design_is_null_with_the_reason(how, halfcar_fmu, tmp_path, capsys):
+    arguments = ["--set", "zc_0=1e200"]  # within the FMU's declared range (min 0)
+    if how == "road":  # a CSV road that reaches 1e300 m
+        (tmp_path / "road.csv").write_text("0,0\n2,1e300\n10,0\n")
+        study = (ROOT / "examples" / "paper.toml").read_text().replace(
+            'kind = "double_bump"', 'kind = "csv"\ncsv_path = "road.csv"', 1)
+        (tmp_path / "road.toml").write_text(study)
+        arguments = ["--study", str(tmp_path / "road.toml")]
+    assert main(["simulate", "--fmu", str(halfcar_fmu), *arguments, "--json", "--out", str(tmp_path / "o")]) == 1
     captured = capsys.readouterr()
     printed = json.loads(captured.out)
     json.dumps(printed, allow_nan=False)  # valid JSON: no Infinity, no NaN
