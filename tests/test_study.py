@@ -198,8 +198,8 @@ def test_a_fixed_parameter_that_is_no_number_is_refused_by_name():
     with pytest.raises(StudyError) as e:
         study_from_dict(_paper_with(fixed_parameters={"zc_0": 0.0, "M": "600", "on": True}), source="s.toml")
     assert e.value.problems == [
-        "s.toml: [fixed_parameters] M = '600' must be a number, written without quotes (e.g. M = 600.0)",
-        "s.toml: [fixed_parameters] on = True must be a number, written without quotes (e.g. on = 600.0)"]
+        "s.toml: [fixed_parameters] M = '600' must be a number, written without quotes: M = 600",
+        "s.toml: [fixed_parameters] on = True must be a number"]
 
 
 def test_the_skeletons_study_name_of_a_model_name_with_spaces_is_a_file_name():

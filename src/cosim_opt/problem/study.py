@@ -267,7 +267,6 @@ def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Bu
 _TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
 _TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
           "int | None": int, "tuple[str, ...]": tuple}
-_OVERRIDABLE = {"road": "Road", "simulation": "Simulation"}
 
 
 def _expected_type(cls: type, name: str) -> type | None:
@@ -323,8 +322,9 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
         fixed = {}
     for key, value in fixed.items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
-            problems.append(f"{source}: [fixed_parameters] {key} = {value!r} must be a number, "
-                            f"written without quotes (e.g. {key} = 600.0)")
+            quoted = isinstance(value, str) and _is_number(value)
+            problems.append(f"{source}: [fixed_parameters] {key} = {value!r} must be a number"
+                            + (f", written without quotes: {key} = {value}" if quoted else ""))
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         problems.append(f"{source}: name must be a non-empty string")
@@ -344,6 +344,13 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
                  design_variables=tuple(d for d in dvs if d), fixed_parameters={k: float(v) for k, v in fixed.items()},
                  objectives=tuple(o for o in objectives if o), execution=execution, load_cases=tuple(load_cases),
                  constraints=tuple(c for c in constraints if c), optimiser=optimiser)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def _list(data: dict[str, Any], key: str, source: str, problems: list[str]) -> list[Any]:
