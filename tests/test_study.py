@@ -176,6 +176,19 @@ def test_a_load_case_name_that_cannot_be_a_file_name_is_refused_when_read(bad):
         assert f"name = {bad!r}" in problem and "letters, digits, '.', '_' and '-', not starting with a dot" in problem
 
 
+def test_a_bad_load_case_name_in_a_file_is_refused_naming_its_line(tmp_path):
+    path = tmp_path / "s.toml"
+    text = (ROOT / "examples" / "paper.toml").read_text() + '\n[[load_cases]]\nname = "bump"\n\n[[load_cases]]\nname = "../x"  # up\n'
+    path.write_text(text)
+    line = text.splitlines().index('name = "../x"  # up') + 1
+    with pytest.raises(StudyError) as e:
+        load_study(path)
+    assert e.value.problems == [f"{path}: [[load_cases]] #2 (line {line}): name = '../x': a load case's name names "
+                                "its figures and time-series files, so it must be a plain file name (letters, "
+                                "digits, '.', '_' and '-', not starting with a dot, at most 100 characters), "
+                                "e.g. '_x'"]
+
+
 @pytest.mark.parametrize("good", ["bump", "rough-B.2", "case_1", "a..b"])
 def test_plain_load_case_names_are_accepted(good):
     assert study_from_dict(_paper_with(load_cases=[{"name": good}])).load_cases[0].name == good

@@ -274,8 +274,9 @@ def _expected_type(cls: type, name: str) -> type | None:
     return _TYPES.get(str(annotation))
 
 
-def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
-    """Build a Study from plain data (parsed TOML); raises StudyError listing every problem."""
+def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = "") -> Study:
+    """Build a Study from plain data (parsed TOML; `text`, the file's, to name lines in the
+    problems); raises StudyError listing every problem."""
     problems: list[str] = []
     known = {f.name for f in dataclasses.fields(Study)}
     for key in data:
@@ -301,7 +302,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
             continue
         bad_name = file_name_problem(case["name"], "name", _CASE_FILES)
         if bad_name:
-            problems.append(f"{where}: {bad_name}")
+            problems.append(f"{where}{_line_of(text, 'name', case['name'])}: {bad_name}")
         where = f"{source}: load case {case['name']!r}"
         for key in case:
             if key not in ("name", "road", "simulation"):
@@ -332,7 +333,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
         bad_name = file_name_problem(name, "name" if "name" in data else "name (the file's, none is given)",
                                      _RUN_DIRECTORY)
         if bad_name:
-            problems.append(f"{source}: {bad_name}")
+            problems.append(f"{source}{_line_of(text, 'name', name)}: {bad_name}")
     fmu = data.get("fmu")
     if fmu is not None and not isinstance(fmu, str):
         problems.append(f"{source}: fmu must be a path string")
@@ -344,6 +345,17 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study") -> Study:
                  design_variables=tuple(d for d in dvs if d), fixed_parameters={k: float(v) for k, v in fixed.items()},
                  objectives=tuple(o for o in objectives if o), execution=execution, load_cases=tuple(load_cases),
                  constraints=tuple(c for c in constraints if c), optimiser=optimiser)
+
+
+def _line_of(text: str, key: str, value: str) -> str:
+    """' (line N)' of the first line of a TOML text that sets key to value, else ''."""
+    for number, line in enumerate(text.splitlines(), start=1):
+        try:
+            if tomllib.loads(line).get(key) == value:
+                return f" (line {number})"
+        except tomllib.TOMLDecodeError:
+            continue
+    return ""
 
 
 def _is_number(text: str) -> bool:
@@ -365,14 +377,15 @@ def load_study(path: str | Path) -> Study:
     """Read a TOML study file; relative paths inside it are relative to the file."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise StudyError([f"study file not found: {path}"]) from None
     except (OSError, UnicodeDecodeError) as e:
         raise StudyError([f"cannot read study file {path}: {e}"]) from None
     except tomllib.TOMLDecodeError as e:
         raise StudyError([f"{path}: not valid TOML: {e}"]) from None
-    study = study_from_dict(data, source=str(path))
+    study = study_from_dict(data, source=str(path), text=text)
     base = path.parent.absolute()  # the study's paths mean the same from any working directory
     if study.fmu is not None and not Path(study.fmu).is_absolute():
         study = dataclasses.replace(study, fmu=str(base / study.fmu))
