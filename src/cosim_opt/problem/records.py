@@ -28,7 +28,8 @@ class Evaluation:
     f: objectives; c: each constraint's worst value over its load cases (the metric's own
     unit); g: each constraint's normalised violation (<= 0 satisfied), what the optimiser
     sees; cases: load case -> {objective or constraint name: that case's metric value}.
-    All NaN (cases empty) unless status is ok. A failure is its status, error and fmi
+    All NaN (cases empty) unless status is ok, and all finite when it is (a simulation that
+    overflows them is a failure: evaluator.combine). A failure is its status, error and fmi
     record, never a value of g.
     """
 
