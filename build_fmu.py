@@ -1,6 +1,6 @@
-"""Build halfcar.fmu (FMI 2.0 co-simulation) from fmu_src/ with PythonFMU and validate it.
+"""Build halfcar.fmu and fullcar.fmu (FMI 2.0 co-simulation) from fmu_src/ with PythonFMU and validate them.
 
-    python build_fmu.py [--dest halfcar.fmu]
+    python build_fmu.py [--dest halfcar.fmu] [--fullcar-dest fullcar.fmu]
 """
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "fmu_src"
-SLAVE = SOURCE / "halfcar.py"
-PROJECT_FILES = [SOURCE / "halfcar_dynamics.py", SOURCE / "requirements.txt"]
+# slave module -> the project files it needs (module names differ: PythonFMU#228)
+HALFCAR = (SOURCE / "halfcar.py", [SOURCE / "halfcar_dynamics.py", SOURCE / "requirements.txt"])
+FULLCAR = (SOURCE / "fullcar.py", [SOURCE / "fullcar_dynamics.py", SOURCE / "requirements.txt"])
 
 
 class BuildError(RuntimeError):
@@ -19,9 +20,19 @@ class BuildError(RuntimeError):
 
 
 def build(dest: Path) -> Path:
-    """Build the FMU into dest, validate it with fmpy, return its path."""
+    """Build the half car's FMU into dest, validate it with fmpy, return its path."""
+    return build_python_fmu(*HALFCAR, dest)
+
+
+def build_fullcar(dest: Path) -> Path:
+    """Build the full car's FMU into dest, validate it with fmpy, return its path."""
+    return build_python_fmu(*FULLCAR, dest)
+
+
+def build_python_fmu(slave: Path, project_files: list[Path], dest: Path) -> Path:
+    """Build the PythonFMU slave into dest, validate it with fmpy, return its path."""
     try:
-        from pythonfmu import FmuBuilder
+        from pythonfmu import FmuBuilder  # type: ignore[import-untyped]
     except ImportError:
         raise BuildError(
             "pythonfmu is not installed in this Python "
@@ -33,18 +44,18 @@ def build(dest: Path) -> Path:
         raise BuildError("fmpy is not installed, so the FMU cannot be validated: pip install -e .") from None
     if not FmuBuilder.has_binary():
         raise BuildError("pythonfmu ships no FMU binary for this platform")
-    missing = [str(p) for p in [SLAVE, *PROJECT_FILES] if not p.is_file()]
+    missing = [str(p) for p in [slave, *project_files] if not p.is_file()]
     if missing:
         raise BuildError(f"FMU source files are missing: {', '.join(missing)}")
 
     dest.parent.mkdir(parents=True, exist_ok=True)
     partial = dest.with_name(dest.name + ".partial.fmu")
     try:
-        FmuBuilder.build_FMU(SLAVE, dest=partial, project_files=PROJECT_FILES)
+        FmuBuilder.build_FMU(slave, dest=partial, project_files=project_files)
         problems = validate_fmu(str(partial))
         if problems:
             raise BuildError("the built FMU failed fmpy's validation:\n  " + "\n  ".join(problems))
-        partial.replace(dest)  # a failed build never leaves a broken halfcar.fmu behind
+        partial.replace(dest)  # a failed build never leaves a broken FMU behind
     finally:
         partial.unlink(missing_ok=True)
     return dest
@@ -52,14 +63,17 @@ def build(dest: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dest", type=Path, default=HERE / "halfcar.fmu", help="where to write the FMU")
+    parser.add_argument("--dest", type=Path, default=HERE / "halfcar.fmu", help="where to write the half car's FMU")
+    parser.add_argument("--fullcar-dest", type=Path, default=HERE / "fullcar.fmu",
+                        help="where to write the full car's FMU")
     args = parser.parse_args(argv)
     try:
-        path = build(args.dest)
+        paths = [build(args.dest), build_fullcar(args.fullcar_dest)]
     except BuildError as e:
         print(f"build_fmu: error: {e}", file=sys.stderr)
         return 1
-    print(f"built and validated {path}")
+    for path in paths:
+        print(f"built and validated {path}")
     return 0
 
 
