@@ -141,7 +141,7 @@ def parameter_problem(name: str, value: float) -> str | None:
     return None
 
 
-class FullCar(Fmi2Slave):  # type: ignore[misc]
+class FullCar(Fmi2Slave):
     """Linear passive full car over four roads given by its inputs.
 
     Refusals never raise (as in the half car: PythonFMU turns an exception into fmi2Fatal
@@ -178,7 +178,7 @@ class FullCar(Fmi2Slave):  # type: ignore[misc]
 
     @staticmethod
     def _getter(store: Any, key: Any) -> Callable[[], float]:
-        return lambda: store[key]  # type: ignore[no-any-return]
+        return lambda: store[key]
 
     @staticmethod
     def _setter(store: Any, key: Any) -> Callable[[float], None]:
