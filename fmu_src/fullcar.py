@@ -207,7 +207,7 @@ class FullCar(Fmi2Slave):
             return
         self._problems.pop(name, None)
         if name in PARAMETERS and self._integrator is not None:  # a tunable change mid-run keeps the state
-            self._integrator = self._build_integrator(self._integrator.x.tolist())
+            self._integrator = self._build_integrator(self._integrator.x)
 
     def _build_integrator(self, x: list[float]) -> FullCarIntegrator:
         integrator = FullCarIntegrator({name: self.values[name] for name in (*PARAMETERS, *FIXED)})

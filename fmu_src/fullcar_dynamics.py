@@ -135,29 +135,33 @@ def step_matrix(A: np.ndarray, W: np.ndarray, h: float) -> np.ndarray:
 
 
 class FullCarIntegrator:
-    """Steps the full car across communication steps; all sizes in SI units."""
+    """Steps the full car across communication steps; all sizes in SI units.
+
+    The state and outputs are plain lists: numpy is called once per step, for the one
+    matrix-vector product that gives them both."""
 
     def __init__(self, p: dict[str, float]):
         self.p = dict(p)
         self.A, self.W = linear_matrices(p)
         self.D, self.offset = output_matrix(p)
         self._matrices: dict[float, np.ndarray] = {}
-        self.x = np.zeros(N_STATE)
+        self.x = [0.0] * N_STATE
         self.outputs = [0.0] * len(OUTPUT_NAMES)  # at the current time
 
     def set_state(self, x: list[float], road: list[float]) -> None:
         """Start from state x with the road heights road (fl, fr, rl, rr) under the tyres."""
-        self.x = np.array(x, dtype=float)
-        self.outputs = (self.D @ np.concatenate([self.x, road]) + self.offset).tolist()
+        self.x = [float(v) for v in x]
+        self.outputs = (self.D @ np.array([*self.x, *road]) + self.offset).tolist()
 
     def _matrix(self, h: float) -> np.ndarray:
-        """[new state; outputs] (43x26) from [state, road height, slope, curvature]."""
+        """[new state; outputs] (43x27) from [state, road height, slope, curvature, 1]."""
         m = self._matrices.get(h)
         if m is None:
             step = step_matrix(self.A, self.W, h)
             eye = np.eye(N_ROAD)
             road_at_end = np.hstack([np.zeros((N_ROAD, N_STATE)), eye, h * eye, 0.5 * h * h * eye])
-            m = np.vstack([step, self.D[:, :N_STATE] @ step + self.D[:, N_STATE:] @ road_at_end])
+            outputs = self.D[:, :N_STATE] @ step + self.D[:, N_STATE:] @ road_at_end
+            m = np.block([[step, np.zeros((N_STATE, 1))], [outputs, self.offset[:, None]]])
             if len(self._matrices) >= MAX_CACHED_STEPS:
                 self._matrices.clear()
             self._matrices[h] = m
@@ -165,6 +169,6 @@ class FullCarIntegrator:
 
     def advance(self, step_s: float, road: list[float], slope: list[float], curvature: list[float]) -> None:
         """Advance by step_s over the road zr(t0 + s) = road + s slope + s^2/2 curvature."""
-        result = self._matrix(step_s) @ np.concatenate([self.x, road, slope, curvature])
-        self.x = result[:N_STATE]
-        self.outputs = (result[N_STATE:] + self.offset).tolist()
+        v = np.fromiter([*self.x, *road, *slope, *curvature, 1.0], float, N_STATE + 3 * N_ROAD + 1)
+        result = self._matrix(step_s).dot(v).tolist()
+        self.x, self.outputs = result[:N_STATE], result[N_STATE:]

@@ -89,6 +89,21 @@ def worker_refusal(fmu: str, name: str, value: float, input_value: bool) -> tupl
     return [msg for status, msg in driver.log if status >= 3], outputs, raised
 
 
+def worker_corrected(fmu: str, name: str, bad: float, good: float) -> tuple[float, list[float]]:
+    """Set a bad value, then a good one, and step: the value read back and two outputs."""
+    driver = _driver(fmu)
+    f, vr = driver.fmu, driver.vr
+    f.reset()
+    f.setReal([vr[name]], [bad])
+    f.setReal([vr[name]], [good])
+    f.setupExperiment(startTime=0.0)
+    f.setReal([vr["roll_0"]], [0.01])
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(0.0, STEP)  # raises if still refused
+    return f.getReal([vr[name]])[0], f.getReal([vr["roll"], vr["acc_roll"]])
+
+
 def worker_roll_rate_drift(fmu: str, roll_inertia_after_first_step: float | None) -> float:
     driver = _driver(fmu)
     f, vr = driver.fmu, driver.vr
@@ -389,3 +404,9 @@ def test_a_bad_input_fails_the_step_and_is_named_in_the_log(in_worker: Worker, n
     messages, _, raised = in_worker(worker_refusal, name, value, True)
     assert any(f"input {name} = {value!r}" in m for m in messages), messages
     assert "discard" in raised.lower()
+
+
+def test_a_corrected_parameter_lifts_the_refusal(in_worker: Worker) -> None:
+    value, (roll, acc_roll) = in_worker(worker_corrected, "I_roll", -1.0, 500.0)
+    assert value == 500.0
+    assert 0 < roll < 0.01 and acc_roll < 0  # released from 0.01 rad, the roll springs back
