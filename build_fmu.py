@@ -67,12 +67,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fullcar-dest", type=Path, default=HERE / "fullcar.fmu",
                         help="where to write the full car's FMU")
     args = parser.parse_args(argv)
-    try:
-        paths = [build(args.dest), build_fullcar(args.fullcar_dest)]
-    except BuildError as e:
-        print(f"build_fmu: error: {e}", file=sys.stderr)
-        return 1
-    for path in paths:
+    for builder, dest in ((build, args.dest), (build_fullcar, args.fullcar_dest)):
+        try:
+            path = builder(dest)
+        except BuildError as e:
+            print(f"build_fmu: error: {e}", file=sys.stderr)
+            return 1
         print(f"built and validated {path}")
     return 0
 

@@ -176,7 +176,8 @@ def reference(p: dict[str, float], road: Callable[[float], np.ndarray], t: np.nd
 
 
 def bump(t: float, start_s: float, length_s: float, height_m: float) -> float:
-    return height_m / 2 * (1 - math.cos(2 * math.pi * (t - start_s) / length_s)) if 0 <= t - start_s <= length_s else 0.0
+    inside = 0 <= t - start_s <= length_s
+    return height_m / 2 * (1 - math.cos(2 * math.pi * (t - start_s) / length_s)) if inside else 0.0
 
 
 def left_track(t: float) -> float:
@@ -306,7 +307,8 @@ def doubled_half_car(p: dict[str, float]) -> dict[str, float]:
                 kf2=2 * p["kt_front"], kr2=2 * p["kt_rear"])
 
 
-def linear_half_car_rhs(t: float, x: np.ndarray, p: dict[str, float], road: Callable[[float], np.ndarray]) -> np.ndarray:
+def linear_half_car_rhs(t: float, x: np.ndarray, p: dict[str, float],
+                        road: Callable[[float], np.ndarray]) -> np.ndarray:
     """A linear 4-DOF half car (pitch front up), written here: SPEC section 1 with sin th = th."""
     zc, th, z1, z2, vzc, vth, vz1, vz2 = x
     z01, z02 = road(t)
@@ -321,7 +323,8 @@ MIRRORED = ("roll", "acc_roll", "roll_rate", "travel_fr", "travel_rr", "tyre_def
 
 
 @pytest.mark.parametrize("design", ["spec", "skewed"])
-def test_equal_left_and_right_roads_keep_the_roll_zero_and_make_a_linear_half_car(in_worker: Worker, design: str) -> None:
+def test_equal_left_and_right_roads_keep_the_roll_zero_and_make_a_linear_half_car(in_worker: Worker,
+                                                                                   design: str) -> None:
     p = {**SPEC, **DESIGNS[design]}
     t, inputs = quadratic_inputs(wheel_roads(p, left_track, left_track))
     out = run(in_worker, DESIGNS[design], inputs, SYMMETRIC + ("pitch_rate",) + MIRRORED)
@@ -391,7 +394,8 @@ BAD = [("M", 0.0), ("I_roll", -460.0), ("track_rear", 0.0), ("a", -1.2), ("kt_fr
 
 
 @pytest.mark.parametrize("name,value", BAD)
-def test_a_bad_parameter_is_named_in_the_log_and_the_fmu_refuses_to_step(in_worker: Worker, name: str, value: float) -> None:
+def test_a_bad_parameter_is_named_in_the_log_and_the_fmu_refuses_to_step(in_worker: Worker, name: str,
+                                                                         value: float) -> None:
     messages, outputs, raised = in_worker(worker_refusal, name, value, False)
     assert any(f"parameter {name} = {value!r}" in m for m in messages), messages
     assert np.all(np.isnan(outputs)) and "discard" in raised.lower()
