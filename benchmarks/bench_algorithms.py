@@ -32,9 +32,9 @@ from common import ROOT, build_fmu  # noqa: F401
 
 sys.path.insert(0, str(ROOT / "src"))
 
-from cosim_opt import runs  # noqa: E402
+from cosim_opt.campaigns import runs  # noqa: E402
 from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated  # noqa: E402
-from cosim_opt.optimisers.loop import Settings  # noqa: E402
+from cosim_opt.optimisers.settings import Settings  # noqa: E402
 from cosim_opt.problem.study import paper_study  # noqa: E402
 
 # the single-objective minima over the bounds (RESULTS.md, examples/check_extremes.py)

@@ -12,7 +12,8 @@ import pytest
 
 from cosim_opt.cli import main
 from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated
-from cosim_opt.optimisers.loop import Settings, _dumps, _loaded, new_algorithm
+from cosim_opt.optimisers.algorithms import new_algorithm, restore
+from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import paper_study
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
@@ -124,9 +125,8 @@ def test_a_surrogate_saved_between_rounds_proposes_what_the_uninterrupted_one_do
     first = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=4, settings=SurrogateSettings(batch_size=8,
                                                                                           initial_designs=16))
     told = drive(first, lambda x: ok(dtlz2(x)), 40)
-    state = _dumps(first)  # what the store keeps
-    resumed = _loaded(state, paper_study())
-    resumed.evaluations = list(reversed(told))  # from the store, in another order
+    resumed = restore(first.state(), paper_study())  # what the store keeps
+    resumed.resumed(list(reversed(told)))  # from the store, in another order
     assert np.array_equal(resumed.ask(), first.ask())
 
 
@@ -138,7 +138,7 @@ def test_every_pymoo_algorithm_continues_identically_after_its_state_is_saved(na
     for _ in range(2):
         X = algorithm.ask()
         algorithm.tell([Evaluation(x, rng.random(4), "ok", None, 0.0, "", np.zeros(0), np.zeros(0)) for x in X])
-    copy = _loaded(_dumps(algorithm), study)
+    copy = restore(algorithm.state(), study)
     assert np.array_equal(copy.ask(), algorithm.ask())
 
 
@@ -171,6 +171,7 @@ def surrogate_run(halfcar_fmu, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(surrogate_run, capsys):
     assert rows(surrogate_run, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
     generations = rows(surrogate_run, "SELECT number, evaluations, model_error FROM generations ORDER BY number")
@@ -184,6 +185,7 @@ def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(
     assert " surrogate " in line and " 72 " in line
 
 
+@pytest.mark.slow
 def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_twice(
         halfcar_fmu, surrogate_run, tmp_path):
     out = tmp_path / "killed"
@@ -199,6 +201,7 @@ def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_tw
     assert (out / "pareto.csv").read_bytes() == (surrogate_run / "pareto.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfcar_fmu, tmp_path, capsys):
     study = tmp_path / "s.toml"
     from cosim_opt.problem.study import write_study
@@ -273,6 +276,7 @@ def test_the_models_posterior_is_scikit_learns():
     assert np.array_equal(models.predict(X)[0], mean)
 
 
+@pytest.mark.slow
 def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu, tmp_path):
     out = tmp_path / "three"
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--algorithm", "surrogate",
@@ -282,6 +286,7 @@ def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu
     assert [n for (n,) in rows(out, "SELECT evaluations FROM generations ORDER BY number")] == [32, 38, 44]
 
 
+@pytest.mark.slow
 def test_a_constrained_surrogate_run_keeps_only_designs_within_every_limit(halfcar_fmu, tmp_path):
     import csv
     ride = Path(__file__).resolve().parents[1] / "examples" / "ride_and_handling.toml"

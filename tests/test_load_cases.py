@@ -142,7 +142,7 @@ def test_a_run_with_no_feasible_design_says_so_and_exits_non_zero(halfcar_fmu, t
 
 
 def test_a_failed_design_is_worse_for_nsga2_than_any_violation():
-    from cosim_opt.optimisers.loop import FAILED_VIOLATION, pymoo_values
+    from cosim_opt.optimisers.genetic import FAILED_VIOLATION, pymoo_values
     from cosim_opt.problem.records import Evaluation
     ok = Evaluation(np.zeros(2), np.ones(2), "ok", None, 0.0, g=np.array([1e6, -1.0]), c=np.zeros(2))
     failed = Evaluation.failure(np.zeros(2), 2, 2, "failed", "boom")

@@ -8,7 +8,8 @@ from pymoo.core.population import Population
 from pymoo.operators.crossover.sbx import SBX
 from pymoo.operators.mutation.pm import PM
 
-from cosim_opt.optimisers.loop import Settings, new_algorithm
+from cosim_opt.optimisers.algorithms import new_algorithm
+from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.study import paper_study
 
 

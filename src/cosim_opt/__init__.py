@@ -24,7 +24,7 @@ _EXPORTS = {
                      "paper_study", "write_study"), "problem.study"),
     **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
     "Evaluator": "problem.evaluator",
-    "Settings": "optimisers.loop",
+    "Settings": "optimisers.settings",
     **dict.fromkeys(("Surrogate", "SurrogateSettings"), "optimisers.surrogate"),
     **dict.fromkeys(("start", "resume", "rebuild", "RunOutcome"), "campaigns.runs"),
     "RunStore": "campaigns.store",
@@ -35,7 +35,7 @@ __all__ = ["__version__", *_EXPORTS]
 if TYPE_CHECKING:
     from cosim_opt.errors import AllDesignsFailed, CosimOptError, FmuError, SimulationError, StudyError
     from cosim_opt.problem.evaluator import Evaluator
-    from cosim_opt.optimisers.loop import Settings
+    from cosim_opt.optimisers.settings import Settings
     from cosim_opt.problem.records import Evaluation, FmiFailure, Generation, Response
     from cosim_opt.campaigns.runs import RunOutcome, rebuild, resume, start
     from cosim_opt.campaigns.store import RunStore

@@ -21,7 +21,8 @@ from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
 from cosim_opt.outputs.export import read_parameter_set
-from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, load_study, paper_study
+from cosim_opt.optimisers.algorithms import ALGORITHMS
+from cosim_opt.problem.study import Study, _suggest, load_study, paper_study
 
 
 def _study(args: argparse.Namespace) -> Study:
@@ -91,7 +92,7 @@ def _duration(seconds: float) -> str:
 
 
 def _settings(args: argparse.Namespace, study: Study):
-    from cosim_opt.optimisers.loop import Settings
+    from cosim_opt.optimisers.settings import Settings
     extra = {"max_generations": args.max_generations} if args.max_generations else {}
     return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
                     algorithm=args.algorithm or study.optimiser.algorithm,
@@ -381,10 +382,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="optimise a study (default: the paper's, with NSGA-II)")
     _study_options(run)
-    run.add_argument("--algorithm", choices=ALGORITHMS, default=None,
-                     help="nsga2 (the paper's, default), nsga3, smsemoa, or surrogate: Gaussian-process models "
-                          "propose each batch, for FMUs costing seconds a simulation (default: the study's "
-                          "[optimiser] algorithm)")
+    run.add_argument("--algorithm", choices=list(ALGORITHMS), default=None,
+                     help="; ".join(f"{name}: {info.summary}" for name, info in ALGORITHMS.items()) +
+                     " (default: the study's [optimiser] algorithm, else nsga2)")
     run.add_argument("--max-evaluations", type=_positive_int, default=None,
                      help="evaluate at most this many designs (next to the convergence rule)")
     run.add_argument("--batch-size", type=_positive_int, default=None,

@@ -22,11 +22,13 @@ from cosim_opt.outputs import report
 from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.files import sha256_of
-from cosim_opt.optimisers.loop import Result, Settings, batch_size_for, optimise, result_set
+from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
+from cosim_opt.optimisers.loop import Result, optimise, result_set
+from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.protocol import evaluate_missing
 from cosim_opt.campaigns.store import DATABASE, LOCK, RunLock, RunStore
-from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, study_from_dict, write_study
+from cosim_opt.problem.study import Study, _suggest, study_from_dict, write_study
 
 MAX_WORKERS_PER_CPU = 4
 
@@ -105,7 +107,7 @@ def _workers(study: Study, workers: int | None) -> int:
     return n
 
 
-def check_settings(settings: Settings) -> None:
+def check_settings(settings: Settings, study: Study | None = None) -> None:
     problems = []
     if settings.seed < 0:
         problems.append(f"seed = {settings.seed}: must be an integer >= 0")
@@ -116,7 +118,8 @@ def check_settings(settings: Settings) -> None:
                         f"choose one of {', '.join(ALGORITHMS)} ([optimiser] algorithm or --algorithm)")
     if settings.max_evaluations is not None and settings.max_evaluations < 1:
         problems.append(f"max_evaluations = {settings.max_evaluations}: must be an integer >= 1")
-    elif settings.algorithm != "surrogate" and (settings.max_evaluations or settings.pop_size) < settings.pop_size:
+    elif proposes_generations(settings.algorithm) and \
+            (settings.max_evaluations or settings.pop_size) < settings.pop_size:
         problems.append(f"max_evaluations = {settings.max_evaluations} is less than one generation of "
                         f"{settings.algorithm} ({settings.pop_size} designs): raise it, lower --pop-size, "
                         "or use --algorithm surrogate")
@@ -124,11 +127,12 @@ def check_settings(settings: Settings) -> None:
         problems.append(f"batch_size = {settings.batch_size}: must be an integer >= 1")
     if not (settings.confidence >= 0 and np.isfinite(settings.confidence)):
         problems.append(f"confidence = {settings.confidence}: must be a number >= 0 (0: the models' mean)")
-    if settings.algorithm != "surrogate" and (settings.batch_size is not None or settings.confidence):
+    if proposes_generations(settings.algorithm) and (settings.batch_size is not None or settings.confidence):
         problems.append(f"batch_size and confidence are the surrogate's: {settings.algorithm} proposes whole "
                         "generations (use --algorithm surrogate, or leave them out)")
     if settings.initial_designs < 2:
         problems.append(f"initial_designs = {settings.initial_designs}: the surrogate needs at least 2 to start")
+    problems += problems_with(settings, study)
     if problems:
         raise StudyError(problems)
 
@@ -142,7 +146,7 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
           on_start: Callable | None = None, on_generation: Callable | None = None) -> RunOutcome:
     """A new run: check everything, then create the run directory and go."""
     fmu = Path(fmu).absolute()
-    check_settings(settings)
+    check_settings(settings, study)
     n_workers = _workers(study, workers)
     # the run's one FMU instance in this process: every problem of the study is found opening it,
     # before anything is written; it then serves a serial run and the report

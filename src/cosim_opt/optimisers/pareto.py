@@ -1,10 +1,51 @@
-"""Level Diagrams and the A-E picks (SPEC section 5), for any front."""
+"""Fronts: which evaluations count, the non-dominated ones, their hypervolume, and the
+Level Diagrams' A-E picks (SPEC section 5).
+
+Only finite values reach a front or a hypervolume (moocore does not return on inf): an
+evaluation whose objectives or constraints are not all finite counts as failed, whatever
+its status says.
+"""
 from __future__ import annotations
 
 import string
 from dataclasses import dataclass
 
 import numpy as np
+
+from cosim_opt.problem.records import Evaluation
+
+
+def succeeded(e: Evaluation) -> bool:
+    """Simulated, with finite objectives and constraints: something an optimiser may learn from."""
+    return e.ok and bool(np.all(np.isfinite(e.f))) and bool(np.all(np.isfinite(e.g)))
+
+
+def feasible(e: Evaluation) -> bool:
+    """Succeeded and within every constraint."""
+    return succeeded(e) and bool(np.all(e.g <= 0))
+
+
+def feasible_front(evaluations: list[Evaluation]) -> np.ndarray:
+    """Indices of the feasible non-dominated evaluations, in their order."""
+    kept = np.flatnonzero([feasible(e) for e in evaluations])
+    if len(kept) == 0:
+        return np.empty(0, dtype=int)
+    return kept[non_dominated(np.array([evaluations[i].f for i in kept]))]
+
+
+def hypervolume(F: np.ndarray, scale: np.ndarray) -> float:
+    """Hypervolume of F / scale with the fixed reference point 2 (twice the scale)."""
+    from moocore import hypervolume as exact
+    if len(F) == 0:
+        return 0.0
+    return float(exact(_finite(F) / scale, ref=np.full(F.shape[1], 2.0)))
+
+
+def _finite(F: np.ndarray) -> np.ndarray:
+    F = np.asarray(F, dtype=float)
+    if not np.all(np.isfinite(F)):  # a caller's bug: moocore would spin at 100 % CPU on it
+        raise ValueError("a hypervolume of values that are not all finite")
+    return F
 
 
 def non_dominated(F: np.ndarray) -> np.ndarray:
@@ -76,7 +117,7 @@ def hypervolume_subset(F: np.ndarray, size: int) -> np.ndarray:
     """
     import heapq
     from moocore import hypervolume
-    F = np.asarray(F, dtype=float)
+    F = _finite(F)
     if len(F) <= size:
         return np.arange(len(F))
     Z = normalise(F)

@@ -16,12 +16,15 @@ designs, starting from the previous fit.
 """
 from __future__ import annotations
 
+import pickle
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from cosim_opt.optimisers.pareto import non_dominated
+from cosim_opt.optimisers.pareto import feasible_front, non_dominated, succeeded
+from cosim_opt.optimisers.protocol import Known
 from cosim_opt.problem.records import Evaluation
 
 
@@ -45,7 +48,11 @@ class _Pending:
 
 @dataclass
 class Surrogate:
-    """Ask for a batch, tell its evaluations; picklable between rounds (no fitted model kept)."""
+    """Ask for a batch, tell its evaluations; picklable between rounds (no fitted model kept).
+
+    Failed designs, and designs whose values are not all finite, teach the models nothing."""
+
+    keeps_population = False  # what it holds is the evaluated front, all of it in the store
 
     xl: np.ndarray
     xu: np.ndarray
@@ -55,15 +62,25 @@ class Surrogate:
     settings: SurrogateSettings = field(default_factory=SurrogateSettings)
     round: int = 0
     evaluations: list[Evaluation] = field(default_factory=list)
-    kernels: list | None = None  # fitted hyperparameters, one kernel per modelled column
+    kernels: list[Any] | None = None  # fitted hyperparameters, one kernel per modelled column
     fitted_at: int = 0  # evaluations when they were fitted
     inner_population: np.ndarray | None = None
     model_error: float | None = None  # of the last batch told: median |simulated - predicted| / |simulated|
     pending: _Pending | None = None
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         # what it saves between rounds: the evaluations are the store's, handed back on resume
         return {**self.__dict__, "evaluations": []}
+
+    def state(self) -> bytes:
+        return pickle.dumps(self)
+
+    def resumed(self, told: list[Evaluation]) -> None:
+        self.evaluations = list(told)
+
+    def members(self, known: Known | None = None) -> list[Evaluation]:
+        """What it holds: the evaluated feasible non-dominated designs."""
+        return self.population
 
     # -- the ask/tell protocol ---------------------------------------------------------
     def ask(self, limit: int | None = None) -> np.ndarray:
@@ -81,7 +98,7 @@ class Surrogate:
     def tell(self, evaluations: list[Evaluation]) -> None:
         self.model_error = None
         if self.pending is not None and self.pending.predicted is not None:
-            ok = [i for i, e in enumerate(evaluations) if e.ok]
+            ok = [i for i, e in enumerate(evaluations) if succeeded(e)]
             if ok:
                 F = np.array([evaluations[i].f for i in ok])
                 scale = np.maximum(np.abs(F), 1e-12)
@@ -93,10 +110,7 @@ class Surrogate:
     @property
     def population(self) -> list[Evaluation]:
         """What the optimiser holds: the evaluated feasible non-dominated designs."""
-        feasible = [e for e in self.evaluations if e.feasible]
-        if not feasible:
-            return []
-        return [feasible[i] for i in non_dominated(np.array([e.f for e in feasible]))]
+        return [self.evaluations[i] for i in feasible_front(self.evaluations)]
 
     # -- the start ---------------------------------------------------------------------
     def _initial(self, q: int, rng: np.random.Generator) -> np.ndarray:
@@ -115,7 +129,7 @@ class Surrogate:
 
     def _propose(self, q: int, rng: np.random.Generator) -> _Pending:
         evaluated = _canonical(self.evaluations)  # the order they were stored in is the workers'
-        ok = [e for e in evaluated if e.ok]
+        ok = [e for e in evaluated if succeeded(e)]
         U_all = self._unit(np.array([e.x for e in evaluated]))
         if len(ok) < 2:  # nothing to learn from yet: space-filling points away from the failures
             return _Pending(np.array(_spread(rng.random((256, len(self.xl))), U_all, q, self.settings.min_distance)),
@@ -123,7 +137,7 @@ class Surrogate:
         U = self._unit(np.array([e.x for e in ok]))
         F = np.array([e.f for e in ok])
         Y = np.column_stack([F, np.array([e.g for e in ok]).reshape(len(ok), -1)]) if self.n_constraints else F
-        front = _feasible_front(ok)
+        front = feasible_front(ok)
         model = self._model(U, Y, rng)
         candidates = self._inner_search(model, U[front], rng)
         mean, _ = model.predict(candidates)
@@ -157,7 +171,7 @@ class Surrogate:
         n_obj, n_constr, confidence = self.n_objectives, self.n_constraints, s.confidence
 
         class Predicted(Problem):
-            def _evaluate(self, X, out, *args, **kwargs):
+            def _evaluate(self, X: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
                 mean, std = model.predict(X, with_std=confidence > 0)
                 values = mean - confidence * std if confidence > 0 else mean
                 out["F"] = values[:, :n_obj]
@@ -247,14 +261,6 @@ def _best_ranked(F: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarr
     from moocore import pareto_rank
     order = np.lexsort((rng.random(len(F)), pareto_rank(F)))
     return np.sort(order[:size])
-
-
-def _feasible_front(ok: list[Evaluation]) -> np.ndarray:
-    """Indices (into ok) of the feasible non-dominated evaluations."""
-    feasible = np.flatnonzero([e.feasible for e in ok])
-    if len(feasible) == 0:
-        return feasible
-    return feasible[non_dominated(np.array([ok[i].f for i in feasible]))]
 
 
 def _select(U: np.ndarray, F: np.ndarray, evaluated: np.ndarray, front: np.ndarray, q: int,

@@ -135,14 +135,12 @@ class Execution:
     timeout_s: float = 60.0
 
 
-ALGORITHMS = ("nsga2", "nsga3", "smsemoa", "surrogate")
-
-
 @dataclass(frozen=True)
 class Optimiser:
     """Which optimiser, and its budget (the command line's --algorithm, --max-evaluations win).
 
-    algorithm: nsga2 (the paper's), nsga3, smsemoa, or surrogate (for expensive FMUs);
+    algorithm: a name of cosim_opt.optimisers.algorithms.ALGORITHMS (nsga2, the paper's, by
+    default; checked when a run starts);
     max_evaluations: the most designs a run evaluates (default: until converged).
     """
 

@@ -1,0 +1,205 @@
+"""Every algorithm a run may use, by name, with what each needs: the one table the command
+line's choices, the settings check and the loop read.
+
+- nsga2 (the paper's), nsga3, unsga3, smsemoa, agemoea, spea2, rvea: pymoo 0.6.2's genetic
+  algorithms; each handles constraints (feasible designs first, the infeasible by their
+  violation), so a failed design is a constraint violation (genetic.FAILED_VIOLATION).
+- moead: pymoo's MOEA/D (ParallelMOEAD: a whole generation asked at once) handles no
+  constraints; a study with constraints is refused, naming the algorithms that can, and a
+  failed design is told as genetic.FAILED_OBJECTIVE in every objective (worse than any design
+  that simulated, so the first successful offspring in its neighbourhood replaces it).
+- surrogate: Gaussian-process models propose each batch (surrogate.py); it handles
+  constraints and failed designs itself.
+
+nsga3, unsga3, rvea and moead need reference directions: pop_size of them, spread by Riesz
+energy (seeded), so their population is pop_size for any number of objectives; rvea and moead
+need at least two objectives. Every genetic algorithm uses the same SBX crossover and
+polynomial mutation (Settings).
+
+A state that cannot be loaded (another pymoo, another cosim-opt) is rebuilt by `replay`:
+the algorithm from its seed, told the stored evaluations of every generation again.
+"""
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from cosim_opt.errors import CosimOptError
+from cosim_opt.optimisers import stopping
+from cosim_opt.optimisers.genetic import PymooAlgorithm, pymoo_problem
+from cosim_opt.optimisers.protocol import Algorithm, Store
+from cosim_opt.optimisers.settings import Settings, batch_size_for
+from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
+from cosim_opt.problem.study import Study
+
+
+@dataclass(frozen=True)
+class AlgorithmInfo:
+    summary: str  # for --help
+    build: Callable[[np.ndarray | None, dict[str, Any]], Any] | None  # (reference directions, operators) -> pymoo
+    reference_directions: bool = False
+    constraints: bool = True  # handles constraints (else: studies with constraints are refused)
+    min_objectives: int = 1
+
+
+def _nsga2(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    return NSGA2(**operators)
+
+
+def _nsga3(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.nsga3 import NSGA3
+    return NSGA3(ref_dirs=ref_dirs, **operators)
+
+
+def _unsga3(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.unsga3 import UNSGA3
+    return UNSGA3(ref_dirs=ref_dirs, **operators)
+
+
+def _smsemoa(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.sms import SMSEMOA
+    return SMSEMOA(**operators)
+
+
+def _agemoea(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.age import AGEMOEA
+    return AGEMOEA(**operators)
+
+
+def _spea2(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.spea2 import SPEA2
+    return SPEA2(**operators)
+
+
+def _rvea(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.rvea import RVEA
+    return RVEA(ref_dirs=ref_dirs, **operators)
+
+
+def _moead(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
+    from pymoo.algorithms.moo.moead import ParallelMOEAD
+    operators = {k: v for k, v in operators.items() if k != "pop_size"}  # one member per direction
+    return ParallelMOEAD(ref_dirs=ref_dirs, **operators)
+
+
+ALGORITHMS: dict[str, AlgorithmInfo] = {
+    "nsga2": AlgorithmInfo("NSGA-II, the paper's (default)", _nsga2),
+    "nsga3": AlgorithmInfo("NSGA-III, reference directions", _nsga3, reference_directions=True),
+    "unsga3": AlgorithmInfo("unified NSGA-III (tournament by rank)", _unsga3, reference_directions=True),
+    "smsemoa": AlgorithmInfo("SMS-EMOA, hypervolume contributions", _smsemoa),
+    "agemoea": AlgorithmInfo("AGE-MOEA, the front's estimated geometry", _agemoea),
+    "spea2": AlgorithmInfo("SPEA2, strength Pareto", _spea2),
+    "rvea": AlgorithmInfo("RVEA, reference vectors (at least 2 objectives)", _rvea, reference_directions=True,
+                          min_objectives=2),
+    "moead": AlgorithmInfo("MOEA/D, decomposition (no constraints; at least 2 objectives)", _moead,
+                           reference_directions=True, constraints=False, min_objectives=2),
+    "surrogate": AlgorithmInfo("Gaussian-process models propose each batch, for FMUs costing seconds a "
+                               "simulation", None),
+}
+NAMES = tuple(ALGORITHMS)
+
+
+def proposes_generations(name: str) -> bool:
+    """Whether the algorithm asks whole generations of pop_size (the GAs), not batches."""
+    return name in ALGORITHMS and ALGORITHMS[name].build is not None
+
+
+def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
+    """What keeps the settings' algorithm from running (on the study, when given): one line each."""
+    info = ALGORITHMS.get(settings.algorithm)
+    if info is None:
+        return []  # the name itself is the settings check's to report
+    problems = []
+    if study is not None and study.constraints and not info.constraints:
+        can = ", ".join(n for n, i in ALGORITHMS.items() if i.constraints)
+        problems.append(f"algorithm = {settings.algorithm!r} handles no constraints and the study has "
+                        f"{len(study.constraints)}: choose one that does ({can})")
+    if study is not None and len(study.objectives) < info.min_objectives:
+        problems.append(f"algorithm = {settings.algorithm!r} needs at least {info.min_objectives} objectives "
+                        f"and the study has {len(study.objectives)}: choose nsga2")
+    return problems
+
+
+def new_algorithm(study: Study, settings: Settings) -> Algorithm:
+    """The settings' algorithm, set up for the study, with the ask/tell of the optimise loop."""
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+
+    info = ALGORITHMS.get(settings.algorithm)
+    if info is None:
+        raise CosimOptError(f"unknown algorithm {settings.algorithm!r}: choose one of {', '.join(NAMES)}")
+    problems = problems_with(settings, study)
+    if problems:
+        raise CosimOptError("; ".join(problems))
+    n_obj, n_constr = len(study.objectives), len(study.constraints)
+    if info.build is None:
+        xl, xu = study.bounds()
+        return Surrogate(xl, xu, n_obj, n_constr, settings.seed,
+                         SurrogateSettings(batch_size=settings.batch_size or batch_size_for(1),
+                                           initial_designs=settings.initial_designs,
+                                           confidence=settings.confidence))
+    operators = dict(pop_size=settings.pop_size,
+                     crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
+                     mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
+    algorithm = info.build(reference_directions(n_obj, settings) if info.reference_directions else None, operators)
+    algorithm.setup(pymoo_problem(study, constrained=info.constraints), seed=settings.seed,
+                    termination=("n_gen", settings.generations or settings.max_generations))
+    return PymooAlgorithm(algorithm, n_obj, n_constr)
+
+
+def reference_directions(n_objectives: int, settings: Settings) -> np.ndarray:
+    """One direction per member, spread by Riesz energy (any number of objectives), seeded."""
+    from pymoo.util.ref_dirs import get_reference_directions
+    if n_objectives == 1:
+        return np.ones((1, 1))
+    return get_reference_directions("energy", n_objectives, settings.pop_size, seed=settings.seed)
+
+
+def restore(state: bytes, study: Study) -> Algorithm:
+    """The algorithm saved in `state`; raises whatever pickle raises when it cannot be read."""
+    from pymoo.core.algorithm import Algorithm as PymooBase
+    algorithm = pickle.loads(state)
+    if isinstance(algorithm, PymooBase):  # a run of an earlier version saved pymoo's own object
+        return PymooAlgorithm(algorithm, len(study.objectives), len(study.constraints))
+    if not callable(getattr(algorithm, "ask", None)):
+        raise TypeError(f"a {type(algorithm).__name__}, not an algorithm")
+    return algorithm
+
+
+def continued(study: Study, settings: Settings, store: Store) -> Algorithm:
+    """The run's algorithm as its last generation left it: a new one for a new run, its saved
+    state when that loads, else the replay of every stored generation."""
+    history = store.history()
+    saved = store.last_algorithm()
+    if saved is None:
+        return new_algorithm(study, settings)
+    try:
+        algorithm = restore(saved, study)
+    except Exception as error:  # another pymoo or cosim-opt wrote it: rebuild it from the evaluations
+        return replay(study, settings, store, f"{type(error).__name__}: {error}")
+    algorithm.resumed(store.evaluations(before_generation=len(history) + 1))
+    return algorithm
+
+
+def replay(study: Study, settings: Settings, store: Store, why: str) -> Algorithm:
+    """The algorithm from its seed, asked and told every stored generation again: what it
+    asks is deterministic, so every design is in the store and none is simulated again."""
+    history = store.history()
+    rule = stopping.rule_for(settings)
+    algorithm = new_algorithm(study, settings)
+    for g in range(len(history)):
+        allowance = rule.allowance(history[:g])
+        X = algorithm.ask(None if np.isinf(allowance) else int(allowance))
+        found = store.known(X)
+        if len(X) == 0 or len(found) < len(X):
+            raise CosimOptError(
+                f"the optimiser's saved state cannot be read ({why}), and replaying {settings.algorithm} from "
+                f"seed {settings.seed} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "
+                "the store does not hold, so the run cannot continue as it began: resume it with the pymoo "
+                "and cosim-opt versions it was started with, or start a new run")
+        algorithm.tell([found[i] for i in range(len(X))])
+    return algorithm

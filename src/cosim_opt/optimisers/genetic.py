@@ -1,0 +1,117 @@
+"""pymoo's genetic algorithms through the optimisers' ask/tell (protocol.Algorithm).
+
+A failed design (protocol: not pareto.succeeded) is told to an algorithm that handles
+constraints as infeasible, FAILED_VIOLATION in every constraint column, never as a made-up
+objective value; the problem always has a constraint column for that (one in all when the
+study has none). An algorithm without constraint handling (MOEA/D) sees an unconstrained
+problem and a failed design as FAILED_OBJECTIVE in every objective: worse than any design
+that simulated, so it is replaced at the first chance.
+"""
+from __future__ import annotations
+
+import importlib
+import io
+import pickle
+import sys
+import types
+from typing import Any
+
+import numpy as np
+
+from cosim_opt.optimisers.pareto import succeeded
+from cosim_opt.optimisers.protocol import Known
+from cosim_opt.problem.records import Evaluation
+from cosim_opt.problem.study import Study
+
+# what the optimisers see of a design that failed: infeasible, and worse than any real violation
+FAILED_VIOLATION = 1e12
+# what an algorithm without constraint handling sees of it instead: worse than any real objective
+FAILED_OBJECTIVE = 1e12
+
+
+def pymoo_problem(study: Study, constrained: bool = True) -> Any:
+    """The study as a pymoo Problem: its objectives and, when `constrained`, one inequality
+    column per constraint (one in all when it has none: a failed design must still be infeasible)."""
+    from pymoo.core.problem import Problem
+    xl, xu = study.bounds()
+    return Problem(n_var=len(xl), n_obj=len(study.objectives),
+                   n_ieq_constr=max(1, len(study.constraints)) if constrained else 0, xl=xl, xu=xu)
+
+
+def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
+    """F and G for pymoo: a failure is NaN objectives and FAILED_VIOLATION in every column."""
+    ok = [succeeded(e) for e in evaluations]
+    F = np.array([e.f if good else np.full(n_objectives, np.nan) for e, good in zip(evaluations, ok)])
+    G = np.array([(e.g if n_constraints else np.zeros(1)) if good else np.full(max(1, n_constraints),
+                                                                                 FAILED_VIOLATION)
+                  for e, good in zip(evaluations, ok)])
+    return F.reshape(len(evaluations), n_objectives), G.reshape(len(evaluations), max(1, n_constraints))
+
+
+class PymooAlgorithm:
+    """A pymoo genetic algorithm (set up for its problem) through ask/tell."""
+
+    keeps_population = True
+    model_error: float | None = None
+
+    def __init__(self, algorithm: Any, n_objectives: int, n_constraints: int):
+        self.algorithm, self.n_objectives, self.n_constraints = algorithm, n_objectives, n_constraints
+        self._asked: Any = None
+
+    def ask(self, limit: int | None = None) -> np.ndarray:
+        """The next generation's designs; none when it would pass `limit` (a budget is not split)."""
+        pop = self.algorithm.ask()
+        if limit is not None and len(pop) > limit:
+            return np.empty((0, self.algorithm.problem.n_var))
+        self._asked = pop
+        return pop.get("X")
+
+    def tell(self, evaluations: list[Evaluation]) -> None:
+        from pymoo.core.evaluator import Evaluator as PymooEvaluator
+        from pymoo.problems.static import StaticProblem
+        F, G = pymoo_values(evaluations, self.n_objectives, self.n_constraints)
+        if self.algorithm.problem.has_constraints():
+            static = StaticProblem(self.algorithm.problem, F=F, G=G)
+        else:
+            static = StaticProblem(self.algorithm.problem, F=np.where(np.isnan(F), FAILED_OBJECTIVE, F))
+        PymooEvaluator().eval(static, self._asked)
+        self.algorithm.tell(infills=self._asked)
+        self._asked = None
+
+    def members(self, known: Known) -> list[Evaluation]:
+        """The population (every member of it is in the store by now)."""
+        X = self.algorithm.pop.get("X")
+        found = known(X)
+        return [found[i] for i in range(len(X))]
+
+    def state(self) -> bytes:
+        buffer = io.BytesIO()
+        _Pickler(buffer).dump(self)
+        return buffer.getvalue()
+
+    def resumed(self, told: list[Evaluation]) -> None:
+        pass  # its population is in its state
+
+
+class _Pickler(pickle.Pickler):
+    """pickle, also for the module-level functions pymoo wraps in a closure (its tournaments'
+    `default_random_state`): they are saved by their module and name.
+
+    Kept although a state that cannot be read is replayed (algorithms.replay): loading a state
+    costs nothing, replaying re-runs every generation's survival (and the surrogate's model
+    fits), so the state is the fast path and replay the fallback for another pymoo or cosim-opt.
+    """
+
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, types.FunctionType) and "<locals>" in obj.__qualname__ and obj.__closure__:
+            for cell in obj.__closure__:
+                inner = cell.cell_contents
+                if isinstance(inner, types.FunctionType) and \
+                        getattr(sys.modules.get(inner.__module__), inner.__name__, None) is obj:
+                    return module_attribute, (inner.__module__, inner.__name__)
+        return NotImplemented
+
+
+def module_attribute(module: str, name: str) -> Any:
+    """What a state saved by _Pickler calls on loading: the module's attribute of that name."""
+    return getattr(importlib.import_module(module), name)

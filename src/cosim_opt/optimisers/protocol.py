@@ -1,0 +1,77 @@
+"""The seams of the ask/tell loop: what it needs of an algorithm, and of the run store.
+
+The loop (loop.optimise) names no concrete algorithm: anything with this shape runs
+through it, is saved after every generation and resumed from its state.
+"""
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import numpy as np
+
+from cosim_opt.problem.records import Evaluation, Generation
+
+Known = Callable[[np.ndarray], dict[int, Evaluation]]  # row of X -> its stored Evaluation (store.known)
+
+
+class Algorithm(Protocol):
+    """An optimiser driven by ask and tell, one generation (or batch) at a time."""
+
+    @property
+    def keeps_population(self) -> bool:
+        """Whether the store saves its members' designs each generation (a GA's population)."""
+        ...
+
+    @property
+    def model_error(self) -> float | None:
+        """Of the last batch told, for a model-based algorithm; None for the GAs."""
+        ...
+
+    def ask(self, limit: int | None = None) -> np.ndarray:
+        """The next designs (rows), at most `limit` of them; none: it stops here."""
+        ...
+
+    def tell(self, evaluations: list[Evaluation]) -> None:
+        """The evaluations of what it asked last, in the order asked."""
+        ...
+
+    def members(self, known: Known) -> list[Evaluation]:
+        """The designs it holds now, whose front the generation reports (all are stored)."""
+        ...
+
+    def state(self) -> bytes:
+        """Its state between generations, for the store (algorithms.restore reads it back)."""
+        ...
+
+    def resumed(self, told: list[Evaluation]) -> None:
+        """After it was restored from its state: every evaluation told before (the store's)."""
+        ...
+
+
+class Store(Protocol):
+    """What the loop needs of the run store (campaigns.store.RunStore), and nothing more."""
+
+    def history(self) -> list[Generation]:
+        ...
+
+    def last_algorithm(self) -> bytes | None:
+        """The last generation's algorithm state (the only one kept)."""
+        ...
+
+    def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
+        ...
+
+    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
+        ...
+
+    def add_evaluation(self, generation: int, e: Evaluation) -> None:
+        ...
+
+    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
+        ...
+
+    def hv_scale(self) -> np.ndarray | None:
+        ...
+
+    def set_hv_scale(self, scale: np.ndarray) -> None:
+        ...
