@@ -2,7 +2,7 @@
 line's choices, the settings check and the loop read.
 
 - nsga2 (the paper's), nsga3, unsga3, smsemoa, agemoea, spea2, rvea: pymoo 0.6.2's genetic
-  algorithms; each handles constraints (feasible designs first, the infeasible by their
+  algorithms (pymoo's agemoea needs numba, an optional package); each handles constraints (feasible designs first, the infeasible by their
   violation), so a failed design is a constraint violation (genetic.FAILED_VIOLATION).
 - moead: pymoo's MOEA/D (ParallelMOEAD: a whole generation asked at once) handles no
   constraints; a study with constraints is refused, naming the algorithms that can, and a
@@ -21,6 +21,8 @@ the algorithm from its seed, told the stored evaluations of every generation aga
 """
 from __future__ import annotations
 
+import copy
+import importlib.util
 import pickle
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -43,6 +45,7 @@ class AlgorithmInfo:
     reference_directions: bool = False
     constraints: bool = True  # handles constraints (else: studies with constraints are refused)
     min_objectives: int = 1
+    requires: str | None = None  # a package pymoo needs for it, not installed with cosim-opt
 
 
 def _nsga2(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
@@ -91,7 +94,8 @@ ALGORITHMS: dict[str, AlgorithmInfo] = {
     "nsga3": AlgorithmInfo("NSGA-III, reference directions", _nsga3, reference_directions=True),
     "unsga3": AlgorithmInfo("unified NSGA-III (tournament by rank)", _unsga3, reference_directions=True),
     "smsemoa": AlgorithmInfo("SMS-EMOA, hypervolume contributions", _smsemoa),
-    "agemoea": AlgorithmInfo("AGE-MOEA, the front's estimated geometry", _agemoea),
+    "agemoea": AlgorithmInfo("AGE-MOEA, the front's estimated geometry (needs numba)", _agemoea,
+                             requires="numba"),
     "spea2": AlgorithmInfo("SPEA2, strength Pareto", _spea2),
     "rvea": AlgorithmInfo("RVEA, reference vectors (at least 2 objectives)", _rvea, reference_directions=True,
                           min_objectives=2),
@@ -114,6 +118,9 @@ def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
     if info is None:
         return []  # the name itself is the settings check's to report
     problems = []
+    if info.requires is not None and importlib.util.find_spec(info.requires) is None:
+        problems.append(f"algorithm = {settings.algorithm!r} needs the package {info.requires}, which is not "
+                        f"installed: pip install {info.requires}, or choose another algorithm")
     if study is not None and study.constraints and not info.constraints:
         can = ", ".join(n for n, i in ALGORITHMS.items() if i.constraints)
         problems.append(f"algorithm = {settings.algorithm!r} handles no constraints and the study has "
@@ -145,7 +152,11 @@ def new_algorithm(study: Study, settings: Settings) -> Algorithm:
     operators = dict(pop_size=settings.pop_size,
                      crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
-    algorithm = info.build(reference_directions(n_obj, settings) if info.reference_directions else None, operators)
+    built = info.build(reference_directions(n_obj, settings) if info.reference_directions else None, operators)
+    # a copy, as pymoo's minimize makes: some pymoo defaults are one instance shared by every
+    # algorithm of a process and hold state (SPEA2's survival keeps its normalisation), so a
+    # second run in a process would not repeat the first
+    algorithm = copy.deepcopy(built)
     algorithm.setup(pymoo_problem(study, constrained=info.constraints), seed=settings.seed,
                     termination=("n_gen", settings.generations or settings.max_generations))
     return PymooAlgorithm(algorithm, n_obj, n_constr)

@@ -1,0 +1,281 @@
+"""The algorithm seam, on analytic problems (pymoo's ZDT1 and DTLZ2) through the ask/tell loop
+with an in-memory store and runner (no FMU): every algorithm of the table runs as pymoo's own
+`minimize` runs it, resumes from its saved state as if never stopped, is replayed from its
+seed when that state cannot be read; the stopping rules; non-finite objectives."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from pymoo.core.problem import Problem
+from pymoo.optimize import minimize
+from pymoo.operators.crossover.sbx import SBX
+from pymoo.operators.mutation.pm import PM
+from pymoo.problems import get_problem
+
+from cosim_opt.errors import CosimOptError
+
+from cosim_opt.optimisers import algorithms, stopping
+from cosim_opt.optimisers.algorithms import ALGORITHMS, problems_with
+from cosim_opt.optimisers.loop import optimise
+from cosim_opt.optimisers.pareto import non_dominated
+from cosim_opt.optimisers.settings import Settings
+from cosim_opt.problem.records import Evaluation, Generation
+from cosim_opt.problem.study import Constraint, DesignVariable, Objective, Study, paper_study
+
+GENETIC = [name for name, info in ALGORITHMS.items() if info.build is not None]
+
+
+class FakeStore:
+    """The run store's part the loop uses (protocol.Store), in memory; like the run store it
+    keeps only the last generation's algorithm state."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, Evaluation]] = []
+        self.records: list[Generation] = []
+        self.state: bytes | None = None
+        self.population = np.empty(0)
+        self.scale: np.ndarray | None = None
+
+    def history(self) -> list[Generation]:
+        return list(self.records)
+
+    def last_algorithm(self) -> bytes | None:
+        return self.state
+
+    def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
+        return [e for g, e in self.rows if before_generation is None or g < before_generation]
+
+    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
+        index = {np.asarray(e.x, float).tobytes(): e for _, e in self.rows}
+        return {i: index[x.tobytes()] for i, x in enumerate(np.asarray(X, float)) if x.tobytes() in index}
+
+    def add_evaluation(self, generation: int, e: Evaluation) -> None:
+        self.rows.append((generation, e))
+
+    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
+        self.records.append(record)
+        self.population, self.state = population, algorithm
+
+    def hv_scale(self) -> np.ndarray | None:
+        return self.scale
+
+    def set_hv_scale(self, scale: np.ndarray) -> None:
+        self.scale = scale
+
+
+class FakeRunner:
+    """Evaluates a pymoo test problem; `broken(x)` marks designs that come back with inf objectives."""
+
+    name = "fake"
+    live_workers = 1
+
+    def __init__(self, problem: Problem, broken=None) -> None:
+        self.problem, self.broken = problem, broken
+        self.simulated: list[np.ndarray] = []
+
+    def evaluate(self, X: np.ndarray, on_result) -> None:
+        F = self.problem.evaluate(X, return_values_of=["F"])
+        for i, (x, f) in enumerate(zip(X, F)):
+            self.simulated.append(x)
+            if self.broken is not None and self.broken(x):
+                f = np.full(len(f), np.inf)
+            on_result(i, Evaluation(x, f, "ok", None, 0.0, "fake", np.zeros(0), np.zeros(0)))
+
+    def close(self) -> None:
+        pass
+
+
+def study_of(problem: Problem) -> Study:
+    """A study with the problem's box and number of objectives (its names do not matter here)."""
+    return dataclasses.replace(
+        paper_study(), design_variables=tuple(DesignVariable(f"x{i}", float(lo), float(hi))
+                                              for i, (lo, hi) in enumerate(zip(problem.xl, problem.xu))),
+        objectives=tuple(Objective(f"f{i}", f"y{i}") for i in range(problem.n_obj)))
+
+
+def pymoo_reference(problem: Problem, settings: Settings) -> np.ndarray:
+    """The final population of pymoo's own minimize: the table's algorithm, same operators and seed."""
+    info = ALGORITHMS[settings.algorithm]
+    operators = dict(pop_size=settings.pop_size, crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
+                     mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
+    ref_dirs = algorithms.reference_directions(problem.n_obj, settings) if info.reference_directions else None
+    result = minimize(problem, info.build(ref_dirs, operators), ("n_gen", settings.generations), seed=settings.seed)
+    return result.pop.get("X")
+
+
+def problem_for(name: str) -> Problem:
+    # the reference-direction algorithms on three objectives, the others on two
+    if ALGORITHMS[name].reference_directions:
+        return get_problem("dtlz2", n_var=6, n_obj=3)
+    return get_problem("zdt1", n_var=6)
+
+
+@pytest.fixture(autouse=True)
+def lattice_directions(monkeypatch):
+    """Das-Dennis directions instead of Riesz energy's (seconds to compute): what is tested here
+    is the loop, which takes whatever directions the table's algorithm is given."""
+    from pymoo.util.ref_dirs import get_reference_directions
+    monkeypatch.setattr(algorithms, "reference_directions",
+                        lambda n_objectives, settings: get_reference_directions("das-dennis", n_objectives,
+                                                                                n_partitions=4))
+
+
+def runnable(name: str) -> str:
+    missing = [p for p in problems_with(Settings(algorithm=name)) if "not installed" in p]
+    if missing:
+        pytest.skip(missing[0])
+    return name
+
+
+class Killed(Exception):
+    pass
+
+
+def killed_after(generation: int):
+    def on_generation(record: Generation, settings: Settings) -> None:
+        if record.number == generation:
+            raise Killed
+    return on_generation
+
+
+def settings_for(name: str, **changes) -> Settings:
+    # 15: Das-Dennis's directions for 3 objectives, 4 partitions
+    return Settings(**{"algorithm": name, "pop_size": 15, "generations": 5, "seed": 3, **changes})
+
+
+@pytest.mark.parametrize("name", GENETIC)
+def test_every_genetic_algorithm_runs_through_the_loop_as_pymoos_minimize_runs_it(name):
+    problem, settings = problem_for(runnable(name)), settings_for(name)
+    store = FakeStore()
+    optimise(study_of(problem), FakeRunner(problem), settings, store)
+    # the same seed, the same operators: the same final population, member for member
+    assert np.array_equal(store.population, pymoo_reference(problem, settings))
+    assert len(store.records) == 5
+
+
+@pytest.mark.parametrize("name", GENETIC)
+def test_every_genetic_algorithm_resumes_from_its_saved_state_as_if_never_stopped(name):
+    problem, settings = problem_for(runnable(name)), settings_for(name)
+    whole = FakeStore()
+    optimise(study_of(problem), FakeRunner(problem), settings, whole)
+    store = FakeStore()
+    with pytest.raises(Killed):
+        optimise(study_of(problem), FakeRunner(problem), settings, store, on_generation=killed_after(3))
+    optimise(study_of(problem), FakeRunner(problem), settings, store)  # from the state the store kept
+    assert np.array_equal(store.population, whole.population)
+    assert [e.x.tolist() for _, e in store.rows] == [e.x.tolist() for _, e in whole.rows]
+
+
+def front(store: FakeStore) -> np.ndarray:
+    F = np.array([e.f for e in store.evaluations()])
+    return np.unique(F[non_dominated(F)], axis=0)
+
+
+@pytest.mark.parametrize("name", GENETIC)
+def test_a_state_that_cannot_be_read_is_replayed_from_the_seed_without_simulating_again(name):
+    problem, settings = problem_for(runnable(name)), settings_for(name)
+    whole = FakeStore()
+    optimise(study_of(problem), FakeRunner(problem), settings, whole)
+    store = FakeStore()
+    with pytest.raises(Killed):
+        optimise(study_of(problem), FakeRunner(problem), settings, store, on_generation=killed_after(3))
+    stored_before = len(store.rows)
+    store.state = b"written by another pymoo"  # cannot be unpickled
+    runner = FakeRunner(problem)
+    result = optimise(study_of(problem), runner, settings, store)
+    # nothing of generations 1-3 simulated again: what the runner saw went to generations 4 and 5
+    assert len(runner.simulated) == result.simulated == len(store.rows) - stored_before
+    assert {g for g, _ in store.rows[stored_before:]} <= {4, 5}
+    assert np.array_equal(store.population, whole.population)
+    assert np.array_equal(front(store), front(whole))
+
+
+def test_a_replay_that_asks_for_designs_the_store_lacks_says_why_it_cannot_continue():
+    problem = problem_for("nsga2")
+    store = FakeStore()
+    optimise(study_of(problem), FakeRunner(problem), settings_for("nsga2", seed=4), store)
+    store.state = b"garbage"
+    with pytest.raises(CosimOptError, match=r"cannot be read \(UnpicklingError.*replaying nsga2 from seed 3 asks in "
+                                            r"generation 1 for 15 of 15 designs the store does not hold"):
+        optimise(study_of(problem), FakeRunner(problem), settings_for("nsga2"), store)
+
+
+@pytest.mark.slow  # its models are fitted again for every round replayed: seconds
+def test_the_surrogate_is_replayed_too():
+    problem = get_problem("zdt1", n_var=3)
+    settings = Settings(algorithm="surrogate", max_evaluations=20, initial_designs=8, batch_size=4, seed=2)
+    whole = FakeStore()
+    optimise(study_of(problem), FakeRunner(problem), settings, whole)
+    store = FakeStore()
+    with pytest.raises(Killed):
+        optimise(study_of(problem), FakeRunner(problem), settings, store, on_generation=killed_after(2))
+    store.state = b"garbage"
+    runner = FakeRunner(problem)
+    optimise(study_of(problem), runner, settings, store)
+    assert len(runner.simulated) == 8 and [n for n, _ in store.rows].count(1) == 8
+    assert [e.x.tolist() for _, e in store.rows] == [e.x.tolist() for _, e in whole.rows]
+
+
+@pytest.mark.parametrize("name", ["nsga2", "moead", pytest.param("surrogate", marks=pytest.mark.slow)])
+def test_designs_whose_objectives_are_not_finite_count_as_failed(name):
+    problem = get_problem("zdt1", n_var=6)
+    broken = lambda x: x[1] < 0.3  # noqa: E731
+    settings = settings_for(name) if name != "surrogate" else \
+        Settings(algorithm=name, max_evaluations=16, initial_designs=8, batch_size=4, seed=1)
+    store = FakeStore()
+    result = optimise(study_of(problem), FakeRunner(problem, broken), settings, store)
+    # every one counted (moead may ask for a design twice: counted twice, stored once)
+    assert sum(g.failed for g in result.history) >= sum(broken(e.x) for _, e in store.rows) > 0
+    assert all(np.isfinite(g.hypervolume) and g.hypervolume > 0 for g in result.history)
+    assert result.front and all(np.isfinite(e.f).all() and not broken(e.x) for e in result.front)
+
+
+def test_moead_handles_no_constraints_and_says_which_algorithms_do():
+    study = dataclasses.replace(study_of(get_problem("zdt1", n_var=6)),
+                                constraints=(Constraint("c", "y0", upper=1.0),))
+    problems = problems_with(Settings(algorithm="moead"), study)
+    assert len(problems) == 1 and "handles no constraints" in problems[0] and "nsga2" in problems[0]
+    assert "moead" not in problems[0].split("choose one that does")[1]
+    assert problems_with(Settings(algorithm="nsga2"), study) == []
+    with pytest.raises(CosimOptError, match="handles no constraints"):
+        algorithms.new_algorithm(study, Settings(algorithm="moead"))
+
+
+def test_the_command_line_offers_every_algorithm_of_the_table():
+    from cosim_opt.cli import build_parser
+    action = next(a for a in build_parser()._subparsers._group_actions[0].choices["run"]._actions
+                  if "--algorithm" in a.option_strings)
+    assert list(action.choices) == list(ALGORITHMS) and len(ALGORITHMS) >= 9
+
+
+# -- stopping rules ------------------------------------------------------------------------------------
+def generation(number: int, evaluations: int, hypervolume: float) -> Generation:
+    return Generation(number, evaluations, 0, 0.0, 1, hypervolume, np.zeros(2))
+
+
+def test_the_stopping_rules_answer_how_many_designs_the_next_generation_may_have():
+    history = [generation(i + 1, 10 * (i + 1), hv) for i, hv in enumerate([1.0, 2.0, 2.0, 2.001, 2.001])]
+    assert stopping.MaxGenerations(5).allowance(history) == 0
+    assert stopping.MaxGenerations(6).allowance(history) == math.inf
+    assert stopping.MaxEvaluations(56).allowance(history) == 6 and stopping.MaxEvaluations(50).allowance(history) == 0
+    assert stopping.MaxEvaluations(5).allowance([]) == 5
+    # best-so-far hypervolume over the last 2 generations: (2.001 - 2.0) / 2.001 = 5e-4
+    assert stopping.HypervolumeStalled(2, 1e-3).allowance(history) == 0
+    assert stopping.HypervolumeStalled(2, 1e-4).allowance(history) == math.inf
+    assert stopping.HypervolumeStalled(5, 1.0).allowance(history) == math.inf  # not yet a whole window
+    rule = stopping.AnyOf((stopping.MaxGenerations(9), stopping.MaxEvaluations(56)))
+    assert rule.allowance(history) == 6 and not rule.converged(history)
+    assert stopping.rule_for(Settings(hv_window=2)).converged(history)
+    assert not stopping.rule_for(Settings(hv_window=2, generations=9)).converged(history)  # exactly 9: no rule
+
+
+def test_a_generation_that_would_pass_the_evaluation_budget_is_not_run():
+    problem = problem_for("nsga2")
+    store = FakeStore()
+    result = optimise(study_of(problem), FakeRunner(problem), settings_for("nsga2", generations=None,
+                                                                          max_evaluations=40), store)
+    assert [g.evaluations for g in result.history] == [15, 30] and len(store.rows) == 30
+    assert not result.converged
