@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import importlib
 import os
-import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -266,8 +264,6 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
 
 
 def _execute(run_dir, store, study, evaluator, settings, runner, on_start, on_generation) -> RunOutcome:
-    # matplotlib takes a second to import: do it while the main process waits for simulations
-    threading.Thread(target=importlib.import_module, args=("cosim_opt.outputs.figures",), daemon=True).start()
     store.mark_running()
     try:
         if on_start is not None:
