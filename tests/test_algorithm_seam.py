@@ -72,8 +72,8 @@ class FakeRunner:
     name = "fake"
     live_workers = 1
 
-    def __init__(self, problem: Problem, broken=None) -> None:
-        self.problem, self.broken = problem, broken
+    def __init__(self, problem: Problem, broken=None, constraint=None) -> None:
+        self.problem, self.broken, self.constraint = problem, broken, constraint
         self.simulated: list[np.ndarray] = []
 
     def evaluate(self, X: np.ndarray, on_result) -> None:
@@ -82,7 +82,8 @@ class FakeRunner:
             self.simulated.append(x)
             if self.broken is not None and self.broken(x):
                 f = np.full(len(f), np.inf)
-            on_result(i, Evaluation(x, f, "ok", None, 0.0, "fake", np.zeros(0), np.zeros(0)))
+            g = np.array([self.constraint(f)]) if self.constraint is not None else np.zeros(0)
+            on_result(i, Evaluation(x, f, "ok", None, 0.0, "fake", g, g))
 
     def close(self) -> None:
         pass
@@ -231,6 +232,23 @@ def test_designs_whose_objectives_are_not_finite_count_as_failed(name):
     assert sum(g.failed for g in result.history) >= sum(broken(e.x) for _, e in store.rows) > 0
     assert all(np.isfinite(g.hypervolume) and g.hypervolume > 0 for g in result.history)
     assert result.front and all(np.isfinite(e.f).all() and not broken(e.x) for e in result.front)
+
+
+@pytest.mark.parametrize("name", [n for n in GENETIC if ALGORITHMS[n].constraints])
+def test_every_algorithm_that_handles_constraints_keeps_to_them_and_to_what_simulated(name):
+    problem = problem_for(runnable(name))
+    study = dataclasses.replace(study_of(problem), constraints=(Constraint("c", "y0", lower=0.3),))
+    runner = FakeRunner(problem, broken=lambda x: x[1] < 0.2, constraint=lambda f: 0.3 - f[0])  # f0 >= 0.3
+    store = FakeStore()
+    result = optimise(study, runner, settings_for(name), store)
+    told = [e for _, e in store.rows]
+    assert any(e.g[0] > 0 for e in told if np.isfinite(e.f).all()), "the constraint never bit"
+    assert result.front and all(e.f[0] >= 0.3 and np.isfinite(e.f).all() for e in result.front)
+    # the last population holds more designs within the limit than the random first one
+    first = [e for g, e in store.rows if g == 1]
+    last = store.known(store.population)
+    feasible = lambda es: np.mean([np.isfinite(e.f).all() and e.g[0] <= 0 for e in es])  # noqa: E731
+    assert feasible(list(last.values())) > feasible(first)
 
 
 def test_moead_handles_no_constraints_and_says_which_algorithms_do():
