@@ -64,6 +64,7 @@ def dtlz2_run() -> tuple[Surrogate, list[Evaluation], list[np.ndarray]]:
     return surrogate, told, batches
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_the_surrogate_finds_the_dtlz2_front_from_120_evaluations(dtlz2_run):
     _, told, _ = dtlz2_run
     F = np.array([e.f for e in told])
@@ -78,6 +79,7 @@ def test_the_surrogate_finds_the_dtlz2_front_from_120_evaluations(dtlz2_run):
     assert dtlz2_run[0].model_error is not None and dtlz2_run[0].model_error < 0.2
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_a_batch_never_holds_a_design_twice_nor_one_already_evaluated(dtlz2_run):
     _, told, batches = dtlz2_run
     seen = np.empty((0, 5))
@@ -90,6 +92,7 @@ def test_a_batch_never_holds_a_design_twice_nor_one_already_evaluated(dtlz2_run)
     assert len(seen) == len(told) == 120
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_failed_designs_teach_nothing_and_are_not_proposed_again():
     # a hole in the box: every design with x0 < 0.3 fails
     def function(x):
@@ -107,6 +110,7 @@ def test_failed_designs_teach_nothing_and_are_not_proposed_again():
     assert all(np.isfinite(e.f).all() for e in surrogate.population)
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_the_surrogate_respects_constraints_in_what_it_keeps():
     # DTLZ2 with the constraint f0 >= 0.5 (g = 0.5 - f0 <= 0)
     def function(x):
@@ -121,6 +125,7 @@ def test_the_surrogate_respects_constraints_in_what_it_keeps():
     assert np.mean([e.feasible for e in told[24:]]) > np.mean([e.feasible for e in told[:24]])
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_a_surrogate_saved_between_rounds_proposes_what_the_uninterrupted_one_does():
     first = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=4, settings=SurrogateSettings(batch_size=8,
                                                                                           initial_designs=16))
@@ -225,6 +230,7 @@ def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfc
     assert not (tmp_path / "y").exists()
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_a_lower_confidence_bound_changes_the_proposals_and_keeps_them_apart():
     def proposals(confidence: float) -> np.ndarray:
         surrogate = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=5, settings=SurrogateSettings(
@@ -258,6 +264,7 @@ def test_a_batch_is_the_greedy_hypervolume_improvement_each_pick_believed():
     assert [int(np.flatnonzero((U == p).all(axis=1))[0]) for p in picks] == expected
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_the_models_posterior_is_scikit_learns():
     from sklearn.gaussian_process import GaussianProcessRegressor
     from cosim_opt.optimisers.surrogate import _Models, _fit_kernels

@@ -187,7 +187,7 @@ def continued(study: Study, settings: Settings, store: Store) -> Algorithm:
     history = store.history()
     saved = store.last_algorithm()
     if saved is None:
-        return new_algorithm(study, settings)
+        return replay(study, settings, store, "none saved") if history else new_algorithm(study, settings)
     try:
         algorithm = restore(saved, study)
     except Exception as error:  # another pymoo or cosim-opt wrote it: rebuild it from the evaluations
