@@ -1,6 +1,6 @@
 """The optimisers: the surrogate finds a known front from few evaluations, never proposes a
-design twice, resumes to the same proposals; every algorithm's state survives a resume;
-a run's result is the hypervolume-best subset of every evaluation."""
+design twice, resumes to the same proposals; a run's result is the hypervolume-best subset
+of every evaluation (every genetic algorithm's resume: test_algorithm_seam.py)."""
 from __future__ import annotations
 
 import itertools
@@ -12,8 +12,7 @@ import pytest
 
 from cosim_opt.cli import main
 from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated
-from cosim_opt.optimisers.algorithms import new_algorithm, restore
-from cosim_opt.optimisers.settings import Settings
+from cosim_opt.optimisers.algorithms import restore
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import paper_study
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
@@ -133,18 +132,6 @@ def test_a_surrogate_saved_between_rounds_proposes_what_the_uninterrupted_one_do
     resumed = restore(first.state(), paper_study())  # what the store keeps
     resumed.resumed(list(reversed(told)))  # from the store, in another order
     assert np.array_equal(resumed.ask(), first.ask())
-
-
-@pytest.mark.parametrize("name", ["nsga2", "nsga3", "smsemoa"])
-def test_every_pymoo_algorithm_continues_identically_after_its_state_is_saved(name):
-    study = paper_study()
-    algorithm = new_algorithm(study, Settings(algorithm=name, pop_size=12, seed=3))
-    rng = np.random.default_rng(0)
-    for _ in range(2):
-        X = algorithm.ask()
-        algorithm.tell([Evaluation(x, rng.random(4), "ok", None, 0.0, "", np.zeros(0), np.zeros(0)) for x in X])
-    copy = restore(algorithm.state(), study)
-    assert np.array_equal(copy.ask(), algorithm.ask())
 
 
 def test_the_hypervolume_subset_is_the_greedy_one_and_keeps_every_objectives_best():
