@@ -1,6 +1,6 @@
 """The optimisers: the surrogate finds a known front from few evaluations, never proposes a
-design twice, resumes to the same proposals; every algorithm's state survives a resume;
-a run's result is the hypervolume-best subset of every evaluation."""
+design twice, resumes to the same proposals; a run's result is the hypervolume-best subset
+of every evaluation (every genetic algorithm's resume: test_algorithm_seam.py)."""
 from __future__ import annotations
 
 import itertools
@@ -12,7 +12,7 @@ import pytest
 
 from cosim_opt.cli import main
 from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated
-from cosim_opt.optimisers.loop import Settings, _dumps, _loaded, new_algorithm
+from cosim_opt.optimisers.algorithms import restore
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import paper_study
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
@@ -63,6 +63,7 @@ def dtlz2_run() -> tuple[Surrogate, list[Evaluation], list[np.ndarray]]:
     return surrogate, told, batches
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_the_surrogate_finds_the_dtlz2_front_from_120_evaluations(dtlz2_run):
     _, told, _ = dtlz2_run
     F = np.array([e.f for e in told])
@@ -77,6 +78,7 @@ def test_the_surrogate_finds_the_dtlz2_front_from_120_evaluations(dtlz2_run):
     assert dtlz2_run[0].model_error is not None and dtlz2_run[0].model_error < 0.2
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_a_batch_never_holds_a_design_twice_nor_one_already_evaluated(dtlz2_run):
     _, told, batches = dtlz2_run
     seen = np.empty((0, 5))
@@ -89,6 +91,7 @@ def test_a_batch_never_holds_a_design_twice_nor_one_already_evaluated(dtlz2_run)
     assert len(seen) == len(told) == 120
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_failed_designs_teach_nothing_and_are_not_proposed_again():
     # a hole in the box: every design with x0 < 0.3 fails
     def function(x):
@@ -106,6 +109,7 @@ def test_failed_designs_teach_nothing_and_are_not_proposed_again():
     assert all(np.isfinite(e.f).all() for e in surrogate.population)
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_the_surrogate_respects_constraints_in_what_it_keeps():
     # DTLZ2 with the constraint f0 >= 0.5 (g = 0.5 - f0 <= 0)
     def function(x):
@@ -120,26 +124,14 @@ def test_the_surrogate_respects_constraints_in_what_it_keeps():
     assert np.mean([e.feasible for e in told[24:]]) > np.mean([e.feasible for e in told[:24]])
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_a_surrogate_saved_between_rounds_proposes_what_the_uninterrupted_one_does():
     first = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=4, settings=SurrogateSettings(batch_size=8,
                                                                                           initial_designs=16))
     told = drive(first, lambda x: ok(dtlz2(x)), 40)
-    state = _dumps(first)  # what the store keeps
-    resumed = _loaded(state, paper_study())
-    resumed.evaluations = list(reversed(told))  # from the store, in another order
+    resumed = restore(first.state(), paper_study())  # what the store keeps
+    resumed.resumed(list(reversed(told)))  # from the store, in another order
     assert np.array_equal(resumed.ask(), first.ask())
-
-
-@pytest.mark.parametrize("name", ["nsga2", "nsga3", "smsemoa"])
-def test_every_pymoo_algorithm_continues_identically_after_its_state_is_saved(name):
-    study = paper_study()
-    algorithm = new_algorithm(study, Settings(algorithm=name, pop_size=12, seed=3))
-    rng = np.random.default_rng(0)
-    for _ in range(2):
-        X = algorithm.ask()
-        algorithm.tell([Evaluation(x, rng.random(4), "ok", None, 0.0, "", np.zeros(0), np.zeros(0)) for x in X])
-    copy = _loaded(_dumps(algorithm), study)
-    assert np.array_equal(copy.ask(), algorithm.ask())
 
 
 def test_the_hypervolume_subset_is_the_greedy_one_and_keeps_every_objectives_best():
@@ -171,6 +163,7 @@ def surrogate_run(halfcar_fmu, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(surrogate_run, capsys):
     assert rows(surrogate_run, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
     generations = rows(surrogate_run, "SELECT number, evaluations, model_error FROM generations ORDER BY number")
@@ -184,6 +177,7 @@ def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(
     assert " surrogate " in line and " 72 " in line
 
 
+@pytest.mark.slow
 def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_twice(
         halfcar_fmu, surrogate_run, tmp_path):
     out = tmp_path / "killed"
@@ -199,6 +193,7 @@ def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_tw
     assert (out / "pareto.csv").read_bytes() == (surrogate_run / "pareto.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfcar_fmu, tmp_path, capsys):
     study = tmp_path / "s.toml"
     from cosim_opt.problem.study import write_study
@@ -222,6 +217,7 @@ def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfc
     assert not (tmp_path / "y").exists()
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_a_lower_confidence_bound_changes_the_proposals_and_keeps_them_apart():
     def proposals(confidence: float) -> np.ndarray:
         surrogate = Surrogate(np.zeros(5), np.ones(5), 4, 0, seed=5, settings=SurrogateSettings(
@@ -255,6 +251,7 @@ def test_a_batch_is_the_greedy_hypervolume_improvement_each_pick_believed():
     assert [int(np.flatnonzero((U == p).all(axis=1))[0]) for p in picks] == expected
 
 
+@pytest.mark.slow  # fits Gaussian processes round after round: seconds
 def test_the_models_posterior_is_scikit_learns():
     from sklearn.gaussian_process import GaussianProcessRegressor
     from cosim_opt.optimisers.surrogate import _Models, _fit_kernels
@@ -273,6 +270,7 @@ def test_the_models_posterior_is_scikit_learns():
     assert np.array_equal(models.predict(X)[0], mean)
 
 
+@pytest.mark.slow
 def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu, tmp_path):
     out = tmp_path / "three"
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--algorithm", "surrogate",
@@ -282,6 +280,7 @@ def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu
     assert [n for (n,) in rows(out, "SELECT evaluations FROM generations ORDER BY number")] == [32, 38, 44]
 
 
+@pytest.mark.slow
 def test_a_constrained_surrogate_run_keeps_only_designs_within_every_limit(halfcar_fmu, tmp_path):
     import csv
     ride = Path(__file__).resolve().parents[1] / "examples" / "ride_and_handling.toml"
