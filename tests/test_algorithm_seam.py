@@ -25,7 +25,9 @@ from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import Constraint, DesignVariable, Objective, Study, paper_study
 
-GENETIC = [name for name, info in ALGORITHMS.items() if info.build is not None]
+# AGE-MOEA's numba kernels take half a minute to compile in a fresh process: its cases are slow
+GENETIC_NAMES = [name for name, info in ALGORITHMS.items() if info.build is not None]
+GENETIC = [pytest.param(name, marks=pytest.mark.slow) if name == "agemoea" else name for name in GENETIC_NAMES]
 
 
 class FakeStore:
@@ -234,7 +236,7 @@ def test_designs_whose_objectives_are_not_finite_count_as_failed(name):
     assert result.front and all(np.isfinite(e.f).all() and not broken(e.x) for e in result.front)
 
 
-@pytest.mark.parametrize("name", [n for n in GENETIC if ALGORITHMS[n].constraints])
+@pytest.mark.parametrize("name", [case for case, name in zip(GENETIC, GENETIC_NAMES) if ALGORITHMS[name].constraints])
 def test_every_algorithm_that_handles_constraints_keeps_to_them_and_to_what_simulated(name):
     problem = problem_for(runnable(name))
     study = dataclasses.replace(study_of(problem), constraints=(Constraint("c", "y0", lower=0.3),))
