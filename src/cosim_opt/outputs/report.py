@@ -216,7 +216,7 @@ def constraints_html(study: Study, front: Front) -> str:
     if not study.constraints:
         return ""
     rows = "".join(
-        f"<tr><td>{html.escape(c.name)}</td><td>{html.escape(c.metric)} of {html.escape(c.output)}</td>"
+        f"<tr><td>{html.escape(c.name)}</td><td>{html.escape(c.describe())}</td>"
         f"<td>{'' if c.lower is None else format(c.lower, 'g')}</td><td>{'' if c.upper is None else format(c.upper, 'g')}"
         f"</td><td>{html.escape(c.unit)}</td><td>{'active' if n else 'inactive'} ({n} of {len(front.F)} designs "
         f"at the limit)</td></tr>" for c, n in zip(study.constraints, front.active()))
@@ -335,7 +335,7 @@ def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: di
     study_toml = (run_dir / "study.toml").read_text() if (run_dir / "study.toml").exists() else ""
     body = f"""<h1>Study “{html.escape(study.name)}”</h1>
 <p>{len(study.design_variables)} design variables, {len(study.objectives)} objectives
-({", ".join(html.escape(f"{o.name}: {o.metric} of {o.output}") for o in study.objectives)}).</p>
+({", ".join(html.escape(f"{o.name}: {o.describe()}") for o in study.objectives)}).</p>
 <h2>Summary: Level-Diagram picks and the reference design</h2>
 {page.tables_html(summary_md)}
 {constraints}

@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from cosim_opt.fmi.runner import Variable
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem.names import suggest
+from cosim_opt.problem.objectives import item_problems
 from cosim_opt.problem.study import ISO_CLASSES, ROAD_KINDS, Road, Simulation, Study, file_name_problems
 
 MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's arrays
@@ -25,6 +26,13 @@ def consistency_problems(study: Study) -> list[str]:
         p += [where + problem for problem in _road_problems(case.road)]
     p += _load_case_problems(study)
     p += _execution_and_design_problems(study)
+    p += item_problems([*study.objectives, *study.constraints],
+                       cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in study.cases()},
+                       parameters=[*(d.parameter for d in study.design_variables), *study.fixed_parameters])
+    # TEMPORARY (issue 23): the optimisers and outputs do not call Study.minimisation_view yet, so
+    # a maximised objective would be minimised. Delete these lines when they do.
+    p += [f"objective {o.name}: sense = 'max' cannot run yet, the optimisers do not maximise "
+          "(issue 23): leave sense out to minimise it" for o in study.objectives if o.sense == "max"]
     return p
 
 
@@ -95,7 +103,7 @@ def _load_case_problems(study: Study) -> list[str]:
         if o.aggregate not in AGGREGATES:
             p.append(f"objective {o.name}: aggregate {o.aggregate!r} is not one of {', '.join(AGGREGATES)}")
     for c in study.constraints:
-        if c.metric not in METRICS:
+        if c.metric is not None and c.metric not in METRICS:
             p.append(f"constraint {c.name}: metric {c.metric!r} is not one of "
                      f"{', '.join(METRICS)}{suggest(c.metric, METRICS)}")
         if c.upper is None and c.lower is None:
@@ -138,7 +146,7 @@ def _execution_and_design_problems(study: Study) -> list[str]:
         if dv.parameter in study.fixed_parameters:
             p.append(f"{dv.parameter} is both a design variable and a fixed parameter")
     for o in study.objectives:
-        if o.metric not in METRICS:
+        if o.metric is not None and o.metric not in METRICS:
             p.append(f"objective {o.name}: metric {o.metric!r} is not one of "
                      f"{', '.join(METRICS)}{suggest(o.metric, METRICS)}")
     return p
@@ -210,5 +218,6 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
                 lookup(name, f"road.{key}", ("input",), "an input")
     for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
         for item in items:
-            lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
+            if item.output is not None:
+                lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
     return list(dict.fromkeys(p))

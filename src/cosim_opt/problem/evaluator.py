@@ -3,6 +3,7 @@ case -> objectives (aggregated over their load cases) and constraints."""
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -10,10 +11,11 @@ import numpy as np
 from cosim_opt.problem import roads
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.runner import FmuRunner, Grid
-from cosim_opt.problem.metrics import AGGREGATES, METRICS
+from cosim_opt.problem.metrics import AGGREGATES, METRICS, window_slice
+from cosim_opt.problem.objectives import derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
 from cosim_opt.problem.checks import consistency_problems, fmu_problems
-from cosim_opt.problem.study import Constraint, LoadCase, Objective, Study
+from cosim_opt.problem.study import LoadCase, Study
 
 __all__ = ["Evaluator", "Response", "combine", "grid_of"]
 
@@ -23,9 +25,12 @@ def grid_of(case: LoadCase | Study) -> Grid:
     return Grid(sim.stop_time_s, sim.step_s, int(round(sim.output_interval_s / sim.step_s)))
 
 
-def combine(study: Study, cases: dict[str, dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(f, c, g) from the per-case values: each objective's aggregate over its load cases,
-    each constraint's worst value and its normalised violation over its load cases.
+def combine(study: Study, cases: dict[str, dict[str, float]], design: Mapping[str, float] | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(f, c, g) from the per-case values of the measured objectives and constraints: each
+    measured objective's aggregate over its load cases, each measured constraint's worst value
+    over them, each derived one computed from those and the design (parameter name -> value:
+    design variables and fixed parameters), and each constraint's normalised violation.
 
     Raises SimulationError if any of them is not a finite number: a simulation whose outputs
     overflow a metric (1e200 squared is inf) is a failed design, not a design with an infinite
@@ -36,21 +41,24 @@ def combine(study: Study, cases: dict[str, dict[str, float]]) -> tuple[np.ndarra
             if not np.isfinite(value):
                 on = f" on load case {case}" if study.load_cases else ""
                 raise SimulationError(f"{kinds.get(name, 'metric')} {name} is {value}{on}: the simulation overflowed")
+    values: dict[str, float] = {}
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
-        f = np.array([AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
-                      for o in study.objectives])
-        c, g = [], []
+        for o in study.objectives:
+            if not o.derived:
+                values[o.name] = AGGREGATES[o.aggregate]([v[o.name] for v in cases.values() if o.name in v])
         for constraint in study.constraints:
-            values = [v[constraint.name] for v in cases.values() if constraint.name in v]
-            violations = [constraint.violation(value) for value in values]
-            worst = int(np.argmax(violations))
-            c.append(values[worst])
-            g.append(violations[worst])
+            if not constraint.derived:  # the value of the case it is worst on (the first such)
+                values[constraint.name] = max((v[constraint.name] for v in cases.values() if constraint.name in v),
+                                              key=constraint.violation)
+        values.update(derived_values([*study.objectives, *study.constraints], design or {}, values))
+        f = np.array([values[o.name] for o in study.objectives])
+        c = np.array([values[k.name] for k in study.constraints])
+        g = np.array([k.violation(value) for k, value in zip(study.constraints, c)])
     for name, value in [*zip([o.name for o in study.objectives], f), *zip([k.name for k in study.constraints], g)]:
         if not np.isfinite(value):
             kind = "objective" if kinds[name] == "objective" else "violation of constraint"
             raise SimulationError(f"{kind} {name} is {value} over its load cases: the simulation overflowed")
-    return f, np.array(c), np.array(g)
+    return f, c, g
 
 
 class Evaluator:
@@ -85,12 +93,13 @@ class Evaluator:
         self.cases = study.cases()
         self.grid = grid_of(self.cases[0])
         self._road_cache: dict[tuple[str, float], tuple[dict, dict]] = {}
-        # what each load case must deliver: (name, output, metric) of the objectives and constraints
-        items: list[Objective | Constraint] = [*study.objectives, *study.constraints]
-        self._needs = {case.name: [(item.name, item.output, item.metric) for item in items
-                                   if not item.load_cases or case.name in item.load_cases]
+        # what each load case must deliver: (name, output, metric, window) of the measured
+        # objectives and constraints; the derived ones are computed from those in combine()
+        self._needs = {case.name: [(item.name, item.output, item.metric, item.window_s)
+                                   for item in [*study.objectives, *study.constraints]
+                                   if item.output is not None and item.metric is not None
+                                   and (not item.load_cases or case.name in item.load_cases)]
                        for case in self.cases}
-        self.objective_outputs = list(dict.fromkeys(o.output for o in study.objectives))
 
     def close(self) -> None:
         self.runner.close()
@@ -117,7 +126,7 @@ class Evaluator:
 
     def outputs_of(self, case: str | None = None) -> list[str]:
         """The FMU variables that the objectives and constraints read in a load case."""
-        return list(dict.fromkeys(output for _, output, _ in self._needs[self.case(case).name]))
+        return list(dict.fromkeys(output for _, output, _, _ in self._needs[self.case(case).name]))
 
     def parameters(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, float]:
         """FMU parameter values of design x (None: leave the design variables at their start values),
@@ -193,9 +202,18 @@ class Evaluator:
         for case in self.cases:
             response = self.response(x, case=case.name, fixed=fixed)
             dt = case.simulation.output_interval_s
+            n = len(response.times)
             with np.errstate(over="ignore", invalid="ignore"):  # an overflow fails the design in combine()
-                values[case.name] = {name: METRICS[metric](response.outputs[output], dt)
-                                     for name, output, metric in self._needs[case.name]}
+                values[case.name] = {name: METRICS[metric](response.outputs[output][window_slice(n, dt, window)], dt)
+                                     for name, output, metric, window in self._needs[case.name]}
+        return values
+
+    def design_values(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, float]:
+        """The design variables and fixed parameters by name, as derived objectives and
+        constraints read them (x None: the design variables' FMU start values)."""
+        values = self.parameters(x, fixed)
+        for dv, start in zip(self.study.design_variables, self.reference_design):
+            values.setdefault(dv.parameter, float(start))
         return values
 
     def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None) -> Evaluation:
@@ -204,7 +222,7 @@ class Evaluator:
         t0 = time.perf_counter()
         try:
             cases = self.case_values(x, fixed)
-            f, c, g = combine(self.study, cases)
+            f, c, g = combine(self.study, cases, self.design_values(x, fixed))
             return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
         except SimulationError as e:
             error, fmi = str(e), FmiFailure(e.function, e.status, e.time_s, tuple(e.log))
@@ -217,4 +235,4 @@ class Evaluator:
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
         """Objective values of design x, in the study's order; raises if a simulation fails."""
-        return combine(self.study, self.case_values(x))[0]
+        return combine(self.study, self.case_values(x), self.design_values(x))[0]

@@ -1,11 +1,14 @@
 """Metrics of sampled signals, by name: each maps (samples, sample interval in s) to a float.
 
-Besides the paper's sample 2-norm: rms, peak, the signed extremes, and ride comfort after
+Besides the paper's sample 2-norm: rms, peak, the signed extremes, mean, final value,
+peak-to-peak, integrals by the trapezoid rule on the output grid, and ride comfort after
 ISO 2631-1:1997 (vertical weighting Wk, SPEC section 7), applied in the frequency domain
-so that the weighting is exact at every frequency up to the Nyquist frequency.
+so that the weighting is exact at every frequency up to the Nyquist frequency. Any of them
+may be taken over a time window (`window_slice`).
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -34,6 +37,38 @@ def maximum(x: np.ndarray, dt: float = 0.0) -> float:
 def minimum(x: np.ndarray, dt: float = 0.0) -> float:
     """Smallest sample, signed (e.g. a tyre load that must stay >= 0)."""
     return float(np.min(x))
+
+
+def mean(x: np.ndarray, dt: float = 0.0) -> float:
+    """Mean of the samples (on the uniform output grid, the trapezoid time average but for the
+    half weight of the two end samples)."""
+    return float(np.mean(x))
+
+
+def final(x: np.ndarray, dt: float = 0.0) -> float:
+    """The last sample: the value at the end of the simulation (or of the window)."""
+    return float(x[-1])
+
+
+def peak_to_peak(x: np.ndarray, dt: float = 0.0) -> float:
+    """Largest minus smallest sample."""
+    return float(np.max(x) - np.min(x))
+
+
+def integral_abs(x: np.ndarray, dt: float) -> float:
+    """Integral of |x| dt by the trapezoid rule on the samples."""
+    return _trapezoid(np.abs(x), dt)
+
+
+def integral_square(x: np.ndarray, dt: float) -> float:
+    """Integral of x^2 dt by the trapezoid rule on the samples (a signal's energy)."""
+    return _trapezoid(np.square(x), dt)
+
+
+def _trapezoid(y: np.ndarray, dt: float) -> float:
+    if not dt > 0:
+        raise ValueError("an integral needs the sample interval")
+    return float(dt * (np.sum(y) - 0.5 * (y[0] + y[-1])))
 
 
 def wk(f: np.ndarray) -> np.ndarray:
@@ -74,7 +109,21 @@ def iso2631_vdv(x: np.ndarray, dt: float) -> float:
 
 
 METRICS: dict[str, Callable[[np.ndarray, float], float]] = {
-    "two_norm": two_norm, "rms": rms, "peak": peak, "max": maximum, "min": minimum,
-    "iso2631_wk_rms": iso2631_wk_rms, "iso2631_vdv": iso2631_vdv}
+    "two_norm": two_norm, "rms": rms, "peak": peak, "max": maximum, "min": minimum, "mean": mean,
+    "final": final, "peak_to_peak": peak_to_peak, "integral_abs": integral_abs,
+    "integral_square": integral_square, "iso2631_wk_rms": iso2631_wk_rms, "iso2631_vdv": iso2631_vdv}
+# a difference, an integral or a filter means nothing over one sample
+NEEDS_TWO_SAMPLES = frozenset({"peak_to_peak", "integral_abs", "integral_square", "iso2631_wk_rms", "iso2631_vdv"})
 AGGREGATES: dict[str, Callable[[list[float]], float]] = {
     "max": lambda v: float(np.max(v)), "mean": lambda v: float(np.mean(v)), "sum": lambda v: float(np.sum(v))}
+
+
+def window_slice(n: int, dt: float, window_s: tuple[float, float] | None) -> slice:
+    """The samples t_k = k dt, k < n, with t0 <= t_k <= t1 (both ends included; a sample
+    within 1e-9 dt of an end counts as on it, so that 0.1 + 0.2 is 0.3); None: all of them."""
+    if window_s is None:
+        return slice(0, n)
+    t0, t1 = window_s
+    first = max(0, math.ceil(t0 / dt - 1e-9))
+    last = min(n - 1, math.floor(t1 / dt + 1e-9))
+    return slice(first, max(first, last + 1))

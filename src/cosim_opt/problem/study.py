@@ -21,6 +21,8 @@ import numpy as np
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.problem.names import file_name_problem, suggest
+# Objective and Constraint live with their checks; they are imported from here as before
+from cosim_opt.problem.objectives import Constraint, Objective, item_problems
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -76,41 +78,6 @@ class DesignVariable:
     high: float
     unit: str = ""
     label: str = ""
-
-
-@dataclass(frozen=True)
-class Objective:
-    """A minimised objective: the aggregate ("max", "mean" or "sum") over load cases (names;
-    empty: all) of a metric of an FMU variable's samples."""
-
-    name: str
-    output: str
-    metric: str = "two_norm"
-    unit: str = ""
-    load_cases: tuple[str, ...] = ()
-    aggregate: str = "max"
-
-
-@dataclass(frozen=True)
-class Constraint:
-    """lower <= metric(output) <= upper on each of its load cases (empty: all)."""
-
-    name: str
-    output: str
-    metric: str = "peak"
-    upper: float | None = None
-    lower: float | None = None
-    load_cases: tuple[str, ...] = ()
-    unit: str = ""
-
-    def violation(self, value: float) -> float:
-        """Normalised by the limit's scale (|limit|, or 1 for a limit of 0); <= 0 satisfied."""
-        out = -math.inf
-        if self.upper is not None:
-            out = max(out, (value - self.upper) / (abs(self.upper) or 1.0))
-        if self.lower is not None:
-            out = max(out, (self.lower - value) / (abs(self.lower) or 1.0))
-        return out
 
 
 @dataclass(frozen=True)
@@ -173,6 +140,12 @@ class Study:
         """The design box: the design variables' lower and upper bounds, in their order."""
         return (np.array([d.low for d in self.design_variables], dtype=float),
                 np.array([d.high for d in self.design_variables], dtype=float))
+
+    def minimisation_view(self, F: np.ndarray) -> np.ndarray:
+        """Objective values (last axis: the objectives, in order) as the optimisers minimise
+        them: those with sense = "max" negated. Its own inverse: it turns minimised values back."""
+        signs = np.array([-1.0 if o.sense == "max" else 1.0 for o in self.objectives])
+        return np.asarray(F, dtype=float) * signs
 
     def problem(self) -> "Study":
         """The study without what does not change the problem (FMU path, execution, optimiser)."""
@@ -266,7 +239,7 @@ def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Bu
 
 _TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
 _TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
-          "int | None": int, "tuple[str, ...]": tuple}
+          "int | None": int, "tuple[str, ...]": tuple, "tuple[float, float] | None": tuple}
 
 
 def _expected_type(cls: type, name: str) -> type | None:
@@ -337,6 +310,14 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
     fmu = data.get("fmu")
     if fmu is not None and not isinstance(fmu, str):
         problems.append(f"{source}: fmu must be a path string")
+    items = [i for i in [*objectives, *constraints] if i]
+    if simulation is not None:
+        cases = {c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or {
+            "default": (simulation.stop_time_s, simulation.output_interval_s)}
+        parameters = [*(d.parameter for d in dvs if d), *(fixed if isinstance(fixed, dict) else ())]
+        problems += item_problems(items, cases=cases, parameters=parameters,
+                                  where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: "
+                                                          f"{item.KIND} {item.name}")
     if problems:
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
@@ -347,7 +328,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
                  constraints=tuple(c for c in constraints if c), optimiser=optimiser)
 
 
-def _line_of(text: str, key: str, value: str) -> str:
+def _line_of(text: str, key: str, value: object) -> str:
     """' (line N)' of the first line of a TOML text that sets key to value, else ''."""
     for number, line in enumerate(text.splitlines(), start=1):
         try:
@@ -356,6 +337,13 @@ def _line_of(text: str, key: str, value: str) -> str:
         except tomllib.TOMLDecodeError:
             continue
     return ""
+
+
+def _line_of_item(text: str, item: Objective | Constraint, key: str) -> str:
+    """' (line N)' of an objective's or constraint's key in the file, else of its name."""
+    value = getattr(item, key, None)
+    found = _line_of(text, key, list(value) if isinstance(value, tuple) else value) if value is not None else ""
+    return found or _line_of(text, "name", item.name)
 
 
 def _is_number(text: str) -> bool:

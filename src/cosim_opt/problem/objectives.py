@@ -1,0 +1,249 @@
+"""A study's objectives and constraints, measured or derived, and the checks of what they name.
+
+Measured: a metric of one FMU variable's samples in each of its load cases, over a time
+window if given. Derived: an `expression` (problem.expressions) over the design variables,
+the fixed parameters and the other objectives and constraints by name, or a Python
+`function` ('package.module:function') called with the design and the measured values;
+computed once per design from the others' values over their load cases (an objective's
+aggregate, a constraint's worst value), so it has no output, metric, window or load cases.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import ClassVar
+
+from cosim_opt.problem.expressions import function_value, load_function, parse
+from cosim_opt.problem.metrics import NEEDS_TWO_SAMPLES, window_slice
+from cosim_opt.problem.names import suggest
+
+SENSES = ("min", "max")
+
+
+class _Item:
+    """What objectives and constraints share: where their value comes from."""
+
+    DEFAULT_METRIC: ClassVar[str]
+    KIND: ClassVar[str]
+    name: str
+    output: str | None
+    metric: str | None
+    load_cases: tuple[str, ...]
+    window_s: tuple[float, float] | None
+    expression: str | None
+    function: str | None
+
+    def __post_init__(self) -> None:
+        if self.output is not None and self.metric is None:
+            object.__setattr__(self, "metric", self.DEFAULT_METRIC)
+        if isinstance(self.window_s, list):
+            object.__setattr__(self, "window_s", tuple(self.window_s))
+
+    @property
+    def derived(self) -> bool:
+        return self.expression is not None or self.function is not None
+
+    def describe(self) -> str:
+        """Where the value comes from, for a reader: 'rms of acc_front over 1-2 s', '= 0.5*(bf + br)'."""
+        if self.expression is not None:
+            return f"= {self.expression}"
+        if self.function is not None:
+            return f"= {self.function}(design, metrics)"
+        window = "" if self.window_s is None else f" over {self.window_s[0]:g}-{self.window_s[1]:g} s"
+        return f"{self.metric} of {self.output}{window}"
+
+
+@dataclass(frozen=True)
+class Objective(_Item):
+    """Minimised (sense "min") or maximised ("max"); its value is its own everywhere, the
+    optimisers see Study.minimisation_view. Measured: the aggregate ("max", "mean" or "sum")
+    over load cases (names; empty: all) of a metric of an FMU variable's samples."""
+
+    DEFAULT_METRIC: ClassVar[str] = "two_norm"
+    KIND: ClassVar[str] = "objective"
+    name: str
+    output: str | None = None
+    metric: str | None = None  # given an output: "two_norm" unless said
+    unit: str = ""
+    load_cases: tuple[str, ...] = ()
+    aggregate: str = "max"
+    window_s: tuple[float, float] | None = None
+    sense: str = "min"
+    expression: str | None = None
+    function: str | None = None
+
+
+@dataclass(frozen=True)
+class Constraint(_Item):
+    """lower <= value <= upper; measured: metric(output) on each of its load cases (empty: all)."""
+
+    DEFAULT_METRIC: ClassVar[str] = "peak"
+    KIND: ClassVar[str] = "constraint"
+    name: str
+    output: str | None = None
+    metric: str | None = None  # given an output: "peak" unless said
+    upper: float | None = None
+    lower: float | None = None
+    load_cases: tuple[str, ...] = ()
+    unit: str = ""
+    window_s: tuple[float, float] | None = None
+    expression: str | None = None
+    function: str | None = None
+
+    def violation(self, value: float) -> float:
+        """Normalised by the limit's scale (|limit|, or 1 for a limit of 0); <= 0 satisfied."""
+        out = -math.inf
+        if self.upper is not None:
+            out = max(out, (value - self.upper) / (abs(self.upper) or 1.0))
+        if self.lower is not None:
+            out = max(out, (self.lower - value) / (abs(self.lower) or 1.0))
+        return out
+
+
+Item = Objective | Constraint
+
+
+def _named(item: Item, key: str) -> str:
+    return f"{item.KIND} {item.name}"
+
+
+def item_problems(items: Sequence[Item], *, cases: Mapping[str, tuple[float, float]],
+                  parameters: Iterable[str], where: Callable[[Item, str], str] = _named) -> list[str]:
+    """What is wrong with the objectives and constraints: a source that is neither or both
+    measured and derived, a bad sense, a window outside a load case's simulation (cases: name ->
+    (stop_time_s, output_interval_s)), an expression that does not parse or names what is
+    neither a parameter (`parameters`: design variables and fixed ones) nor another item, a
+    function that cannot be imported, derived items computed from each other.
+    `where(item, key)` names the item (and its line, where there is a file) in each problem."""
+    p: list[str] = []
+    parameters = set(parameters)
+    names = [i.name for i in items]
+    for item in items:
+        p += [f"{where(item, key)}: {problem}" for key, problem in _source_problems(item, cases)]
+        if isinstance(item, Objective) and item.sense not in SENSES:
+            p.append(f"{where(item, 'sense')}: sense = {item.sense!r} must be 'min' or 'max'")
+        if item.expression is not None:
+            try:
+                expression = parse(item.expression)
+            except ValueError as e:
+                p.append(f"{where(item, 'expression')}: {e}")
+                continue
+            for name in sorted(expression.names):
+                if name in parameters and name in names:
+                    p.append(f"{where(item, 'expression')}: {name!r} is both a parameter and an objective "
+                             "or constraint: rename the objective or constraint")
+                elif name not in parameters and name not in names:
+                    p.append(f"{where(item, 'expression')}: {name!r} is not a design variable, fixed parameter, "
+                             f"objective or constraint{suggest(name, [*parameters, *names])}")
+        if item.function is not None:
+            try:
+                load_function(item.function)
+            except ValueError as e:
+                p.append(f"{where(item, 'function')}: {e}")
+    cycle = _cycle(items, parameters)
+    if cycle:
+        p.append(f"{where(cycle[0], 'expression')}: derived from itself, through "
+                 f"{' -> '.join(i.name for i in cycle + [cycle[0]])}: one of them must not need the next")
+    return p
+
+
+def _source_problems(item: Item, cases: Mapping[str, tuple[float, float]]) -> list[tuple[str, str]]:
+    """(key, problem) of where the item's value comes from."""
+    if item.expression is not None and item.function is not None:
+        return [("expression", "give expression or function, not both")]
+    if item.derived:
+        key = "expression" if item.expression is not None else "function"
+        given = [k for k, v in (("output", item.output), ("metric", item.metric), ("window_s", item.window_s),
+                                ("load_cases", item.load_cases)) if v]
+        if isinstance(item, Objective) and item.aggregate != "max":
+            given.append("aggregate")
+        if given:
+            return [(key, f"a derived {item.KIND} ({key}) has no {', '.join(given)}: it is computed from the "
+                          "design and the other objectives' and constraints' values over their load cases")]
+        return []
+    if item.output is None:
+        return [("name", f"give output (an FMU variable, with a metric), or expression or function "
+                         f"(a derived {item.KIND})")]
+    return [("window_s", problem) for problem in _window_problems(item, cases)]
+
+
+def _window_problems(item: Item, cases: Mapping[str, tuple[float, float]]) -> list[str]:
+    window = item.window_s
+    if window is None:
+        return []
+    if len(window) != 2 or not all(isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
+                                   for t in window):
+        return [f"window_s = {list(window)!r} must be two times in seconds, [t0, t1]"]
+    t0, t1 = window
+    shown = f"window_s = [{t0:g}, {t1:g}]"
+    if t0 >= t1:
+        return [f"{shown}: t0 must be before t1"]
+    needed = 2 if item.metric in NEEDS_TWO_SAMPLES else 1
+    p = []
+    for case in item.load_cases or tuple(cases):
+        if case not in cases:
+            continue  # an unknown load case: checks reports it
+        stop, interval = cases[case]
+        if not (stop > 0 and interval > 0):
+            continue  # a bad simulation: checks reports it
+        on = f"load case {case!r}" if len(cases) > 1 or case != "default" else "the simulation"
+        if t0 < 0 or t1 > stop * (1 + 1e-12):
+            p.append(f"{shown} is outside {on}, which runs from 0 to {stop:g} s")
+            continue
+        n = int(round(stop / interval)) + 1
+        samples = len(range(n)[window_slice(n, interval, (t0, t1))])
+        if samples < needed:
+            p.append(f"{shown} holds {samples} output sample{'s' * (samples != 1)} of {on} (every "
+                     f"{interval:g} s); {item.metric} needs at least {needed}: widen it")
+    return p
+
+
+def _cycle(items: Sequence[Item], parameters: set[str]) -> list[Item] | None:
+    """A chain of expressions that needs itself, if any."""
+    by_name = {i.name: i for i in items if i.expression is not None}
+
+    def needs(item: Item) -> list[Item]:
+        try:
+            names = parse(item.expression or "").names
+        except ValueError:
+            return []
+        return [by_name[n] for n in sorted(names) if n in by_name and n not in parameters]
+
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(path: list[Item]) -> list[Item] | None:
+        state[path[-1].name] = 1
+        for other in needs(path[-1]):
+            if state.get(other.name) == 1:
+                return path[[i.name for i in path].index(other.name):]
+            if other.name not in state and (found := visit(path + [other])):
+                return found
+        state[path[-1].name] = 2
+        return None
+
+    for item in by_name.values():
+        if item.name not in state and (found := visit([item])):
+            return found
+    return None
+
+
+def derived_values(items: Sequence[Item], design: Mapping[str, float], measured: Mapping[str, float]
+                   ) -> dict[str, float]:
+    """The value of every derived item, from the design (parameter name -> value) and the
+    measured items' values: functions first (they see the measured values), then expressions,
+    each after those it names. CosimOptError if one cannot be computed (the design fails)."""
+    values = dict(measured)
+    for item in items:
+        if item.function is not None:
+            values[item.name] = function_value(item.function, dict(design), dict(measured))
+    pending = [i for i in items if i.expression is not None]
+    while pending:
+        waiting = {p.name for p in pending}
+        ready = [i for i in pending if not (parse(i.expression or "").names - design.keys()) & waiting]
+        if not ready:  # item_problems refuses cycles; not reached for a checked study
+            raise ValueError(f"derived objectives or constraints need each other: {[i.name for i in pending]}")
+        for item in ready:
+            values[item.name] = parse(item.expression or "").value({**values, **design})
+            pending.remove(item)
+    return {i.name: values[i.name] for i in items if i.derived}
