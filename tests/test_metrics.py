@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim_opt.problem.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, wk
+from cosim_opt.problem.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, window_slice, wk
 
 # ISO 2631-1:1997 Table 3 (SPEC section 7): |Wk| at the one-third-octave centre frequencies
 WK_TABLE = {0.5: 0.418, 0.63: 0.459, 0.8: 0.477, 1.0: 0.482, 1.25: 0.485, 1.6: 0.494, 2.0: 0.531,
@@ -49,3 +49,62 @@ def test_the_plain_metrics():
     assert METRICS["rms"](x, 0.01) == pytest.approx(math.sqrt((1 + 9 + 4 + 0.25) / 4))
     assert METRICS["peak"](x, 0.01) == 3.0
     assert METRICS["max"](x, 0.01) == 2.0 and METRICS["min"](x, 0.01) == -3.0
+
+
+# -- the metrics of issue 23, each against a reference computed another way --------------------
+def test_integral_square_of_a_sine_over_whole_periods_is_half_the_duration():
+    dt, f, A, periods = 0.001, 2.0, 3.0, 5
+    t = np.arange(int(round(periods / f / dt)) + 1) * dt  # both ends on the grid
+    assert METRICS["integral_square"](A * np.sin(2 * np.pi * f * t), dt) == pytest.approx(A**2 * periods / f / 2,
+                                                                                            rel=1e-9)
+
+
+def test_integral_abs_of_a_sine_over_whole_periods_is_its_mean_rectified_value():
+    dt, f, A, periods = 0.0005, 1.5, 2.0, 3
+    T = periods / f
+    t = np.arange(int(round(T / dt)) + 1) * dt
+    # the trapezoid rule's error on |sin| is O(dt^2): 1e-5 relative here
+    assert METRICS["integral_abs"](A * np.sin(2 * np.pi * f * t), dt) == pytest.approx(2 * A * T / np.pi, rel=1e-5)
+
+
+def test_the_integrals_are_the_trapezoid_rule_as_scipy_computes_it():
+    from scipy.integrate import trapezoid
+    rng = np.random.default_rng(3)
+    x, dt = rng.normal(size=1001), 0.004
+    assert METRICS["integral_abs"](x, dt) == pytest.approx(trapezoid(np.abs(x), dx=dt), rel=1e-12)
+    assert METRICS["integral_square"](x, dt) == pytest.approx(trapezoid(x**2, dx=dt), rel=1e-12)
+
+
+def test_a_ramps_mean_final_value_and_peak_to_peak():
+    dt = 0.01
+    t = np.arange(401) * dt  # 0 .. 4 s
+    ramp = 2.0 * t - 1.0  # -1 .. 7
+    assert METRICS["mean"](ramp, dt) == pytest.approx((-1.0 + 7.0) / 2, rel=1e-12)
+    assert METRICS["final"](ramp, dt) == pytest.approx(7.0)
+    assert METRICS["peak_to_peak"](ramp, dt) == pytest.approx(8.0)
+    assert METRICS["peak"](ramp, dt) == pytest.approx(7.0) and METRICS["min"](ramp, dt) == pytest.approx(-1.0)
+
+
+def test_a_sampled_sines_peak_to_peak_is_twice_its_amplitude():
+    t = np.arange(0, 2, 0.0125)  # 80 samples a second: the 5 Hz sine's crests are samples
+    assert METRICS["peak_to_peak"](0.3 * np.sin(2 * np.pi * 5 * t), 0.0125) == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize("window", [(0.1, 0.3), (0.0, 4.5), (1.005, 2.0), (0.3, 0.3 + 1e-12), (4.4, 4.5)])
+def test_a_window_holds_the_samples_within_it_ends_included(window):
+    dt, n = 0.1, 46  # 0 .. 4.5 s
+    times = np.linspace(0.0, 4.5, n)  # the same grid, computed another way
+    t0, t1 = window
+    inside = np.flatnonzero((times >= t0 - 1e-9) & (times <= t1 + 1e-9))
+    assert list(range(n)[window_slice(n, dt, window)]) == list(inside)
+
+
+def test_a_metric_over_a_window_is_the_metric_of_that_span_alone():
+    dt = 0.01
+    t = np.arange(451) * dt
+    y = np.where(t < 1.0, 100.0, t)  # a spike before the window must not count
+    part = y[window_slice(len(y), dt, (1.0, 2.0))]
+    assert METRICS["mean"](part, dt) == pytest.approx(1.5)
+    assert METRICS["integral_abs"](part, dt) == pytest.approx((2.0**2 - 1.0**2) / 2)  # exact for a ramp
+    assert METRICS["max"](part, dt) == pytest.approx(2.0) and METRICS["final"](part, dt) == pytest.approx(2.0)
+    assert window_slice(len(y), dt, None) == slice(0, len(y))

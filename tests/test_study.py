@@ -85,7 +85,8 @@ def test_every_problem_is_reported_at_once(halfcar_fmu, tmp_path):
     expected = [
         "output_interval_s = 0.015 must be a whole multiple of simulation.step_s",
         "low = 2000.0 must be below high = 500.0",
-        "metric 'largest' is not one of two_norm, rms, peak, max, min, iso2631_wk_rms, iso2631_vdv",
+        "metric 'largest' is not one of two_norm, rms, peak, max, min, mean, final, peak_to_peak, "
+        "integral_abs, integral_square, iso2631_wk_rms, iso2631_vdv",
         "design variable kf: halfcar.fmu has no variable 'kf' (did you mean",
         "design variable acc_front: 'acc_front' is 'output' in halfcar.fmu, not a parameter",
         "has no variable 'bb' (did you mean 'b'",
