@@ -212,8 +212,9 @@ class Evaluator:
         """The design variables and fixed parameters by name, as derived objectives and
         constraints read them (x None: the design variables' FMU start values)."""
         values = self.parameters(x, fixed)
-        for dv, start in zip(self.study.design_variables, self.reference_design):
-            values.setdefault(dv.parameter, float(start))
+        if x is None:
+            values.update({dv.parameter: float(start) for dv, start in
+                           zip(self.study.design_variables, self.reference_design, strict=True)})
         return values
 
     def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None) -> Evaluation:

@@ -35,7 +35,7 @@ class _Item:
     function: str | None
 
     def __post_init__(self) -> None:
-        if self.output is not None and self.metric is None:
+        if self.output is not None and self.metric is None and not self.derived:
             object.__setattr__(self, "metric", self.DEFAULT_METRIC)
         if isinstance(self.window_s, list):
             object.__setattr__(self, "window_s", tuple(self.window_s))
@@ -141,8 +141,7 @@ def item_problems(items: Sequence[Item], *, cases: Mapping[str, tuple[float, flo
                 load_function(item.function)
             except ValueError as e:
                 p.append(f"{where(item, 'function')}: {e}")
-    cycle = _cycle(items, parameters)
-    if cycle:
+    for cycle in _cycles(items, parameters):
         p.append(f"{where(cycle[0], 'expression')}: derived from itself, through "
                  f"{' -> '.join(i.name for i in cycle + [cycle[0]])}: one of them must not need the next")
     return p
@@ -199,8 +198,8 @@ def _window_problems(item: Item, cases: Mapping[str, tuple[float, float]]) -> li
     return p
 
 
-def _cycle(items: Sequence[Item], parameters: set[str]) -> list[Item] | None:
-    """A chain of expressions that needs itself, if any."""
+def _cycles(items: Sequence[Item], parameters: set[str]) -> list[list[Item]]:
+    """The chains of expressions that need themselves (each found once, by a depth-first search)."""
     by_name = {i.name: i for i in items if i.expression is not None}
 
     def needs(item: Item) -> list[Item]:
@@ -210,22 +209,22 @@ def _cycle(items: Sequence[Item], parameters: set[str]) -> list[Item] | None:
             return []
         return [by_name[n] for n in sorted(names) if n in by_name and n not in parameters]
 
+    found: list[list[Item]] = []
     state: dict[str, int] = {}  # 1: on the current path, 2: done
 
-    def visit(path: list[Item]) -> list[Item] | None:
+    def visit(path: list[Item]) -> None:
         state[path[-1].name] = 1
         for other in needs(path[-1]):
             if state.get(other.name) == 1:
-                return path[[i.name for i in path].index(other.name):]
-            if other.name not in state and (found := visit(path + [other])):
-                return found
+                found.append(path[[i.name for i in path].index(other.name):])
+            elif other.name not in state:
+                visit(path + [other])
         state[path[-1].name] = 2
-        return None
 
     for item in by_name.values():
-        if item.name not in state and (found := visit([item])):
-            return found
-    return None
+        if item.name not in state:
+            visit([item])
+    return found
 
 
 def derived_values(items: Sequence[Item], design: Mapping[str, float], measured: Mapping[str, float]
