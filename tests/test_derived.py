@@ -306,3 +306,28 @@ upper = 1.0
     assert set(e.cases["default"]) == {"comfort", "area", "late_mean"}  # the derived ones are not per case
     reference = evaluator.objectives(None)  # the FMU's start values (7.0) stand in for the design
     assert reference[1] == pytest.approx(0.02 * 7.0 + 0.5 * (7.0 + 800))
+
+
+def test_the_documented_examples_load_with_the_paper_study(tmp_path, monkeypatch):
+    import re
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    docs = (root / "docs" / "studies.md").read_text(encoding="utf-8")
+    blocks = [b for b in re.findall(r"```toml\n(.*?)```", docs, flags=re.S)  # those that only add items
+              if set(re.findall(r"^\[.*\]$", b, flags=re.M)) <= {"[[objectives]]", "[[constraints]]"}]
+    assert len(blocks) >= 2 and any("expression" in b for b in blocks) and any("window_s" in b for b in blocks)
+    (tmp_path / "my_models").mkdir()
+    (tmp_path / "my_models" / "__init__.py").write_text("")
+    (tmp_path / "my_models" / "mass.py").write_text("def total(design, metrics):\n    return 1000.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = tmp_path / "documented.toml"
+    path.write_text((root / "examples" / "paper.toml").read_text() + "\n" + "\n".join(blocks))
+    try:
+        study = load_study(path)
+    finally:
+        for name in ("my_models", "my_models.mass"):
+            sys.modules.pop(name, None)
+        load_function.cache_clear()
+    assert {"settling", "cost", "mass"} <= {o.name for o in study.objectives}
+    assert {"final_pitch", "balance"} <= {c.name for c in study.constraints}
+    assert not consistency_problems(study)
