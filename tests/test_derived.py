@@ -331,3 +331,39 @@ def test_the_documented_examples_load_with_the_paper_study(tmp_path, monkeypatch
     assert {"settling", "cost", "mass"} <= {o.name for o in study.objectives}
     assert {"final_pitch", "balance"} <= {c.name for c in study.constraints}
     assert not consistency_problems(study)
+
+
+@pytest.mark.slow
+def test_on_the_half_car_a_window_and_a_derived_objective_are_what_the_samples_say(halfcar_fmu, tmp_path):
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    path = tmp_path / "s.toml"
+    path.write_text((root / "examples" / "paper.toml").read_text() + """
+[[objectives]]
+name = "late_travel"
+output = "defl_front"
+metric = "integral_square"
+window_s = [1.5, 3.0]
+
+[[objectives]]
+name = "cost"
+expression = "0.02*kf1 + 0.02*kr1 + 0.5*(bf + br) + 100 * J1 / J2"
+
+[[constraints]]
+name = "settled"
+output = "theta"
+metric = "final"
+upper = 0.01
+lower = -0.01
+""")
+    x = np.array([12000.0, 9000.0, 1500.0, 800.0, 100000.0, 120000.0])
+    with Evaluator(load_study(path), halfcar_fmu) as evaluator:
+        e = evaluator.evaluate(x)
+        response = evaluator.response(x, ["defl_front", "theta"])
+    assert e.ok, e.error
+    t, y = response.times, response.outputs["defl_front"]
+    inside = (t >= 1.5 - 1e-9) & (t <= 3.0 + 1e-9)
+    from scipy.integrate import trapezoid
+    assert e.f[4] == pytest.approx(trapezoid(y[inside] ** 2, t[inside]), rel=1e-12)
+    assert e.f[5] == pytest.approx(0.02 * 12000 + 0.02 * 9000 + 0.5 * (1500 + 800) + 100 * e.f[0] / e.f[1])
+    assert e.c[0] == response.outputs["theta"][-1]
