@@ -117,7 +117,7 @@ def item_problems(items: Sequence[Item], *, cases: Mapping[str, tuple[float, flo
     function that cannot be imported, derived items computed from each other.
     `where(item, key)` names the item (and its line, where there is a file) in each problem."""
     p: list[str] = []
-    parameters = set(parameters)
+    known = set(parameters)
     names = [i.name for i in items]
     for item in items:
         p += [f"{where(item, key)}: {problem}" for key, problem in _source_problems(item, cases)]
@@ -130,18 +130,18 @@ def item_problems(items: Sequence[Item], *, cases: Mapping[str, tuple[float, flo
                 p.append(f"{where(item, 'expression')}: {e}")
                 continue
             for name in sorted(expression.names):
-                if name in parameters and name in names:
+                if name in known and name in names:
                     p.append(f"{where(item, 'expression')}: {name!r} is both a parameter and an objective "
                              "or constraint: rename the objective or constraint")
-                elif name not in parameters and name not in names:
+                elif name not in known and name not in names:
                     p.append(f"{where(item, 'expression')}: {name!r} is not a design variable, fixed parameter, "
-                             f"objective or constraint{suggest(name, [*parameters, *names])}")
+                             f"objective or constraint{suggest(name, [*known, *names])}")
         if item.function is not None:
             try:
                 load_function(item.function)
             except ValueError as e:
                 p.append(f"{where(item, 'function')}: {e}")
-    for cycle in _cycles(items, parameters):
+    for cycle in _cycles(items, known):
         p.append(f"{where(cycle[0], 'expression')}: derived from itself, through "
                  f"{' -> '.join(i.name for i in cycle + [cycle[0]])}: one of them must not need the next")
     return p

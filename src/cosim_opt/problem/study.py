@@ -310,14 +310,11 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
     fmu = data.get("fmu")
     if fmu is not None and not isinstance(fmu, str):
         problems.append(f"{source}: fmu must be a path string")
-    items = [i for i in [*objectives, *constraints] if i]
-    if simulation is not None:
-        cases = {c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or {
-            "default": (simulation.stop_time_s, simulation.output_interval_s)}
-        parameters = [*(d.parameter for d in dvs if d), *(fixed if isinstance(fixed, dict) else ())]
-        problems += item_problems(items, cases=cases, parameters=parameters,
-                                  where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: "
-                                                          f"{item.KIND} {item.name}")
+    default = {"default": (simulation.stop_time_s, simulation.output_interval_s)} if simulation else {}
+    problems += item_problems(
+        [i for i in [*objectives, *constraints] if i], parameters=[*(d.parameter for d in dvs if d), *fixed],
+        cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or default,
+        where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: {item.KIND} {item.name}")
     if problems:
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
