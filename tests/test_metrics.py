@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim_opt.problem.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, window_slice, wk
+from cosim_opt.problem.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, metric_over, window_slice, wk
 
 # ISO 2631-1:1997 Table 3 (SPEC section 7): |Wk| at the one-third-octave centre frequencies
 WK_TABLE = {0.5: 0.418, 0.63: 0.459, 0.8: 0.477, 1.0: 0.482, 1.25: 0.485, 1.6: 0.494, 2.0: 0.531,
@@ -108,3 +108,14 @@ def test_a_metric_over_a_window_is_the_metric_of_that_span_alone():
     assert METRICS["integral_abs"](part, dt) == pytest.approx((2.0**2 - 1.0**2) / 2)  # exact for a ramp
     assert METRICS["max"](part, dt) == pytest.approx(2.0) and METRICS["final"](part, dt) == pytest.approx(2.0)
     assert window_slice(len(y), dt, None) == slice(0, len(y))
+
+
+@pytest.mark.parametrize("f", [1.0, 4.0])
+def test_a_windowed_weighted_metric_is_the_steady_signals_not_a_filter_starting_at_t0(f):
+    # weighting only the window's 2 s would start the filter there: 5 % low at 1 Hz
+    dt, A, (t0, t1) = 0.01, 1.5, (10.0, 12.0)
+    x = A * np.sin(2 * np.pi * f * np.arange(2001) * dt)  # 0 .. 20 s
+    W = WK_TABLE[f]
+    assert metric_over("iso2631_wk_rms", x, dt, (t0, t1)) == pytest.approx(W * A / math.sqrt(2), rel=0.005)
+    assert metric_over("iso2631_vdv", x, dt, (t0, t1)) == pytest.approx(W * A * (3 * (t1 - t0) / 8) ** 0.25, rel=0.005)
+    assert metric_over("rms", x, dt, (t0, t1)) == pytest.approx(A / math.sqrt(2), rel=0.005)  # 201 samples, 2 zeros

@@ -11,7 +11,7 @@ import numpy as np
 from cosim_opt.problem import roads
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.runner import FmuRunner, Grid
-from cosim_opt.problem.metrics import AGGREGATES, METRICS, window_slice
+from cosim_opt.problem.metrics import AGGREGATES, metric_over
 from cosim_opt.problem.objectives import derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
 from cosim_opt.problem.checks import consistency_problems, fmu_problems
@@ -202,9 +202,8 @@ class Evaluator:
         for case in self.cases:
             response = self.response(x, case=case.name, fixed=fixed)
             dt = case.simulation.output_interval_s
-            n = len(response.times)
             with np.errstate(over="ignore", invalid="ignore"):  # an overflow fails the design in combine()
-                values[case.name] = {name: METRICS[metric](response.outputs[output][window_slice(n, dt, window)], dt)
+                values[case.name] = {name: metric_over(metric, response.outputs[output], dt, window)
                                      for name, output, metric, window in self._needs[case.name]}
         return values
 

@@ -105,7 +105,11 @@ def iso2631_wk_rms(x: np.ndarray, dt: float) -> float:
 
 def iso2631_vdv(x: np.ndarray, dt: float) -> float:
     """Vibration dose value (integral of a_w^4 dt)^(1/4), m/s^1.75."""
-    return float(np.sum(wk_weighted(x, dt) ** 4) * dt) ** 0.25
+    return _dose(wk_weighted(x, dt), dt)
+
+
+def _dose(a_w: np.ndarray, dt: float) -> float:
+    return float(np.sum(a_w ** 4) * dt) ** 0.25
 
 
 METRICS: dict[str, Callable[[np.ndarray, float], float]] = {
@@ -116,6 +120,18 @@ METRICS: dict[str, Callable[[np.ndarray, float], float]] = {
 NEEDS_TWO_SAMPLES = frozenset({"peak_to_peak", "integral_abs", "integral_square", "iso2631_wk_rms", "iso2631_vdv"})
 AGGREGATES: dict[str, Callable[[list[float]], float]] = {
     "max": lambda v: float(np.max(v)), "mean": lambda v: float(np.mean(v)), "sum": lambda v: float(np.sum(v))}
+
+# of the Wk-weighted signal: over a window, the whole record is weighted first, so that the
+# window's value is the steady weighted signal's, not a filter starting up at t0
+_OF_WEIGHTED: dict[str, Callable[[np.ndarray, float], float]] = {"iso2631_wk_rms": rms, "iso2631_vdv": _dose}
+
+
+def metric_over(name: str, x: np.ndarray, dt: float, window_s: tuple[float, float] | None = None) -> float:
+    """The metric `name` of the samples x (every dt from t = 0) within window_s (None: all)."""
+    part = window_slice(len(x), dt, window_s)
+    if name in _OF_WEIGHTED:
+        return _OF_WEIGHTED[name](wk_weighted(x, dt)[part], dt)
+    return METRICS[name](np.asarray(x)[part], dt)
 
 
 def window_slice(n: int, dt: float, window_s: tuple[float, float] | None) -> slice:
