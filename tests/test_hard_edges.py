@@ -58,7 +58,7 @@ def with_study(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
 # 1. one process per run directory ---------------------------------------------------------
 def hold_lock(run_dir: Path) -> subprocess.Popen:
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from cosim_opt.campaigns.store import RunLock; RunLock(sys.argv[1], 'resume'); "
+        "import sys, time; from cosim_opt.campaigns.rundir import RunLock; RunLock(sys.argv[1], 'resume'); "
         "print('locked', flush=True); time.sleep(120)"), str(run_dir)], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"
     return holder

@@ -26,7 +26,7 @@ _EXPORTS = {
     "Evaluator": "problem.evaluator",
     "Settings": "optimisers.loop",
     **dict.fromkeys(("Surrogate", "SurrogateSettings"), "optimisers.surrogate"),
-    **dict.fromkeys(("start", "resume", "rebuild", "RunOutcome"), "campaigns.runs"),
+    **dict.fromkeys(("start", "resume", "rebuild", "RunOutcome"), "campaigns.optimisation"),
     "RunStore": "campaigns.store",
     **dict.fromkeys(("CosimOptError", "StudyError", "FmuError", "SimulationError", "AllDesignsFailed"), "errors"),
 }
@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from cosim_opt.problem.evaluator import Evaluator
     from cosim_opt.optimisers.loop import Settings
     from cosim_opt.problem.records import Evaluation, FmiFailure, Generation, Response
-    from cosim_opt.campaigns.runs import RunOutcome, rebuild, resume, start
+    from cosim_opt.campaigns.optimisation import RunOutcome, rebuild, resume, start
     from cosim_opt.campaigns.store import RunStore
     from cosim_opt.problem.study import (Constraint, DesignVariable, LoadCase, Objective, Optimiser, Study, load_study, paper_study,
                         write_study)

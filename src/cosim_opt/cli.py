@@ -11,7 +11,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -105,22 +104,22 @@ def _report_outcome(outcome, study_name: str) -> int:
           f"({'converged' if r.converged else 'limit reached'}); {r.history[-1].evaluations} designs, "
           f"{r.simulated} simulated in this session, {_duration(r.seconds)}")
     if outcome.failures:
+        from cosim_opt.campaigns.store import failure_lines
         total = sum(n for _, _, n in outcome.failures)
         print(f"{total} designs failed (infeasible for the optimiser):")
-        for status, reason, n in outcome.failures[:8]:
-            print(f"  {n:>5} x {status}: {reason}")
+        print(failure_lines(outcome.failures))
     print(outcome.summary)
     print(f"\nrun directory: {outcome.run_dir}/")
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import runs
+    from cosim_opt.campaigns import optimisation
     study = _study(args)
     fmu = _fmu_path(args, study)
     settings = _settings(args, study)
     progress = Progress(study)
-    outcome = runs.start(study, fmu, settings, args.out, workers=args.workers, dask=args.dask,
+    outcome = optimisation.start(study, fmu, settings, args.out, workers=args.workers, dask=args.dask,
                          on_start=progress.attach, on_generation=progress)
     return _report_outcome(outcome, study.name)
 
@@ -156,36 +155,31 @@ def _analyse(args: argparse.Namespace) -> int:
 
 
 def _resume(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import runs
-    from cosim_opt.campaigns import sensitivity
+    from cosim_opt.campaigns import optimisation, rundir, sensitivity
     if sensitivity.is_analysis(args.run_dir):
         return _analysis_outcome(sensitivity.resume(args.run_dir, fmu=args.fmu, workers=args.workers,
                                                     dask=args.dask, on_progress=_analysis_progress("resume")))
     study = load_study(args.study) if args.study else None
-    recorded = runs.recorded_study(args.run_dir)
+    recorded = rundir.recorded_study(args.run_dir)
     progress = Progress(recorded)
-    outcome = runs.resume(args.run_dir, fmu=args.fmu, study=study, workers=args.workers, dask=args.dask,
+    outcome = optimisation.resume(args.run_dir, fmu=args.fmu, study=study, workers=args.workers, dask=args.dask,
                           on_start=progress.attach, on_generation=progress)
     return _report_outcome(outcome, recorded.name)
 
 
 def _report(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import runs
-    from cosim_opt.campaigns import sensitivity
+    from cosim_opt.campaigns import optimisation, sensitivity
     if sensitivity.is_analysis(args.run_dir):
-        outcome = sensitivity.resume(args.run_dir, fmu=args.fmu, simulate=False)
-        print(outcome.table)
-        print(f"\noutputs rebuilt in {args.run_dir}/")
-        return 0
-    summary = runs.rebuild(args.run_dir, args.fmu)
-    print(summary)
-    print(f"\noutputs rebuilt in {args.run_dir}/")
+        print(sensitivity.rebuild(args.run_dir, fmu=args.fmu, out=args.out).table)
+    else:
+        print(optimisation.rebuild(args.run_dir, args.fmu, out=args.out))
+    print(f"\noutputs rebuilt in {args.out or args.run_dir}/")
     return 0
 
 
 def _runs(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import runs
-    found, unreadable = runs.list_runs(args.folder)
+    from cosim_opt.campaigns import rundir
+    found, unreadable = rundir.list_runs(args.folder)
     if not found and not unreadable:
         print(f"no runs under {args.folder}/")
         return 0
@@ -238,7 +232,8 @@ def _simulate(args: argparse.Namespace) -> int:
     result["constraints"] = {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)}
     result["feasible"] = evaluation.feasible
     result["load_cases"] = evaluation.cases
-    out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-simulate")
+    from cosim_opt.campaigns.rundir import default_run_dir
+    out = Path(args.out or default_run_dir("simulate"))
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -277,9 +272,9 @@ def _write_series(path: Path, response, road_inputs: dict[str, np.ndarray], ever
 
 def _export(args: argparse.Namespace) -> int:
     from cosim_opt.outputs import export
-    from cosim_opt.campaigns import runs
+    from cosim_opt.campaigns import rundir
     run_dir = Path(args.run_dir)
-    study = runs.recorded_study(run_dir)
+    study = rundir.recorded_study(run_dir)
     label, design = export.chosen_design(run_dir, study, args.design)
     values = export.parameter_values(study, design)
     export.write_design(Path(args.out), f"{study.name} {label}", values, Path(study.fmu or "model.fmu").name)
@@ -412,6 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="rebuild a run's pareto.csv, summary and figures from its store")
     rep.add_argument("run_dir")
     rep.add_argument("--fmu", help="the run's FMU, if it moved")
+    rep.add_argument("--out", help="write the outputs into this directory instead of the run directory "
+                                   "(e.g. for a run on a read-only file system)")
     rep.set_defaults(func=_report)
 
     listing = sub.add_parser("runs", help="list runs with their state, generation and best objectives")

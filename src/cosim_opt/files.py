@@ -9,6 +9,7 @@ from typing import Iterator
 
 
 def sha256_of(path: str | Path) -> str:
+    """The file's SHA-256, hex."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -29,7 +30,32 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         partial.unlink(missing_ok=True)
 
 
+def remove_stale_partials(folder: str | Path) -> list[Path]:
+    """Remove the partial files that killed writers left in folder (those of a live process stay),
+    and say which were removed."""
+    removed = []
+    for partial in Path(folder).glob(".*.*.partial"):
+        pid = partial.name.rsplit(".", 2)[-2]
+        if pid.isdigit() and not _alive(int(pid)):
+            partial.unlink(missing_ok=True)
+            removed.append(partial)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # this process writes none of them yet: a leftover of an earlier process of that pid
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
+
+
 def write_atomic(path: str | Path, data: str | bytes) -> None:
+    """Write path whole or not at all."""
     with atomic_path(path) as partial:
         if isinstance(data, str):
             partial.write_text(data, encoding="utf-8")

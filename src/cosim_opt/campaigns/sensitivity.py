@@ -10,44 +10,55 @@ Sobol', full factorial) and writes the designs with their values.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
-from cosim_opt.outputs import report
-from cosim_opt.errors import CosimOptError, StudyError
-from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.files import write_atomic
-from cosim_opt.problem.records import Evaluation
-from cosim_opt.execution import make_runner
-from cosim_opt.execution.protocol import evaluate_missing
-from cosim_opt.campaigns.runs import _now, _workers, new_run, opened_run
+from cosim_opt.campaigns.meta import Plan
+from cosim_opt.campaigns.rundir import new_run, opened_run, timestamp, worker_count
 from cosim_opt.campaigns.store import RunStore
+from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.execution import make_runner
+from cosim_opt.execution.protocol import Runner, evaluate_missing
+from cosim_opt.files import write_atomic
+from cosim_opt.outputs import report
+from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import Study
+
+# (samples done, samples in all, simulated this session, seconds, failed, runner)
+OnProgress = Callable[[int, int, int, float, int, Runner], None]
 
 SENSITIVITY_METHODS = ("sobol", "morris")
 DOE_METHODS = ("lhs", "sobol", "factorial")
 MORRIS_LEVELS = 4
 BATCH = 512  # samples handed to the runner at a time: progress, and a kill loses little
+MAX_SIMULATIONS = 10_000_000  # a plan's most: 10 million designs take 80 bytes x D to sample, days to simulate
 
 
-@dataclass(frozen=True)
-class Plan:
-    """What an analysis samples: kind ("sensitivity" or "doe"), method, size, seed."""
+def simulations(plan: Plan, variables: int) -> int:
+    """How many designs the plan samples, computed without sampling them."""
+    if plan.kind == "sensitivity":
+        return plan.samples * (variables + 2 if plan.method == "sobol" else variables + 1)
+    if plan.method == "factorial":
+        return factorial_levels(plan.samples, variables) ** variables
+    return plan.samples
 
-    kind: str
-    method: str
-    samples: int
-    seed: int
+
+def factorial_levels(samples: int, variables: int) -> int:
+    """The most levels per variable with levels^variables <= samples (at least 2)."""
+    levels = max(2, int(np.floor(samples ** (1.0 / variables) + 1e-9)))
+    while levels > 2 and levels ** variables > samples:  # the float root may round up
+        levels -= 1
+    return levels
 
 
-def check_plan(plan: Plan) -> None:
+def check_plan(plan: Plan, variables: int) -> None:
     methods = SENSITIVITY_METHODS if plan.kind == "sensitivity" else DOE_METHODS
     problems = []
     if plan.method not in methods:
@@ -60,11 +71,14 @@ def check_plan(plan: Plan) -> None:
                         f"(e.g. {low} or {2 * low})")
     if plan.seed < 0:
         problems.append(f"--seed {plan.seed}: must be >= 0")
+    if not problems and (n := simulations(plan, variables)) > MAX_SIMULATIONS:
+        problems.append(f"--samples {plan.samples}: {plan.method} over {variables} variables is {n:,} simulations, "
+                        f"more than the {MAX_SIMULATIONS:,} cosim-opt samples at once; lower --samples")
     if problems:
         raise StudyError(problems)
 
 
-def salib_problem(study: Study) -> dict:
+def salib_problem(study: Study) -> dict[str, Any]:
     return {"num_vars": len(study.design_variables), "names": [d.parameter for d in study.design_variables],
             "bounds": [[d.low, d.high] for d in study.design_variables]}
 
@@ -89,7 +103,7 @@ def sample(study: Study, plan: Plan) -> np.ndarray:
             warnings.simplefilter("ignore", UserWarning)  # balance: a non-power-of-2 size is the user's choice
             unit = qmc.Sobol(d, scramble=True, seed=plan.seed).random(plan.samples)
         return low + unit * (high - low)
-    levels = max(2, int(np.floor(plan.samples ** (1.0 / d) + 1e-9)))  # full factorial: levels^d <= samples
+    levels = factorial_levels(plan.samples, d)  # full factorial: levels^d <= samples
     axes = [np.linspace(lo, hi, levels) for lo, hi in zip(low, high)]
     return np.array(np.meshgrid(*axes, indexing="ij")).reshape(d, -1).T
 
@@ -112,7 +126,7 @@ def values_of(evaluations: list[Evaluation]) -> np.ndarray:
     return np.array([np.concatenate([e.f, e.c]) for e in evaluations])
 
 
-def indices(study: Study, plan: Plan, X: np.ndarray, Y: np.ndarray) -> list[dict]:
+def indices(study: Study, plan: Plan, X: np.ndarray, Y: np.ndarray) -> list[dict[str, Any]]:
     """Rows of sensitivity.csv, for every output, from the complete blocks of (X, Y)."""
     from SALib.analyze import morris, sobol
     problem = salib_problem(study)
@@ -154,15 +168,15 @@ class Outcome:
 
 def start(kind: str, study: Study, fmu: str | Path, plan: Plan, out: str | Path | None, *,
           workers: int | None = None, dask: str | None = None,
-          on_progress: Callable | None = None) -> Outcome:
+          on_progress: OnProgress | None = None) -> Outcome:
     """A new analysis: everything checked before anything is written, then sampled and simulated."""
-    check_plan(plan)
+    check_plan(plan, len(study.design_variables))
     fmu = Path(fmu).absolute()
-    n_workers = _workers(study, workers)
+    n_workers = worker_count(study, workers)
     with Evaluator(study, fmu) as evaluator:
         X = sample(study, plan)
-        with new_run(study, fmu, evaluator, out, kind, n_workers, dask, suffix=f"-{kind}", kind=kind,
-                     plan=dataclasses.asdict(plan), seed=plan.seed) as (run_dir, store, resolved, runner):
+        with new_run(study, fmu, evaluator, out, kind, n_workers, dask, kind=kind, plan=plan,
+                     seed=plan.seed) as (run_dir, store, resolved, runner):
             return _execute(run_dir, store, resolved, plan, X, runner, on_progress)
 
 
@@ -170,32 +184,49 @@ def is_analysis(run_dir: str | Path) -> bool:
     """Does this run directory hold a sensitivity analysis or a DOE (not an optimisation)?"""
     store = RunStore(run_dir)
     try:
-        return store.meta().get("kind") in ("sensitivity", "doe")
+        return store.meta().kind in ("sensitivity", "doe")
     finally:
         store.close()
 
 
 def resume(run_dir: str | Path, *, fmu: str | Path | None = None, workers: int | None = None,
-           dask: str | None = None, on_progress: Callable | None = None, simulate: bool = True) -> Outcome:
-    """Continue an analysis from its store (simulating only what it lacks), or with simulate
-    False (`cosim-opt report`) rebuild its outputs, which needs every sample stored."""
-    with opened_run(run_dir, "resume" if simulate else "report", fmu) as (run_dir, store, meta, study, fmu):
-        plan = Plan(**meta["plan"])
-        X = sample(study, plan)
-        if not simulate and len(store.known(X)) < len(X):
-            raise CosimOptError(f"{run_dir} is not complete: cosim-opt resume {run_dir} simulates the rest")
-        with Evaluator(study, fmu) as evaluator:
-            runner = make_runner(study, fmu, workers=_workers(study, workers) if simulate else 0,
-                                 dask=(dask or study.execution.dask) if simulate else None,
-                                 timeout_s=study.execution.timeout_s, evaluator=evaluator)
+           dask: str | None = None, on_progress: OnProgress | None = None) -> Outcome:
+    """Continue an analysis from its store, simulating only what it lacks."""
+    with opened_run(run_dir, "resume", fmu, write=True) as run:
+        plan = _plan(run.run_dir, run.meta.plan)
+        X = sample(run.study, plan)
+        with Evaluator(run.study, run.fmu) as evaluator:
+            runner = make_runner(run.study, run.fmu, workers=worker_count(run.study, workers),
+                                 dask=dask or run.study.execution.dask, timeout_s=run.study.execution.timeout_s,
+                                 evaluator=evaluator)
             try:
-                return _execute(run_dir, store, study, plan, X, runner, on_progress)
+                return _execute(run.run_dir, run.store, run.study, plan, X, runner, on_progress)
             finally:
                 runner.close()
 
 
-def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.ndarray, runner,
-             on_progress: Callable | None) -> Outcome:
+def rebuild(run_dir: str | Path, *, fmu: str | Path | None = None, out: str | Path | None = None) -> Outcome:
+    """`cosim-opt report`: the analysis' outputs again from its store (which must hold every
+    sample), into the run directory or `out`; the store is only read."""
+    with opened_run(run_dir, "report", fmu, out=Path(out) if out else None) as run:
+        plan = _plan(run.run_dir, run.meta.plan)
+        X = sample(run.study, plan)
+        known = run.store.known(X)
+        if len(known) < len(X):
+            raise CosimOptError(f"{run.run_dir} is not complete: cosim-opt resume {run.run_dir} simulates the rest")
+        return write_outputs(Path(out).absolute() if out else run.run_dir, run.study, plan, X,
+                             [known[i] for i in range(len(X))], simulated=0)
+
+
+def _plan(run_dir: Path, plan: Plan | None) -> Plan:
+    if plan is None:
+        raise CosimOptError(f"{run_dir / 'run.sqlite'} is damaged: its plan (meta 'plan') is gone; the samples "
+                            "cannot be drawn again without it")
+    return plan
+
+
+def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.ndarray, runner: Runner,
+             on_progress: OnProgress | None) -> Outcome:
     store.mark_running()
     t0 = time.perf_counter()
     complete: list[Evaluation] = []
@@ -212,7 +243,7 @@ def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.nda
         store.set_meta(state="interrupted")
         raise
     outcome = write_outputs(run_dir, study, plan, X, complete, simulated=simulated)
-    store.set_meta(state="finished", finished=_now())
+    store.set_meta(state="finished", finished=timestamp())
     return outcome
 
 
@@ -273,7 +304,7 @@ def _doe_csv(study: Study, X: np.ndarray, evaluations: list[Evaluation]) -> str:
     return f.getvalue()
 
 
-def _summary(rows: list[dict], names: list[str], key: str) -> str:
+def _summary(rows: list[dict[str, Any]], names: list[str], key: str) -> str:
     variables = list(dict.fromkeys(r["variable"] for r in rows))
     lines = [f"| {key} | " + " | ".join(variables) + " |", "|" + "---|" * (len(variables) + 1)]
     for name in names:

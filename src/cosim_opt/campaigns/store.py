@@ -1,39 +1,44 @@
 """The run store: every evaluation saved the moment it completes, in SQLite (WAL).
 
 A run directory holds `run.sqlite` with
-- meta: the resolved study, the FMU's (and road file's) sha256, the FMU's GUID, the seed,
-  the optimiser settings and the state (running / finished);
+- meta: one row per field of campaigns.meta.RunMeta (the resolved study, the FMU's and road
+  file's sha256, the seed, the settings or plan, the state), and `schema`, its version;
 - evaluations: design vector, objectives, constraints (worst values and normalised
   violations), each load case's values, status (ok, failed, timeout), error, wall time,
   worker, generation — one row per design evaluated;
-- generations: the convergence record (hypervolume, front size, best objectives) and the
-  optimiser's pickled state, kept only for resuming;
-- population: each generation's population as rows (design keys; none for the surrogate,
-  which keeps no population). pareto.csv and the figures come from the evaluations' plain rows
-  (`cosim-opt report`), never from a pickle.
+- generations: the convergence record (hypervolume, front size, best objectives);
+- population: each generation's population as rows (design keys; none for the surrogate);
+- optimiser: the optimiser's pickled state after the last generation, only for resuming
+  (pareto.csv and the figures come from the evaluations' plain rows, never from a pickle).
 
-One process owns a run directory at a time: `RunLock` holds an OS file lock on its
-`.lock` file, which dies with the process (a SIGKILL leaves no stale lock).
+Schema versions (SCHEMA_VERSION is the newest; MIGRATIONS lead an older store to it):
+1. meta, evaluations (one constraint value g), generations with every generation's pickle;
+2. + evaluations c, cases, fmi_*; + population; generations' model_error (added by an ALTER
+   when a store was resumed, so a version-2 store may lack it);
+3. the pickle of the last generation only, in `optimiser` (older ones dropped): a run of
+   200 generations of 120 carried 21.7 MB of them.
+
+A store opened to read (report, runs, export) is never written: an old version is read
+through a migrated copy in memory; it is migrated in place when a run is resumed.
 """
 from __future__ import annotations
 
-import fcntl
 import json
 import os
-import socket
 import sqlite3
 import time
 from pathlib import Path
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
 from cosim_opt.errors import CosimOptError
 from cosim_opt.problem.records import Evaluation, FmiFailure, Generation
 
 DATABASE = "run.sqlite"
-LOCK = ".lock"
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS evaluations (
@@ -64,7 +69,6 @@ CREATE TABLE IF NOT EXISTS generations (
     n_front INTEGER NOT NULL,
     hypervolume REAL NOT NULL,
     best TEXT NOT NULL,
-    algorithm BLOB NOT NULL,
     finished_at REAL NOT NULL,
     model_error REAL
 );
@@ -74,7 +78,48 @@ CREATE TABLE IF NOT EXISTS population (
     x_key TEXT NOT NULL,
     PRIMARY KEY (generation, position)
 );
+CREATE TABLE IF NOT EXISTS optimiser (generation INTEGER PRIMARY KEY, state BLOB NOT NULL);
 """
+
+
+def _columns(db: sqlite3.Connection, table: str) -> set[str]:
+    return {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+
+
+def _to_2(db: sqlite3.Connection) -> None:
+    have = _columns(db, "evaluations")
+    for column, kind in (("c", "TEXT"), ("cases", "TEXT"), ("fmi_function", "TEXT"), ("fmi_status", "TEXT"),
+                         ("fmi_time", "REAL"), ("fmi_log", "TEXT")):
+        if column not in have:
+            db.execute(f"ALTER TABLE evaluations ADD COLUMN {column} {kind}")
+    # version 1 kept one constraint value per design; later versions a list of them
+    db.execute("UPDATE evaluations SET g = json_array(g) WHERE typeof(g) IN ('real', 'integer')")
+    db.execute("CREATE TABLE IF NOT EXISTS population (generation INTEGER NOT NULL, position INTEGER NOT NULL, "
+               "x_key TEXT NOT NULL, PRIMARY KEY (generation, position))")
+
+
+def _to_3(db: sqlite3.Connection) -> None:
+    if "model_error" not in _columns(db, "generations"):
+        db.execute("ALTER TABLE generations ADD COLUMN model_error REAL")
+    db.execute("CREATE TABLE IF NOT EXISTS optimiser (generation INTEGER PRIMARY KEY, state BLOB NOT NULL)")
+    db.execute("INSERT INTO optimiser SELECT number, algorithm FROM generations ORDER BY number DESC LIMIT 1")
+    db.execute("ALTER TABLE generations DROP COLUMN algorithm")
+
+
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3}  # from version -> to the next
+
+
+def migrate(db: sqlite3.Connection, version: int) -> None:
+    """Lead a store of `version` to SCHEMA_VERSION, in one transaction."""
+    db.execute("BEGIN")
+    try:
+        for step in range(version, SCHEMA_VERSION):
+            MIGRATIONS[step](db)
+        db.execute("INSERT OR REPLACE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+        db.execute("COMMIT")
+    except BaseException:
+        db.execute("ROLLBACK")
+        raise
 
 
 def design_key(x: np.ndarray) -> str:
@@ -82,7 +127,7 @@ def design_key(x: np.ndarray) -> str:
     return np.asarray(x, dtype="<f8").tobytes().hex()
 
 
-def _floats(values) -> str:
+def _floats(values: Any) -> str:
     """JSON of a float vector; NaN and infinities (no JSON numbers) become null."""
     values = np.asarray(values, dtype=float)
     if np.all(np.isfinite(values)):
@@ -90,20 +135,33 @@ def _floats(values) -> str:
     return json.dumps([float(v) if np.isfinite(v) else None for v in values])
 
 
+class Damaged(CosimOptError):
+    """A cell of the store is not what cosim-opt wrote."""
+
+
 def _array(text: str | None) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in json.loads(text)], dtype=float) if text else np.array([])
+    if not text:
+        return np.array([])
+    values = json.loads(text)
+    if not isinstance(values, list) or not all(v is None or isinstance(v, (int, float)) for v in values):
+        raise ValueError(f"{text[:40]!r} is not a list of numbers")
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
 class RunStore:
-    """One run's database. Writes commit at once: a killed process loses nothing finished."""
+    """One run's database. Writes commit at once: a killed process loses nothing finished.
 
-    def __init__(self, run_dir: str | Path, *, create: bool = False):
+    RunStore(run_dir) reads (never writing, a read-only directory too); write=True opens it for
+    resuming (migrating an older schema); create=True makes a new one."""
+
+    def __init__(self, run_dir: str | Path, *, create: bool = False, write: bool = False) -> None:
         self.run_dir = Path(run_dir)
         self.path = path = self.run_dir / DATABASE
         if not create and not path.is_file():
             raise CosimOptError(f"{self.run_dir} is not a cosim-opt run directory (no {DATABASE})")
+        self.writable = create or write
         try:
-            self.db = sqlite3.connect(path, isolation_level=None)  # autocommit: each write is durable
+            self.db = self._connect()
         except sqlite3.Error as e:
             raise CosimOptError(f"cannot open the run store {path}: {e}") from None
         try:
@@ -111,49 +169,85 @@ class RunStore:
                 self.db.execute("PRAGMA journal_mode=WAL")  # kept in the file from then on
                 self.db.executescript(SCHEMA)
                 self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
-            else:  # a store that is read must never be written into, even a damaged one
-                tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-                if not {"meta", "evaluations", "generations"} <= tables:
-                    raise sqlite3.DatabaseError("it holds no run (empty, or not written by cosim-opt)")
-                row = self.db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
-                if row is None or int(row[0]) != SCHEMA_VERSION:
-                    self.db.close()
-                    raise CosimOptError(f"{path} was written by another version of cosim-opt (store schema "
-                                        f"{row[0] if row else 1}, this version reads {SCHEMA_VERSION}): "
-                                        "report or resume it with that version")
-            self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: safe against a killed process
+            else:
+                version = self._version()
+                if version < SCHEMA_VERSION:
+                    if write:
+                        migrate(self.db, version)
+                        self.db.execute("VACUUM")  # give back the dropped pickles' space
+                    else:  # read through a migrated copy: the file is not touched
+                        copy = sqlite3.connect(":memory:", isolation_level=None)
+                        self.db.backup(copy)
+                        self.db.close()
+                        self.db = copy
+                        migrate(self.db, version)
+            if self.writable:
+                self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: safe against a killed process
         except sqlite3.DatabaseError as e:
             self.db.close()
             raise CosimOptError(f"{path} is not a readable run store: {e}; "
                                 "it cannot be resumed or reported (start a new run)") from None
+        except CosimOptError:
+            self.db.close()
+            raise
+
+    def _connect(self) -> sqlite3.Connection:
+        if self.writable:
+            return sqlite3.connect(self.path, isolation_level=None)  # autocommit: each write is durable
+        uri = self.path.absolute().as_uri()
+        if os.access(self.run_dir, os.W_OK) or Path(f"{self.path}-wal").exists():
+            # mode=ro: a live writer's journal is read too (SQLite needs its -shm beside it)
+            return sqlite3.connect(f"{uri}?mode=ro", uri=True, isolation_level=None)
+        # a read-only directory without a journal: nothing can change the file while it is read
+        return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None)
+
+    def _version(self) -> int:
+        tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if not {"meta", "evaluations", "generations"} <= tables:
+            raise sqlite3.DatabaseError("it holds no run (empty, or not written by cosim-opt)")
+        row = self.db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+        try:
+            version = int(row[0]) if row else 1
+        except ValueError:
+            raise Damaged(f"{self.path} is damaged: its schema version {row[0]!r} is no number") from None
+        if version > SCHEMA_VERSION:
+            raise CosimOptError(f"{self.path} was written by a newer cosim-opt (store schema {version}, this "
+                                f"version reads up to {SCHEMA_VERSION}): report or resume it with that version")
+        return version
 
     def close(self) -> None:
         self.db.close()
 
-    # -- meta ------------------------------------------------------------------------
-    def set_meta(self, **values) -> None:
-        try:
-            with self.db:
-                self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)",
-                                    [(k, json.dumps(v)) for k, v in values.items()])
-        except sqlite3.Error as error:
-            raise self._write_error(error) from None
-
-    def _read(self, sql: str, args=()) -> list:
+    def _read(self, sql: str, args: Sequence[Any] = ()) -> list[Any]:
         try:
             return self.db.execute(sql, args).fetchall()
         except sqlite3.DatabaseError as e:
-            raise CosimOptError(f"{self.path} is damaged: {e}; it cannot be resumed or reported") from None
+            raise Damaged(f"{self.path} is damaged: {e}; it cannot be resumed or reported") from None
 
-    def meta(self) -> dict:
+    def _write(self, statements: Callable[[], list[tuple[str, Sequence[Any]]]]) -> None:
+        """The statements in one transaction; a failure (a full disk) one message that keeps what was stored."""
+        if not self.writable:
+            raise CosimOptError(f"{self.path} was opened to read only")  # a programming error, said plainly
         try:
-            return {k: json.loads(v) for k, v in self._read("SELECT key, value FROM meta")}
-        except ValueError as e:
-            raise CosimOptError(f"{self.path} is damaged: {e}") from None
+            with self.db:
+                for sql, args in statements():
+                    self.db.execute(sql, args)
+        except sqlite3.Error as error:
+            raise CosimOptError(f"cannot write to the run store {self.path}: {error} (is the disk full?); "
+                                f"what was stored is kept: free space, then cosim-opt resume {self.run_dir}") from None
+
+    # -- meta ------------------------------------------------------------------------
+    def set_meta(self, **values: Any) -> None:
+        """Set fields of the run's RunMeta (keyword names are its fields)."""
+        rows = encode(values)
+        self._write(lambda: [("INSERT OR REPLACE INTO meta VALUES (?, ?)", row) for row in rows])
+
+    def meta(self) -> RunMeta:
+        return decode_rows(self._read("SELECT key, value FROM meta"), f"{self.path}")
 
     def hv_scale(self) -> np.ndarray | None:
         """The run's fixed hypervolume normalisation (the first front's worst values), once set."""
-        scale = self.meta().get("hv_scale")
+        scale = self.meta().hv_scale
         return None if scale is None else np.array(scale, dtype=float)
 
     def set_hv_scale(self, scale: np.ndarray) -> None:
@@ -162,29 +256,14 @@ class RunStore:
     def mark_running(self) -> None:
         self.set_meta(state="running", heartbeat=time.time())
 
-    def state(self) -> str:
-        """running (its directory is locked), interrupted (no process owns it) or finished."""
-        state = self.meta().get("state", "interrupted")
-        if state == "running" and lock_holder(self.run_dir) is None:
-            return "interrupted"
-        return state
-
     # -- evaluations -------------------------------------------------------------------
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
-        try:
-            self.db.execute(
-                "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, fmi_time, "
-                "fmi_log, status, error, seconds, worker, finished_at) VALUES "
-                "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
-                 json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
-                 e.seconds, e.worker, time.time()))
-        except sqlite3.Error as error:
-            raise self._write_error(error) from None
-
-    def _write_error(self, error: Exception) -> CosimOptError:
-        return CosimOptError(f"cannot write to the run store {self.run_dir / DATABASE}: {error} (is the disk "
-                             f"full?); what was stored is kept: free space, then cosim-opt resume {self.run_dir}")
+        self._write(lambda: [(
+            "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, fmi_time, "
+            "fmi_log, status, error, seconds, worker, finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
+             json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
+             e.seconds, e.worker, time.time()))])
 
     def known(self, X: np.ndarray) -> dict[int, Evaluation]:
         """Row index -> stored Evaluation for the designs of X simulated before."""
@@ -198,16 +277,29 @@ class RunStore:
                               f"WHERE x_key IN ({','.join('?' * len(chunk))}) ORDER BY id", chunk)
             for key, *row in rows:
                 for i in keys[key]:
-                    found[i] = _evaluation(*row)
+                    found[i] = self._evaluation(row)
         return found
 
     def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
         """Every stored evaluation (of the generations before `before_generation`), in the order stored."""
         where = "" if before_generation is None else f" WHERE generation < {int(before_generation)}"
-        return [_evaluation(*row) for row in self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")]
+        return [self._evaluation(row) for row in self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")]
+
+    def _evaluation(self, row: Sequence[Any]) -> Evaluation:
+        row_id, x, f, g, c, cases, status, error, seconds, worker, *fmi = row
+        try:
+            values = {name: _array(text) for name, text in (("x", x), ("f", f), ("g", g), ("c", c))}
+            if status == "ok" and (len(values["f"]) == 0 or np.isnan(values["f"]).any()):
+                raise ValueError("a design that simulated has no objective values")
+            return Evaluation(values["x"], values["f"], status, error, seconds, worker or "", values["g"],
+                              values["c"], json.loads(cases) if cases else {}, _fmi_of(*fmi))
+        except (TypeError, ValueError) as e:
+            raise Damaged(f"{self.path} is damaged: evaluation {row_id} ({e}); the other evaluations are intact: "
+                          f"delete that row (sqlite3 {self.path} \"DELETE FROM evaluations WHERE id = {row_id}\") "
+                          f"and cosim-opt resume {self.run_dir} simulates it again") from None
 
     def evaluation_count(self) -> int:
-        return self._read("SELECT COUNT(*) FROM evaluations")[0][0]
+        return int(self._read("SELECT COUNT(*) FROM evaluations")[0][0])
 
     def failures(self) -> list[tuple[str, str, int]]:
         """(status, reason, count) of the failed designs, most frequent first."""
@@ -220,48 +312,39 @@ class RunStore:
 
     # -- generations -------------------------------------------------------------------
     def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
-        """The generation's record, its population (design vectors, as rows) and the optimiser, at once."""
-        try:
-            with self.db:
-                if not self._has_model_error():  # a store of an earlier version, resumed
-                    self.db.execute("ALTER TABLE generations ADD COLUMN model_error REAL")
-                    self._model_error_column = True
-                self.db.execute("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, "
-                                "hypervolume, best, algorithm, finished_at, model_error) "
-                                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                                (record.number, record.evaluations, record.failed, record.seconds,
-                                 record.n_front, record.hypervolume, _floats(record.best), algorithm, time.time(),
-                                 record.model_error))
-                self.db.execute("DELETE FROM population WHERE generation = ?", (record.number,))
-                self.db.executemany("INSERT INTO population VALUES (?, ?, ?)",
-                                    [(record.number, i, design_key(x)) for i, x in enumerate(population)])
-                self.db.execute("INSERT OR REPLACE INTO meta VALUES ('heartbeat', ?)", (json.dumps(time.time()),))
-        except sqlite3.Error as error:
-            raise self._write_error(error) from None
+        """The generation's record, its population (design vectors, as rows) and the optimiser, at
+        once; the optimiser's earlier states are dropped (a resume needs the last one only)."""
+        self._write(lambda: [
+            ("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, hypervolume, "
+             "best, finished_at, model_error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             (record.number, record.evaluations, record.failed, record.seconds, record.n_front,
+              record.hypervolume, _floats(record.best), time.time(), record.model_error)),
+            ("DELETE FROM population WHERE generation = ?", (record.number,)),
+            *[("INSERT INTO population VALUES (?, ?, ?)", (record.number, i, design_key(x)))
+              for i, x in enumerate(population)],
+            ("DELETE FROM optimiser", ()),
+            ("INSERT INTO optimiser VALUES (?, ?)", (record.number, algorithm)),
+            *[("INSERT OR REPLACE INTO meta VALUES (?, ?)", row) for row in encode({"heartbeat": time.time()})]])
 
     def last_algorithm(self) -> bytes | None:
-        rows = self._read("SELECT algorithm FROM generations ORDER BY number DESC LIMIT 1")
+        rows = self._read("SELECT state FROM optimiser ORDER BY generation DESC LIMIT 1")
         return rows[0][0] if rows else None
 
-    def _has_model_error(self) -> bool:
-        if getattr(self, "_model_error_column", None) is None:
-            self._model_error_column = any(row[1] == "model_error"
-                                           for row in self._read("PRAGMA table_info(generations)"))
-        return self._model_error_column
-
     def history(self) -> list[Generation]:
-        error = "model_error" if self._has_model_error() else "NULL"
-        rows = self._read(f"SELECT number, evaluations, failed, seconds, n_front, hypervolume, best, {error} "
+        rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best, model_error "
                           "FROM generations ORDER BY number")
-        return [Generation(n, e, f, s, nf, hv, _array(best), me) for n, e, f, s, nf, hv, best, me in rows]
+        try:
+            return [Generation(n, e, f, s, nf, hv, _array(best), me) for n, e, f, s, nf, hv, best, me in rows]
+        except (TypeError, ValueError) as e:
+            raise Damaged(f"{self.path} is damaged: a generation record ({e}); its evaluations are intact: "
+                          f"delete the generations (sqlite3 {self.path} \"DELETE FROM generations\") and "
+                          f"cosim-opt resume {self.run_dir} re-runs the optimiser over them without simulating") from None
+
+    def generation_count(self) -> int:
+        return int(self._read("SELECT COUNT(*) FROM generations")[0][0])
 
 
-_EVALUATION = ("x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, fmi_time, fmi_log")
-
-
-def _evaluation(x, f, g, c, cases, status, error, seconds, worker, *fmi) -> Evaluation:
-    return Evaluation(_array(x), _array(f), status, error, seconds, worker or "", _array(g), _array(c),
-                      json.loads(cases) if cases else {}, _fmi_of(*fmi))
+_EVALUATION = "id, x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, fmi_time, fmi_log"
 
 
 def _reason(error: str, log: list[str]) -> str:
@@ -272,67 +355,18 @@ def _reason(error: str, log: list[str]) -> str:
     return error.split("; FMU log: ")[0].strip()[:160]
 
 
-def _fmi_columns(fmi: FmiFailure | None) -> tuple:
+def failure_lines(failures: list[tuple[str, str, int]], most: int = 8) -> str:
+    """The failure summary: 'count x status: reason' lines, the most frequent first."""
+    return "\n".join(f"  {n:>5} x {status}: {reason}" for status, reason, n in failures[:most])
+
+
+def _fmi_columns(fmi: FmiFailure | None) -> tuple[str | None, str | None, float | None, str | None]:
     if fmi is None:
         return None, None, None, None
     return fmi.function, fmi.status, fmi.time_s, json.dumps(list(fmi.log))
 
 
-def _fmi_of(function, status, time_s, log) -> FmiFailure | None:
+def _fmi_of(function: str | None, status: str | None, time_s: float | None, log: str | None) -> FmiFailure | None:
     if function is None and status is None and log is None:
         return None
     return FmiFailure(function, status, time_s, tuple(json.loads(log)) if log else ())
-
-
-class RunLock:
-    """An exclusive OS lock on a run directory, held until release() or the process ends."""
-
-    def __init__(self, run_dir: str | Path, command: str):
-        self.path = Path(run_dir) / LOCK
-        try:
-            self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as e:
-            raise CosimOptError(f"cannot lock {run_dir}: {e.strerror}") from None
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self._fd)
-            holder = lock_holder(run_dir) or "another process"
-            raise CosimOptError(f"{run_dir} is in use by {holder}: wait until it ends, or stop it") from None
-        holder = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": command,
-                             "since": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-        os.ftruncate(self._fd, 0)
-        os.pwrite(self._fd, holder.encode(), 0)
-
-    def release(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)  # closing the descriptor releases the lock
-            self._fd = None
-
-    def __enter__(self) -> "RunLock":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.release()
-
-
-def lock_holder(run_dir: str | Path) -> str | None:
-    """Who holds the run directory's lock ('cosim-opt resume, pid 12 on host'), None if nobody."""
-    path = Path(run_dir) / LOCK
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-            return None
-        except BlockingIOError:
-            pass
-        try:
-            info = json.loads(os.read(fd, 4096) or b"{}")
-        except ValueError:
-            info = {}
-        return f"cosim-opt {info.get('command', '?')}, pid {info.get('pid', '?')} on {info.get('host', '?')}"
-    finally:
-        os.close(fd)

@@ -1,0 +1,236 @@
+"""An optimisation campaign: start one, resume one, rebuild its outputs from the store.
+
+The lifecycle (run directory, lock, store, checks) is campaigns.rundir's; this module adds the
+optimiser's settings, the ask/tell loop and the outputs of a front.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from cosim_opt.campaigns.rundir import new_run, opened_run, timestamp, worker_count
+from cosim_opt.campaigns.store import DATABASE, RunStore, failure_lines
+from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
+from cosim_opt.execution import make_runner
+from cosim_opt.execution.protocol import Runner
+from cosim_opt.optimisers.loop import Result, Settings, batch_size_for, optimise, result_set
+from cosim_opt.outputs import report
+from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.problem.records import Evaluation, Generation
+from cosim_opt.problem.study import ALGORITHMS, Study
+
+OnStart = Callable[[Path, Runner], None]
+OnGeneration = Callable[[Generation, Settings], None]
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    run_dir: Path
+    result: Result
+    summary: str  # the Table-2 markdown
+    failures: list[tuple[str, str, int]]
+
+
+def check_settings(settings: Settings) -> None:
+    problems = []
+    if settings.seed < 0:
+        problems.append(f"seed = {settings.seed}: must be an integer >= 0")
+    if settings.pop_size < 2:
+        problems.append(f"pop_size = {settings.pop_size}: the optimisers need a population of at least 2")
+    if settings.algorithm not in ALGORITHMS:
+        close = difflib.get_close_matches(settings.algorithm, ALGORITHMS, n=3)
+        hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+        problems.append(f"algorithm = {settings.algorithm!r}{hint}: "
+                        f"choose one of {', '.join(ALGORITHMS)} ([optimiser] algorithm or --algorithm)")
+    if settings.max_evaluations is not None and settings.max_evaluations < 1:
+        problems.append(f"max_evaluations = {settings.max_evaluations}: must be an integer >= 1")
+    elif settings.algorithm != "surrogate" and (settings.max_evaluations or settings.pop_size) < settings.pop_size:
+        problems.append(f"max_evaluations = {settings.max_evaluations} is less than one generation of "
+                        f"{settings.algorithm} ({settings.pop_size} designs): raise it, lower --pop-size, "
+                        "or use --algorithm surrogate")
+    if settings.batch_size is not None and settings.batch_size < 1:
+        problems.append(f"batch_size = {settings.batch_size}: must be an integer >= 1")
+    if not (settings.confidence >= 0 and np.isfinite(settings.confidence)):
+        problems.append(f"confidence = {settings.confidence}: must be a number >= 0 (0: the models' mean)")
+    if settings.algorithm != "surrogate" and (settings.batch_size is not None or settings.confidence):
+        problems.append(f"batch_size and confidence are the surrogate's: {settings.algorithm} proposes whole "
+                        "generations (use --algorithm surrogate, or leave them out)")
+    if settings.initial_designs < 2:
+        problems.append(f"initial_designs = {settings.initial_designs}: the surrogate needs at least 2 to start")
+    if problems:
+        raise StudyError(problems)
+
+
+def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | None = None, *,
+          workers: int | None = None, dask: str | None = None,
+          on_start: OnStart | None = None, on_generation: OnGeneration | None = None) -> RunOutcome:
+    """A new run: check everything, then create the run directory and go."""
+    fmu = Path(fmu).absolute()
+    check_settings(settings)
+    n_workers = worker_count(study, workers)
+    # the run's one FMU instance in this process: every problem of the study is found opening it,
+    # before anything is written; it then serves a serial run and the report
+    with Evaluator(study, fmu) as evaluator, \
+            new_run(study, fmu, evaluator, out, "run", n_workers, dask, seed=settings.seed,
+                    settings=settings) as (run_dir, store, resolved, runner):
+        if settings.algorithm == "surrogate" and settings.batch_size is None:
+            # two designs per worker the runner has (a Dask cluster's too); recorded, so a resume
+            # elsewhere proposes the same batches
+            settings = dataclasses.replace(settings, batch_size=batch_size_for(runner.live_workers))
+            store.set_meta(settings=settings)
+        return _execute(run_dir, store, resolved, evaluator, settings, runner, on_start, on_generation)
+
+
+def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study | None = None,
+           workers: int | None = None, dask: str | None = None,
+           on_start: OnStart | None = None, on_generation: OnGeneration | None = None) -> RunOutcome:
+    """Continue a run from its store; refuses another FMU, another road file or another study."""
+    with opened_run(run_dir, "resume", fmu, expected=study, write=True) as run:
+        settings = run.meta.settings or Settings()
+        if run.meta.state == "finished":  # nothing to simulate: just derive the outputs again
+            result = Result(result_set(run.store, settings.pop_size), run.store.history(), run.meta.converged,
+                            0.0, 0.0, 0)
+            with Evaluator(run.study, run.fmu) as evaluator:
+                summary = write_outputs(run.run_dir, run.store, run.study, evaluator, result)
+            return RunOutcome(run.run_dir, result, summary, run.store.failures())
+        n_workers = worker_count(run.study, workers)
+        with Evaluator(run.study, run.fmu) as evaluator:
+            runner = make_runner(run.study, run.fmu, workers=n_workers, dask=dask or run.study.execution.dask,
+                                 timeout_s=run.study.execution.timeout_s, evaluator=evaluator)
+            try:
+                return _execute(run.run_dir, run.store, run.study, evaluator, settings, runner, on_start,
+                                on_generation)
+            finally:
+                runner.close()
+
+
+def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path | None = None) -> str:
+    """`cosim-opt report`: derive every output again from the store (never writing into it), into
+    the run directory or `out`."""
+    with opened_run(run_dir, "report", fmu, out=Path(out) if out else None) as run:
+        if run.store.generation_count() == 0:
+            n = run.store.evaluation_count()
+            if n:
+                raise CosimOptError(f"{run.run_dir} holds {n} evaluations but no generation record (its "
+                                    f"generations table is empty: damaged, or killed in generation 1); "
+                                    f"cosim-opt resume {run.run_dir} re-runs the optimiser over the stored "
+                                    "evaluations without simulating them again")
+            raise CosimOptError(f"{run.run_dir} has no finished generation yet: nothing to report "
+                                f"(cosim-opt resume {run.run_dir} continues it)")
+        with Evaluator(run.study, run.fmu) as evaluator:
+            return write_outputs(Path(out).absolute() if out else run.run_dir, run.store, run.study, evaluator)
+
+
+def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, settings: Settings,
+             runner: Runner, on_start: OnStart | None, on_generation: OnGeneration | None) -> RunOutcome:
+    # matplotlib takes a second to import: do it while the main process waits for simulations
+    threading.Thread(target=importlib.import_module, args=("cosim_opt.outputs.figures",), daemon=True).start()
+    store.mark_running()
+    try:
+        if on_start is not None:
+            on_start(run_dir, runner)
+        result = optimise(study, runner, settings, store, on_generation=on_generation)
+    except BaseException as error:
+        try:
+            store.set_meta(state="interrupted")
+        except CosimOptError:
+            pass  # the store cannot be written (a full disk): the original error says so
+        if isinstance(error, AllDesignsFailed):
+            raise AllDesignsFailed(f"{error}\n" + failure_lines(store.failures())) from None
+        raise
+    store.set_meta(converged=result.converged, finished=timestamp())
+    summary = write_outputs(run_dir, store, study, evaluator, result, state="finished")
+    store.set_meta(state="finished")  # only now: a kill while reporting leaves a run to resume
+    return RunOutcome(run_dir, result, summary, store.failures())
+
+
+def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
+                  result: Result | None = None, state: str | None = None) -> str:
+    """pareto.csv, the summary, history, figures and provenance, all from the store; each
+    file is written whole or not at all."""
+    t0 = time.perf_counter()
+    meta = store.meta()
+    settings = meta.settings or Settings()
+    members = result_set(store, settings.pop_size)
+    if not members:
+        raise CosimOptError(_no_front_message(run_dir, study, store.evaluations()))
+    front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
+                            np.array([e.c for e in members]).reshape(len(members), -1),
+                            np.array([e.g for e in members]).reshape(len(members), -1))
+    reference_x = evaluator.reference_design
+    reference = evaluator.evaluate(reference_x)
+    if not reference.ok:
+        raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
+    # every front design's time responses, once: the explorer shows them all, the figures E's
+    front_responses = _front_responses(evaluator, front.X)
+    responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],
+                        "reference": r["reference"]} for case, r in front_responses["cases"].items()}
+    outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
+    units, descriptions = evaluator.describe(outputs)
+    history = store.history()
+    pareto_text = report.write_pareto_csv(run_dir / "pareto.csv", study, front)
+    summary = report.write_summary(run_dir, study, report.summary_rows(study, front, reference_x, reference))
+    report.write_history(run_dir / "history.csv", study, history)
+    figures = report.write_figures(run_dir, study, front, history, responses, units, descriptions)
+    extra: dict[str, Any] = {}
+    if result is not None:
+        extra = {"seconds_this_session": round(result.seconds, 2),
+                 "seconds_evaluating": round(result.evaluation_seconds, 2),
+                 "simulated_this_session": result.simulated}
+    failures = store.failures()
+    provenance = {
+        "fmu": meta.fmu, "fmu_sha256": meta.fmu_sha256, "road_sha256": meta.road_sha256, "fmu_guid": meta.fmu_guid,
+        "seed": meta.seed, "settings": dataclasses.asdict(settings), "versions": meta.versions,
+        "started": meta.started, "finished": meta.finished, "state": meta.state, "converged": meta.converged,
+        "study": study.name, "generations": len(history), "evaluations": store.evaluation_count(),
+        "population": settings.pop_size,
+        "seconds": round(history[-1].seconds, 2) if history else 0.0,
+        "failed": sum(n for _, _, n in failures), "front_size": len(members), **extra}
+    if state is not None:
+        provenance["state"] = state
+    explorer = report.explorer_html(study, front, pareto_text, front_responses, units)
+    report.write_html(run_dir, study, summary, provenance, failures, figures, report.constraints_html(study, front),
+                      explorer)
+    provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
+    report.write_json(run_dir / "provenance.json", provenance)
+    return summary
+
+
+def _front_responses(evaluator: Evaluator, X: np.ndarray) -> dict[str, Any]:
+    """Every front design's time responses and the reference design's, per load case, for the explorer."""
+    cases = {}
+    for case in evaluator.cases:
+        outputs = evaluator.outputs_of(case.name)
+        cases[case.name] = {"times": grid_of(case).output_times, "outputs": outputs,
+                            "designs": [evaluator.response(x, outputs, case.name).outputs for x in X],
+                            "reference": evaluator.response(evaluator.reference_design, outputs, case.name).outputs}
+    return {"cases": cases}
+
+
+def _no_front_message(run_dir: Path, study: Study, evaluations: list[Evaluation]) -> str:
+    simulated = [e for e in evaluations if e.ok]
+    if not simulated:
+        return f"no design of the run simulated successfully; see the failures in {run_dir / DATABASE}"
+    closest = sorted(simulated, key=lambda e: float(np.sum(np.maximum(e.g, 0))))[:5]
+    lines = [f"no design of the run meets every constraint; the least violating "
+             f"(of {len(simulated)} simulated):"]
+    for e in closest:
+        values = ", ".join(f"{c.name} = {v:.4g}{(' ' + c.unit) if c.unit else ''} "
+                           f"({'upper ' + format(c.upper, 'g') if c.upper is not None else ''}"
+                           f"{' ' if c.upper is not None and c.lower is not None else ''}"
+                           f"{'lower ' + format(c.lower, 'g') if c.lower is not None else ''})"
+                           for c, v in zip(study.constraints, e.c))
+        design = ", ".join(f"{d.parameter}={v:.6g}" for d, v in zip(study.design_variables, e.x))
+        lines.append(f"  {design}: {values}")
+    lines.append("loosen the constraints or widen the design variables' bounds, then run again")
+    return "\n".join(lines)
+
+
