@@ -248,6 +248,7 @@ def test_stale_partial_files_go_when_the_run_is_opened_for_writing_and_a_live_wr
 
 
 # -- the size of a plan -----------------------------------------------------------------------
+@pytest.mark.slow  # SALib takes seconds to import
 @pytest.mark.parametrize("kind, method, samples", [("sensitivity", "sobol", 8), ("sensitivity", "morris", 3),
                                                    ("doe", "lhs", 7), ("doe", "sobol", 5), ("doe", "factorial", 100),
                                                    ("doe", "factorial", 64)])

@@ -40,6 +40,13 @@ def test_a_run_directory_holds_study_provenance_front_summary_and_figures(small_
     assert prov["evaluations"] == 16 * 4 and prov["generations"] == 4
 
 
+def test_the_report_says_how_many_of_the_population_are_non_dominated(small_run):
+    prov = json.loads((small_run / "provenance.json").read_text())
+    front = len(read_csv(small_run / "pareto.csv"))
+    assert prov["population"] == 16 and prov["front_size"] == front
+    assert f"non-dominated designs</th><td>{front} of 16</td>" in (small_run / "report.html").read_text()
+
+
 def test_pareto_csv_is_a_front_with_normalised_objectives_and_picks(small_run):
     rows = read_csv(small_run / "pareto.csv")
     F = np.array([[float(r[f"J{i}"]) for i in range(1, 5)] for r in rows])

@@ -1,6 +1,7 @@
 """Nothing lost: the run store, resume after SIGKILL, refusals, the runs listing, report."""
 from __future__ import annotations
 
+import os
 import shutil
 import sqlite3
 import sys
@@ -94,6 +95,26 @@ def test_report_rebuilds_the_outputs_from_the_store(uninterrupted, tmp_path):
     assert cli("report", str(copy)) == 0
     assert (copy / "pareto.csv").read_bytes() == original
     assert len(list(copy.glob("*.png"))) == 6
+
+
+def test_a_run_on_a_read_only_file_system_is_listed_reported_elsewhere_and_exported(
+        uninterrupted, tmp_path, monkeypatch, capsys):
+    run_dir = tmp_path / "runs" / "read-only"
+    shutil.copytree(uninterrupted, run_dir)
+    (run_dir / "run.sqlite").chmod(0o444)
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    real = os.access  # root may write anywhere: the read-only file system is what os.access says
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: False if mode & os.W_OK and Path(path) == run_dir
+                        else real(path, mode, **kw))
+    assert cli("runs", str(tmp_path / "runs")) == 0
+    assert "finished" in capsys.readouterr().out
+    assert cli("report", str(run_dir), "--out", str(tmp_path / "outputs")) == 0
+    assert (tmp_path / "outputs" / "pareto.csv").read_bytes() == before["pareto.csv"]
+    assert (tmp_path / "outputs" / "study.toml").read_bytes() == before["study.toml"]
+    assert cli("export", str(run_dir), "--design", "E", "--out", str(tmp_path / "e.ssv")) == 0
+    assert "ParameterSet" in (tmp_path / "e.ssv").read_text()
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing written there
+    (run_dir / "run.sqlite").chmod(0o644)
 
 
 def test_a_directory_that_is_no_run_is_refused(tmp_path, capsys):

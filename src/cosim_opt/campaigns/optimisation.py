@@ -25,7 +25,7 @@ from cosim_opt.optimisers.loop import Result, Settings, batch_size_for, optimise
 from cosim_opt.outputs import report
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.problem.records import Evaluation, Generation
-from cosim_opt.problem.study import ALGORITHMS, Study
+from cosim_opt.problem.study import ALGORITHMS, Study, write_study
 
 OnStart = Callable[[Path, Runner], None]
 OnGeneration = Callable[[Generation, Settings], None]
@@ -125,8 +125,11 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path 
                                     "evaluations without simulating them again")
             raise CosimOptError(f"{run.run_dir} has no finished generation yet: nothing to report "
                                 f"(cosim-opt resume {run.run_dir} continues it)")
+        target = Path(out).absolute() if out else run.run_dir
+        if target != run.run_dir:
+            write_study(run.study, target / "study.toml")  # the outputs say what they are of
         with Evaluator(run.study, run.fmu) as evaluator:
-            return write_outputs(Path(out).absolute() if out else run.run_dir, run.store, run.study, evaluator)
+            return write_outputs(target, run.store, run.study, evaluator)
 
 
 def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, settings: Settings,
