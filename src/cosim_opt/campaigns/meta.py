@@ -46,7 +46,7 @@ class RunMeta:
     seed: int | None = None
     settings: Settings | None = None  # an optimisation's
     plan: Plan | None = None  # an analysis'
-    state: str = "interrupted"  # as last written; RunStore.state() tells a dead "running" apart
+    state: str = "interrupted"  # as last written; rundir.state_of() tells a dead "running" apart
     started: str | None = None
     finished: str | None = None
     converged: bool = False

@@ -115,16 +115,18 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
 def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path | None = None) -> str:
     """`cosim-opt report`: derive every output again from the store (never writing into it), into
     the run directory or `out`."""
-    with opened_run(run_dir, "report", fmu, out=Path(out) if out else None) as run:
-        if run.store.generation_count() == 0:
-            n = run.store.evaluation_count()
+    def has_a_generation(store: RunStore) -> None:
+        if store.generation_count() == 0:
+            n = store.evaluation_count()
             if n:
-                raise CosimOptError(f"{run.run_dir} holds {n} evaluations but no generation record (its "
+                raise CosimOptError(f"{store.run_dir} holds {n} evaluations but no generation record (its "
                                     f"generations table is empty: damaged, or killed in generation 1); "
-                                    f"cosim-opt resume {run.run_dir} re-runs the optimiser over the stored "
+                                    f"cosim-opt resume {store.run_dir} re-runs the optimiser over the stored "
                                     "evaluations without simulating them again")
-            raise CosimOptError(f"{run.run_dir} has no finished generation yet: nothing to report "
-                                f"(cosim-opt resume {run.run_dir} continues it)")
+            raise CosimOptError(f"{store.run_dir} has no finished generation yet: nothing to report "
+                                f"(cosim-opt resume {store.run_dir} continues it)")
+
+    with opened_run(run_dir, "report", fmu, out=Path(out) if out else None, check=has_a_generation) as run:
         target = Path(out).absolute() if out else run.run_dir
         if target != run.run_dir:
             write_study(run.study, target / "study.toml")  # the outputs say what they are of

@@ -18,7 +18,7 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 from cosim_opt.campaigns.meta import RunMeta
 from cosim_opt.campaigns.store import DATABASE, RunStore
@@ -220,9 +220,10 @@ class Opened:
 
 @contextlib.contextmanager
 def opened_run(run_dir: str | Path, command: str, fmu: str | Path | None = None, *, expected: Study | None = None,
-               write: bool = False, out: Path | None = None) -> Iterator[Opened]:
+               write: bool = False, out: Path | None = None,
+               check: Callable[[RunStore], None] | None = None) -> Iterator[Opened]:
     """An existing run, its study checked against `expected`, its FMU and road file against their
-    recorded hashes. write=True (resume) opens its store for writing, migrating an older one;
+    recorded hashes, `check(store)` between the two. write=True (resume) opens its store for writing, migrating an older one;
     otherwise the store is only read and the lock taken is the one of `out`, where the outputs
     go (by default the run directory itself). Stale partial files there are removed first."""
     run_dir = Path(run_dir).absolute()
@@ -240,6 +241,8 @@ def opened_run(run_dir: str | Path, command: str, fmu: str | Path | None = None,
             if expected is not None and expected.problem() != recorded.problem():
                 raise StudyError([f"the study differs from the one {run_dir} was run with "
                                   f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
+            if check is not None:
+                check(store)
             yield Opened(run_dir, store, meta, recorded, _checked_inputs(meta, recorded, fmu))
         finally:
             store.close()

@@ -1,11 +1,11 @@
-"""Which parameters matter: designs of experiments and global sensitivity analysis (SALib)
-over any study, on the same runners, store and run directories as an optimisation.
+"""Which parameters matter: global sensitivity analysis (SALib) over any study, and the
+lifecycle it shares with a design of experiments (campaigns.doe): started, resumed and
+reported on the run directories of campaigns.rundir, like an optimisation.
 
 `cosim-opt sensitivity` samples the study's design box with SALib (Saltelli/Sobol' or Morris
 trajectories), simulates every sample (each one stored as it completes, so a killed
 analysis resumes), and computes first-order and total Sobol' indices or Morris mu*, sigma
-for every objective and constraint. `cosim-opt doe` samples (Latin hypercube, scrambled
-Sobol', full factorial) and writes the designs with their values.
+for every objective and constraint. A plan's size is checked before anything is sampled.
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cosim_opt.campaigns import doe
 from cosim_opt.campaigns.meta import Plan
 from cosim_opt.campaigns.rundir import new_run, opened_run, timestamp, worker_count
 from cosim_opt.campaigns.store import RunStore
@@ -35,7 +36,6 @@ from cosim_opt.problem.study import Study
 OnProgress = Callable[[int, int, int, float, int, Runner], None]
 
 SENSITIVITY_METHODS = ("sobol", "morris")
-DOE_METHODS = ("lhs", "sobol", "factorial")
 MORRIS_LEVELS = 4
 BATCH = 512  # samples handed to the runner at a time: progress, and a kill loses little
 MAX_SIMULATIONS = 10_000_000  # a plan's most: 10 million designs take 80 bytes x D to sample, days to simulate
@@ -43,23 +43,13 @@ MAX_SIMULATIONS = 10_000_000  # a plan's most: 10 million designs take 80 bytes 
 
 def simulations(plan: Plan, variables: int) -> int:
     """How many designs the plan samples, computed without sampling them."""
-    if plan.kind == "sensitivity":
-        return plan.samples * (variables + 2 if plan.method == "sobol" else variables + 1)
-    if plan.method == "factorial":
-        return factorial_levels(plan.samples, variables) ** variables
-    return plan.samples
-
-
-def factorial_levels(samples: int, variables: int) -> int:
-    """The most levels per variable with levels^variables <= samples (at least 2)."""
-    levels = max(2, int(np.floor(samples ** (1.0 / variables) + 1e-9)))
-    while levels > 2 and levels ** variables > samples:  # the float root may round up
-        levels -= 1
-    return levels
+    if plan.kind == "doe":
+        return doe.simulations(plan, variables)
+    return plan.samples * (variables + 2 if plan.method == "sobol" else variables + 1)
 
 
 def check_plan(plan: Plan, variables: int) -> None:
-    methods = SENSITIVITY_METHODS if plan.kind == "sensitivity" else DOE_METHODS
+    methods = SENSITIVITY_METHODS if plan.kind == "sensitivity" else doe.METHODS
     problems = []
     if plan.method not in methods:
         problems.append(f"--method {plan.method}: one of {', '.join(methods)}")
@@ -85,27 +75,13 @@ def salib_problem(study: Study) -> dict[str, Any]:
 
 def sample(study: Study, plan: Plan) -> np.ndarray:
     """The plan's design matrix (deterministic given the seed: a resume draws the same)."""
-    problem = salib_problem(study)
-    low, high = study.bounds()
-    d = len(low)
-    if plan.kind == "sensitivity" and plan.method == "sobol":
-        from SALib.sample import sobol
-        return sobol.sample(problem, plan.samples, calc_second_order=False, seed=plan.seed)
-    if plan.kind == "sensitivity":
-        from SALib.sample import morris
-        return morris.sample(problem, plan.samples, num_levels=MORRIS_LEVELS, seed=plan.seed)
-    if plan.method == "lhs":
-        from SALib.sample import latin
-        return latin.sample(problem, plan.samples, seed=plan.seed)
+    if plan.kind == "doe":
+        return doe.sample(study, plan)
     if plan.method == "sobol":
-        from scipy.stats import qmc
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # balance: a non-power-of-2 size is the user's choice
-            unit = qmc.Sobol(d, scramble=True, seed=plan.seed).random(plan.samples)
-        return low + unit * (high - low)
-    levels = factorial_levels(plan.samples, d)  # full factorial: levels^d <= samples
-    axes = [np.linspace(lo, hi, levels) for lo, hi in zip(low, high)]
-    return np.array(np.meshgrid(*axes, indexing="ij")).reshape(d, -1).T
+        from SALib.sample import sobol
+        return sobol.sample(salib_problem(study), plan.samples, calc_second_order=False, seed=plan.seed)
+    from SALib.sample import morris
+    return morris.sample(salib_problem(study), plan.samples, num_levels=MORRIS_LEVELS, seed=plan.seed)
 
 
 def block_size(study: Study, plan: Plan) -> int:
@@ -262,7 +238,7 @@ def write_outputs(run_dir: Path, study: Study, plan: Plan, X: np.ndarray, evalua
     left_out = 0
     table = ""
     if plan.kind == "doe":
-        write_atomic(run_dir / "doe.csv", _doe_csv(study, X, evaluations))
+        write_atomic(run_dir / "doe.csv", doe.csv_text(study, names, X, evaluations))
         table = f"{len(X)} designs ({plan.method}), {failed} failed; doe.csv holds every one"
     else:
         keep = complete_blocks(evaluations, block_size(study, plan))
@@ -292,16 +268,6 @@ def write_outputs(run_dir: Path, study: Study, plan: Plan, X: np.ndarray, evalua
         plots.save(fig, run_dir / file)
     _write_html(run_dir, study, plan, table, list(figures), len(X), failed, left_out)
     return Outcome(run_dir, plan.kind, simulated, failed, left_out, table)
-
-
-def _doe_csv(study: Study, X: np.ndarray, evaluations: list[Evaluation]) -> str:
-    f = io.StringIO(newline="")
-    w = csv.writer(f)
-    w.writerow([*(d.parameter for d in study.design_variables), *output_names(study), "status", "error"])
-    for x, e in zip(X, evaluations):
-        w.writerow([*(repr(float(v)) for v in x), *(repr(float(v)) for v in np.concatenate([e.f, e.c])),
-                    e.status, (e.error or "")[:200]])
-    return f.getvalue()
 
 
 def _summary(rows: list[dict[str, Any]], names: list[str], key: str) -> str:
