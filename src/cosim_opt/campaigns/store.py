@@ -306,7 +306,7 @@ class RunStore:
         rows = self._read("SELECT status, error, fmi_log FROM evaluations WHERE status != 'ok'")
         counts: dict[tuple[str, str], int] = {}
         for status, error, log in rows:
-            reason = _reason(error or "", json.loads(log) if log else [])
+            reason = _reason(str(error or ""), _log_lines(log))
             counts[(status, reason)] = counts.get((status, reason), 0) + 1
         return sorted(((s, r, n) for (s, r), n in counts.items()), key=lambda t: -t[2])
 
@@ -353,6 +353,15 @@ def _reason(error: str, log: list[str]) -> str:
         if line.startswith(("[ERROR]", "[FATAL]")):
             return line.split("; ")[0].strip()[:160]
     return error.split("; FMU log: ")[0].strip()[:160]
+
+
+def _log_lines(text: str | None) -> list[str]:
+    """A failure's FMU log; a damaged one counts as none (it only groups the reasons)."""
+    try:
+        lines = json.loads(text) if text else []
+    except ValueError:
+        return []
+    return [str(line) for line in lines] if isinstance(lines, list) else []
 
 
 def failure_lines(failures: list[tuple[str, str, int]], most: int = 8) -> str:
