@@ -144,3 +144,17 @@ def test_runs_lists_an_analysis_with_its_kind(ishigami_fmu, tmp_path, capsys):
     assert main(["runs", str(tmp_path)]) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if str(tmp_path / "d") in x)
     assert " doe " in line and " finished " in line and "    8" in line
+
+
+def test_report_of_an_analysis_reads_its_store_without_writing_and_may_write_elsewhere(ishigami_fmu, tmp_path):
+    out = tmp_path / "d"
+    assert main(["doe", "--fmu", str(ishigami_fmu), "--study", str(ISHIGAMI), "--method", "sobol", "--samples", "8",
+                 "--workers", "0", "--out", str(out)]) == 0
+    store = (out / "run.sqlite").read_bytes()
+    (out / "doe.csv").unlink()
+    assert main(["report", str(out)]) == 0
+    assert main(["report", str(out), "--out", str(tmp_path / "copy")]) == 0
+    assert (out / "run.sqlite").read_bytes() == store  # nor into its journal (it used to set the state)
+    assert not (out / "run.sqlite-wal").exists() or (out / "run.sqlite-wal").stat().st_size == 0
+    assert (tmp_path / "copy" / "doe.csv").read_bytes() == (out / "doe.csv").read_bytes()
+    assert len(read(out / "doe.csv")) == 8
