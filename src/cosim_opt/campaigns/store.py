@@ -195,7 +195,13 @@ class RunStore:
         if self.writable:
             return sqlite3.connect(self.path, isolation_level=None)  # autocommit: each write is durable
         uri = self.path.absolute().as_uri()
-        if os.access(self.run_dir, os.W_OK) or Path(f"{self.path}-wal").exists():
+        if os.access(self.run_dir, os.W_OK):
+            # query_only refuses every write; a read-write connection (unlike mode=ro) lets SQLite
+            # remove the -wal and -shm files it makes when the last reader closes
+            db = sqlite3.connect(self.path, isolation_level=None)
+            db.execute("PRAGMA query_only = ON")
+            return db
+        if Path(f"{self.path}-wal").exists():
             # mode=ro: a live writer's journal is read too (SQLite needs its -shm beside it)
             return sqlite3.connect(f"{uri}?mode=ro", uri=True, isolation_level=None)
         # a read-only directory without a journal: nothing can change the file while it is read
