@@ -18,8 +18,9 @@ import numpy as np
 
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
-from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
 from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
+from cosim_opt.problem.checks import unfed_inputs_note
 from cosim_opt.problem.names import as_file_name, suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
 from cosim_opt.problem.study import ALGORITHMS, Study, load_study, paper_study
@@ -30,9 +31,12 @@ def _study(args: argparse.Namespace) -> Study:
 
 
 def _fmu_path(args: argparse.Namespace, study: Study) -> str:
+    """The study's FMU; says once, before a command runs, which FMU inputs no signal feeds."""
     path = args.fmu or study.fmu
     if path is None:
         raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
+    for note in unfed_inputs_note(study, path):
+        print(note, file=sys.stderr)
     return path
 
 
@@ -222,12 +226,10 @@ def _simulate(args: argparse.Namespace) -> int:
             raise StudyError(unknown)
         reference = evaluator.reference_design
         x = reference.copy()
-        fixed = {}
         for name, value in overrides.items():
             if name in names:
                 x[names.index(name)] = value
-            else:
-                fixed[name] = value
+        fixed = {name: value for name, value in overrides.items() if name not in names}
         evaluation = evaluator.evaluate(x, fixed=fixed)
         if not evaluation.ok:
             if args.json:  # what a script reads: every value null, and why
@@ -237,15 +239,15 @@ def _simulate(args: argparse.Namespace) -> int:
             raise CosimOptError(f"the design does not simulate: {evaluation.error}")
         cases = [case.name for case in evaluator.cases]
         designs = {case: evaluator.response(x, case=case, fixed=fixed) for case in cases}
-        road = {case: evaluator.road_inputs(evaluator.parameters(x, fixed), case)[0] for case in cases}
-        every = {case.name: grid_of(case).output_every for case in evaluator.cases}
+        fed = {case.name: {name: values[::grid_of(case).output_every] for name, values in  # at the output times
+                           evaluator.input_series(evaluator.parameters(x, fixed), case.name)[0].items()}
+               for case in evaluator.cases}
         references = {case: evaluator.response(reference, case=case) for case in cases}
         units, descriptions = evaluator.describe(list(dict.fromkeys(
             n for case in cases for n in evaluator.outputs_of(case))))
     result: dict = {o.name: float(v) for o, v in zip(study.objectives, evaluation.f)}
     result["constraints"] = {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)}
-    result["feasible"] = evaluation.feasible
-    result["load_cases"] = evaluation.cases
+    result.update(feasible=evaluation.feasible, load_cases=evaluation.cases)
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-simulate")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -255,7 +257,7 @@ def _simulate(args: argparse.Namespace) -> int:
     label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
     for case in cases:
         suffix = f"_{case}" if study.load_cases else ""
-        _write_series(out / f"timeseries{suffix}.csv", designs[case], road[case], every[case])
+        _write_series(out / f"timeseries{suffix}.csv", designs[case], fed[case])
         where = f", load case {case}" if study.load_cases else ""
         fig = plots.time_responses(designs[case].times, {f"design ({label})": designs[case].outputs,
                                                          "reference design": references[case].outputs},
@@ -275,9 +277,8 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_series(path: Path, response, road_inputs: dict[str, np.ndarray], every: int) -> None:
-    columns = {"time_s": response.times}
-    columns.update({name: values[::every] for name, values in road_inputs.items()})
+def _write_series(path: Path, response: Response, inputs: dict[str, np.ndarray]) -> None:
+    columns = {"time_s": response.times, **inputs}
     columns.update(response.outputs)
     data = np.column_stack(list(columns.values()))
     np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")

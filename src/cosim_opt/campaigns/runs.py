@@ -135,7 +135,8 @@ def check_settings(settings: Settings) -> None:
 
 
 def road_file(study: Study) -> Path | None:
-    return Path(study.road.csv_path) if study.road.kind == "csv" and study.road.csv_path else None
+    road = study.road
+    return Path(road.csv_path) if road is not None and road.kind == "csv" and road.csv_path else None
 
 
 def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | None = None, *,

@@ -6,11 +6,16 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
+from pathlib import Path
 
-from cosim_opt.fmi.runner import Variable
+from cosim_opt.errors import CosimOptError
+from cosim_opt.fmi.runner import Variable, describe_fmu, read_variables
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
+from cosim_opt.problem import signals
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.study import ISO_CLASSES, ROAD_KINDS, Road, Simulation, Study, file_name_problems
+
+SIGNAL_TYPES = ("Real", "Float64", "Float32")  # the FMI variable types an input signal can feed
 
 MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's arrays
 
@@ -22,7 +27,13 @@ def consistency_problems(study: Study) -> list[str]:
     for case in study.cases():
         where = "" if not study.load_cases else f"load case {case.name!r}: "
         p += [where + problem for problem in _simulation_problems(case.simulation, study)]
-        p += [where + problem for problem in _road_problems(case.road)]
+        if case.road is not None:
+            p += [where + problem for problem in _road_problems(case.road)]
+        own = [inp for inp in case.inputs if inp not in study.inputs or not study.load_cases]
+        p += [where + problem for inp in own for problem in signals.problems(inp)]
+        p += [where + problem for problem in signals.fed_twice(case.signals())]
+    if study.load_cases:
+        p += [problem for inp in study.inputs for problem in signals.problems(inp)]
     p += _load_case_problems(study)
     p += _execution_and_design_problems(study)
     return p
@@ -149,7 +160,8 @@ def _execution_and_design_problems(study: Study) -> list[str]:
 def _grid_problems(sim: Simulation, study: Study) -> list[str]:
     """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory."""
     steps = sim.stop_time_s / sim.step_s
-    columns = 3 * (2 if study.road.rear_input else 1) + len(study.objectives) + len(study.constraints) + 1
+    inputs = max(len(case.signals()) for case in study.cases())
+    columns = 4 * inputs + len(study.objectives) + len(study.constraints) + 1
     needed = (steps + 1) * 8.0 * columns
     try:
         memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
@@ -196,10 +208,13 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
             p.append(f"fixed parameter {name} = {value!r} is below its declared min {v.min}")
         if v.max is not None and value > float(v.max):
             p.append(f"fixed parameter {name} = {value!r} is above its declared max {v.max}")
-    roads = {(c.road.wheelbase_m, c.road.wheelbase_parameters, c.road.front_input, c.road.rear_input,
-              c.road.front_rate_input, c.road.rear_rate_input, c.road.front_curvature_input,
-              c.road.rear_curvature_input): c.road for c in study.cases()}
-    for road in roads.values():  # each distinct mapping once
+    def signal_input(name: str, what: str) -> None:
+        v = lookup(name, what, ("input",), "an input")
+        if v is not None and v.type not in SIGNAL_TYPES:
+            p.append(f"{what}: '{name}' is of type {v.type} in {fmu_name}; a signal feeds only "
+                     f"{', '.join(SIGNAL_TYPES)} inputs")
+
+    for road in dict.fromkeys(c.road for c in study.cases() if c.road is not None):  # each distinct one once
         if road.wheelbase_m is None:
             for name in road.wheelbase_parameters:
                 lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
@@ -207,8 +222,29 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
                     "front_curvature_input", "rear_curvature_input"):
             name = getattr(road, key)
             if name is not None:
-                lookup(name, f"road.{key}", ("input",), "an input")
+                signal_input(name, f"road.{key}")
+    for inp in dict.fromkeys(inp for c in study.cases() for inp in c.inputs):
+        for key, fed in (("", inp.input), (" rate_input", inp.rate_input), (" curvature_input", inp.curvature_input)):
+            if fed is not None:
+                signal_input(fed, f"[[inputs]] {inp.input!r}{key}")
+        for name in inp.position_parameters or ():
+            lookup(name, f"[[inputs]] {inp.input!r} position_parameters {name}", ("parameter",), "a parameter")
     for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
         for item in items:
             lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
     return list(dict.fromkeys(p))
+
+
+def unfed_inputs_note(study: Study, fmu: str) -> list[str]:
+    """[a note naming the FMU's inputs that no signal feeds in some load case], or [] (also for an
+    FMU that cannot be read: the evaluator reports that with the study's other problems)."""
+    try:
+        variables = read_variables(describe_fmu(fmu))
+    except CosimOptError:
+        return []
+    fed = [{name for inp in case.signals() for name in inp.fed()} for case in study.cases()]
+    unfed = [name for name, v in variables.items() if v.causality == "input" and any(name not in f for f in fed)]
+    if not unfed:
+        return []
+    return [f"note: no signal feeds {', '.join(unfed)} of {Path(fmu).name}"
+            + (" in some load case" if study.load_cases else "") + ": they keep their start values"]

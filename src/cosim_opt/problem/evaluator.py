@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim_opt.problem import roads
+from cosim_opt.problem import signals
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.runner import FmuRunner, Grid
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
@@ -67,7 +67,8 @@ class Evaluator:
                                                                   fmu_name=Path(path).name)
             for case in study.cases():
                 where = "" if not study.load_cases else f"load case {case.name!r}: "
-                problems += [where + p for p in roads.problems(case.road, case.simulation.stop_time_s)]
+                problems += [where + p for inp in case.signals()
+                             for p in signals.file_problems(inp, case.simulation.stop_time_s)]
             if problems:
                 raise StudyError(problems)
         except BaseException:
@@ -84,7 +85,7 @@ class Evaluator:
         self._study = study
         self.cases = study.cases()
         self.grid = grid_of(self.cases[0])
-        self._road_cache: dict[tuple[str, float], tuple[dict, dict]] = {}
+        self._input_cache: dict[tuple[str, tuple[float, ...]], tuple[dict, dict]] = {}
         # what each load case must deliver: (name, output, metric) of the objectives and constraints
         items: list[Objective | Constraint] = [*study.objectives, *study.constraints]
         self._needs = {case.name: [(item.name, item.output, item.metric) for item in items
@@ -128,51 +129,23 @@ class Evaluator:
                 params[dv.parameter] = float(value)
         return params
 
-    def wheelbase_m(self, params: dict[str, float], case: str | None = None) -> float:
-        road = self.case(case).road
-        if road.wheelbase_m is not None:
-            return road.wheelbase_m
-        if road.rear_input is None and not road.wheelbase_parameters:
-            return 0.0
-        return float(sum(params[n] if n in params else float(self.runner.variables[n].start or "nan")
-                         for n in road.wheelbase_parameters))
-
-    def road_inputs(self, params: dict[str, float], case: str | None = None
-                    ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, ...]]]:
-        """(inputs, input derivatives) of a load case at every communication point; cached by wheelbase.
-
-        Mapped rate and curvature inputs receive the road across each step as a quadratic
-        (initial slope, curvature); a rate input without a curvature input, the slope of the
-        ramp to the next point. An input with neither gets FMI input derivatives where the
-        FMU can interpolate: (ramp slope, initial slope, curvature), order 2 where it takes it."""
+    def input_series(self, params: dict[str, float], case: str | None = None
+                     ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, ...]]]:
+        """(inputs, input derivatives) of a load case at every communication point, as
+        signals.fmu_inputs gives them; cached by the wheels' positions (which parameters may set)."""
         load_case = self.case(case)
-        wheelbase = self.wheelbase_m(params, load_case.name)
-        cached = self._road_cache.get((load_case.name, wheelbase))
-        if cached is not None:
-            return cached
-        road, sim = load_case.road, load_case.simulation
-        profile = roads.front_profile(road, sim.stop_time_s, sim.step_s, wheelbase)
-        t = grid_of(load_case).times
-        delay = wheelbase / road.speed_m_s
-        inputs: dict[str, np.ndarray] = {}
-        rates: dict[str, tuple[np.ndarray, ...]] = {}
-        for name, rate_name, curvature_name, wheel_profile in (
-                (road.front_input, road.front_rate_input, road.front_curvature_input, profile),
-                (road.rear_input, road.rear_rate_input, road.rear_curvature_input,
-                 lambda tt: profile(np.asarray(tt) - delay))):
-            if name is None:
-                continue
-            height, slope, curvature = roads.quadratic_steps(wheel_profile, t, sim.step_s)
-            inputs[name] = height
-            secant = roads.secant_rates(height, sim.step_s)
-            if rate_name and curvature_name:
-                inputs[rate_name], inputs[curvature_name] = slope, curvature
-            elif rate_name:
-                inputs[rate_name] = secant
-            else:
-                rates[name] = (secant, slope, curvature)
-        self._road_cache[(load_case.name, wheelbase)] = (inputs, rates)
-        return inputs, rates
+        fed = load_case.signals()
+
+        def parameter(name: str) -> float:
+            return params[name] if name in params else float(self.runner.variables[name].start or "nan")
+
+        positions = tuple(signals.position(inp, parameter) for inp in fed)
+        cached = self._input_cache.get((load_case.name, positions))
+        if cached is None:
+            sim = load_case.simulation
+            cached = signals.fmu_inputs(fed, positions, sim.stop_time_s, sim.step_s, grid_of(load_case).times)
+            self._input_cache[(load_case.name, positions)] = cached
+        return cached
 
     def response(self, x: np.ndarray | None, outputs: list[str] | None = None, case: str | None = None,
                  fixed: dict[str, float] | None = None) -> Response:
@@ -181,7 +154,7 @@ class Evaluator:
         load_case = self.case(case)
         names = list(outputs or self.outputs_of(load_case.name))
         params = self.parameters(x, fixed)
-        inputs, rates = self.road_inputs(params, load_case.name)
+        inputs, rates = self.input_series(params, load_case.name)
         grid = grid_of(load_case)
         samples = self.runner.simulate(grid=grid, parameters=params, inputs=inputs, outputs=names,
                                        input_rates=rates)

@@ -1,8 +1,6 @@
-"""Road profiles as pure functions (heights in m, rates in m/s).
-
-`front_profile(road, ...)` turns a study's Road into z(t) under the front wheel; the
-rear wheel sees z(t - wheelbase / speed).
-"""
+"""Road profiles and sampled signals as pure functions (heights in m, rates in m/s): the
+paper's double bump, ISO 8608 random roads, CSV tables, and a sampled signal as values
+and derivatives across each communication step. `problem.signals` puts them together."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,7 +9,6 @@ from typing import Callable
 import numpy as np
 
 from cosim_opt.errors import StudyError
-from cosim_opt.problem.study import Road
 
 # ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m, geometric mean of each class (m^3)
 ISO8608_GD0 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}
@@ -29,7 +26,7 @@ def double_bump(t: np.ndarray, amplitude_m: float,
     return np.where(inside, 0.5 * amplitude_m * (1.0 - np.cos(8.0 * np.pi * t)), 0.0)
 
 
-def iso8608_profile(iso_class: str, length_m: float, seed: int, max_frequency: float,
+def iso8608_profile(iso_class: str, length_m: float, seed: int | list[int], max_frequency: float,
                     n_components: int = 2000) -> Callable[[np.ndarray], np.ndarray]:
     """A random road of an ISO 8608 class as z(x): harmonic superposition of the
     standard's PSD Gd(n) = Gd(n0) (n / n0)^-2 with seeded random phases."""
@@ -50,18 +47,22 @@ def iso8608_profile(iso_class: str, length_m: float, seed: int, max_frequency: f
     return z
 
 
-def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Two columns (time_s or distance_m, height_m), an optional header line; raises
-    StudyError naming every problem of the file."""
+def read_csv_table(path: str | Path, columns: int | None = 2, what: str = "road.csv_path"
+                   ) -> tuple[list[str], np.ndarray]:
+    """A table of numbers (`columns` of them, None: any number >= 2), the first column strictly
+    increasing, an optional header line: (column names, or "1", "2", ... without a header;
+    rows). Raises StudyError naming every problem of the file (`what`: the study's setting)."""
     path = Path(path)
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except FileNotFoundError:
-        raise StudyError([f"road.csv_path: {path} does not exist"]) from None
+        raise StudyError([f"{what}: {path} does not exist"]) from None
     except (OSError, UnicodeDecodeError) as e:
-        raise StudyError([f"road.csv_path: cannot read {path}: {e}"]) from None
+        raise StudyError([f"{what}: cannot read {path}: {e}"]) from None
+    header: list[str] = []
     rows: list[list[float]] = []
     problems: list[str] = []
+    expected = "2 columns (position, height)" if columns == 2 else f"{columns} columns"
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
@@ -70,20 +71,28 @@ def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             values = [float(c) for c in cells]
         except ValueError:
             if not rows and not problems and number == 1:
-                continue  # a header
-            problems.append(f"{path}:{number}: not two numbers: {line[:60]!r}")
+                header = cells
+                continue
+            problems.append(f"{path}:{number}: not {'two ' if columns == 2 else ''}numbers: {line[:60]!r}")
             continue
-        if len(values) != 2:
-            problems.append(f"{path}:{number}: expected 2 columns (position, height), got {len(values)}")
+        if columns is not None and len(values) != columns:
+            problems.append(f"{path}:{number}: expected {expected}, got {len(values)}")
+            continue
+        if columns is None and rows and len(values) != len(rows[0]):
+            problems.append(f"{path}:{number}: expected {len(rows[0])} columns as the first row, got {len(values)}")
             continue
         rows.append(values)
     if len(problems) > 5:
         problems[5:] = [f"{path}: ... and {len(problems) - 5} more such lines"]
-    data = np.array(rows).reshape(-1, 2)
+    width = columns or (len(rows[0]) if rows else 2)
+    data = np.array(rows).reshape(-1, width)
     if len(data) < 2:
-        problems.append(f"{path}: a road profile needs at least 2 rows of (position, height), it has {len(data)}")
+        problems.append(f"{path}: a {'road profile' if columns == 2 else 'signal'} needs at least 2 rows "
+                        f"of ({'position, height' if columns == 2 else 'time, values'}), it has {len(data)}")
+    elif width < 2:
+        problems.append(f"{path}: expected a first column of times and at least one column of values")
     elif not np.all(np.isfinite(data)):
-        problems.append(f"{path}: the profile holds NaN or infinite values "
+        problems.append(f"{path}: the {'profile' if columns == 2 else 'table'} holds NaN or infinite values "
                         f"(line {_line_of(lines, int(np.flatnonzero(~np.all(np.isfinite(data), axis=1))[0]))})")
     elif np.any(np.diff(data[:, 0]) <= 0):
         first = int(np.flatnonzero(np.diff(data[:, 0]) <= 0)[0]) + 1
@@ -91,6 +100,14 @@ def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                         f"(it does not at line {_line_of(lines, first)})")
     if problems:
         raise StudyError(problems)
+    if len(header) != width:
+        header = [str(i + 1) for i in range(width)]
+    return header, data
+
+
+def read_csv_profile(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Two columns (time_s or distance_m, height_m), an optional header line."""
+    _, data = read_csv_table(path)
     return data[:, 0], data[:, 1]
 
 
@@ -107,43 +124,6 @@ def _line_of(lines: list[str], row: int) -> int:
         if seen == row:
             return number
     return len(lines)
-
-
-def problems(road: Road, stop_time_s: float) -> list[str]:
-    """What is wrong with the road's data (a CSV file) for this simulation, before any runs."""
-    if road.kind != "csv" or road.csv_path is None:
-        return []
-    try:
-        position, _ = read_csv_profile(road.csv_path)
-    except StudyError as e:
-        return e.problems
-    scale = 1.0 if road.csv_by == "time" else road.speed_m_s
-    end = stop_time_s * scale
-    if position[0] > 0 or position[-1] < end * (1 - 1e-12):
-        unit = "s" if road.csv_by == "time" else "m"
-        return [f"{road.csv_path}: the profile covers {position[0]:g}..{position[-1]:g} {unit}, "
-                f"the simulation needs 0..{end:g} {unit} (stop_time_s = {stop_time_s:g}"
-                + (f" at {road.speed_m_s:g} m/s)" if road.csv_by == "distance" else ")")]
-    return []
-
-
-def front_profile(road: Road, stop_time_s: float, step_s: float,
-                  wheelbase_m: float) -> Callable[[np.ndarray], np.ndarray]:
-    """z(t) under the front wheel for the study's road."""
-    v = road.speed_m_s
-    if road.kind == "double_bump":
-        return lambda t: double_bump(t, road.amplitude_m)
-    if road.kind == "iso8608":
-        length = road.length_m or v * stop_time_s + wheelbase_m
-        zx = iso8608_profile(road.iso_class, length, road.seed, max_frequency=1.0 / (2.0 * v * step_s))
-        return lambda t: zx(v * np.asarray(t))
-    if road.kind == "csv":
-        assert road.csv_path is not None  # checks.consistency_problems: a csv road has a path
-        position, height = read_csv_profile(road.csv_path)  # its coverage: problems(), at validation
-        scale = 1.0 if road.csv_by == "time" else v
-        # before the profile starts (the rear wheel at t < delay) the first height holds
-        return lambda t: np.interp(scale * np.asarray(t), position, height)
-    raise StudyError([f"road.kind = {road.kind!r} is unknown"])
 
 
 def quadratic_steps(profile: Callable[[np.ndarray], np.ndarray], t: np.ndarray, step_s: float

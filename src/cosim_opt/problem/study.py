@@ -1,4 +1,4 @@
-"""A study: which FMU, how to simulate it, the road, the design variables, the objectives.
+"""A study: which FMU, how to simulate it, its input signals, the design variables, the objectives.
 
 Frozen dataclasses, loaded from TOML (`load_study`, `study_from_dict`: every unknown key,
 missing key and wrong type reported at once in a `StudyError`) and written back
@@ -21,6 +21,8 @@ import numpy as np
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.problem.names import file_name_problem, suggest
+from cosim_opt.problem.signals import SETTINGS, Input, allowed, not_a_setting
+from cosim_opt.problem.signals import problems as input_problems
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -40,7 +42,8 @@ class Simulation:
 
 @dataclass(frozen=True)
 class Road:
-    """The road scenario and which FMU inputs receive it.
+    """The road scenario and which FMU inputs receive it: sugar for the road (or iso8608) signals
+    of one or two wheels (`road_signals`), kept as the paper's studies wrote it.
 
     kind: "double_bump" (the paper's: amplitude_m), "iso8608" (random road of
     iso_class A-H, length_m, seed) or "csv" (csv_path, a profile by "time" or "distance").
@@ -113,13 +116,40 @@ class Constraint:
         return out
 
 
+def road_signals(road: Road | None) -> tuple[Input, ...]:
+    """What a [road] means: the signal each wheel sees, the rear one wheelbase behind the front."""
+    if road is None:
+        return ()
+    if road.kind == "iso8608":
+        wheel = Input(road.front_input, "iso8608", iso_class=road.iso_class, seed=road.seed,
+                      length_m=road.length_m, speed_m_s=road.speed_m_s)
+    elif road.kind == "csv":
+        wheel = Input(road.front_input, "road", profile="csv", csv_path=road.csv_path, csv_by=road.csv_by,
+                      speed_m_s=road.speed_m_s)
+    else:
+        wheel = Input(road.front_input, "road", profile="double_bump", amplitude=road.amplitude_m,
+                      speed_m_s=road.speed_m_s)
+    front = dataclasses.replace(wheel, rate_input=road.front_rate_input, curvature_input=road.front_curvature_input)
+    if road.rear_input is None:
+        return (front,)
+    rear = dataclasses.replace(wheel, input=road.rear_input, rate_input=road.rear_rate_input,
+                               curvature_input=road.rear_curvature_input, position_m=road.wheelbase_m,
+                               position_parameters=None if road.wheelbase_m is not None else road.wheelbase_parameters)
+    return front, rear
+
+
 @dataclass(frozen=True)
 class LoadCase:
-    """A named scenario: the study's road and simulation with some keys replaced (resolved)."""
+    """A named scenario: the study's road, inputs and simulation with some keys replaced (resolved)."""
 
     name: str
-    road: "Road"
+    road: "Road | None"
     simulation: "Simulation"
+    inputs: tuple[Input, ...] = ()
+
+    def signals(self) -> tuple[Input, ...]:
+        """Every signal this case feeds the FMU: its [road]'s, then its [[inputs]]."""
+        return road_signals(self.road) + self.inputs
 
 
 @dataclass(frozen=True)
@@ -155,7 +185,8 @@ class Optimiser:
 class Study:
     name: str
     simulation: Simulation
-    road: Road
+    road: Road | None = None
+    inputs: tuple[Input, ...] = ()
     design_variables: tuple[DesignVariable, ...] = ()
     fixed_parameters: dict[str, float] = field(default_factory=dict)
     objectives: tuple[Objective, ...] = ()
@@ -167,7 +198,7 @@ class Study:
 
     def cases(self) -> tuple[LoadCase, ...]:
         """The load cases; a study without [[load_cases]] is one, named "default"."""
-        return self.load_cases or (LoadCase("default", self.road, self.simulation),)
+        return self.load_cases or (LoadCase("default", self.road, self.simulation, self.inputs),)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The design box: the design variables' lower and upper bounds, in their order."""
@@ -266,7 +297,7 @@ def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Bu
 
 _TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
 _TYPES = {"float": float, "str": str, "int": int, "float | None": float, "str | None": str,
-          "int | None": int, "tuple[str, ...]": tuple}
+          "int | None": int, "tuple[str, ...]": tuple, "tuple[str, ...] | None": tuple}
 
 
 def _expected_type(cls: type, name: str) -> type | None:
@@ -283,9 +314,9 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
         if key not in known:
             problems.append(f"{source}: unknown key '{key}'{suggest(key, known)}")
     simulation = _build(Simulation, data.get("simulation", {}), f"{source}: [simulation]", problems)
-    if "road" not in data:
-        problems.append(f"{source}: missing table [road] (which FMU inputs take the road, and which road)")
-    road = _build(Road, data.get("road", {}), f"{source}: [road]", problems)
+    road = _build(Road, data["road"], f"{source}: [road]", problems) if "road" in data else None
+    raw_inputs = _list(data, "inputs", source, problems)
+    inputs = _inputs(raw_inputs, source, text, problems)
     dvs = [_build(DesignVariable, d, f"{source}: [[design_variables]] #{i + 1}", problems)
            for i, d in enumerate(_list(data, "design_variables", source, problems))]
     objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
@@ -305,18 +336,22 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
             problems.append(f"{where}{_line_of(text, 'name', case['name'])}: {bad_name}")
         where = f"{source}: load case {case['name']!r}"
         for key in case:
-            if key not in ("name", "road", "simulation"):
-                problems.append(f"{where}: unknown key '{key}'{suggest(key, ['name', 'road', 'simulation'])}"
-                                " (a load case replaces keys of road and simulation)")
+            if key not in _CASE_KEYS:
+                problems.append(f"{where}: unknown key '{key}'{suggest(key, _CASE_KEYS)}"
+                                " (a load case replaces keys of road, simulation and inputs)")
         overrides = {k: case.get(k, {}) for k in ("road", "simulation")}
         if not all(isinstance(v, dict) for v in overrides.values()):
             problems.append(f"{where}: road and simulation must be tables of keys to replace")
             continue
-        case_road = _build(Road, {**data.get("road", {}), **overrides["road"]}, f"{where}: road", problems)
+        case_road = None
+        if "road" in data or "road" in case:
+            case_road = _build(Road, {**data.get("road", {}), **overrides["road"]}, f"{where}: road", problems)
         case_sim = _build(Simulation, {**data.get("simulation", {}), **overrides["simulation"]},
                           f"{where}: simulation", problems)
-        if case_road is not None and case_sim is not None:
-            load_cases.append(LoadCase(case["name"], case_road, case_sim))
+        case_inputs = inputs if "inputs" not in case else \
+            _case_inputs(case["inputs"], raw_inputs, inputs, where, problems)
+        if not (case_road is None and ("road" in data or "road" in case)) and case_sim is not None:
+            load_cases.append(LoadCase(case["name"], case_road, case_sim, case_inputs))
     fixed = data.get("fixed_parameters", {})
     if not isinstance(fixed, dict):
         problems.append(f"{source}: [fixed_parameters] must be a table of parameter names to numbers")
@@ -340,11 +375,54 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
     if problems:
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
-    assert simulation and road and execution and optimiser
-    return Study(name=name, fmu=fmu, simulation=simulation, road=road,
+    assert simulation and execution and optimiser
+    return Study(name=name, fmu=fmu, simulation=simulation, road=road, inputs=inputs,
                  design_variables=tuple(d for d in dvs if d), fixed_parameters={k: float(v) for k, v in fixed.items()},
                  objectives=tuple(o for o in objectives if o), execution=execution, load_cases=tuple(load_cases),
                  constraints=tuple(c for c in constraints if c), optimiser=optimiser)
+
+
+_CASE_KEYS = ("name", "road", "simulation", "inputs")
+
+
+def _inputs(entries: list[Any], source: str, text: str, problems: list[str], table: str = "[[inputs]]"
+            ) -> tuple[Input, ...]:
+    """[[inputs]] entries as Inputs, every problem named with the line of its `input = ...`."""
+    built = []
+    for i, entry in enumerate(entries):
+        name = entry.get("input") if isinstance(entry, dict) else None
+        at = f"{source}{_line_of(text, 'input', name)}: {table}" if isinstance(name, str) else \
+            f"{source}: {table} #{i + 1}"
+        if isinstance(entry, dict) and entry.get("signal") in SETTINGS:  # keys of no signal, named as such
+            known = ("input", "signal", *allowed(entry["signal"]))
+            problems += [f"{at}: {not_a_setting(str(name), entry['signal'], key)}" for key in entry if key not in known]
+            entry = {key: value for key, value in entry.items() if key in known}
+        inp = _build(Input, entry, at, problems)
+        if inp is not None:
+            problems += [f"{at}: {p}" for p in input_problems(inp)]
+            built.append(inp)
+    return tuple(built)
+
+
+def _case_inputs(overrides: Any, raw: list[Any], inputs: tuple[Input, ...], where: str,
+                 problems: list[str]) -> tuple[Input, ...]:
+    """A load case's inputs: the study's, each entry of `overrides` replacing settings of the input
+    it names (all of them if it names another signal) or adding one the study does not feed."""
+    if not isinstance(overrides, list) or not all(isinstance(o, dict) and isinstance(o.get("input"), str)
+                                                  for o in overrides):
+        problems.append(f"{where}: inputs: expected an array of tables, each naming its input, e.g. "
+                        "inputs = [{input = \"u\", amplitude = 3.0}]")
+        return inputs
+    by_name = {inp.input: inp for inp in inputs}
+    study_raw = {e["input"]: e for e in raw if isinstance(e, dict) and isinstance(e.get("input"), str)}
+    for override in overrides:
+        base = study_raw.get(override["input"], {})
+        if "signal" in override and override["signal"] != base.get("signal"):
+            base = {}
+        changed = _inputs([{**base, **override}], where, "", problems, "inputs")
+        if changed:
+            by_name[override["input"]] = changed[0]
+    return tuple(by_name.values())
 
 
 def _line_of(text: str, key: str, value: str) -> str:
@@ -389,13 +467,17 @@ def load_study(path: str | Path) -> Study:
     base = path.parent.absolute()  # the study's paths mean the same from any working directory
     if study.fmu is not None and not Path(study.fmu).is_absolute():
         study = dataclasses.replace(study, fmu=str(base / study.fmu))
-    def absolute(road: Road) -> Road:
-        if road.csv_path is None or Path(road.csv_path).is_absolute():
-            return road
-        return dataclasses.replace(road, csv_path=str(base / road.csv_path))
+    def absolute(path: str | None) -> str | None:
+        return path if path is None or Path(path).is_absolute() else str(base / path)
 
-    return dataclasses.replace(study, road=absolute(study.road), load_cases=tuple(
-        dataclasses.replace(case, road=absolute(case.road)) for case in study.load_cases))
+    def road(road: Road | None) -> Road | None:
+        return road and dataclasses.replace(road, csv_path=absolute(road.csv_path))
+
+    def inputs(inputs: tuple[Input, ...]) -> tuple[Input, ...]:
+        return tuple(dataclasses.replace(i, csv_path=absolute(i.csv_path)) for i in inputs)
+
+    return dataclasses.replace(study, road=road(study.road), inputs=inputs(study.inputs), load_cases=tuple(
+        dataclasses.replace(case, road=road(case.road), inputs=inputs(case.inputs)) for case in study.load_cases))
 
 
 def write_study(study: Study, path: str | Path) -> None:
