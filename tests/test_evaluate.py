@@ -57,7 +57,7 @@ def test_evaluator_equals_plain_simulate_fmu(halfcar_fmu):
     design = np.array([12000.0, 8000.0, 1500.0, 700.0, 80000.0, 120000.0])
     with Evaluator(study, halfcar_fmu) as evaluator:
         fast = evaluator.objectives(design)
-        inputs, _ = evaluator.road_inputs(evaluator.parameters(design))
+        inputs, _ = evaluator.input_series(evaluator.parameters(design))
         t = evaluator.grid.times
     names = list(inputs)
     signals = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in names])
@@ -118,12 +118,12 @@ def test_a_failing_simulation_raises_with_the_fmus_log_and_the_next_one_runs(hal
 def test_the_wheelbase_comes_from_the_fmus_parameters(halfcar_fmu):
     study = paper_study()
     with Evaluator(study, halfcar_fmu) as evaluator:
-        assert evaluator.wheelbase_m({}) == pytest.approx(2.7)
-        assert evaluator.wheelbase_m({"a": 1.0}) == pytest.approx(2.45)
-        inputs, rates = evaluator.road_inputs({})
+        inputs, rates = evaluator.input_series({})
+        shorter, _ = evaluator.input_series({"a": 1.0})  # a + b = 1.0 + 1.45 m
     assert set(inputs) == {"z01", "z02", "dz01", "dz02", "ddz01", "ddz02"} and rates == {}
     t = np.arange(451) * 0.01
-    np.testing.assert_allclose(inputs["z02"], double_bump(t - 0.09, 0.08))
+    np.testing.assert_allclose(inputs["z02"], double_bump(t - 2.7 / 30.0, 0.08))
+    np.testing.assert_allclose(shorter["z02"], double_bump(t - 2.45 / 30.0, 0.08))
 
 
 def test_missing_and_broken_fmus_are_reported(tmp_path):
@@ -169,7 +169,7 @@ def test_each_design_gets_the_rear_delay_of_its_own_wheelbase(halfcar_fmu, a, b)
     delay = (a + b) / 30.0
     front, rear = raised_cosine_bumps(t), raised_cosine_bumps(t - delay)
     with Evaluator(study, halfcar_fmu) as evaluator:
-        inputs, _ = evaluator.road_inputs(evaluator.parameters(x))
+        inputs, _ = evaluator.input_series(evaluator.parameters(x))
         np.testing.assert_allclose(inputs["z01"], front, atol=1e-15)
         np.testing.assert_allclose(inputs["z02"], rear, atol=1e-15)
         got = evaluator.response(x, ["defl_front", "defl_rear", "acc_rear"])

@@ -6,11 +6,21 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cosim_opt.problem.roads import problems as road_problems
-from cosim_opt.problem.roads import ISO8608_GD0, double_bump, front_profile, iso8608_profile, secant_rates
-from cosim_opt.problem.study import Road
+from cosim_opt.problem.roads import ISO8608_GD0, double_bump, iso8608_profile, secant_rates
+from cosim_opt.problem.signals import file_problems, fmu_inputs
+from cosim_opt.problem.study import Road, road_signals
 
-ROAD = Road(front_input="zf", rear_input="zr")
+ROAD = Road(front_input="zf", rear_input="zr", wheelbase_m=2.7)
+
+
+def front_profile(road: Road, stop_time_s: float, t: np.ndarray) -> np.ndarray:
+    """The heights [road] feeds its front wheel at times t (steps of 0.01 s)."""
+    front, rear = road_signals(road)
+    return fmu_inputs([front, rear], [0.0, road.wheelbase_m], stop_time_s, 0.01, t)[0]["zf"]
+
+
+def road_problems(road: Road, stop_time_s: float) -> list[str]:
+    return [p for signal in road_signals(road) for p in file_problems(signal, stop_time_s)]
 
 
 def test_double_bump_follows_the_papers_formula():
@@ -46,12 +56,12 @@ def test_csv_profiles_by_time_and_by_distance(tmp_path):
     path = tmp_path / "road.csv"
     path.write_text("distance_m,height_m\n0,0\n30,0.3\n60,0\n")
     by_distance = dataclasses.replace(ROAD, kind="csv", csv_path=str(path), csv_by="distance", speed_m_s=15.0)
-    z = front_profile(by_distance, 4.0, 0.01, 2.7)
-    np.testing.assert_allclose(z(np.array([0.0, 1.0, 2.0, 4.0])), [0.0, 0.15, 0.3, 0.0])
+    z = front_profile(by_distance, 4.0, np.array([0.0, 1.0, 2.0, 4.0]))
+    np.testing.assert_allclose(z, [0.0, 0.15, 0.3, 0.0])
     path.write_text("0,0\n1,0.1\n2,0\n")
     by_time = dataclasses.replace(ROAD, kind="csv", csv_path=str(path), csv_by="time")
-    z = front_profile(by_time, 2.0, 0.01, 2.7)
-    np.testing.assert_allclose(z(np.array([-0.5, 0.5, 1.0])), [0.0, 0.05, 0.1])
+    z = front_profile(by_time, 2.0, np.array([-0.5, 0.5, 1.0]))
+    np.testing.assert_allclose(z, [0.0, 0.05, 0.1])
 
 
 def test_csv_profile_problems_are_named(tmp_path):

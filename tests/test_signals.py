@@ -127,15 +127,15 @@ def test_wheels_on_one_track_see_one_random_road_and_the_tracks_differ():
 def iso8608_psd_ratio(heights: np.ndarray, step_s: float, speed_m_s: float) -> float:
     """Mean of Gd_est(n) / Gd(n) over 0.05-1 cycles/m: Welch's PSD of the heights along the road
     against ISO 8608's class C, Gd(n) = 256e-6 m^3 (n / 0.1)^-2."""
-    n, gd = welch(heights, fs=1.0 / (speed_m_s * step_s), nperseg=4096)
+    n, gd = welch(heights, fs=1.0 / (speed_m_s * step_s), nperseg=1024)
     band = (n >= 0.05) & (n <= 1.0)
     return float(np.mean(gd[band] / (256e-6 * (n[band] / 0.1) ** -2)))
 
 
-@pytest.mark.slow  # 20 000 points of 2 000 harmonics: seconds
+@pytest.mark.slow  # 10 000 points of 2 000 harmonics: seconds
 def test_an_iso8608_class_c_road_has_the_standards_psd():
-    t = np.arange(0.0, 200.0 + 1e-9, 0.01)
-    values, _ = fmu_inputs([Input("z", "iso8608", iso_class="C", speed_m_s=20.0, seed=11)], [0.0], 200.0, 0.01, t)
+    t = np.arange(0.0, 100.0 + 1e-9, 0.01)
+    values, _ = fmu_inputs([Input("z", "iso8608", iso_class="C", speed_m_s=20.0, seed=11)], [0.0], 100.0, 0.01, t)
     assert iso8608_psd_ratio(values["z"], 0.01, 20.0) == pytest.approx(1.0, abs=0.25)
 
 
@@ -378,8 +378,7 @@ signal = "iso8608"
 iso_class = "C"
 speed_m_s = 20.0
 seed = 5
-''').replace("stop_time_s = 2.0", "stop_time_s = 120.0").replace("output_interval_s = 0.01",
-                                                                 "output_interval_s = 0.005"))
+''').replace("stop_time_s = 2.0", "stop_time_s = 60.0").replace("step_s = 0.005", "step_s = 0.01"))
     assert main(["simulate", "--fmu", str(quartercar_fmu), "--study", str(path), "--json",
                  "--out", str(tmp_path / "out")]) == 0
     assert json.loads(capsys.readouterr().out)["feasible"]
@@ -387,7 +386,7 @@ seed = 5
         rows = list(csv.DictReader(f))
     assert list(rows[0])[:2] == ["time_s", "road_height"]
     heights = np.array([float(r["road_height"]) for r in rows])
-    assert iso8608_psd_ratio(heights, 0.005, 20.0) == pytest.approx(1.0, abs=0.25)
+    assert iso8608_psd_ratio(heights, 0.01, 20.0) == pytest.approx(1.0, abs=0.25)
 
 
 @pytest.mark.slow

@@ -118,7 +118,7 @@ def test_unreadable_and_invalid_files(tmp_path):
     with pytest.raises(StudyError) as e:
         load_study(bad)
     assert any("step_s: expected a number" in p for p in e.value.problems)
-    assert any("missing table [road]" in p for p in e.value.problems)
+    assert not any("[road]" in p for p in e.value.problems)  # an FMU without inputs needs none
 
 
 def _rewrite_zip(src: Path, dest: Path, skip=lambda name: False, replace=None) -> None:
