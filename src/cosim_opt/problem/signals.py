@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -28,6 +29,7 @@ from cosim_opt.problem import roads
 from cosim_opt.problem.names import suggest
 
 ISO_CLASSES = "ABCDEFGH"
+ROAD_KINDS = ("double_bump", "iso8608", "csv")
 PROFILES = ("double_bump", "csv")
 TRACKS = ("left", "right")
 CSV_BY = ("time", "distance")
@@ -84,6 +86,58 @@ class Input:
     def fed(self) -> list[str]:
         """The FMU inputs this signal feeds: its input, and its rate and curvature inputs."""
         return [n for n in (self.input, self.rate_input, self.curvature_input) if n is not None]
+
+
+@dataclass(frozen=True)
+class Road:
+    """The road scenario and which FMU inputs receive it: sugar for the road (or iso8608) signals
+    of one or two wheels (`road_signals`), kept as the paper's studies wrote it.
+
+    kind: "double_bump" (the paper's: amplitude_m), "iso8608" (random road of
+    iso_class A-H, length_m, seed) or "csv" (csv_path, a profile by "time" or "distance").
+    The rear wheel (if the model has one) sees the front profile delayed by wheelbase / speed; the wheelbase is
+    wheelbase_m if given, else the sum of the FMU parameters named in wheelbase_parameters.
+    Rate inputs (optional) receive the road's slope over each communication step.
+    """
+
+    front_input: str
+    rear_input: str | None = None  # None: a single-track model (a quarter car)
+    kind: str = "double_bump"
+    speed_m_s: float = 30.0
+    amplitude_m: float = 0.08
+    iso_class: str = "C"
+    length_m: float | None = None
+    seed: int = 1
+    csv_path: str | None = None
+    csv_by: str = "time"
+    wheelbase_m: float | None = None
+    wheelbase_parameters: tuple[str, ...] = ()
+    front_rate_input: str | None = None
+    rear_rate_input: str | None = None
+    front_curvature_input: str | None = None
+    rear_curvature_input: str | None = None
+
+
+def road_signals(road: Road | None) -> tuple[Input, ...]:
+    """What a [road] means: the signal each wheel sees, the rear one wheelbase behind the front."""
+    if road is None:
+        return ()
+    if road.kind == "iso8608":
+        wheel = Input(road.front_input, "iso8608", iso_class=road.iso_class, seed=road.seed,
+                      length_m=road.length_m, speed_m_s=road.speed_m_s)
+    elif road.kind == "csv":
+        wheel = Input(road.front_input, "road", profile="csv", csv_path=road.csv_path, csv_by=road.csv_by,
+                      speed_m_s=road.speed_m_s)
+    else:
+        wheel = Input(road.front_input, "road", profile="double_bump", amplitude=road.amplitude_m,
+                      speed_m_s=road.speed_m_s)
+    front = dataclasses.replace(wheel, rate_input=road.front_rate_input, curvature_input=road.front_curvature_input)
+    if road.rear_input is None:
+        return (front,)
+    rear = dataclasses.replace(wheel, input=road.rear_input, rate_input=road.rear_rate_input,
+                               curvature_input=road.rear_curvature_input, position_m=road.wheelbase_m,
+                               position_parameters=None if road.wheelbase_m is not None else road.wheelbase_parameters)
+    return front, rear
 
 
 def problems(inp: Input) -> list[str]:

@@ -3,7 +3,9 @@
 Frozen dataclasses, loaded from TOML (`load_study`, `study_from_dict`: every unknown key,
 missing key and wrong type reported at once in a `StudyError`) and written back
 (`write_study`); the checks of their values, on their own and against an FMU, are
-`problem.checks`. Every FMU variable name lives here as data, never in code: another
+`problem.checks`. A load case replaces keys of [road] and [simulation], and settings of
+[[inputs]] matched by input name (`inputs = [{input = "u", amplitude = 3.0}]`; naming another
+signal replaces all of that input's settings, naming an input the study does not feed adds it). Every FMU variable name lives here as data, never in code: another
 vehicle FMU needs another study file, not another program. The paper's study
 (SPEC sections 1-4) is `paper_study()`, shipped as examples/paper.toml.
 """
@@ -21,14 +23,13 @@ import numpy as np
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.problem.names import file_name_problem, suggest
-from cosim_opt.problem.signals import SETTINGS, Input, allowed, not_a_setting
+from cosim_opt.problem.signals import (ISO_CLASSES, ROAD_KINDS, SETTINGS, Input, Road, allowed, not_a_setting,
+                                      road_signals)
 from cosim_opt.problem.signals import problems as input_problems
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
-ROAD_KINDS = ("double_bump", "iso8608", "csv")
-ISO_CLASSES = "ABCDEFGH"
 
 
 @dataclass(frozen=True)
@@ -38,36 +39,6 @@ class Simulation:
     stop_time_s: float = 4.5
     step_s: float = 0.01
     output_interval_s: float = 0.01
-
-
-@dataclass(frozen=True)
-class Road:
-    """The road scenario and which FMU inputs receive it: sugar for the road (or iso8608) signals
-    of one or two wheels (`road_signals`), kept as the paper's studies wrote it.
-
-    kind: "double_bump" (the paper's: amplitude_m), "iso8608" (random road of
-    iso_class A-H, length_m, seed) or "csv" (csv_path, a profile by "time" or "distance").
-    The rear wheel (if the model has one) sees the front profile delayed by wheelbase / speed; the wheelbase is
-    wheelbase_m if given, else the sum of the FMU parameters named in wheelbase_parameters.
-    Rate inputs (optional) receive the road's slope over each communication step.
-    """
-
-    front_input: str
-    rear_input: str | None = None  # None: a single-track model (a quarter car)
-    kind: str = "double_bump"
-    speed_m_s: float = 30.0
-    amplitude_m: float = 0.08
-    iso_class: str = "C"
-    length_m: float | None = None
-    seed: int = 1
-    csv_path: str | None = None
-    csv_by: str = "time"
-    wheelbase_m: float | None = None
-    wheelbase_parameters: tuple[str, ...] = ()
-    front_rate_input: str | None = None
-    rear_rate_input: str | None = None
-    front_curvature_input: str | None = None
-    rear_curvature_input: str | None = None
 
 
 @dataclass(frozen=True)
@@ -114,28 +85,6 @@ class Constraint:
         if self.lower is not None:
             out = max(out, (self.lower - value) / (abs(self.lower) or 1.0))
         return out
-
-
-def road_signals(road: Road | None) -> tuple[Input, ...]:
-    """What a [road] means: the signal each wheel sees, the rear one wheelbase behind the front."""
-    if road is None:
-        return ()
-    if road.kind == "iso8608":
-        wheel = Input(road.front_input, "iso8608", iso_class=road.iso_class, seed=road.seed,
-                      length_m=road.length_m, speed_m_s=road.speed_m_s)
-    elif road.kind == "csv":
-        wheel = Input(road.front_input, "road", profile="csv", csv_path=road.csv_path, csv_by=road.csv_by,
-                      speed_m_s=road.speed_m_s)
-    else:
-        wheel = Input(road.front_input, "road", profile="double_bump", amplitude=road.amplitude_m,
-                      speed_m_s=road.speed_m_s)
-    front = dataclasses.replace(wheel, rate_input=road.front_rate_input, curvature_input=road.front_curvature_input)
-    if road.rear_input is None:
-        return (front,)
-    rear = dataclasses.replace(wheel, input=road.rear_input, rate_input=road.rear_rate_input,
-                               curvature_input=road.rear_curvature_input, position_m=road.wheelbase_m,
-                               position_parameters=None if road.wheelbase_m is not None else road.wheelbase_parameters)
-    return front, rear
 
 
 @dataclass(frozen=True)
