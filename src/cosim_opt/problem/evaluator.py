@@ -70,7 +70,7 @@ class Evaluator:
                 problems += [where + p for inp in case.signals()
                              for p in signals.file_problems(inp, case.simulation.stop_time_s)]
             if problems:
-                raise StudyError(problems)
+                raise StudyError(list(dict.fromkeys(problems)))
         except BaseException:
             self.runner.close()
             raise

@@ -47,7 +47,7 @@ def iso8608_profile(iso_class: str, length_m: float, seed: int | list[int], max_
     return z
 
 
-def read_csv_table(path: str | Path, columns: int | None = 2, what: str = "road.csv_path"
+def read_csv_table(path: str | Path, columns: int | None = 2, what: str = "csv_path"
                    ) -> tuple[list[str], np.ndarray]:
     """A table of numbers (`columns` of them, None: any number >= 2), the first column strictly
     increasing, an optional header line: (column names, or "1", "2", ... without a header;

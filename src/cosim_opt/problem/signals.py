@@ -214,18 +214,18 @@ def fed_twice(inputs: Sequence[Input]) -> list[str]:
 
 
 def file_problems(inp: Input, stop_time_s: float) -> list[str]:
-    """What is wrong with a csv signal's or csv road's file for this simulation, before any runs."""
+    """What is wrong with a csv signal's or csv road's file for this simulation, before any runs
+    (named by the file: two wheels on one file get the same lines)."""
     if inp.csv_path is None or problems(inp):
         return []
-    where = f"input {inp.input!r} ({inp.signal}): "
     try:
         header, data = _table(inp)
     except StudyError as e:
-        return [where + p for p in e.problems]
+        return e.problems
     by_distance = inp.signal == "road" and inp.csv_by == "distance"
     end = stop_time_s * ((inp.speed_m_s or 1.0) if by_distance else 1.0)
     if inp.signal == "csv" and _column(inp, header) is None:
-        return [f"{where}column = {inp.column!r} is not a column of {inp.csv_path} (it has "
+        return [f"input {inp.input!r} ({inp.signal}): column = {inp.column!r} is not a column of {inp.csv_path} (it has "
                 f"{', '.join(header[1:])}){suggest(inp.column or '', header[1:])}"]
     if data[0, 0] > 0 or data[-1, 0] < end * (1 - 1e-12):
         unit = "m" if by_distance else "s"
@@ -237,9 +237,7 @@ def file_problems(inp: Input, stop_time_s: float) -> list[str]:
 
 def _table(inp: Input) -> tuple[list[str], np.ndarray]:
     assert inp.csv_path is not None
-    if inp.signal == "road":
-        return roads.read_csv_table(inp.csv_path)
-    return roads.read_csv_table(inp.csv_path, None, what=f"input {inp.input!r}: csv_path")
+    return roads.read_csv_table(inp.csv_path, 2 if inp.signal == "road" else None, what="csv_path")
 
 
 def _column(inp: Input, header: list[str]) -> int | None:
