@@ -231,6 +231,11 @@ input = "q"
 signal = "iso8608"
 iso_class = "J"
 speed_m_s = 20.0
+
+[[inputs]]
+input = "v"
+signal = "constant"
+value = 1.0
 '''))
     with pytest.raises(StudyError) as e:
         load_study(path)
@@ -244,9 +249,10 @@ speed_m_s = 20.0
         f"(line {line['w']}): [[inputs]]: input 'w' (sine): missing setting 'frequency_hz'",
         f"(line {line['v']}): [[inputs]]: input 'v' (sine): frequency_hz = -2.0: a frequency cannot be negative",
         f"(line {line['q']}): [[inputs]]: input 'q' (iso8608): iso_class = 'J' must be one of the ISO 8608 classes",
+        f"(line {line['v']}): [[inputs]]: input 'v' is named twice",
     ):
         assert phrase in text, f"missing: {phrase}\n--- got:\n{text}"
-    assert len(e.value.problems) == 5
+    assert len(e.value.problems) == 6
 
 
 def test_an_input_fed_twice_is_refused():
@@ -397,3 +403,34 @@ def test_inputs_no_signal_feeds_are_named_once(quartercar_fmu, tmp_path, capsys)
                  "--out", str(tmp_path / "out")]) == 0
     err = capsys.readouterr().err
     assert err.count("note: no signal feeds road_height of") == 1 and "keep their start values" in err
+
+
+@pytest.mark.slow
+def test_a_sine_reaches_the_quarter_car_as_an_independent_integration_sees_it(quartercar_fmu, tmp_path):
+    from scipy.integrate import solve_ivp
+    path = tmp_path / "sine.toml"
+    path.write_text(study_text('''
+[[inputs]]
+input = "road_height"
+signal = "sine"
+amplitude = 0.01
+frequency_hz = 2.0
+''').replace("stop_time_s = 2.0", "stop_time_s = 1.0"))
+    with Evaluator(load_study(path), quartercar_fmu) as evaluator:
+        comfort, travel = evaluator.objectives(np.array([20000.0, 1500.0]))
+    # the quarter car written out again (its start values), the input held over each 5 ms step
+    ms, mu, ks, cs, kt = 300.0, 40.0, 20000.0, 1500.0, 180000.0
+    t = np.arange(201) * 0.005
+    road = 0.01 * np.sin(4 * np.pi * t)
+
+    def rhs(_, x, z0):
+        f = ks * (x[0] - x[1]) + cs * (x[2] - x[3])
+        return [x[2], x[3], -f / ms, (f - kt * (x[1] - z0)) / mu]
+
+    x, acc, deflection = np.zeros(4), [0.0], [0.0]
+    for k in range(200):
+        x = solve_ivp(rhs, (t[k], t[k + 1]), x, args=(road[k],), rtol=1e-10, atol=1e-13).y[:, -1]
+        acc.append(rhs(0, x, road[k])[2])
+        deflection.append(x[0] - x[1])
+    assert comfort == pytest.approx(np.sqrt(np.mean(np.array(acc[::2]) ** 2)), rel=1e-4)
+    assert travel == pytest.approx(np.max(np.abs(deflection[::2])), rel=1e-4)

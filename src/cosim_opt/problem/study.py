@@ -347,7 +347,9 @@ def _inputs(entries: list[Any], source: str, text: str, problems: list[str], tab
             problems += [f"{at}: {not_a_setting(str(name), entry['signal'], key)}" for key in entry if key not in known]
             entry = {key: value for key, value in entry.items() if key in known}
         inp = _build(Input, entry, at, problems)
-        if inp is not None:
+        if inp is not None and inp.input in (b.input for b in built):
+            problems.append(f"{at}: input {inp.input!r} is named twice: one signal feeds one input")
+        elif inp is not None:
             problems += [f"{at}: {p}" for p in input_problems(inp)]
             built.append(inp)
     return tuple(built)
