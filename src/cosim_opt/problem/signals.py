@@ -17,9 +17,9 @@ numpy's default_rng(seed), the right track's from default_rng([seed, 1]).
 """
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
 import dataclasses
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -34,7 +34,6 @@ PROFILES = ("double_bump", "csv")
 TRACKS = ("left", "right")
 CSV_BY = ("time", "distance")
 COMMON = ("rate_input", "curvature_input")  # any signal: FMU inputs that take its slope and curvature
-_ALONG_THE_ROAD = ("speed_m_s", "position_m", "position_parameters")
 # signal -> (required settings, optional settings)
 SETTINGS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "constant": (("value",), ()),
@@ -146,7 +145,7 @@ def problems(inp: Input) -> list[str]:
     where = f"input {inp.input!r}"
     if inp.signal not in SETTINGS:
         return [f"{where}: signal = {inp.signal!r} is not one of {', '.join(SETTINGS)}{suggest(inp.signal, SETTINGS)}"]
-    required, optional = SETTINGS[inp.signal]
+    required, _ = SETTINGS[inp.signal]
     where = f"input {inp.input!r} ({inp.signal})"
     p = [not_a_setting(inp.input, inp.signal, key) for key in inp.settings() if key not in allowed(inp.signal)]
     p += [f"{where}: missing setting '{key}' (a {inp.signal} needs {', '.join(required)})"
@@ -225,8 +224,8 @@ def file_problems(inp: Input, stop_time_s: float) -> list[str]:
     by_distance = inp.signal == "road" and inp.csv_by == "distance"
     end = stop_time_s * ((inp.speed_m_s or 1.0) if by_distance else 1.0)
     if inp.signal == "csv" and _column(inp, header) is None:
-        return [f"input {inp.input!r} ({inp.signal}): column = {inp.column!r} is not a column of {inp.csv_path} (it has "
-                f"{', '.join(header[1:])}){suggest(inp.column or '', header[1:])}"]
+        return [f"input {inp.input!r} ({inp.signal}): column = {inp.column!r} is not a column of "
+                f"{inp.csv_path} (it has {', '.join(header[1:])}){suggest(inp.column or '', header[1:])}"]
     if data[0, 0] > 0 or data[-1, 0] < end * (1 - 1e-12):
         unit = "m" if by_distance else "s"
         return [f"{inp.csv_path}: the profile covers {data[0, 0]:g}..{data[-1, 0]:g} {unit}, the simulation "

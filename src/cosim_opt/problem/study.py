@@ -5,8 +5,9 @@ missing key and wrong type reported at once in a `StudyError`) and written back
 (`write_study`); the checks of their values, on their own and against an FMU, are
 `problem.checks`. A load case replaces keys of [road] and [simulation], and settings of
 [[inputs]] matched by input name (`inputs = [{input = "u", amplitude = 3.0}]`; naming another
-signal replaces all of that input's settings, naming an input the study does not feed adds it). Every FMU variable name lives here as data, never in code: another
-vehicle FMU needs another study file, not another program. The paper's study
+signal replaces all of that input's settings, naming an input the study does not feed adds it).
+Every FMU variable name lives here as data, never in code: another vehicle FMU needs another
+study file, not another program. The paper's study
 (SPEC sections 1-4) is `paper_study()`, shipped as examples/paper.toml.
 """
 from __future__ import annotations
@@ -337,7 +338,7 @@ _CASE_KEYS = ("name", "road", "simulation", "inputs")
 def _inputs(entries: list[Any], source: str, text: str, problems: list[str], table: str = "[[inputs]]"
             ) -> tuple[Input, ...]:
     """[[inputs]] entries as Inputs, every problem named with the line of its `input = ...`."""
-    built = []
+    built: list[Input] = []
     for i, entry in enumerate(entries):
         name = entry.get("input") if isinstance(entry, dict) else None
         at = f"{source}{_line_of(text, 'input', name)}: {table}" if isinstance(name, str) else \
