@@ -255,6 +255,16 @@ value = 1.0
     assert len(e.value.problems) == 6
 
 
+def test_a_bad_signal_stops_the_command_before_anything_runs(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(study_text('[[inputs]]\ninput = "u"\nsignal = "chirp"\namplitude = 1.0\nf0_hz = 1.0\n'))
+    assert main(["simulate", "--fmu", str(tmp_path / "none.fmu"), "--study", str(path),
+                 "--out", str(tmp_path / "out")]) == 2
+    line = path.read_text().splitlines().index('input = "u"') + 1
+    assert f"(line {line}): [[inputs]]: input 'u' (chirp): missing setting 'f1_hz'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_input_fed_twice_is_refused():
     data = {"simulation": {}, "road": {"front_input": "u", "wheelbase_m": 0.0},
             "inputs": [{"input": "u", "signal": "constant", "value": 1.0},
