@@ -10,6 +10,7 @@ listed, reported into another folder and exported.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import dataclasses
 import fcntl
 import json
@@ -170,8 +171,17 @@ def make_dir(folder: Path, option: str = "--out") -> None:
         raise CosimOptError(f"cannot create the directory {folder}: {e.strerror}; choose another {option}") from None
 
 
-def road_file(study: Study) -> Path | None:
-    return Path(study.road.csv_path) if study.road.kind == "csv" and study.road.csv_path else None
+def input_files(study: Study) -> list[Path]:
+    """Every file the study's input signals read (CSV roads and signals), of every load case."""
+    return sorted({Path(signal.csv_path) for case in study.cases() for signal in case.signals() if signal.csv_path})
+
+
+def inputs_sha256(files: list[Path]) -> str | None:
+    """One hash of the input files: a lone file's own sha256 (what stores of a single CSV road
+    recorded), else the hash of every file's path and sha256."""
+    if len(files) <= 1:
+        return sha256_of(files[0]) if files else None
+    return hashlib.sha256("\n".join(f"{f}:{sha256_of(f)}" for f in files).encode()).hexdigest()
 
 
 @contextlib.contextmanager
@@ -191,11 +201,10 @@ def new_run(study: Study, fmu: Path, evaluator: Evaluator, out: str | Path | Non
             for name in _STARTUP_FILES - {LOCK}:  # a run killed while starting: start it again
                 (run_dir / name).unlink(missing_ok=True)
             resolved = dataclasses.replace(study, fmu=str(fmu))
-            road = road_file(study)
             store = RunStore(run_dir, create=True)
             try:
                 store.set_meta(kind=kind, study=resolved.to_dict(), fmu=str(fmu), fmu_sha256=sha256_of(fmu),
-                               road_sha256=sha256_of(road) if road else None,
+                               road_sha256=inputs_sha256(input_files(study)),
                                fmu_guid=evaluator.runner.model_description.guid,
                                versions=report.package_versions(), started=timestamp(), **meta)
                 write_study(resolved, run_dir / "study.toml")
@@ -273,13 +282,14 @@ def _checked_inputs(meta: RunMeta, study: Study, fmu: str | Path | None) -> Path
     if sha != meta.fmu_sha256:
         raise CosimOptError(f"{path} is not the FMU this run used (sha256 {sha[:12]}... != recorded "
                             f"{(meta.fmu_sha256 or '?')[:12]}...): pass --fmu with the original FMU")
-    road = road_file(study)
-    if road is not None:
-        if not road.is_file():
-            raise CosimOptError(f"the run's road file {road} is gone; put it back to continue")
-        if meta.road_sha256 and sha256_of(road) != meta.road_sha256:
-            raise CosimOptError(f"the road file {road} changed since the run started (its sha256 differs "
-                                "from the recorded one): restore it, or start a new run")
+    files = input_files(study)
+    for file in files:
+        if not file.is_file():
+            raise CosimOptError(f"the run's input file {file} is gone; put it back to continue")
+    if files and meta.road_sha256 and inputs_sha256(files) != meta.road_sha256:
+        raise CosimOptError(f"the input file{'s' if len(files) > 1 else ''} {', '.join(map(str, files))} changed "
+                            "since the run started (the sha256 differs from the recorded one): restore "
+                            f"{'them' if len(files) > 1 else 'it'}, or start a new run")
     return path
 
 
