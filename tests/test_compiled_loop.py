@@ -1,5 +1,6 @@
-"""The compiled co-simulation loop (master.c) gives the Python loops' answers exactly, keeps
-their failure reports, and falls back to them, with one warning, where it cannot be built."""
+"""The compiled co-simulation loop (master.c) gives the Python reference loop's answers exactly,
+keeps its failure reports, refuses wrong arguments with a Python error, and falls back to the
+Python loop, saying so in the runner's loop_info (no warning), where it cannot be built."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim_opt.fmi import runner as fmu_module
+from cosim_opt.fmi import compiled as compiled_module
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.study import load_study, paper_study
 
@@ -16,11 +17,12 @@ FMUS = Path(__file__).resolve().parent / "fmus"
 
 def both_loops(study, fmu, x, outputs):
     with Evaluator(study, fmu) as evaluator:
-        assert fmu_module.compiled_loop() is not None, "the compiled loop should build on this machine"
-        compiled = evaluator.response(x, outputs).outputs
+        assert evaluator.runner.loop_info["loop"] == "compiled", "the compiled loop should build on this machine"
+        in_c = evaluator.response(x, outputs).outputs
         evaluator.runner.use_compiled_loop = False
-        python = evaluator.response(x, outputs).outputs
-    return compiled, python
+        assert evaluator.runner.loop_info["loop"] == "python"
+        in_python = evaluator.response(x, outputs).outputs
+    return in_c, in_python
 
 
 @pytest.mark.parametrize("case", ["halfcar, rate and curvature inputs", "native, input derivatives 1 and 2",
@@ -49,17 +51,17 @@ def test_a_failure_in_the_compiled_loop_names_the_call_and_the_time(native_fmu):
     assert (e.value.function, e.value.status, e.value.time_s) == ("fmi2DoStep", "ERROR", 0.05)
 
 
-def test_without_a_compiler_the_python_loop_runs_after_one_warning(halfcar_fmu, monkeypatch):
-    monkeypatch.setattr(fmu_module, "_compiled", None)
-    monkeypatch.setattr(fmu_module.shutil, "which", lambda name: None)
+def test_without_a_compiler_the_python_loop_runs_and_the_runner_says_why(halfcar_fmu, monkeypatch):
+    monkeypatch.setattr(compiled_module, "_compiled", None)
+    monkeypatch.setattr(compiled_module, "_unavailable", None)
+    monkeypatch.setattr(compiled_module.shutil, "which", lambda name: None)
     monkeypatch.setenv("PATH", "")
     with Evaluator(paper_study(), halfcar_fmu) as evaluator:
-        with pytest.warns(RuntimeWarning, match="compiled co-simulation loop is not available"):
-            first = evaluator.objectives(evaluator.reference_design)
-        again = evaluator.objectives(evaluator.reference_design)  # no second warning
+        first = evaluator.objectives(evaluator.reference_design)  # no warning: pytest makes them errors
+        info = evaluator.runner.loop_info
+    assert info["loop"] == "python" and info["reason"] == "no C compiler (cc, gcc) on PATH"
     np.testing.assert_allclose(first, [26.2486, 30.2760, 0.408284, 0.412755], rtol=1e-5)
-    np.testing.assert_array_equal(first, again)
-    monkeypatch.setattr(fmu_module, "_compiled", None)  # let the next test build it again
+    monkeypatch.setattr(compiled_module, "_unavailable", None)  # let the next test build it again
 
 
 def test_a_native_half_car_driven_through_input_derivatives_meets_the_exact_road(halfcar_native_fmu):
@@ -84,3 +86,36 @@ def test_a_native_fmi3_fmu_runs_in_the_compiled_loop_as_in_the_python_loop(nativ
         with pytest.raises(SimulationError, match=r"fmi3DoStep failed with status 3 \(ERROR\) at t = 0.05 s") as e:
             evaluator.objectives(np.array([0.1]))
     assert "planted FMI 3 error" in str(e.value)
+
+
+def fmi3_values(**changes):
+    n = 10
+    values = dict(component=1, set_real=2, do_step=3, get_real=4, in_vr=np.zeros(1, np.uint32),
+                  U=np.zeros((n + 1, 1)), changed=np.ones(n + 1, np.uint8), out_vr=np.zeros(2, np.uint32),
+                  Y=np.zeros((n + 1, 2)), every=1, n_steps=n, t=np.arange(n + 1) * 0.1, h=0.1,
+                  where=np.zeros(1, np.int32), which=np.zeros(1, np.int32))
+    values.update(changes)
+    return {k: v for k, v in values.items() if v is not None}
+
+
+def test_the_signature_table_turns_named_values_into_the_c_arguments():
+    args = compiled_module.c_arguments("run_fmi3", fmi3_values())
+    table = compiled_module.SIGNATURES["run_fmi3"]
+    assert len(args) == len(table) == 17  # master.c's run_fmi3 takes 17 parameters
+    by_name = {a.name: v for a, v in zip(table, args)}
+    assert by_name["n_in"].value == 1 and by_name["n_out"].value == 2  # sizes come from the arrays
+    assert by_name["h"].value == 0.1 and by_name["n_steps"].value == 10
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"U": np.zeros((11, 1), np.float32)}, "U must be a C-ordered float64 array, not float32 array"),
+    ({"in_vr": [0]}, "in_vr must be a C-ordered uint32 array, not list"),
+    ({"Y": np.zeros((2, 11)).T}, "Y must be a C-ordered float64 array"),
+    ({"n_steps": 10.0}, "n_steps must be an int, not float"),
+    ({"h": "0.1"}, "h must be a number, not str"),
+    ({"get_real": None}, "missing get_real"),
+    ({"n_in": 1}, "unexpected n_in"),
+])
+def test_a_wrong_argument_to_the_compiled_loop_is_a_python_error(change, message):
+    with pytest.raises(TypeError, match=message):
+        compiled_module.c_arguments("run_fmi3", fmi3_values(**change))

@@ -1,0 +1,169 @@
+"""The compiled co-simulation loop: master.c, built once per machine with its C compiler, and
+its C signatures written down once (SIGNATURES), used both to load the library (argtypes)
+and to turn named values into checked ctypes arguments, so that a wrong value raises a
+TypeError here instead of crashing the process inside C."""
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from cosim_opt.fmi.plan import CALLS, CallFailed, StepPlan
+
+
+@dataclass(frozen=True)
+class Arg:
+    """One C parameter: a scalar of `ctype`, or (dtype set) a pointer to a C-ordered numpy
+    array of that element type; size_of: a size_t filled with that array's length."""
+
+    name: str
+    ctype: Any
+    dtype: Any = None
+    size_of: str | None = None
+
+
+def _array(name: str, dtype: Any) -> Arg:
+    return Arg(name, ctypes.c_void_p, np.dtype(dtype))
+
+
+def _size(name: str, of: str) -> Arg:
+    return Arg(name, ctypes.c_size_t, size_of=of)
+
+
+_FUNCTION, _INT, _DOUBLE = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+_COMMON_TAIL = (_array("out_vr", np.uint32), _size("n_out", "out_vr"), _array("Y", np.float64),
+                Arg("every", _INT), Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE),
+                _array("where", np.int32), _array("which", np.int32))
+SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return int (0 or a status)
+    "run_fmi2": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("set_derivatives", _FUNCTION),
+                 Arg("do_step", _FUNCTION), Arg("get_real", _FUNCTION), _array("in_vr", np.uint32),
+                 _size("n_in", "in_vr"), _array("U", np.float64), _array("changed", np.uint8),
+                 _array("der_vr", np.uint32), _size("n_der", "der_vr"), _array("orders", np.int32),
+                 _array("D", np.float64), *_COMMON_TAIL),
+    "run_fmi3": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("do_step", _FUNCTION),
+                 Arg("get_real", _FUNCTION), _array("in_vr", np.uint32), _size("n_in", "in_vr"),
+                 _array("U", np.float64), _array("changed", np.uint8), *_COMMON_TAIL),
+}
+
+
+def c_arguments(function: str, values: Mapping[str, Any]) -> list[Any]:
+    """The ctypes arguments of master.c's `function` from named values (sizes are derived)."""
+    table = SIGNATURES[function]
+    expected = {a.name for a in table if a.size_of is None}
+    if set(values) != expected:
+        missing, extra = sorted(expected - set(values)), sorted(set(values) - expected)
+        raise TypeError(f"{function}: " + "; ".join(
+            ([f"missing {', '.join(missing)}"] if missing else []) + ([f"unexpected {', '.join(extra)}"] if extra else [])))
+    out: list[Any] = []
+    for arg in table:
+        if arg.size_of is not None:
+            out.append(arg.ctype(values[arg.size_of].size))
+            continue
+        value = values[arg.name]
+        if arg.dtype is not None:
+            if not isinstance(value, np.ndarray) or value.dtype != arg.dtype or not value.flags.c_contiguous:
+                got = f"{value.dtype} array" if isinstance(value, np.ndarray) else type(value).__name__
+                raise TypeError(f"{function}: {arg.name} must be a C-ordered {arg.dtype} array, not {got}")
+            out.append(arg.ctype(value.ctypes.data))
+        else:
+            number = (int, float) if arg.ctype is _DOUBLE else int
+            if isinstance(value, bool) or not isinstance(value, number):
+                raise TypeError(f"{function}: {arg.name} must be {'a number' if arg.ctype is _DOUBLE else 'an int'}, "
+                                f"not {type(value).__name__}")
+            out.append(arg.ctype(value))
+    return out
+
+
+def bind(library: ctypes.CDLL) -> ctypes.CDLL:
+    """Declare master.c's functions on its loaded library, from SIGNATURES."""
+    for name, table in SIGNATURES.items():
+        getattr(library, name).argtypes = [a.ctype for a in table]
+        getattr(library, name).restype = ctypes.c_int
+    return library
+
+
+_compiled: ctypes.CDLL | None = None
+_unavailable: str | None = None  # why the compiled loop cannot run here, once known
+
+
+def compiled_loop() -> tuple[ctypes.CDLL | None, str | None]:
+    """(master.c's library, None), built and cached once per machine; or (None, why not)."""
+    global _compiled, _unavailable
+    if _compiled is None and _unavailable is None:
+        if os.environ.get("COSIM_OPT_PYTHON_LOOP"):
+            _unavailable = "COSIM_OPT_PYTHON_LOOP is set"
+        else:
+            try:
+                _compiled = bind(_build_master())
+            except Exception as e:  # no compiler, a failed build, no writable folder
+                _unavailable = str(e) if isinstance(e, RuntimeError) else f"{type(e).__name__}: {e}"
+    return _compiled, _unavailable
+
+
+def _build_master() -> ctypes.CDLL:
+    import hashlib
+    import platform
+    import subprocess
+    import tempfile
+    from importlib import resources
+    source = resources.files("cosim_opt.fmi").joinpath("master.c").read_bytes()
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise RuntimeError("no C compiler (cc, gcc) on PATH")
+    tag = hashlib.sha256(source + platform.machine().encode() + platform.system().encode()).hexdigest()[:16]
+    suffix = ".dll" if platform.system() == "Windows" else ".so"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cosim-opt"
+    for folder in (cache, Path(tempfile.gettempdir()) / "cosim-opt"):
+        library = folder / f"master-{tag}{suffix}"
+        try:
+            if not library.exists():
+                folder.mkdir(parents=True, exist_ok=True)
+                c_file = folder / f"master-{tag}.{os.getpid()}.c"
+                partial = folder / f"master-{tag}.{os.getpid()}{suffix}"
+                c_file.write_bytes(source)
+                subprocess.run([compiler, "-O2", "-shared", "-fPIC", str(c_file), "-o", str(partial)], check=True,
+                               capture_output=True, timeout=120)
+                c_file.unlink()
+                os.replace(partial, library)  # atomic: workers compiling at once agree on one file
+        except OSError:
+            continue  # an unwritable folder: the next one
+        return ctypes.CDLL(str(library))
+    raise RuntimeError("no writable folder for the compiled loop")
+
+
+def _addresses(fmu: Any, fmi3: bool) -> dict[str, int]:
+    """The FMU's own functions by address, looked up once per loaded library."""
+    found = getattr(fmu, "_cosim_opt_addresses", None)
+    if found is None:
+        names = [n for n in CALLS[fmi3] if n != "fmi3SetRealInputDerivatives"]
+        found = {n: ctypes.cast(fmu.dll[n], ctypes.c_void_p).value for n in names}
+        fmu._cosim_opt_addresses = found
+    return found
+
+
+def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndarray) -> None:
+    """The whole stepping loop in C, the FMU's functions called by address; outputs into Y."""
+    set_real, set_derivatives, do_step, get_real = CALLS[plan.fmi3]
+    address = _addresses(fmu, plan.fmi3)
+    where, which = np.zeros(1, np.int32), np.zeros(1, np.int32)
+    values: dict[str, Any] = dict(
+        component=fmu.component, set_real=address[set_real], do_step=address[do_step], get_real=address[get_real],
+        in_vr=plan.in_vr, U=plan.U, changed=plan.changed, out_vr=plan.out_vr, Y=Y, every=plan.grid.output_every,
+        n_steps=plan.grid.n_steps, t=plan.times, h=plan.grid.step_s, where=where, which=which)
+    if not plan.fmi3:
+        values.update(set_derivatives=address[set_derivatives], der_vr=plan.der_vr, orders=plan.orders, D=plan.D)
+    function = "run_fmi3" if plan.fmi3 else "run_fmi2"
+    n = plan.grid.n_steps
+    shapes = {"U": (n + 1, plan.in_vr.size), "D": (n + 1, plan.der_vr.size), "changed": (n + 1,), "t": (n + 1,),
+              "Y": (n // plan.grid.output_every + 1, plan.out_vr.size)}
+    for name, shape in shapes.items():  # C reads and writes these by index: a short array would crash it
+        if name in values and values[name].shape != shape:
+            raise ValueError(f"{function}: {name} has the shape {values[name].shape}, not {shape}")
+    status = getattr(library, function)(*c_arguments(function, values))
+    if status > 1:
+        raise CallFailed(plan, int(which[0]), int(where[0]), status)

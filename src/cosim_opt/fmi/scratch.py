@@ -1,0 +1,83 @@
+"""Where FMUs are unpacked: one folder per process, <temp>/cosim-opt-<pid>, removed at exit;
+the folders of processes that died without cleaning up (a kill, SIGKILL included) are found
+by their dead pid and removed when the next process makes its own."""
+from __future__ import annotations
+
+import atexit
+import os
+import re
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+
+from cosim_opt.errors import FmuError
+
+_FOLDER = re.compile(r"cosim-opt-(\d+)$")
+_mine: Path | None = None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
+
+
+def remove_stale_folders() -> None:
+    """Delete the unpacking folders of processes that no longer run."""
+    root = Path(tempfile.gettempdir())
+    try:
+        entries = list(root.iterdir())
+    except OSError:
+        return
+    for entry in entries:
+        match = _FOLDER.match(entry.name)
+        if match and int(match.group(1)) != os.getpid() and not _alive(int(match.group(1))):
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def _remove_mine() -> None:
+    global _mine
+    if _mine is not None and _mine.name == f"cosim-opt-{os.getpid()}":  # not a forked child's copy
+        shutil.rmtree(_mine, ignore_errors=True)
+        _mine = None
+
+
+def process_folder() -> Path:
+    """This process's unpacking folder, made on first use (after removing stale ones)."""
+    global _mine
+    folder = Path(tempfile.gettempdir()) / f"cosim-opt-{os.getpid()}"
+    if _mine != folder:  # the first use in this process
+        remove_stale_folders()
+        shutil.rmtree(folder, ignore_errors=True)  # a dead process's, whose pid this one reuses
+        if _mine is None:
+            atexit.register(_remove_mine)
+        _mine = folder
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def unpack(path: Path, into: Path | None = None) -> Path:
+    """Extract the FMU (already checked by model.check_archive) into a new folder of `into`
+    (default: this process's folder); a file that cannot be written is named, with what to do."""
+    folder = Path(tempfile.mkdtemp(prefix=f"{path.stem}-", dir=into or process_folder()))
+    with zipfile.ZipFile(path) as archive:
+        for member in archive.infolist():
+            try:
+                archive.extract(member, folder)
+            except OSError as e:
+                shutil.rmtree(folder, ignore_errors=True)
+                if e.errno == 27:  # EFBIG: the process's file-size limit (RLIMIT_FSIZE)
+                    advice = (f"the file-size limit of this process (ulimit -f) is below its {member.file_size} "
+                              "bytes: raise it (ulimit -f unlimited)")
+                elif e.errno == 28:  # ENOSPC
+                    advice = "the disk is full: free space there, or set TMPDIR to a folder on another disk"
+                else:
+                    advice = "set TMPDIR to a writable folder"
+                raise FmuError(f"cannot unpack {path.name}: writing {member.filename} into {folder.parent} "
+                               f"failed ({e.strerror or e}); {advice}") from None
+    return folder
