@@ -7,6 +7,7 @@
  *             exactly for u quadratic across each step from its value and its first and
  *             second derivatives (canInterpolateInputs), so the values the importer sends show;
  *             u_mid = u in the middle of the last step.
+ * Instantiated with loggingOn, it logs a debug message every step; its errors it logs always.
  * Compiled with -DFIRST_ORDER_ONLY it refuses second derivatives, as many FMUs do.
  * Value references: 0 p, 1 q, 2 u, 3 y, 4 area, 5 last_du (the last derivative received), 6 u_mid. */
 #include <math.h>
@@ -18,6 +19,7 @@
 typedef struct {
     fmi2CallbackFunctions cb;
     fmi2String name;
+    fmi2Boolean logging;
     double v[7];
     double du, ddu;
 } Inst;
@@ -32,6 +34,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Inst *s = calloc(1, sizeof(Inst));
     s->cb = *cb;
     s->name = name;
+    s->logging = logging;
     s->v[0] = 0.9; s->v[1] = 1.0;
     return s;
 }
@@ -73,6 +76,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     Inst *s = c;
     double p = s->v[0];
+    if (s->logging) say(s, fmi2OK, "fmi2DoStep: a step begins");
     if (t >= 0.05 - 1e-12) {
         if (p < 0.2) { say(s, fmi2Error, "planted error: p < 0.2"); return fmi2Error; }
         if (p < 0.4) { say(s, fmi2Fatal, "planted fatal: p < 0.4"); return fmi2Fatal; }

@@ -99,8 +99,7 @@ class FmuRunner:
         # FMI 2: (component, instance, status, category, message); FMI 3: (env, status, category, message)
         status, category, message = args[-3:]
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-        label = status_label(status) if 0 <= status < 6 else str(status)
-        self._log.append(f"[{label}] {text}")
+        self._log.append(f"[{status_label(status)}] {text}")
         if len(self._log) > 2 * LOG_KEPT:  # a chatty FMU must not grow memory without bound
             del self._log[:-LOG_KEPT]
 
@@ -185,8 +184,10 @@ class FmuRunner:
                 return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
                                      input_rates=input_rates)
             status = getattr(e, "status", None)
+            # debug logging on: the whole log was asked for; off: an FMU's OK messages are noise
+            log = self._log if self.debug_logging else [m for m in self._log if not m.startswith("[OK]")]
             raise SimulationError(
-                f"simulation of {self.path.name} failed: {e}", [m for m in self._log if not m.startswith("[OK]")],
+                f"simulation of {self.path.name} failed: {e}", log,
                 function=getattr(e, "function", None), time_s=e.time_s if isinstance(e, CallFailed) else None,
                 status=status_label(status) if isinstance(status, int) and 0 <= status < 6 else None) from None
         if not np.all(np.isfinite(Y)):
