@@ -7,14 +7,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from cosim_opt.errors import CosimOptError
+from cosim_opt.fmi.model import describe_fmu
+from cosim_opt.fmi.preflight import contained_process
+from cosim_opt.fmi.runner import loop_info_of
+from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.protocol import OnResult, lost
 from cosim_opt.problem.study import Study
@@ -51,17 +55,16 @@ class FmuPlugin(WorkerPlugin):
         self.data, self.sha256 = data, sha256
         self.name = f"cosim-opt-fmu-{sha256[:16]}"
 
-    def setup(self, worker=None) -> None:
-        folder = Path(tempfile.gettempdir()) / "cosim-opt-fmus"
-        folder.mkdir(exist_ok=True)
-        path = folder / f"{self.sha256}.{os.getpid()}.fmu"  # per process: teardown removes its own
+    def setup(self, worker: object = None) -> None:
+        # in this process's unpacking folder: removed at exit, or by the next process if this one is killed
+        path = process_folder() / f"{self.sha256}.fmu"
         if not path.exists():
             partial = path.with_suffix(".partial")
             partial.write_bytes(self.data)
             partial.replace(path)
         _dask_fmus[self.sha256] = path
 
-    def teardown(self, worker=None) -> None:
+    def teardown(self, worker: object = None) -> None:
         path = _dask_fmus.pop(self.sha256, None)
         for key in [k for k in _dask_evaluators if k[0] == self.sha256]:
             _dask_evaluators.pop(key).close()
@@ -76,6 +79,7 @@ def _dask_evaluate(batch: list, study: Study, sha256: str, key: str) -> list:
             path = _dask_fmus.get(sha256)
             if path is None:
                 raise CosimOptError(f"the FMU {sha256[:12]}... is not installed on this Dask worker")
+            contained_process()  # a crash costs this Dask worker only: its nanny starts another
             evaluator = _dask_evaluators[(sha256, key)] = Evaluator(study, path)
         name = f"dask pid {os.getpid()}"
         return [(index, evaluator.evaluate(x, name)) for index, x in batch]
@@ -110,6 +114,9 @@ class DaskRunner:
             raise CosimOptError(f"the Dask scheduler at {address} has no worker (waited {start_timeout_s:g} s): "
                                 f"start some with 'dask worker {address} --nthreads 1'") from None
         self.client.register_plugin(FmuPlugin(data, self.sha256))
+        # each worker builds (or not) its own compiled loop: this machine's view, said as such
+        self.loop_info: dict[str, Any] = {**loop_info_of(describe_fmu(fmu)), "loop": "chosen on each Dask worker",
+                                          "reason": None}
 
     @property
     def live_workers(self) -> int:
@@ -118,7 +125,7 @@ class DaskRunner:
         except Exception:
             return 0
 
-    def _submit(self, batch: list):
+    def _submit(self, batch: list[tuple[int, np.ndarray]]) -> Any:
         return self.client.submit(_dask_evaluate, batch, self.study, self.sha256, self.key, pure=False)
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:

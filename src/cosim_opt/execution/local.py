@@ -9,23 +9,30 @@
   is an optional dependency).
 
 Every runner calls `on_result(index, evaluation)` as soon as a design is done, so the run
-store can save it at once.
+store can save it at once, and says through `loop_info` which co-simulation loop simulates.
+
+Workers leave interrupts to their parent (which stops them through their pipe) and exit
+quietly when it goes away; each unpacks the FMU in its own folder (fmi.scratch), which a
+killed worker's successor removes.
 """
 from __future__ import annotations
 
 import multiprocessing
 import os
-import shutil
-import tempfile
+import signal
 import time
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cosim_opt.errors import CosimOptError
+from cosim_opt.fmi.model import describe_fmu
+from cosim_opt.fmi.preflight import contained_process
+from cosim_opt.fmi.runner import loop_info_of
+from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.protocol import OnResult, lost
 from cosim_opt.problem.study import Study
@@ -43,6 +50,11 @@ class SerialRunner:
     def live_workers(self) -> int:
         return 1
 
+    @property
+    def loop_info(self) -> dict[str, Any]:
+        """fmi.runner.loop_info_of: the loop this process simulates with."""
+        return self.evaluator.runner.loop_info
+
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         for i, x in enumerate(X):
             on_result(i, self.evaluator.evaluate(x, "main"))
@@ -53,34 +65,38 @@ class SerialRunner:
 
 
 # -- local worker processes ------------------------------------------------------------
-def _worker_main(conn, study: Study, fmu: str, workdir: str) -> None:
+def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
     """A worker: open the FMU once, then evaluate batches, sending each result at once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
+    contained_process()  # a crash here costs only this worker: no pre-flight child
     name = f"pid {os.getpid()}"
+    evaluator = None
     try:
-        evaluator = Evaluator(study, fmu, workdir=workdir)
-    except Exception as e:
-        conn.send(("broken", f"{type(e).__name__}: {e}"))
-        return
-    conn.send(("ready", name))
-    try:
+        try:
+            evaluator = Evaluator(study, fmu)
+        except Exception as e:
+            conn.send(("broken", f"{type(e).__name__}: {e}"))
+            return
+        conn.send(("ready", name))
         while True:
             batch = conn.recv()
             if batch is None:
                 break
             for index, x in batch:
                 conn.send(("result", index, evaluator.evaluate(x, name)))
-    except (EOFError, KeyboardInterrupt):
-        pass
+    except (EOFError, OSError):
+        pass  # the parent went away (a broken pipe): nobody is left to tell
     finally:
-        evaluator.close()
+        if evaluator is not None:
+            evaluator.close()
 
 
 @dataclass
 class _Worker:
     process: Any  # a spawned multiprocessing Process
-    conn: Any  # its end of the Pipe
+    conn: Connection  # its end of the Pipe
     ready: bool = False
-    batch: list = field(default_factory=list)  # (index, x) still to finish, in order
+    batch: list[tuple[int, np.ndarray]] = field(default_factory=list)  # still to finish, in order
     started: float = 0.0  # when the design at batch[0] began
 
 
@@ -98,15 +114,14 @@ class ProcessRunner:
         self.timeout_s = timeout_s
         self.batch_size = batch_size
         self._context = multiprocessing.get_context("spawn")  # never fork a loaded PythonFMU
-        # the workers extract the FMU in here: a killed worker's copy goes with it at close()
-        self._workdir = tempfile.mkdtemp(prefix="cosim-opt-workers-")
+        self._loop_info: dict[str, Any] | None = None
         self._workers: list[_Worker] = [self._start() for _ in range(workers)]
         self.replaced = 0
         self._failed_starts = 0
 
     def _start(self) -> _Worker:
         parent, child = self._context.Pipe()
-        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu, self._workdir),
+        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu),
                                         daemon=True)
         process.start()
         child.close()
@@ -115,6 +130,13 @@ class ProcessRunner:
     @property
     def live_workers(self) -> int:
         return sum(w.process.is_alive() for w in self._workers)
+
+    @property
+    def loop_info(self) -> dict[str, Any]:
+        """fmi.runner.loop_info_of: the loop the workers simulate with (same machine, same code)."""
+        if self._loop_info is None:
+            self._loop_info = loop_info_of(describe_fmu(self.fmu))
+        return self._loop_info
 
     def _replace(self, worker: _Worker) -> None:
         if worker.process.is_alive():
@@ -215,5 +237,5 @@ class ProcessRunner:
                 w.process.kill()
                 w.process.join(5)
             w.conn.close()
-        shutil.rmtree(self._workdir, ignore_errors=True)
+        remove_stale_folders()  # the unpacked FMUs of workers that were killed
 

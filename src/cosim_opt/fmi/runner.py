@@ -15,7 +15,6 @@ turns it on, for a failed design's full log.
 from __future__ import annotations
 
 import os
-import shutil
 import warnings
 from pathlib import Path
 from typing import Any
@@ -28,10 +27,10 @@ from cosim_opt.fmi.model import Grid, ModelDescription, Variable, check_runnable
 from cosim_opt.fmi.plan import CallFailed, plan_steps, status_label
 from cosim_opt.fmi.preflight import check_first_load
 from cosim_opt.fmi.python_loop import run_python_loop
-from cosim_opt.fmi.scratch import unpack
+from cosim_opt.fmi.scratch import discard, unpack
 
 __all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "read_variables", "loop_line",
-           "fmu_logging_requested"]
+           "loop_info_of", "fmu_logging_requested"]
 
 LOG_KEPT = 50  # messages kept per simulation, the newest
 FMU_LOGGING = "COSIM_OPT_FMU_LOGGING"  # set (not "0"): instantiate FMUs with debug logging on
@@ -44,12 +43,28 @@ def fmu_logging_requested() -> bool:
 
 def loop_line(info: dict[str, Any]) -> str:
     """FmuRunner.loop_info in words, e.g. 'compiled loop, FMI 2.0, inputs through derivatives 1, 2'."""
-    loop = "compiled loop" if info["loop"] == "compiled" else f"Python loop ({info['reason']})"
+    loop = {"compiled": "compiled loop", "python": f"Python loop ({info['reason']})"}.get(info["loop"], info["loop"])
     order = info["input_derivatives"]
     inputs = {0: "inputs held across each step", 1: "inputs as ramps (derivative 1)",
               2: "inputs as quadratics (derivatives 1, 2)"}[order]
     logging = ", FMU debug logging on" if info["fmu_logging"] else ""
     return f"{loop}, FMI {info['fmi_version']}, {inputs}{logging}"
+
+
+def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, second_order: bool = True,
+                 fmu_logging: bool | None = None) -> dict[str, Any]:
+    """Which loop simulates an FMU of this description in this process, for provenance.json:
+    loop 'compiled' | 'python'; reason (why Python, else None); fmi_version; input_derivatives
+    (the order an FMU that interpolates inputs is sent: 0 none, 1 ramps, 2 quadratics);
+    fmu_logging (debug logging on). Without an instance: what a runner here will do."""
+    library, why_not = compiled_loop() if compiled else (None, "asked for")
+    interpolates = bool(model_description.coSimulation.canInterpolateInputs) \
+        and not model_description.fmiVersion.startswith("3.")
+    return {"loop": "compiled" if library is not None else "python",
+            "reason": None if library is not None else why_not,
+            "fmi_version": model_description.fmiVersion,
+            "input_derivatives": 0 if not interpolates else 2 if second_order else 1,
+            "fmu_logging": fmu_logging_requested() if fmu_logging is None else fmu_logging}
 
 
 class FmuRunner:
@@ -84,15 +99,9 @@ class FmuRunner:
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        """Which loop simulates and how: loop 'compiled' | 'python', reason (why Python; None
-        otherwise), fmi_version, input_derivatives (the order sent to an FMU that interpolates
-        inputs: 0 none, 1 ramps, 2 quadratics), fmu_logging. For provenance.json."""
-        library, why_not = compiled_loop() if self.use_compiled_loop else (None, "asked for")
-        return {"loop": "compiled" if library is not None else "python",
-                "reason": None if library is not None else why_not,
-                "fmi_version": self.model_description.fmiVersion,
-                "input_derivatives": 0 if not self.can_interpolate_inputs else 2 if self.second_order_inputs else 1,
-                "fmu_logging": self.debug_logging}
+        """Which loop simulates and how (see loop_info_of), as this runner has found it."""
+        return loop_info_of(self.model_description, compiled=self.use_compiled_loop,
+                            second_order=self.second_order_inputs, fmu_logging=self.debug_logging)
 
     # -- lifecycle -----------------------------------------------------------------
     def _logger(self, *args: Any) -> None:
@@ -125,7 +134,7 @@ class FmuRunner:
         """Free the instance and delete the unpacked files (idempotent)."""
         self._discard_instance()
         if self._unzipdir is not None:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            discard(self._unzipdir)
             self._unzipdir = None
 
     def __enter__(self) -> "FmuRunner":

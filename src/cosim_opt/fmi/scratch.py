@@ -1,6 +1,6 @@
-"""Where FMUs are unpacked: one folder per process, <temp>/cosim-opt-<pid>, removed at exit;
-the folders of processes that died without cleaning up (a kill, SIGKILL included) are found
-by their dead pid and removed when the next process makes its own."""
+"""Where FMUs are unpacked: one folder per process, <temp>/cosim-opt-<pid>, removed with its
+last FMU or at exit; the folders of processes that died without cleaning up (a kill, SIGKILL
+included) are found by their dead pid and removed when the next process makes its own."""
 from __future__ import annotations
 
 import atexit
@@ -64,7 +64,10 @@ def process_folder() -> Path:
 def unpack(path: Path, into: Path | None = None) -> Path:
     """Extract the FMU (already checked by model.check_archive) into a new folder of `into`
     (default: this process's folder); a file that cannot be written is named, with what to do."""
-    folder = Path(tempfile.mkdtemp(prefix=f"{path.stem}-", dir=into or process_folder()))
+    try:
+        folder = Path(tempfile.mkdtemp(prefix=f"{path.stem}-", dir=into or process_folder()))
+    except FileNotFoundError:  # the process folder went with its last FMU (discard) just now
+        folder = Path(tempfile.mkdtemp(prefix=f"{path.stem}-", dir=into or process_folder()))
     with zipfile.ZipFile(path) as archive:
         for member in archive.infolist():
             try:
@@ -81,3 +84,13 @@ def unpack(path: Path, into: Path | None = None) -> Path:
                 raise FmuError(f"cannot unpack {path.name}: writing {member.filename} into {folder.parent} "
                                f"failed ({e.strerror or e}); {advice}") from None
     return folder
+
+
+def discard(folder: Path) -> None:
+    """Delete an unpacked FMU, and this process's folder with it once that is empty."""
+    shutil.rmtree(folder, ignore_errors=True)
+    if folder.parent.name == f"cosim-opt-{os.getpid()}":
+        try:
+            folder.parent.rmdir()
+        except OSError:
+            pass  # another FMU is still unpacked there

@@ -1,0 +1,61 @@
+"""What FMU debug logging costs: time per design of the evaluator over the chatty C half car
+(tests/fmus/halfcar_native.c logs every FMI call when instantiated with loggingOn: ~1,800
+messages a simulation, each through fmpy's logger into a Python callback), with logging off
+(the default) and on (--fmu-logging), side by side in interleaved rounds; and a check that
+both give the same objectives bit for bit.
+
+    python benchmarks/bench_logging.py [--rounds 15] [--designs 20]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from bench_native import study
+from common import interleaved_times, ratio_spread, spread
+
+from cosim_opt.fmi.runner import FMU_LOGGING
+from cosim_opt.problem.evaluator import Evaluator
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+from native_fmus import build_native_fmu, halfcar_native_xml  # noqa: E402
+
+
+def main() -> None:
+    import os
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--designs", type=int, default=20)
+    args = parser.parse_args()
+    X = np.array([[5000 + 100 * d, 6000 + 50 * d, 600 + 10 * d, 700, 80000, 120000 - 100 * d]
+                  for d in range(args.designs)], dtype=float)
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu = build_native_fmu(HERE.parent / "tests" / "fmus" / "halfcar_native.c", halfcar_native_xml(),
+                               "halfcar_native", Path(tmp) / "halfcar_native.fmu")
+        os.environ[FMU_LOGGING] = "0"
+        quiet = Evaluator(study(), fmu)
+        os.environ[FMU_LOGGING] = "1"
+        chatty = Evaluator(study(), fmu)
+        del os.environ[FMU_LOGGING]
+        with quiet, chatty:
+            assert not quiet.runner.debug_logging and chatty.runner.debug_logging
+            a = np.array([quiet.objectives(x) for x in X])
+            b = np.array([chatty.objectives(x) for x in X])
+            assert np.array_equal(a, b), "logging changed a number"
+            times = interleaved_times({"off": lambda: [quiet.objectives(x) for x in X],
+                                       "on": lambda: [chatty.objectives(x) for x in X]}, args.rounds)
+            loop = quiet.runner.loop_info["loop"]
+    per = {k: [t / args.designs for t in v] for k, v in times.items()}
+    print(f"chatty C half car, {loop} loop, time per design, median (min-max) of {args.rounds} rounds "
+          f"of {args.designs} designs:")
+    print(f"  FMU debug logging off (default)   {spread(per['off'])}")
+    print(f"  FMU debug logging on              {spread(per['on'])}")
+    print(f"  on/off = {ratio_spread(per['on'], per['off'])}; objectives identical bit for bit: yes")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
