@@ -19,7 +19,8 @@ import numpy as np
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
-from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
+from cosim_opt.fmi.model import check_runnable, describe_fmu, read_variables
+from cosim_opt.fmi.runner import FMU_LOGGING, loop_line
 from cosim_opt.outputs.export import read_parameter_set
 from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, load_study, paper_study
 
@@ -64,9 +65,11 @@ class Progress:
     def attach(self, run_dir, runner) -> None:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
+        info = getattr(runner, "loop_info", None)
+        loop = f"; {loop_line(info)}" if info else ""
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
               f"{len(self.names)} objectives; writing {run_dir}/; runner: {runner.name}, "
-              f"{runner.live_workers} live workers", file=self.stream or sys.stderr, flush=True)
+              f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
 
     def __call__(self, g, settings) -> None:
         total = settings.generations or settings.max_generations
@@ -372,6 +375,13 @@ def _runner_options(parser: argparse.ArgumentParser) -> None:
                              "per CPU; 0 evaluates in the main process, without the per-design timeout)")
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="evaluate on this Dask scheduler's cluster, e.g. tcp://host:8786")
+    _logging_option(parser)
+
+
+def _logging_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fmu-logging", action="store_true",
+                        help="instantiate the FMU with debug logging on, so that a failed design's whole log is "
+                             "stored (slower with a chatty FMU; default off: its warnings and errors are kept)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -428,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="print one JSON object: objective -> value, constraints, feasible, load_cases")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
+    _logging_option(simulate)
     simulate.set_defaults(func=_simulate)
 
     for name, methods, text in (
@@ -458,12 +469,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is, so that it ends as Ctrl-C does: what was stored
+    is kept and the run is marked interrupted (resumable)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():  # a file-size limit: an OSError to report, not a silent death
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        if hasattr(signal, "SIGXFSZ"):  # a file-size limit: an OSError to report, not a silent death
+            handlers[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        handlers[signal.SIGTERM] = signal.signal(signal.SIGTERM, _terminate)
+    logging_before = os.environ.get(FMU_LOGGING)
+    if getattr(args, "fmu_logging", False):
+        os.environ[FMU_LOGGING] = "1"  # the worker processes inherit it
     try:
         return args.func(args)
+    except Terminated:
+        print("cosim-opt: terminated (SIGTERM); what was stored is kept", file=sys.stderr)
+        return 143
     except StudyError as e:
         print("cosim-opt: the study cannot run:\n  " + "\n  ".join(e.problems), file=sys.stderr)
         return 2
@@ -481,6 +510,14 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({e.filename})" if e.filename else ""
         print(f"cosim-opt: error: {e.strerror or e}{where}; what was stored is kept", file=sys.stderr)
         return 1
+    finally:
+        for number, handler in handlers.items():
+            if handler is not None:  # None: set outside Python, nothing to restore
+                signal.signal(number, handler)
+        if logging_before is None:
+            os.environ.pop(FMU_LOGGING, None)
+        else:
+            os.environ[FMU_LOGGING] = logging_before
 
 
 if __name__ == "__main__":
