@@ -8,9 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -20,6 +18,7 @@ from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.fmi.model import check_runnable, describe_fmu, read_variables
+from cosim_opt.execution.local import Terminated, handle_signals
 from cosim_opt.fmi.runner import FMU_LOGGING, loop_line
 from cosim_opt.outputs.export import read_parameter_set
 from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, load_study, paper_study
@@ -65,8 +64,7 @@ class Progress:
     def attach(self, run_dir, runner) -> None:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
-        info = getattr(runner, "loop_info", None)
-        loop = f"; {loop_line(info)}" if info else ""
+        loop = f"; {loop_line(runner.loop_info)}" if getattr(runner, "loop_info", None) else ""
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
               f"{len(self.names)} objectives; writing {run_dir}/; runner: {runner.name}, "
               f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
@@ -369,19 +367,16 @@ def _study_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", help="a TOML study file (default: the paper's study)")
 
 
+_FMU_LOGGING_HELP = "FMU debug logging on: a failed design's whole log is stored (default: its warnings and errors)"
+
+
 def _runner_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=_non_negative_int, default=None,
                         help="local worker processes (default: the study's execution.workers, else one "
                              "per CPU; 0 evaluates in the main process, without the per-design timeout)")
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="evaluate on this Dask scheduler's cluster, e.g. tcp://host:8786")
-    _logging_option(parser)
-
-
-def _logging_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--fmu-logging", action="store_true",
-                        help="instantiate the FMU with debug logging on, so that a failed design's whole log is "
-                             "stored (slower with a chatty FMU; default off: its warnings and errors are kept)")
+    parser.add_argument("--fmu-logging", action="store_true", help=_FMU_LOGGING_HELP)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -438,7 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="print one JSON object: objective -> value, constraints, feasible, load_cases")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
-    _logging_option(simulate)
+    simulate.add_argument("--fmu-logging", action="store_true", help=_FMU_LOGGING_HELP)
     simulate.set_defaults(func=_simulate)
 
     for name, methods, text in (
@@ -469,39 +464,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the process is, so that it ends as Ctrl-C does: what was stored
-    is kept and the run is marked interrupted (resumable)."""
-
-
-def _terminate(signum: int, frame: object) -> None:
-    raise Terminated
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        if hasattr(signal, "SIGXFSZ"):  # a file-size limit: an OSError to report, not a silent death
-            handlers[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        handlers[signal.SIGTERM] = signal.signal(signal.SIGTERM, _terminate)
-    logging_before = os.environ.get(FMU_LOGGING)
+    handle_signals()
     if getattr(args, "fmu_logging", False):
         os.environ[FMU_LOGGING] = "1"  # the worker processes inherit it
     try:
         return args.func(args)
-    except Terminated:
-        print("cosim-opt: terminated (SIGTERM); what was stored is kept", file=sys.stderr)
-        return 143
     except StudyError as e:
         print("cosim-opt: the study cannot run:\n  " + "\n  ".join(e.problems), file=sys.stderr)
         return 2
     except CosimOptError as e:
         print(f"cosim-opt: error: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("cosim-opt: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print("cosim-opt: terminated (SIGTERM)" if isinstance(e, Terminated) else "cosim-opt: interrupted",
+              file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
     except BrokenPipeError:  # the reader went away (`cosim-opt runs | head`): nothing left to say
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
@@ -511,14 +490,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cosim-opt: error: {e.strerror or e}{where}; what was stored is kept", file=sys.stderr)
         return 1
     finally:
-        for number, handler in handlers.items():
-            if handler is not None:  # None: set outside Python, nothing to restore
-                signal.signal(number, handler)
-        if logging_before is None:
+        if getattr(args, "fmu_logging", False):
             os.environ.pop(FMU_LOGGING, None)
-        else:
-            os.environ[FMU_LOGGING] = logging_before
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
@@ -36,6 +37,24 @@ from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.protocol import OnResult, lost
 from cosim_opt.problem.study import Study
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM in the main process, raised where it is: the run ends as on Ctrl-C (what was
+    stored is kept, the run is marked interrupted and can be resumed)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
+def handle_signals() -> None:
+    """For a run's main process: SIGTERM raises Terminated; SIGXFSZ (a file-size limit) is
+    ignored, so that a write fails with an OSError to report instead of a silent death."""
+    if threading.current_thread() is threading.main_thread():  # Python sets handlers only there
+        if hasattr(signal, "SIGXFSZ"):
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, _terminate)
+
 
 class SerialRunner:
     """Evaluates in this process, with the run's own evaluator when given one (it stays open)."""
