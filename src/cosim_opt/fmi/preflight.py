@@ -11,17 +11,38 @@ import sys
 from pathlib import Path
 
 from cosim_opt.errors import FmuError
+from cosim_opt.fmi.model import ModelDescription
 
+# The child imports ctypes alone (fmpy would cost it a second): it loads the library as fmpy
+# does (from its own folder) and calls fmi2Instantiate / fmi3InstantiateCoSimulation once.
 _CHILD = """
-import os, sys
-from fmpy import read_model_description
-from fmpy.simulation import instantiate_fmu
-unzipdir = sys.argv[1]
+import ctypes, os, sys
+version, library, identifier, token, resources = sys.argv[1:]
+os.chdir(os.path.dirname(library))
 try:
-    instantiate_fmu(unzipdir, read_model_description(unzipdir), fmi_type="CoSimulation")
-except Exception:
+    dll = ctypes.CDLL(library)
+except OSError:
     os._exit(3)  # an error, not a crash: the parent meets it again and reports it
-os._exit(0)  # loaded and instantiated; nothing else of the FMU's runs here
+c = ctypes
+if version == "2":
+    logger = c.CFUNCTYPE(None, c.c_void_p, c.c_char_p, c.c_int, c.c_char_p, c.c_char_p)(lambda *a: None)
+    libc = c.CDLL(None)
+    class Callbacks(c.Structure):
+        _fields_ = [("logger", type(logger)), ("allocate", c.c_void_p), ("free", c.c_void_p),
+                    ("stepFinished", c.c_void_p), ("environment", c.c_void_p)]
+    callbacks = Callbacks(logger, c.cast(libc.calloc, c.c_void_p), c.cast(libc.free, c.c_void_p), None, None)
+    f = dll.fmi2Instantiate
+    f.restype, f.argtypes = c.c_void_p, [c.c_char_p, c.c_int, c.c_char_p, c.c_char_p, c.c_void_p, c.c_int, c.c_int]
+    instance = f(identifier.encode(), 1, token.encode(), resources.encode(), c.byref(callbacks), 0, 0)
+else:
+    logger = c.CFUNCTYPE(None, c.c_void_p, c.c_int, c.c_char_p, c.c_char_p)(lambda *a: None)
+    f = dll.fmi3InstantiateCoSimulation
+    f.restype = c.c_void_p
+    f.argtypes = [c.c_char_p, c.c_char_p, c.c_char_p, c.c_bool, c.c_bool, c.c_bool, c.c_bool, c.c_void_p,
+                  c.c_size_t, c.c_void_p, type(logger), c.c_void_p]
+    instance = f(identifier.encode(), token.encode(), resources.encode(), False, False, False, False, None, 0,
+                 None, logger, None)
+os._exit(0 if instance else 3)  # instantiated; nothing else of the FMU runs here
 """
 TIMEOUT_S = 120.0
 _checked: set[tuple[str, int, int]] = set()  # (file, size, mtime) loaded safely by this process
@@ -34,15 +55,21 @@ def contained_process() -> None:
     _contained = True
 
 
-def check_first_load(path: Path, unzipdir: Path) -> None:
+def check_first_load(path: Path, unzipdir: Path, model_description: ModelDescription) -> None:
     """Instantiate the FMU unpacked in `unzipdir` once in a child process (once per FMU file
     and process); FmuError if the child is killed by a signal or hangs."""
+    from fmpy import platform, platform_tuple, sharedLibraryExtension
     stat = path.stat()
     key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
     if _contained or key in _checked or not sys.executable:
         return
+    fmi3 = model_description.fmiVersion.startswith("3.")
+    identifier = model_description.coSimulation.modelIdentifier
+    library = unzipdir / "binaries" / (platform_tuple if fmi3 else platform) / (identifier + sharedLibraryExtension)
+    resources = str(unzipdir / "resources") + os.sep if fmi3 else (unzipdir / "resources").as_uri()
+    argv = ["3" if fmi3 else "2", str(library.absolute()), identifier, model_description.guid, resources]
     try:
-        done = subprocess.run([sys.executable, "-c", _CHILD, str(unzipdir)], stdin=subprocess.DEVNULL,
+        done = subprocess.run([sys.executable, "-c", _CHILD, *argv], stdin=subprocess.DEVNULL,
                               capture_output=True, timeout=TIMEOUT_S)
     except subprocess.TimeoutExpired:
         raise FmuError(f"{path.name}: the FMU's library did not finish loading in {TIMEOUT_S:g} s "

@@ -90,7 +90,7 @@ class FmuRunner:
         self.debug_logging = fmu_logging_requested() if debug_logging is None else debug_logging
         try:
             self._unzipdir = unpack(self.path, None if workdir is None else Path(workdir))
-            check_first_load(self.path, self._unzipdir)
+            check_first_load(self.path, self._unzipdir, self.model_description)
             self._fresh = False
             self._instantiate()
         except BaseException:
