@@ -45,3 +45,20 @@ def test_the_default_is_logging_off(native_fmu, monkeypatch):
         assert runner.debug_logging is False
     with FmuRunner(native_fmu, debug_logging=True) as runner:
         assert runner.debug_logging is True
+
+
+@pytest.mark.slow
+def test_a_pythonfmu_fmu_keeps_its_error_messages_with_logging_off(halfcar_fmu, monkeypatch):
+    # PythonFMU drops every message, errors included, with logging off: its error categories are turned on
+    import dataclasses
+    from cosim_opt.problem.study import paper_study
+    refused = dataclasses.replace(paper_study(), fixed_parameters={"M": 0.0})
+    values = {}
+    for logging in ("0", "1"):
+        monkeypatch.setenv(FMU_LOGGING, logging)
+        with Evaluator(paper_study(), halfcar_fmu) as evaluator:
+            values[logging] = evaluator.objectives(evaluator.reference_design)
+        with Evaluator(refused, halfcar_fmu) as evaluator, pytest.raises(SimulationError) as failed:
+            evaluator.objectives(evaluator.reference_design)
+        assert any("parameter M = 0.0" in m and m.startswith("[ERROR]") for m in failed.value.log), failed.value.log
+    np.testing.assert_array_equal(values["0"], values["1"])

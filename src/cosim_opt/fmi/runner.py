@@ -7,14 +7,16 @@ the instance, sets parameters by name, and steps through a StepPlan in the compi
 unpacked files are freed by `close()` (also on error, and as a context manager).
 FMI 2.0 and 3.0 co-simulation FMUs are supported.
 
-The FMU is instantiated with debug logging off: its warnings and errors still reach the
-failure reasons (FMI lets an FMU report those whatever loggingOn says), and a chatty FMU
-costs no Python callback per call. COSIM_OPT_FMU_LOGGING=1 (`cosim-opt ... --fmu-logging`)
+The FMU is instantiated with debug logging off, so that a chatty FMU costs no Python
+callback per call; its warnings and errors still reach the failure reasons (FMI lets an FMU
+report those whatever loggingOn says, and the categories of warnings and errors that its
+model description declares are turned on). COSIM_OPT_FMU_LOGGING=1 (`cosim-opt ... --fmu-logging`)
 turns it on, for a failed design's full log.
 """
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -33,6 +35,7 @@ __all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "r
            "loop_info_of", "fmu_logging_requested"]
 
 LOG_KEPT = 50  # messages kept per simulation, the newest
+PROBLEM_CATEGORY = re.compile("warning|discard|error|fatal", re.IGNORECASE)  # e.g. logStatusError
 FMU_LOGGING = "COSIM_OPT_FMU_LOGGING"  # set (not "0"): instantiate FMUs with debug logging on
 
 
@@ -121,6 +124,14 @@ class FmuRunner:
         except Exception as e:
             raise FmuError(f"cannot instantiate {self.path}: {e}; " + " | ".join(self._log)) from None
         self._fresh = True
+        # Some FMUs (PythonFMU) log nothing at all with logging off, errors included: where the
+        # model description names categories of warnings and errors, turn on those alone
+        problems = [c.name for c in self.model_description.logCategories if PROBLEM_CATEGORY.search(c.name)]
+        if not self.debug_logging and problems:
+            try:
+                self._fmu.setDebugLogging(True, problems)
+            except Exception:
+                pass  # an FMU that refuses keeps logging what it logs with logging off
 
     def _discard_instance(self) -> None:
         fmu, self._fmu = self._fmu, None
