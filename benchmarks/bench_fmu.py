@@ -4,7 +4,8 @@
 
 Two loops, each run over both FMUs, all four interleaved in one process:
   - fmpy's public API (FMU2Slave.setReal / doStep / getReal, instance reused and reset);
-  - cosim_opt's Evaluator (raw FMI calls by address, inputs set only when they change).
+  - cosim_opt's Evaluator (the compiled loop, master.c: FMI calls by address, inputs set only
+    when they change).
 The floor is the same loop over a do-nothing FMU of the same interface.
 """
 from __future__ import annotations
@@ -21,7 +22,7 @@ from cosim_opt.problem.study import paper_study
 
 def fmpy_api_loop(evaluator: Evaluator):
     """The textbook fmpy loop over the evaluator's already-opened instance."""
-    fmu = evaluator.runner._fmu
+    fmu = evaluator.runner.instance
     runner = evaluator.runner
     inputs, _ = evaluator.road_inputs(evaluator.parameters(None))
     in_vr = runner.references(inputs)

@@ -106,6 +106,11 @@ class FmuRunner:
         return loop_info_of(self.model_description, compiled=self.use_compiled_loop,
                             second_order=self.second_order_inputs, fmu_logging=self.debug_logging)
 
+    @property
+    def instance(self) -> Any:
+        """The fmpy FMU2Slave / FMU3Slave (None between a failure and the next simulation)."""
+        return self._fmu
+
     # -- lifecycle -----------------------------------------------------------------
     def _logger(self, *args: Any) -> None:
         # FMI 2: (component, instance, status, category, message); FMI 3: (env, status, category, message)
