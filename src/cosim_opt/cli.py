@@ -17,9 +17,8 @@ import numpy as np
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, grid_of
-from cosim_opt.fmi.model import check_runnable, describe_fmu, read_variables
 from cosim_opt.execution.local import Terminated, handle_signals
-from cosim_opt.fmi.runner import FMU_LOGGING, loop_line
+from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables
 from cosim_opt.outputs.export import read_parameter_set
 from cosim_opt.problem.study import ALGORITHMS, Study, _suggest, load_study, paper_study
 
@@ -367,16 +366,13 @@ def _study_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", help="a TOML study file (default: the paper's study)")
 
 
-_FMU_LOGGING_HELP = "FMU debug logging on: a failed design's whole log is stored (default: its warnings and errors)"
-
-
 def _runner_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=_non_negative_int, default=None,
                         help="local worker processes (default: the study's execution.workers, else one "
                              "per CPU; 0 evaluates in the main process, without the per-design timeout)")
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="evaluate on this Dask scheduler's cluster, e.g. tcp://host:8786")
-    parser.add_argument("--fmu-logging", action="store_true", help=_FMU_LOGGING_HELP)
+    parser.add_argument("--fmu-logging", action="store_true", help="FMU debug logging on: a failed design's whole log")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -433,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="print one JSON object: objective -> value, constraints, feasible, load_cases")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
-    simulate.add_argument("--fmu-logging", action="store_true", help=_FMU_LOGGING_HELP)
+    simulate.add_argument("--fmu-logging", action="store_true", help="FMU debug logging on: a failed design's whole log")
     simulate.set_defaults(func=_simulate)
 
     for name, methods, text in (
@@ -468,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handle_signals()
     if getattr(args, "fmu_logging", False):
-        os.environ[FMU_LOGGING] = "1"  # the worker processes inherit it
+        os.environ[FMU_LOGGING] = "1"  # for this process and the workers, which inherit it
     try:
         return args.func(args)
     except StudyError as e:
@@ -477,9 +473,8 @@ def main(argv: list[str] | None = None) -> int:
     except CosimOptError as e:
         print(f"cosim-opt: error: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt as e:
-        print("cosim-opt: terminated (SIGTERM)" if isinstance(e, Terminated) else "cosim-opt: interrupted",
-              file=sys.stderr)
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (Terminated): the run is left resumable
+        print(f"cosim-opt: {e or 'interrupted'}", file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
     except BrokenPipeError:  # the reader went away (`cosim-opt runs | head`): nothing left to say
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -489,9 +484,7 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({e.filename})" if e.filename else ""
         print(f"cosim-opt: error: {e.strerror or e}{where}; what was stored is kept", file=sys.stderr)
         return 1
-    finally:
-        if getattr(args, "fmu_logging", False):
-            os.environ.pop(FMU_LOGGING, None)
+
 
 if __name__ == "__main__":
     sys.exit(main())

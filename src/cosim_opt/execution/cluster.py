@@ -20,6 +20,7 @@ from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.runner import loop_info_of
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.records import Evaluation
 from cosim_opt.execution.protocol import OnResult, lost
 from cosim_opt.problem.study import Study
 
@@ -51,7 +52,7 @@ class FmuPlugin(WorkerPlugin):
 
     idempotent = True
 
-    def __init__(self, data: bytes, sha256: str):
+    def __init__(self, data: bytes, sha256: str) -> None:
         self.data, self.sha256 = data, sha256
         self.name = f"cosim-opt-fmu-{sha256[:16]}"
 
@@ -72,7 +73,8 @@ class FmuPlugin(WorkerPlugin):
             path.unlink(missing_ok=True)
 
 
-def _dask_evaluate(batch: list, study: Study, sha256: str, key: str) -> list:
+def _dask_evaluate(batch: list[tuple[int, np.ndarray]], study: Study, sha256: str,
+                   key: str) -> list[tuple[int, Evaluation]]:
     with _dask_lock:
         evaluator = _dask_evaluators.get((sha256, key))
         if evaluator is None:
@@ -98,7 +100,7 @@ class DaskRunner:
     name = "dask"
 
     def __init__(self, study: Study, fmu: str | Path, address: str, *, batch_size: int | None = None,
-                 start_timeout_s: float = 30.0, no_worker_timeout_s: float = 300.0):
+                 start_timeout_s: float = 30.0, no_worker_timeout_s: float = 300.0) -> None:
         data = Path(fmu).read_bytes()
         self.study, self.address = study, address
         self.sha256, self.key = hashlib.sha256(data).hexdigest(), problem_key(study)

@@ -44,7 +44,7 @@ class Terminated(KeyboardInterrupt):
 
 
 def _terminate(signum: int, frame: object) -> None:
-    raise Terminated
+    raise Terminated("terminated (SIGTERM)")
 
 
 def handle_signals() -> None:
@@ -61,7 +61,7 @@ class SerialRunner:
 
     name = "serial"
 
-    def __init__(self, study: Study, fmu: str | Path, evaluator: Evaluator | None = None):
+    def __init__(self, study: Study, fmu: str | Path, evaluator: Evaluator | None = None) -> None:
         self._owned = evaluator is None
         self.evaluator = Evaluator(study, fmu) if evaluator is None else evaluator
 
@@ -125,7 +125,7 @@ class ProcessRunner:
     name = "processes"
 
     def __init__(self, study: Study, fmu: str | Path, workers: int, *, timeout_s: float = 60.0,
-                 batch_size: int | None = None):
+                 batch_size: int | None = None) -> None:
         # the study was checked against the FMU before (runs.start); a worker that still cannot
         # open it says why in its first message
         self.study, self.fmu = study, str(fmu)
@@ -225,7 +225,8 @@ class ProcessRunner:
                     w.batch = []
                     self._replace(w)
 
-    def _recover(self, w: _Worker, pending: list, crashes: dict, on_result: OnResult) -> int:
+    def _recover(self, w: _Worker, pending: list[list[tuple[int, np.ndarray]]], crashes: dict[int, int],
+                 on_result: OnResult) -> int:
         """A worker died: its running design may be to blame; the rest go elsewhere."""
         w.process.join(1)
         finished = 0

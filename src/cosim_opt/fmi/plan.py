@@ -72,7 +72,7 @@ def plan_steps(*, fmi3: bool, grid: Grid, in_vr: list[int], U: np.ndarray, out_v
 class CallFailed(Exception):
     """An FMI call of a step returned a status worse than warning."""
 
-    def __init__(self, plan: StepPlan, call: int, point: int, status: int):
+    def __init__(self, plan: StepPlan, call: int, point: int, status: int) -> None:
         """call: SET_INPUTS..GET_OUTPUTS; point: the index of the communication point."""
         self.function, self.status = CALLS[plan.fmi3][call], status
         self.time_s = float(plan.grid.times[point])

@@ -73,7 +73,8 @@ def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, 
 class FmuRunner:
     """One co-simulation FMU, opened once per process and reset per simulation."""
 
-    def __init__(self, path: str | Path, *, workdir: str | Path | None = None, debug_logging: bool | None = None):
+    def __init__(self, path: str | Path, *, workdir: str | Path | None = None,
+                 debug_logging: bool | None = None) -> None:
         """workdir: where to unpack it (default: this process's folder in the temporary folder);
         debug_logging: the FMU's loggingOn (default: fmu_logging_requested())."""
         self._unzipdir: Path | None = None
