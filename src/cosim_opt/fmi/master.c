@@ -1,8 +1,9 @@
 /* cosim-opt's co-simulation master loop in C: the set-inputs / input-derivatives / do-step /
  * get-outputs sequence of one whole simulation, calling the FMU's own functions (whose
  * addresses fmpy's loaded library gives) with no Python between the steps. Compiled once per
- * machine with the system's C compiler (fmu.compiled_loop); the Python loops in fmu.py are
- * the reference it is tested against and the fallback where no compiler is found.
+ * machine with the system's C compiler (fmi/compiled.py, whose SIGNATURES table is the one
+ * Python description of these two functions: change both together); the Python loop in
+ * fmi/python_loop.py is the reference it is tested against and the fallback without a compiler.
  *
  * Returns 0, or the first status > 1 (warning) with *where the step index and *which the
  * call that failed: 0 set inputs, 1 input derivatives, 2 do step, 3 get outputs. */
