@@ -8,9 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,8 @@ import numpy as np
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
-from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
+from cosim_opt.execution.local import Terminated, handle_signals
+from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables
 from cosim_opt.problem.checks import unfed_inputs_note
 from cosim_opt.problem.names import as_file_name, suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
@@ -69,9 +68,10 @@ class Progress:
     def attach(self, run_dir, runner) -> None:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
+        loop = f"; {loop_line(runner.loop_info)}" if getattr(runner, "loop_info", None) else ""
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
               f"{len(self.names)} objectives; writing {run_dir}/; runner: {runner.name}, "
-              f"{runner.live_workers} live workers", file=self.stream or sys.stderr, flush=True)
+              f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
 
     def __call__(self, g, settings) -> None:
         total = settings.generations or settings.max_generations
@@ -382,6 +382,7 @@ def _runner_options(parser: argparse.ArgumentParser) -> None:
                              "per CPU; 0 evaluates in the main process, without the per-design timeout)")
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="evaluate on this Dask scheduler's cluster, e.g. tcp://host:8786")
+    parser.add_argument("--fmu-logging", action="store_true", help="FMU debug logging on: a failed design's whole log")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -439,6 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="print one JSON object: objective -> value, constraints, feasible, load_cases")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
+    simulate.add_argument("--fmu-logging", action="store_true", help="FMU debug logging on: a failed design's whole log")
     simulate.set_defaults(func=_simulate)
 
     for name, methods, text in (
@@ -471,8 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():  # a file-size limit: an OSError to report, not a silent death
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    handle_signals()
+    if getattr(args, "fmu_logging", False):
+        os.environ[FMU_LOGGING] = "1"  # for this process and the workers, which inherit it
     try:
         return args.func(args)
     except StudyError as e:
@@ -481,9 +484,9 @@ def main(argv: list[str] | None = None) -> int:
     except CosimOptError as e:
         print(f"cosim-opt: error: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("cosim-opt: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (Terminated): the run is left resumable
+        print(f"cosim-opt: {e or 'interrupted'}", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
     except BrokenPipeError:  # the reader went away (`cosim-opt runs | head`): nothing left to say
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

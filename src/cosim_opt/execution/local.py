@@ -9,39 +9,70 @@
   is an optional dependency).
 
 Every runner calls `on_result(index, evaluation)` as soon as a design is done, so the run
-store can save it at once.
+store can save it at once, and says through `loop_info` which co-simulation loop simulates.
+
+Workers leave interrupts to their parent (which stops them through their pipe) and exit
+quietly when it goes away; each unpacks the FMU in its own folder (fmi.scratch), which a
+killed worker's successor removes.
 """
 from __future__ import annotations
 
 import multiprocessing
 import os
-import shutil
-import tempfile
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cosim_opt.errors import CosimOptError
+from cosim_opt.fmi.model import describe_fmu
+from cosim_opt.fmi.preflight import contained_process
+from cosim_opt.fmi.runner import loop_info_of
+from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.protocol import OnResult, lost
 from cosim_opt.problem.study import Study
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM in the main process, raised where it is: the run ends as on Ctrl-C (what was
+    stored is kept, the run is marked interrupted and can be resumed)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated("terminated (SIGTERM)")
+
+
+def handle_signals() -> None:
+    """For a run's main process: SIGTERM raises Terminated; SIGXFSZ (a file-size limit) is
+    ignored, so that a write fails with an OSError to report instead of a silent death."""
+    if threading.current_thread() is threading.main_thread():  # Python sets handlers only there
+        if hasattr(signal, "SIGXFSZ"):
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, _terminate)
+
 
 class SerialRunner:
     """Evaluates in this process, with the run's own evaluator when given one (it stays open)."""
 
     name = "serial"
 
-    def __init__(self, study: Study, fmu: str | Path, evaluator: Evaluator | None = None):
+    def __init__(self, study: Study, fmu: str | Path, evaluator: Evaluator | None = None) -> None:
         self._owned = evaluator is None
         self.evaluator = Evaluator(study, fmu) if evaluator is None else evaluator
 
     @property
     def live_workers(self) -> int:
         return 1
+
+    @property
+    def loop_info(self) -> dict[str, Any]:
+        """fmi.runner.loop_info_of: the loop this process simulates with."""
+        return self.evaluator.runner.loop_info
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         for i, x in enumerate(X):
@@ -53,34 +84,38 @@ class SerialRunner:
 
 
 # -- local worker processes ------------------------------------------------------------
-def _worker_main(conn, study: Study, fmu: str, workdir: str) -> None:
+def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
     """A worker: open the FMU once, then evaluate batches, sending each result at once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
+    contained_process()  # a crash here costs only this worker: no pre-flight child
     name = f"pid {os.getpid()}"
+    evaluator = None
     try:
-        evaluator = Evaluator(study, fmu, workdir=workdir)
-    except Exception as e:
-        conn.send(("broken", f"{type(e).__name__}: {e}"))
-        return
-    conn.send(("ready", name))
-    try:
+        try:
+            evaluator = Evaluator(study, fmu)
+        except Exception as e:
+            conn.send(("broken", f"{type(e).__name__}: {e}"))
+            return
+        conn.send(("ready", name))
         while True:
             batch = conn.recv()
             if batch is None:
                 break
             for index, x in batch:
                 conn.send(("result", index, evaluator.evaluate(x, name)))
-    except (EOFError, KeyboardInterrupt):
-        pass
+    except (EOFError, OSError):
+        pass  # the parent went away (a broken pipe): nobody is left to tell
     finally:
-        evaluator.close()
+        if evaluator is not None:
+            evaluator.close()
 
 
 @dataclass
 class _Worker:
     process: Any  # a spawned multiprocessing Process
-    conn: Any  # its end of the Pipe
+    conn: Connection  # its end of the Pipe
     ready: bool = False
-    batch: list = field(default_factory=list)  # (index, x) still to finish, in order
+    batch: list[tuple[int, np.ndarray]] = field(default_factory=list)  # still to finish, in order
     started: float = 0.0  # when the design at batch[0] began
 
 
@@ -90,7 +125,7 @@ class ProcessRunner:
     name = "processes"
 
     def __init__(self, study: Study, fmu: str | Path, workers: int, *, timeout_s: float = 60.0,
-                 batch_size: int | None = None):
+                 batch_size: int | None = None) -> None:
         # the study was checked against the FMU before (runs.start); a worker that still cannot
         # open it says why in its first message
         self.study, self.fmu = study, str(fmu)
@@ -98,15 +133,14 @@ class ProcessRunner:
         self.timeout_s = timeout_s
         self.batch_size = batch_size
         self._context = multiprocessing.get_context("spawn")  # never fork a loaded PythonFMU
-        # the workers extract the FMU in here: a killed worker's copy goes with it at close()
-        self._workdir = tempfile.mkdtemp(prefix="cosim-opt-workers-")
+        self._loop_info: dict[str, Any] | None = None
         self._workers: list[_Worker] = [self._start() for _ in range(workers)]
         self.replaced = 0
         self._failed_starts = 0
 
     def _start(self) -> _Worker:
         parent, child = self._context.Pipe()
-        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu, self._workdir),
+        process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu),
                                         daemon=True)
         process.start()
         child.close()
@@ -115,6 +149,13 @@ class ProcessRunner:
     @property
     def live_workers(self) -> int:
         return sum(w.process.is_alive() for w in self._workers)
+
+    @property
+    def loop_info(self) -> dict[str, Any]:
+        """fmi.runner.loop_info_of: the loop the workers simulate with (same machine, same code)."""
+        if self._loop_info is None:
+            self._loop_info = loop_info_of(describe_fmu(self.fmu))
+        return self._loop_info
 
     def _replace(self, worker: _Worker) -> None:
         if worker.process.is_alive():
@@ -184,7 +225,8 @@ class ProcessRunner:
                     w.batch = []
                     self._replace(w)
 
-    def _recover(self, w: _Worker, pending: list, crashes: dict, on_result: OnResult) -> int:
+    def _recover(self, w: _Worker, pending: list[list[tuple[int, np.ndarray]]], crashes: dict[int, int],
+                 on_result: OnResult) -> int:
         """A worker died: its running design may be to blame; the rest go elsewhere."""
         w.process.join(1)
         finished = 0
@@ -215,5 +257,5 @@ class ProcessRunner:
                 w.process.kill()
                 w.process.join(5)
             w.conn.close()
-        shutil.rmtree(self._workdir, ignore_errors=True)
+        remove_stale_folders()  # the unpacked FMUs of workers that were killed
 
