@@ -38,6 +38,10 @@ def test_a_run_directory_holds_study_provenance_front_summary_and_figures(small_
     assert prov["fmu_sha256"] == sha256_of(halfcar_fmu) and prov["seed"] == 3
     assert prov["versions"]["pymoo"] and prov["fmu_guid"]
     assert prov["evaluations"] == 16 * 4 and prov["generations"] == 4
+    # which loop ran: the half car (PythonFMU, FMI 2.0) in the compiled loop wherever gcc is
+    from cosim_opt.fmi.compiled import compiled_loop
+    assert prov["loop"]["fmi_version"] == "2.0"
+    assert prov["loop"]["loop"] == ("compiled" if compiled_loop()[0] is not None else "python")
 
 
 def test_the_report_says_how_many_of_the_population_are_non_dominated(small_run):

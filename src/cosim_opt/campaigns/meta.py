@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from cosim_opt.errors import CosimOptError
-from cosim_opt.optimisers.loop import Settings
+from cosim_opt.optimisers.settings import Settings
 
 KINDS = ("run", "sensitivity", "doe")
 STATES = ("running", "interrupted", "finished")
@@ -52,6 +52,7 @@ class RunMeta:
     converged: bool = False
     heartbeat: float | None = None
     hv_scale: list[float] | None = None  # the hypervolume's fixed normalisation, once set
+    loop: dict[str, Any] | None = None  # the co-simulation loop of the last session (fmi.runner.loop_info_of)
 
 
 _Record = TypeVar("_Record")

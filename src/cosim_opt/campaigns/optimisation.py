@@ -137,6 +137,7 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path 
 def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, settings: Settings,
              runner: Runner, on_start: OnStart | None, on_generation: OnGeneration | None) -> RunOutcome:
     store.mark_running()
+    store.set_meta(loop=runner.loop_info)
     try:
         if on_start is not None:
             on_start(run_dir, runner)
@@ -194,7 +195,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
         "seed": meta.seed, "settings": dataclasses.asdict(settings), "versions": meta.versions,
         "started": meta.started, "finished": meta.finished, "state": meta.state, "converged": meta.converged,
         "study": study.name, "generations": len(history), "evaluations": store.evaluation_count(),
-        "population": settings.pop_size,
+        "population": settings.pop_size, "loop": meta.loop,
         "seconds": round(history[-1].seconds, 2) if history else 0.0,
         "failed": sum(n for _, _, n in failures), "front_size": len(members), **extra}
     if state is not None:

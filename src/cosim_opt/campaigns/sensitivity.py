@@ -206,6 +206,7 @@ def _plan(run_dir: Path, plan: Plan | None) -> Plan:
 def _execute(run_dir: Path, store: RunStore, study: Study, plan: Plan, X: np.ndarray, runner: Runner,
              on_progress: OnProgress | None) -> Outcome:
     store.mark_running()
+    store.set_meta(loop=runner.loop_info)
     t0 = time.perf_counter()
     complete: list[Evaluation] = []
     simulated = 0

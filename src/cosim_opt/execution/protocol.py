@@ -7,7 +7,7 @@ stored at once. An `EvaluationJournal` is what remembers evaluations (the run st
 """
 from __future__ import annotations
 
-from typing import Callable, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -25,6 +25,11 @@ class Runner(Protocol):
     @property
     def live_workers(self) -> int:
         """Workers able to take a design now (1 for the serial runner)."""
+        ...
+
+    @property
+    def loop_info(self) -> dict[str, Any]:
+        """Which co-simulation loop simulates, and why (fmi.runner.loop_info_of)."""
         ...
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
