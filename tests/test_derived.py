@@ -169,10 +169,9 @@ def test_the_minimisation_view_negates_the_maximised_objectives_only(tmp_path):
     np.testing.assert_allclose(f, [0.7, 10.0])
 
 
-def test_a_maximised_objective_is_refused_until_the_optimisers_use_it(tmp_path):
+def test_a_maximised_objective_passes_the_checks_as_a_minimised_one_does(tmp_path):
     study = loaded(tmp_path, COST.replace('name = "cost"', 'name = "grip"\nsense = "max"'))
-    assert any("objective grip: sense = 'max' cannot run yet" in p for p in consistency_problems(study))
-    assert not any("sense" in p for p in consistency_problems(loaded(tmp_path, COST)))
+    assert consistency_problems(study) == consistency_problems(loaded(tmp_path, COST))
 
 
 @pytest.mark.parametrize("table, fragment, phrase", [

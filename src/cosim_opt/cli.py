@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -22,7 +23,10 @@ from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
 from cosim_opt.problem.names import as_file_name, suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
+from cosim_opt.execution.protocol import Runner
 from cosim_opt.optimisers.algorithms import ALGORITHMS
+from cosim_opt.optimisers.settings import Settings
+from cosim_opt.problem.records import Generation
 from cosim_opt.problem.study import Study, load_study, paper_study
 
 
@@ -57,26 +61,26 @@ class Progress:
     """One line per generation: evaluations, speed, front size, best objectives, time left,
     the runner and its live workers."""
 
-    def __init__(self, study: Study, stream=None):
+    def __init__(self, study: Study, stream: TextIO | None = None) -> None:
         self.study = study
-        self.names = [o.name for o in study.objectives]
-        self.runner = None
+        self.labels = [f"{o.name} (max)" if o.sense == "max" else o.name for o in study.objectives]
+        self.runner: Runner | None = None
         self.stream = stream
 
-    def attach(self, run_dir, runner) -> None:
+    def attach(self, run_dir: Path, runner: Runner) -> None:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
-              f"{len(self.names)} objectives; writing {run_dir}/; runner: {runner.name}, "
+              f"{len(self.study.objectives)} objectives; writing {run_dir}/; runner: {runner.name}, "
               f"{runner.live_workers} live workers", file=self.stream or sys.stderr, flush=True)
 
-    def __call__(self, g, settings) -> None:
+    def __call__(self, g: Generation, settings: Settings) -> None:
         total = settings.generations or settings.max_generations
         left = g.seconds / g.number * (total - g.number)
         if settings.max_evaluations:  # the budget may end the run first
             left = min(left, g.seconds / g.evaluations * (settings.max_evaluations - g.evaluations))
         bound = "" if settings.generations and not settings.max_evaluations else "<= "
-        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.names, g.best))
+        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.labels, g.best))  # own values: a maximised one's is its max
         failed = f"  failed {g.failed}" if g.failed else ""
         model = f"  model error {100 * g.model_error:.2g} %" if g.model_error is not None else ""
         runner = f"  [{self.runner.name}, {self.runner.live_workers} live]" if self.runner is not None else ""
@@ -92,8 +96,7 @@ def _duration(seconds: float) -> str:
     return f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _settings(args: argparse.Namespace, study: Study):
-    from cosim_opt.optimisers.settings import Settings
+def _settings(args: argparse.Namespace, study: Study) -> Settings:
     extra = {"max_generations": args.max_generations} if args.max_generations else {}
     return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
                     algorithm=args.algorithm or study.optimiser.algorithm,
@@ -158,8 +161,7 @@ def _analyse(args: argparse.Namespace) -> int:
 
 
 def _resume(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import runs
-    from cosim_opt.campaigns import sensitivity
+    from cosim_opt.campaigns import runs, sensitivity
     if sensitivity.is_analysis(args.run_dir):
         return _analysis_outcome(sensitivity.resume(args.run_dir, fmu=args.fmu, workers=args.workers,
                                                     dask=args.dask, on_progress=_analysis_progress("resume")))
@@ -172,8 +174,7 @@ def _resume(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import runs
-    from cosim_opt.campaigns import sensitivity
+    from cosim_opt.campaigns import runs, sensitivity
     if sensitivity.is_analysis(args.run_dir):
         outcome = sensitivity.resume(args.run_dir, fmu=args.fmu, simulate=False)
         print(outcome.table)

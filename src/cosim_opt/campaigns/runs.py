@@ -249,8 +249,8 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
     with opened_run(run_dir, "resume", fmu, study) as (run_dir, store, meta, recorded, fmu):
         settings = Settings(**meta["settings"])
         if meta.get("state") == "finished":  # nothing to simulate: just derive the outputs again
-            result = Result(result_set(store, settings.pop_size), store.history(), bool(meta.get("converged")),
-                            0.0, 0.0, 0)
+            result = Result(result_set(recorded, store, settings.pop_size), store.history(),
+                            bool(meta.get("converged")), 0.0, 0.0, 0)
             with Evaluator(recorded, fmu) as evaluator:
                 summary = write_outputs(run_dir, store, recorded, evaluator, result)
             return RunOutcome(run_dir, result, summary, store.failures())
@@ -294,12 +294,13 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     file is written whole or not at all."""
     t0 = time.perf_counter()
     meta = store.meta()
-    members = result_set(store, Settings(**meta["settings"]).pop_size)
+    members = result_set(study, store, Settings(**meta["settings"]).pop_size)
     if not members:
         raise CosimOptError(_no_front_message(run_dir, study, store.evaluations()))
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
                             np.array([e.c for e in members]).reshape(len(members), -1),
-                            np.array([e.g for e in members]).reshape(len(members), -1))
+                            np.array([e.g for e in members]).reshape(len(members), -1),
+                            minimisation_view=study.minimisation_view)
     reference_x = evaluator.reference_design
     reference = evaluator.evaluate(reference_x)
     if not reference.ok:

@@ -18,6 +18,8 @@ polynomial mutation (Settings).
 
 A state that cannot be loaded (another pymoo, another cosim-opt) is rebuilt by `replay`:
 the algorithm from its seed, told the stored evaluations of every generation again.
+
+Every algorithm minimises: it is told the study's minimisation view (pareto.minimised).
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ import numpy as np
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers import stopping
 from cosim_opt.optimisers.genetic import PymooAlgorithm, pymoo_problem
+from cosim_opt.optimisers.pareto import minimised
 from cosim_opt.optimisers.protocol import Algorithm, Store
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
@@ -192,7 +195,7 @@ def continued(study: Study, settings: Settings, store: Store) -> Algorithm:
         algorithm = restore(saved, study)
     except Exception as error:  # another pymoo or cosim-opt wrote it: rebuild it from the evaluations
         return replay(study, settings, store, f"{type(error).__name__}: {error}")
-    algorithm.resumed(store.evaluations(before_generation=len(history) + 1))
+    algorithm.resumed(minimised(study, store.evaluations(before_generation=len(history) + 1)))
     return algorithm
 
 
@@ -212,5 +215,5 @@ def replay(study: Study, settings: Settings, store: Store, why: str) -> Algorith
                 f"seed {settings.seed} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "
                 "the store does not hold, so the run cannot continue as it began: resume it with the pymoo "
                 "and cosim-opt versions it was started with, or start a new run")
-        algorithm.tell([found[i] for i in range(len(X))])
+        algorithm.tell(minimised(study, [found[i] for i in range(len(X))]))
     return algorithm

@@ -8,6 +8,10 @@ at any moment resumes from its last generation, re-using every evaluation alread
 the same seed gives the same designs, hence the same front as an uninterrupted run. A
 run's result is the non-dominated feasible set of every evaluation, reduced to the
 population size by hypervolume.
+
+The algorithms, fronts and hypervolumes see the study's minimisation view (pareto.minimised:
+a maximised objective negated); the store, the result and the generation's best hold each
+objective's own value.
 """
 from __future__ import annotations
 
@@ -22,8 +26,8 @@ from cosim_opt.errors import AllDesignsFailed
 from cosim_opt.execution.protocol import Runner, evaluate_missing
 from cosim_opt.optimisers import stopping
 from cosim_opt.optimisers.algorithms import continued
-from cosim_opt.optimisers.pareto import feasible, feasible_front, hypervolume, hypervolume_subset, non_dominated, \
-    succeeded
+from cosim_opt.optimisers.pareto import feasible, feasible_front, hypervolume, hypervolume_scale, \
+    hypervolume_subset, minimised, non_dominated, succeeded
 from cosim_opt.optimisers.protocol import Store
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.records import Evaluation, Generation
@@ -64,18 +68,18 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
         done, simulated_now = evaluate_missing(store, runner, X, generation)
         waited += time.perf_counter() - t0
         simulated += simulated_now
-        algorithm.tell(done)
+        algorithm.tell(minimised(study, done))
         failed = sum(not succeeded(e) for e in done)
-        members = algorithm.members(store.known)
+        members = algorithm.members(lambda X: _minimised_known(study, store, X))
         front_F = np.array([members[i].f for i in feasible_front(members)]).reshape(-1, n_objectives)
         if scale is None and len(front_F):
-            # normalise the hypervolume by the first front's worst values: fixed for the run
-            scale = np.where(front_F.max(axis=0) > 0, front_F.max(axis=0), 1.0)
+            scale = hypervolume_scale(front_F)  # from the first front's worst values: fixed for the run
             store.set_hv_scale(scale)
         record = Generation(generation, (history[-1].evaluations if history else 0) + len(X), failed,
                             elapsed_before + time.perf_counter() - start, len(front_F),
                             hypervolume(front_F, scale) if scale is not None else 0.0,
-                            front_F.min(axis=0) if len(front_F) else np.full(n_objectives, np.nan),
+                            study.minimisation_view(front_F.min(axis=0)) if len(front_F)
+                            else np.full(n_objectives, np.nan),
                             algorithm.model_error)
         history.append(record)
         kept = np.array([e.x for e in members]) if algorithm.keeps_population else np.empty((0, X.shape[1]))
@@ -85,18 +89,23 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
         if failed == len(done):  # the next generation would fail the same way: stop and say why
             raise AllDesignsFailed(f"every one of the {len(X)} designs of generation {generation} failed, "
                                    "so the optimiser has nothing to work with; the reasons:")
-    return Result(result_set(store, settings.pop_size), history, rule.converged(history),
+    return Result(result_set(study, store, settings.pop_size), history, rule.converged(history),
                   time.perf_counter() - start, waited, simulated)
 
 
-def result_set(store: Store, size: int) -> list[Evaluation]:
+def _minimised_known(study: Study, store: Store, X: np.ndarray) -> dict[int, Evaluation]:
+    found = store.known(X)
+    return dict(zip(found, minimised(study, list(found.values()))))
+
+
+def result_set(study: Study, store: Store, size: int) -> list[Evaluation]:
     """The run's result: the non-dominated feasible designs of every evaluation it stored, at
     most `size` of them chosen by hypervolume (each objective's best always among them), in
-    the order of the first objective."""
+    the order of the first objective (best first); their own values."""
     evaluations = [e for e in store.evaluations() if feasible(e)]
     if not evaluations:
         return []
-    F = np.array([e.f for e in evaluations])
+    F = study.minimisation_view(np.array([e.f for e in evaluations]))
     X = np.array([e.x for e in evaluations])
     order = np.lexsort(np.column_stack([F, X]).T[::-1])  # a canonical order: the store's is the workers'
     F, evaluations = F[order], [evaluations[i] for i in order]

@@ -1,18 +1,32 @@
 """Fronts: which evaluations count, the non-dominated ones, their hypervolume, and the
 Level Diagrams' A-E picks (SPEC section 5).
 
+Everything here minimises: a study's maximised objectives reach it negated, as
+Study.minimisation_view gives them (`minimised` for evaluations), and what the user sees
+is turned back to their own values by the same view.
+
 Only finite values reach a front or a hypervolume (moocore does not return on inf): an
 evaluation whose objectives or constraints are not all finite counts as failed, whatever
 its status says.
 """
 from __future__ import annotations
 
+import dataclasses
 import string
 from dataclasses import dataclass
 
 import numpy as np
 
 from cosim_opt.problem.records import Evaluation
+from cosim_opt.problem.study import Study
+
+
+def minimised(study: Study, evaluations: list[Evaluation]) -> list[Evaluation]:
+    """The evaluations as the optimisers see them: objectives in the study's minimisation view
+    (its maximised ones negated); the same list when it maximises none."""
+    if all(o.sense == "min" for o in study.objectives):
+        return evaluations
+    return [dataclasses.replace(e, f=study.minimisation_view(e.f)) for e in evaluations]
 
 
 def succeeded(e: Evaluation) -> bool:
@@ -33,12 +47,25 @@ def feasible_front(evaluations: list[Evaluation]) -> np.ndarray:
     return kept[non_dominated(np.array([evaluations[i].f for i in kept]))]
 
 
+def hypervolume_scale(F: np.ndarray) -> np.ndarray:
+    """The normalisation a run fixes from its first front F: each objective's worst value (1
+    where that is 0). Negative for an objective whose front is all negative (a maximised
+    objective's negated values, or a minimised one below zero)."""
+    worst = np.asarray(F, dtype=float).max(axis=0)
+    return np.where(worst != 0, worst, 1.0)
+
+
 def hypervolume(F: np.ndarray, scale: np.ndarray) -> float:
-    """Hypervolume of F / scale with the fixed reference point 2 (twice the scale)."""
+    """Hypervolume of F / |scale| with the reference point one |scale| beyond the scale: 2 for
+    a positive scale (twice the first front's worst value), 0 for a negative one.
+
+    Runs before maximised objectives stored scales that are all positive (the worst value, or
+    1 where it was not positive); they keep their arithmetic: the same divisions, reference 2."""
     from moocore import hypervolume as exact
     if len(F) == 0:
         return 0.0
-    return float(exact(_finite(F) / scale, ref=np.full(F.shape[1], 2.0)))
+    scale = np.asarray(scale, dtype=float)
+    return float(exact(_finite(F) / np.abs(scale), ref=np.where(scale > 0, 2.0, 0.0)))
 
 
 def _finite(F: np.ndarray) -> np.ndarray:
@@ -96,7 +123,7 @@ class Picks:
 
 
 def pick(F: np.ndarray) -> Picks:
-    """Level-Diagram picks of a front F (n designs x k objectives, n >= 1)."""
+    """Level-Diagram picks of a front F (n designs x k objectives, n >= 1, minimised)."""
     F = np.asarray(F, dtype=float)
     if F.ndim != 2 or len(F) == 0:
         raise ValueError("a front needs at least one design")

@@ -32,7 +32,8 @@ class Algorithm(Protocol):
         ...
 
     def tell(self, evaluations: list[Evaluation]) -> None:
-        """The evaluations of what it asked last, in the order asked."""
+        """The evaluations of what it asked last, in the order asked (the study's minimisation
+        view: pareto.minimised)."""
         ...
 
     def members(self, known: Known) -> list[Evaluation]:

@@ -68,19 +68,17 @@
          * Math.max(0, Math.min(a.y + a.h, b.y + b.h) - Math.max(a.y, b.y));
   }
 
-  // ||Jbar||_p with Jbar normalised to [0, 1] over the front, as the run normalised it
-  function jbar(i) {
-    return D.F[i].map((f, k) => (D.upper[k] > D.lower[k] ? (f - D.lower[k]) / (D.upper[k] - D.lower[k]) : 0));
-  }
+  // ||Jbar||_p with Jbar as the run normalised it over the front: 0 an objective's best, 1 its worst
   function normOf(i, p) {
-    const j = jbar(i);
+    const j = D.Jbar[i];
     if (p === "1") return j.reduce((s, v) => s + Math.abs(v), 0);
     if (p === "inf") return Math.max(...j.map(Math.abs));
     return Math.sqrt(j.reduce((s, v) => s + v * v, 0));
   }
 
   const columns = [
-    ...D.objectives.map((o, k) => ({ name: o.name, unit: o.unit, value: (i) => D.F[i][k] })),
+    ...D.objectives.map((o, k) => ({ name: o.name, unit: o.unit, value: (i) => D.F[i][k],
+                                     note: o.sense === "max" ? " (max)" : "" })),
     ...D.variables.map((v, k) => ({ name: v.name, unit: v.unit, value: (i) => D.X[i][k] })),
     ...D.constraints.map((c, k) => ({ name: c.name, unit: c.unit, value: (i) => D.C[i][k] })),
   ];
@@ -94,7 +92,7 @@
                             "data-x-domain": x.domain.join(","), class: "panel" }, parent);
     el("rect", { class: "plot-area", x: M.l, y: M.t, width: W - M.l - M.r, height: H - M.t - M.b }, svg);
     const title = el("text", { x: (M.l + W - M.r) / 2, y: H - 5, "text-anchor": "middle", class: "axis-title" }, svg);
-    title.textContent = col.unit ? `${col.name} [${col.unit}]` : col.name;
+    title.textContent = (col.unit ? `${col.name} [${col.unit}]` : col.name) + (col.note || "");
     // the y-axis title horizontal, over the axis: legible without turning one's head
     const ylab = el("text", { x: 4, y: 14, class: "axis-title y-title" }, svg);
     const ticks = el("g", { class: "ticks" }, svg);

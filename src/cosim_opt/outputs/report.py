@@ -9,7 +9,7 @@ import platform
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -40,35 +40,47 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def _own(F: np.ndarray) -> np.ndarray:
+    return np.asarray(F, dtype=float)
+
+
 @dataclass(frozen=True)
 class Front:
-    """The final non-dominated designs, with their Level-Diagram picks."""
+    """The final non-dominated designs, with their Level-Diagram picks.
+
+    F holds each objective's own value; the picks and the normalisation (0 best, 1 worst)
+    rank the minimisation view (Study.minimisation_view: a maximised objective negated)."""
 
     X: np.ndarray
     F: np.ndarray
     picks: Picks
     C: np.ndarray  # each constraint's worst value (n x n_constraints)
     G: np.ndarray  # and its normalised violation (<= 0)
+    minimisation_view: Callable[[np.ndarray], np.ndarray] = _own
 
     @classmethod
-    def of(cls, X: np.ndarray, F: np.ndarray, C: np.ndarray | None = None, G: np.ndarray | None = None) -> "Front":
+    def of(cls, X: np.ndarray, F: np.ndarray, C: np.ndarray | None = None, G: np.ndarray | None = None, *,
+           minimisation_view: Callable[[np.ndarray], np.ndarray] = _own) -> "Front":
         """The front ordered best trade-off first (ties by position), with its picks."""
         C = np.empty((len(F), 0)) if C is None else C
         G = np.empty((len(F), 0)) if G is None else G
-        norm = np.linalg.norm(normalise(F), axis=1)
+        minimised = minimisation_view(F)
+        norm = np.linalg.norm(normalise(minimised), axis=1)
         order = np.lexsort((np.arange(len(F)), norm))
-        return cls(X[order], F[order], pick(F[order]), C[order], G[order])
+        return cls(X[order], F[order], pick(minimised[order]), C[order], G[order], minimisation_view)
 
     def active(self, tolerance: float = 0.01) -> list[int]:
         """How many front designs hold each constraint at its limit (within 1 % of its scale)."""
         return [int(np.sum(self.G[:, j] > -tolerance)) for j in range(self.G.shape[1])]
 
     def normalised(self) -> np.ndarray:
-        return normalise(self.F, self.picks.lower, self.picks.upper)
+        """Jbar of every front design: 0 the front's best value of an objective, 1 its worst."""
+        return normalise(self.minimisation_view(self.F), self.picks.lower, self.picks.upper)
 
     def norm_of(self, f: np.ndarray) -> float:
-        """||Jbar||_2 of any design, normalised over this front (may exceed the front's)."""
-        return float(np.linalg.norm(normalise(f[None, :], self.picks.lower, self.picks.upper)[0]))
+        """||Jbar||_2 of any design (own values), normalised over this front (may exceed the front's)."""
+        return float(np.linalg.norm(normalise(self.minimisation_view(f[None, :]), self.picks.lower,
+                                              self.picks.upper)[0]))
 
 
 def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
@@ -92,7 +104,8 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference:
     """Table-2 rows: each pick (A, B, ...) and the reference design (its Evaluation)."""
     constraints = [c.name for c in study.constraints]
     names = [o.name for o in study.objectives]
-    meaning = {letter: f"min {names[i]}" for i, letter in enumerate(list(front.picks.labels())[:-1])}
+    meaning = {letter: f"{study.objectives[i].sense} {names[i]}"
+               for i, letter in enumerate(list(front.picks.labels())[:-1])}
     meaning[list(front.picks.labels())[-1]] = "trade-off"
     rows = []
     for letter, i in front.picks.labels().items():
@@ -179,6 +192,8 @@ def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[G
     from cosim_opt.outputs import figures as plots
     labels = front.picks.labels()
     obj_cols = [(f"{o.name} [{o.unit}]" if o.unit else o.name, front.F[:, i]) for i, o in enumerate(study.objectives)]
+    obj_cols = [(f"{label} (max)" if o.sense == "max" else label, values)
+                for (label, values), o in zip(obj_cols, study.objectives)]
     dv_cols = [(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter, front.X[:, i])
                for i, d in enumerate(study.design_variables)]
     figures = {
@@ -246,13 +261,13 @@ def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict[
     cases = responses["cases"]
     data = {
         "study": study.name,
-        "objectives": [{"name": o.name, "unit": o.unit} for o in study.objectives],
+        "objectives": [{"name": o.name, "unit": o.unit, "sense": o.sense} for o in study.objectives],
         "variables": [{"name": d.parameter, "unit": d.unit} for d in study.design_variables],
         "constraints": [{"name": c.name, "unit": c.unit, "lower": c.lower, "upper": c.upper}
                         for c in study.constraints],
         "X": front.X.tolist(), "F": front.F.tolist(), "C": front.C.tolist(),
         "labels": [front.picks.label_of(i) for i in range(len(front.F))],
-        "lower": front.picks.lower.tolist(), "upper": front.picks.upper.tolist(),
+        "Jbar": front.normalised().tolist(),
         "fixed": dict(study.fixed_parameters), "csv_header": lines[0], "csv_rows": lines[1:],
         "responses": {
             "cases": list(cases), "units": units,

@@ -29,10 +29,6 @@ def consistency_problems(study: Study) -> list[str]:
     p += item_problems([*study.objectives, *study.constraints],
                        cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in study.cases()},
                        parameters=[*(d.parameter for d in study.design_variables), *study.fixed_parameters])
-    # TEMPORARY (issue 23): the optimisers and outputs do not call Study.minimisation_view yet, so
-    # a maximised objective would be minimised. Delete these lines when they do.
-    p += [f"objective {o.name}: sense = 'max' cannot run yet, the optimisers do not maximise "
-          "(issue 23): leave sense out to minimise it" for o in study.objectives if o.sense == "max"]
     return p
 
 
