@@ -80,7 +80,7 @@ class Progress:
         if settings.max_evaluations:  # the budget may end the run first
             left = min(left, g.seconds / g.evaluations * (settings.max_evaluations - g.evaluations))
         bound = "" if settings.generations and not settings.max_evaluations else "<= "
-        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.labels, g.best))  # own values: a maximised one's is its max
+        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.labels, g.best))  # own values (a maximised one's max)
         failed = f"  failed {g.failed}" if g.failed else ""
         model = f"  model error {100 * g.model_error:.2g} %" if g.model_error is not None else ""
         runner = f"  [{self.runner.name}, {self.runner.live_workers} live]" if self.runner is not None else ""
