@@ -8,6 +8,8 @@ import dataclasses
 import io
 import json
 import re
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -88,7 +90,7 @@ class Runner:
     def __init__(self, sense: str) -> None:
         self.sense = sense
 
-    def evaluate(self, X: np.ndarray, on_result) -> None:
+    def evaluate(self, X: np.ndarray, on_result: Callable[[int, Evaluation], None]) -> None:
         for i, (x, (f1, f2)) in enumerate(zip(X, zdt1(X))):
             own = SHIFT - f2 if self.sense == "max" else f2 - SHIFT
             on_result(i, Evaluation(np.array(x, float), np.array([f1, own]), "ok", None, 0.0, "fake"))
@@ -250,10 +252,9 @@ def test_the_surrogate_maximises_as_it_minimises():
     assert [g.model_error for g in maximised.records] == [g.model_error for g in minimised.records]
 
 
-def half_car_study(tmp_path, sense: str):
+def half_car_study(tmp_path: Path, sense: str) -> Path:
     """The paper's half car with two objectives: J1, and K over the rear body's two-norm J2
     (a constraint that never binds): J2 - 100 minimised, or 100 - J2 maximised."""
-    from pathlib import Path
     head = (Path(__file__).resolve().parents[1] / "examples" / "paper.toml").read_text().split("[[objectives]]")[0]
     k = 'expression = "J2 - 100"' if sense == "min" else 'expression = "100 - J2"\nsense = "max"'
     path = tmp_path / f"{sense}.toml"

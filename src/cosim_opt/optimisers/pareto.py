@@ -59,8 +59,8 @@ def hypervolume(F: np.ndarray, scale: np.ndarray) -> float:
     """Hypervolume of F / |scale| with the reference point one |scale| beyond the scale: 2 for
     a positive scale (twice the first front's worst value), 0 for a negative one.
 
-    Runs before maximised objectives stored scales that are all positive (the worst value, or
-    1 where it was not positive); they keep their arithmetic: the same divisions, reference 2."""
+    A scale stored by an earlier version is positive (it took 1 for a worst value <= 0), so
+    its runs keep the arithmetic they had: F / scale, reference 2."""
     from moocore import hypervolume as exact
     if len(F) == 0:
         return 0.0

@@ -191,9 +191,8 @@ def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[G
     """The run's PNG figures; returns their file names."""
     from cosim_opt.outputs import figures as plots
     labels = front.picks.labels()
-    obj_cols = [(f"{o.name} [{o.unit}]" if o.unit else o.name, front.F[:, i]) for i, o in enumerate(study.objectives)]
-    obj_cols = [(f"{label} (max)" if o.sense == "max" else label, values)
-                for (label, values), o in zip(obj_cols, study.objectives)]
+    obj_cols = [((f"{o.name} [{o.unit}]" if o.unit else o.name) + (" (max)" if o.sense == "max" else ""), front.F[:, i])
+                for i, o in enumerate(study.objectives)]
     dv_cols = [(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter, front.X[:, i])
                for i, d in enumerate(study.design_variables)]
     figures = {
