@@ -10,6 +10,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -21,7 +22,10 @@ from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop
 from cosim_opt.problem.checks import unfed_inputs_note
 from cosim_opt.problem.names import as_file_name, suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
+from cosim_opt.execution.protocol import Runner
 from cosim_opt.optimisers.algorithms import ALGORITHMS
+from cosim_opt.optimisers.settings import Settings
+from cosim_opt.problem.records import Generation
 from cosim_opt.problem.study import Study, load_study, paper_study
 
 
@@ -59,27 +63,27 @@ class Progress:
     """One line per generation: evaluations, speed, front size, best objectives, time left,
     the runner and its live workers."""
 
-    def __init__(self, study: Study, stream=None):
+    def __init__(self, study: Study, stream: TextIO | None = None) -> None:
         self.study = study
-        self.names = [o.name for o in study.objectives]
-        self.runner = None
+        self.labels = [f"{o.name} (max)" if o.sense == "max" else o.name for o in study.objectives]
+        self.runner: Runner | None = None
         self.stream = stream
 
-    def attach(self, run_dir, runner) -> None:
+    def attach(self, run_dir: Path, runner: Runner) -> None:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
-        loop = f"; {loop_line(runner.loop_info)}" if getattr(runner, "loop_info", None) else ""
+        loop = f"; {loop_line(runner.loop_info)}" if runner.loop_info else ""
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
-              f"{len(self.names)} objectives; writing {run_dir}/; runner: {runner.name}, "
+              f"{len(self.study.objectives)} objectives; writing {run_dir}/; runner: {runner.name}, "
               f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
 
-    def __call__(self, g, settings) -> None:
+    def __call__(self, g: Generation, settings: Settings) -> None:
         total = settings.generations or settings.max_generations
         left = g.seconds / g.number * (total - g.number)
         if settings.max_evaluations:  # the budget may end the run first
             left = min(left, g.seconds / g.evaluations * (settings.max_evaluations - g.evaluations))
         bound = "" if settings.generations and not settings.max_evaluations else "<= "
-        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.names, g.best))
+        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.labels, g.best))  # own values (a maximised one's max)
         failed = f"  failed {g.failed}" if g.failed else ""
         model = f"  model error {100 * g.model_error:.2g} %" if g.model_error is not None else ""
         runner = f"  [{self.runner.name}, {self.runner.live_workers} live]" if self.runner is not None else ""
@@ -95,8 +99,7 @@ def _duration(seconds: float) -> str:
     return f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _settings(args: argparse.Namespace, study: Study):
-    from cosim_opt.optimisers.settings import Settings
+def _settings(args: argparse.Namespace, study: Study) -> Settings:
     extra = {"max_generations": args.max_generations} if args.max_generations else {}
     return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
                     algorithm=args.algorithm or study.optimiser.algorithm,

@@ -96,8 +96,8 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
     with opened_run(run_dir, "resume", fmu, expected=study, write=True) as run:
         settings = run.meta.settings or Settings()
         if run.meta.state == "finished":  # nothing to simulate: just derive the outputs again
-            result = Result(result_set(run.store, settings.pop_size), run.store.history(), run.meta.converged,
-                            0.0, 0.0, 0)
+            result = Result(result_set(run.study, run.store, settings.pop_size), run.store.history(),
+                            run.meta.converged, 0.0, 0.0, 0)
             with Evaluator(run.study, run.fmu) as evaluator:
                 summary = write_outputs(run.run_dir, run.store, run.study, evaluator, result)
             return RunOutcome(run.run_dir, result, summary, run.store.failures())
@@ -163,12 +163,13 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     t0 = time.perf_counter()
     meta = store.meta()
     settings = meta.settings or Settings()
-    members = result_set(store, settings.pop_size)
+    members = result_set(study, store, settings.pop_size)
     if not members:
         raise CosimOptError(_no_front_message(run_dir, study, store.evaluations()))
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
                             np.array([e.c for e in members]).reshape(len(members), -1),
-                            np.array([e.g for e in members]).reshape(len(members), -1))
+                            np.array([e.g for e in members]).reshape(len(members), -1),
+                            minimisation_view=study.minimisation_view)
     reference_x = evaluator.reference_design
     reference = evaluator.evaluate(reference_x)
     if not reference.ok:
