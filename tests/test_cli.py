@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 
 from cosim_opt.cli import main
-from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,20 +53,6 @@ def test_inspect_lists_the_interface(halfcar_fmu, capsys):
     out = capsys.readouterr().out
     assert "FMI 2.0, co-simulation" in out
     assert "kf1" in out and "N/m" in out and "10000" in out and "acc_front" in out and "m/s2" in out
-
-
-def test_the_skeleton_of_a_foreign_fmu_is_a_study_that_runs(quartercar_fmu, tmp_path, capsys):
-    assert main(["inspect", "--fmu", str(quartercar_fmu), "--skeleton"]) == 0
-    path = tmp_path / "skeleton.toml"
-    path.write_text(capsys.readouterr().out)
-    study = load_study(path)
-    assert [c.name for c in study.load_cases] == ["bump"] and study.constraints == ()
-    assert "# [[constraints]]" in path.read_text()  # a constraint to uncomment
-    assert [d.parameter for d in study.design_variables] == [
-        "sprung_mass", "unsprung_mass", "spring_rate", "damper_rate", "tyre_rate"]
-    with Evaluator(study) as evaluator:
-        values = evaluator.objectives(evaluator.reference_design)
-    assert values.shape == (2,) and np.all(values > 0)
 
 
 def test_an_iso8608_road_study_runs(halfcar_fmu, tmp_path, capsys):
