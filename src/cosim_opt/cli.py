@@ -10,7 +10,7 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, Callable, TextIO
 
 import numpy as np
 
@@ -28,6 +28,10 @@ from cosim_opt.optimisers.algorithms import ALGORITHMS
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.records import Generation
 from cosim_opt.problem.study import Study, load_study, paper_study
+
+if TYPE_CHECKING:  # the campaigns are imported when a command needs them (a fast --help)
+    from cosim_opt.campaigns.optimisation import RunOutcome
+    from cosim_opt.campaigns.sensitivity import OnProgress, Outcome
 
 
 def _study(args: argparse.Namespace) -> Study:
@@ -108,7 +112,7 @@ def _settings(args: argparse.Namespace, study: Study) -> Settings:
                     batch_size=args.batch_size, confidence=args.confidence, **extra)
 
 
-def _report_outcome(outcome, study_name: str) -> int:
+def _report_outcome(outcome: "RunOutcome", study_name: str) -> int:
     r = outcome.result
     print(f"\n{study_name}: {len(r.front)} non-dominated designs after {len(r.history)} generations "
           f"({'converged' if r.converged else 'limit reached'}); {r.history[-1].evaluations} designs, "
@@ -134,9 +138,9 @@ def _run(args: argparse.Namespace) -> int:
     return _report_outcome(outcome, study.name)
 
 
-def _analysis_progress(label: str):
+def _analysis_progress(label: str) -> "OnProgress":
     """The progress line of a sensitivity analysis or a DOE."""
-    def show(done, total, simulated, seconds, failed, runner) -> None:
+    def show(done: int, total: int, simulated: int, seconds: float, failed: int, runner: Runner) -> None:
         rate = simulated / seconds if seconds > 0 else 0.0
         left = (total - done) / rate if rate > 0 else 0.0
         print(f"{label}: {done:>6}/{total} samples  {rate:6.1f} ev/s  failed {failed}  "
@@ -144,7 +148,7 @@ def _analysis_progress(label: str):
     return show
 
 
-def _analysis_outcome(outcome) -> int:
+def _analysis_outcome(outcome: "Outcome") -> int:
     if outcome.failed:
         print(f"warning: {outcome.failed} samples failed; {outcome.left_out} samples were left out of the "
               f"analysis (each failed sample takes its block with it)" if outcome.kind == "sensitivity" else
@@ -323,7 +327,7 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _int_at_least(low: int):
+def _int_at_least(low: int) -> Callable[[str], int]:
     def parse(text: str) -> int:
         value = int(text)
         if value < low:
