@@ -30,22 +30,26 @@ def simulations(plan: Plan, variables: int) -> int:
 
 
 def sample(study: Study, plan: Plan) -> np.ndarray:
-    """The plan's designs, one a row (deterministic given the seed: a resume draws the same)."""
-    low, high = study.bounds()
+    """The plan's designs, one a row (deterministic given the seed: a resume draws the same).
+    A discrete variable is drawn over its box widened by half a step, then rounded (each of its
+    values equally likely); a factorial gives it at most its whole values as levels."""
+    low, high = study.sampling_box()
     d = len(low)
     if plan.method == "lhs":
         from SALib.sample import latin
         problem = {"num_vars": d, "names": [v.parameter for v in study.design_variables],
                    "bounds": [[lo, hi] for lo, hi in zip(low, high)]}
-        return latin.sample(problem, plan.samples, seed=plan.seed)
+        return study.on_grid(latin.sample(problem, plan.samples, seed=plan.seed))
     if plan.method == "sobol":
         from scipy.stats import qmc
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # balance: a non-power-of-2 size is the user's choice
             unit = qmc.Sobol(d, scramble=True, seed=plan.seed).random(plan.samples)
-        return low + unit * (high - low)
+        return study.on_grid(low + unit * (high - low))
     levels = factorial_levels(plan.samples, d)  # full factorial: levels^d <= samples
-    axes = [np.linspace(lo, hi, levels) for lo, hi in zip(low, high)]
+    low, high = study.bounds()
+    axes = [np.unique(np.rint(np.linspace(lo, hi, levels))) if discrete else np.linspace(lo, hi, levels)
+            for lo, hi, discrete in zip(low, high, study.discrete_columns())]
     return np.array(np.meshgrid(*axes, indexing="ij")).reshape(d, -1).T
 
 
@@ -55,6 +59,7 @@ def csv_text(study: Study, names: list[str], X: np.ndarray, evaluations: list[Ev
     w = csv.writer(f)
     w.writerow([*(d.parameter for d in study.design_variables), *names, "status", "error"])
     for x, e in zip(X, evaluations):
-        w.writerow([*(repr(float(v)) for v in x), *(repr(float(v)) for v in np.concatenate([e.f, e.c])),
+        w.writerow([*(d.text(v) for d, v in zip(study.design_variables, x)),
+                    *(repr(float(v)) for v in np.concatenate([e.f, e.c])),
                     e.status, (e.error or "")[:200]])
     return f.getvalue()

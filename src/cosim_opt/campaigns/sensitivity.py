@@ -70,18 +70,35 @@ def check_plan(plan: Plan, variables: int) -> None:
         raise StudyError(problems)
 
 
+def discrete_problems(study: Study, plan: Plan) -> list[str]:
+    """Morris refuses discrete design variables: its elementary effects divide by the trajectory's
+    step, which rounding changes (a boolean's step of 1/3 of the box would round to 0 or 1).
+    Saltelli's Sobol' indices stay right: they read only the outputs, and sampling a discrete
+    variable over its box widened by half a step, then rounding, makes its values equally likely
+    and independent of the others, which is all the estimator assumes."""
+    discrete = [d.parameter for d in study.design_variables if d.discrete]
+    if plan.kind == "sensitivity" and plan.method == "morris" and discrete:
+        return [f"--method morris: its elementary effects need continuous variables and {', '.join(discrete)} "
+                "take whole numbers only; use --method sobol (Sobol' indices hold for discrete variables)"]
+    return []
+
+
 def salib_problem(study: Study) -> dict[str, Any]:
+    """SALib's problem: the design variables over their sampling box (study.sampling_box)."""
+    low, high = study.sampling_box()
     return {"num_vars": len(study.design_variables), "names": [d.parameter for d in study.design_variables],
-            "bounds": [[d.low, d.high] for d in study.design_variables]}
+            "bounds": [[lo, hi] for lo, hi in zip(low.tolist(), high.tolist())]}
 
 
 def sample(study: Study, plan: Plan) -> np.ndarray:
-    """The plan's design matrix (deterministic given the seed: a resume draws the same)."""
+    """The plan's design matrix (deterministic given the seed: a resume draws the same), every
+    discrete variable rounded to its whole values."""
     if plan.kind == "doe":
         return doe.sample(study, plan)
     if plan.method == "sobol":
         from SALib.sample import sobol
-        return sobol.sample(salib_problem(study), plan.samples, calc_second_order=False, seed=plan.seed)
+        return study.on_grid(sobol.sample(salib_problem(study), plan.samples, calc_second_order=False,
+                                          seed=plan.seed))
     from SALib.sample import morris
     return morris.sample(salib_problem(study), plan.samples, num_levels=MORRIS_LEVELS, seed=plan.seed)
 
@@ -149,6 +166,8 @@ def start(kind: str, study: Study, fmu: str | Path, plan: Plan, out: str | Path 
           on_progress: OnProgress | None = None) -> Outcome:
     """A new analysis: everything checked before anything is written, then sampled and simulated."""
     check_plan(plan, len(study.design_variables))
+    if discrete_problems(study, plan):
+        raise StudyError(discrete_problems(study, plan))
     fmu = Path(fmu).absolute()
     n_workers = worker_count(study, workers)
     with Evaluator(study, fmu) as evaluator:

@@ -29,6 +29,8 @@ class Variable:
     min: str | None
     max: str | None
     description: str | None
+    initial: str | None = None  # exact | approx | calculated (fmpy fills FMI 2's defaults)
+    items: tuple[int, ...] = ()  # an Enumeration's declared item values
 
 
 @dataclass(frozen=True)
@@ -58,8 +60,9 @@ def read_variables(model_description: ModelDescription) -> dict[str, Variable]:
     for v in model_description.modelVariables:
         declared = getattr(v, "declaredType", None)
         unit = v.unit or (declared.unit if declared is not None else None)
+        items = tuple(int(i.value) for i in getattr(declared, "items", None) or ()) if v.type == "Enumeration" else ()
         out[v.name] = Variable(v.name, v.valueReference, v.causality, v.variability, v.type,
-                               unit, v.start, v.min, v.max, v.description)
+                               unit, v.start, v.min, v.max, v.description, v.initial, items)
     return out
 
 

@@ -222,19 +222,37 @@ class FmuRunner:
                                   f"{', '.join(bad)}", self._log)
         return Y
 
+    def _set_start_values(self, fmu: Any, parameters: dict[str, float]) -> None:
+        """Set values by name, each through the setter of its declared type (setReal, setInteger,
+        setBoolean; FMI 3 setFloat64, setInt32, ...): a whole number for an integer or an
+        enumeration, 0 or 1 for a boolean, else refused before any is set."""
+        by_setter: dict[str, tuple[list[int], list[Any]]] = {}
+        for name, value in parameters.items():
+            v = self.variables[name]
+            kind = "Int64" if self.fmi3 and v.type == "Enumeration" else \
+                "Integer" if v.type == "Enumeration" else v.type
+            if kind not in ("Real", "Float64", "Float32"):
+                if value != round(value) or (kind == "Boolean" and value not in (0, 1)):
+                    allowed = "0 or 1" if kind == "Boolean" else "a whole number"
+                    raise FmuError(f"{name} is {v.type} in {self.path.name}: {value!r} is not {allowed}")
+            typed: Any = float(value) if kind in ("Real", "Float64", "Float32") else \
+                bool(value) if kind == "Boolean" else int(value)
+            refs, values = by_setter.setdefault(f"set{kind}", ([], []))
+            refs.append(v.value_reference)
+            values.append(typed)
+        for setter, (refs, values) in by_setter.items():
+            getattr(fmu, setter)(refs, values)
+
     def _initialise(self, fmu: Any, grid: Grid, parameters: dict[str, float], in_vr: list[int],
                     first_inputs: list[float]) -> None:
-        par_vr, par_values = self.references(parameters), [float(v) for v in parameters.values()]
         if self.fmi3:
-            if par_vr:
-                fmu.setFloat64(par_vr, par_values)
+            self._set_start_values(fmu, parameters)
             fmu.enterInitializationMode(startTime=0.0, stopTime=grid.stop_time_s)
             if in_vr:
                 fmu.setFloat64(in_vr, first_inputs)
         else:
             fmu.setupExperiment(startTime=0.0, stopTime=grid.stop_time_s)
-            if par_vr:
-                fmu.setReal(par_vr, par_values)
+            self._set_start_values(fmu, parameters)
             fmu.enterInitializationMode()
             if in_vr:
                 fmu.setReal(in_vr, first_inputs)

@@ -31,7 +31,7 @@ import numpy as np
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers import stopping
-from cosim_opt.optimisers.genetic import PymooAlgorithm, pymoo_problem
+from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, pymoo_problem
 from cosim_opt.optimisers.protocol import Algorithm, Store
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
@@ -125,6 +125,11 @@ def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
         can = ", ".join(n for n, i in ALGORITHMS.items() if i.constraints)
         problems.append(f"algorithm = {settings.algorithm!r} handles no constraints and the study has "
                         f"{len(study.constraints)}: choose one that does ({can})")
+    discrete = [d.parameter for d in study.design_variables if d.discrete] if study is not None else []
+    if discrete and info.build is None:
+        problems.append(f"algorithm = {settings.algorithm!r} models a continuous design box and the study's "
+                        f"{', '.join(discrete)} take whole numbers only: choose nsga2 (or another genetic "
+                        "algorithm), which keeps every design on their grid")
     if study is not None and len(study.objectives) < info.min_objectives:
         problems.append(f"algorithm = {settings.algorithm!r} needs at least {info.min_objectives} objectives "
                         f"and the study has {len(study.objectives)}: choose nsga2")
@@ -152,6 +157,8 @@ def new_algorithm(study: Study, settings: Settings) -> Algorithm:
     operators = dict(pop_size=settings.pop_size,
                      crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
+    if study.discrete_columns().any():  # only then: an all-Real study's runs stay as they were
+        operators["repair"] = discrete_repair(study)
     built = info.build(reference_directions(n_obj, settings) if info.reference_directions else None, operators)
     # a copy, as pymoo's minimize makes: some pymoo defaults are one instance shared by every
     # algorithm of a process and hold state (SPEA2's survival keeps its normalisation), so a

@@ -38,6 +38,21 @@ def pymoo_problem(study: Study, constrained: bool = True) -> Any:
                    n_ieq_constr=max(1, len(study.constraints)) if constrained else 0, xl=xl, xu=xu)
 
 
+def discrete_repair(study: Study) -> Any:
+    """pymoo's repair that puts every design a genetic algorithm proposes (sampled, crossed and
+    mutated) on the study's grid: its discrete columns rounded, the others untouched."""
+    from pymoo.core.repair import Repair
+
+    class OnGrid(Repair):  # defined here: pymoo takes half a second to import
+        def _do(self, problem: Any, X: np.ndarray, **kwargs: Any) -> np.ndarray:
+            return study.on_grid(X)
+
+        def __reduce__(self) -> tuple[Any, tuple[Study]]:  # pickled (the run's state) as how to build it
+            return discrete_repair, (study,)
+
+    return OnGrid()
+
+
 def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
     """F and G for pymoo: a failure is NaN objectives and FAILED_VIOLATION in every column."""
     ok = [succeeded(e) for e in evaluations]

@@ -80,35 +80,57 @@ def pareto_rows(path: Path, study: Study, rebuild: str) -> list[dict[str, str]]:
     return rows
 
 
-def parameter_values(study: Study, design: dict[str, float]) -> dict[str, float]:
-    """Everything the design sets in the FMU: the study's fixed parameters, then its variables."""
-    return {**study.fixed_parameters, **design}
+Value = float | int | bool  # a parameter's value as its file writes it
 
 
-def ssv_text(name: str, values: dict[str, float]) -> str:
-    """An SSP 1.0 ParameterSet (SystemStructureParameterValues) of Real parameters."""
+def parameter_values(study: Study, design: dict[str, float]) -> dict[str, Value]:
+    """Everything the design sets in the FMU: the study's fixed parameters, then its variables
+    (an integer or enumeration one as an int, a boolean one as a bool)."""
+    types = {d.parameter: d.type for d in study.design_variables}
+    typed: dict[str, Value] = {**study.fixed_parameters}
+    for parameter, value in design.items():
+        kind = types.get(parameter, "real")
+        typed[parameter] = float(value) if kind == "real" else bool(value) if kind == "boolean" else int(value)
+    return typed
+
+
+def _ssv_value(value: Value) -> str:
+    """An SSV value element: ssv:Boolean, ssv:Integer (an enumeration's too: SSV's ssv:Enumeration
+    names the item, which only the FMU knows) or ssv:Real."""
+    if isinstance(value, bool):
+        return f'<ssv:Boolean value="{str(value).lower()}"/>'
+    if isinstance(value, int):
+        return f'<ssv:Integer value="{value}"/>'
+    return f'<ssv:Real value="{value!r}"/>'
+
+
+def ssv_text(name: str, values: dict[str, Value]) -> str:
+    """An SSP 1.0 ParameterSet (SystemStructureParameterValues)."""
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssv:ParameterSet xmlns:ssv="{SSV_NAMESPACE}" version="1.0" name={quoteattr(name)}>',
              "  <ssv:Parameters>"]
     for parameter, value in values.items():
-        lines.append(f"    <ssv:Parameter name={quoteattr(parameter)}><ssv:Real value=\"{value!r}\"/></ssv:Parameter>")
+        lines.append(f"    <ssv:Parameter name={quoteattr(parameter)}>{_ssv_value(value)}</ssv:Parameter>")
     lines += ["  </ssv:Parameters>", "</ssv:ParameterSet>", ""]
     return "\n".join(lines)
 
 
-def toml_text(name: str, values: dict[str, float]) -> str:
+def toml_text(name: str, values: dict[str, Value]) -> str:
+    """A study's [fixed_parameters] (numbers: a boolean as 0 or 1)."""
     import tomli_w
-    return f"# design {name}, as a study's fixed parameters\n" + tomli_w.dumps({"fixed_parameters": values})
+    numbers = {k: int(v) if isinstance(v, bool) else v for k, v in values.items()}
+    return f"# design {name}, as a study's fixed parameters\n" + tomli_w.dumps({"fixed_parameters": numbers})
 
 
-def container_text(fmu_name: str, values: dict[str, float]) -> str:
-    """An fmucontainer CSV: the FMU, and a START rule for each value."""
+def container_text(fmu_name: str, values: dict[str, Value]) -> str:
+    """An fmucontainer CSV: the FMU, and a START rule for each value (a boolean as 0 or 1)."""
     rows = ["rule;from_fmu;from_port;to_fmu;to_port", f"FMU;{fmu_name};;;"]
-    rows += [f"START;{fmu_name};{name};{value!r};" for name, value in values.items()]
+    rows += [f"START;{fmu_name};{name};{int(value) if isinstance(value, bool) else value!r};"
+             for name, value in values.items()]
     return "\n".join(rows) + "\n"
 
 
-WRITERS: dict[str, Callable[[str, dict[str, float], str], str]] = {
+WRITERS: dict[str, Callable[[str, dict[str, Value], str], str]] = {
     ".ssv": lambda name, values, fmu_name: ssv_text(name, values),
     ".toml": lambda name, values, fmu_name: toml_text(name, values),
     ".csv": lambda name, values, fmu_name: container_text(fmu_name, values),
@@ -117,7 +139,7 @@ WRITERS: dict[str, Callable[[str, dict[str, float], str], str]] = {
 RUN_STORE = "run.sqlite"
 
 
-def write_design(path: Path, name: str, values: dict[str, float], fmu_name: str) -> None:
+def write_design(path: Path, name: str, values: dict[str, Value], fmu_name: str) -> None:
     """The design as the file its suffix names, never inside a run directory."""
     writer = WRITERS.get(path.suffix)
     if writer is None:

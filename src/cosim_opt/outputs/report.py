@@ -81,7 +81,7 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
     w = csv.writer(f)
     w.writerow(header)
     for i in range(len(front.F)):
-        w.writerow([front.picks.label_of(i), *[repr(float(v)) for v in front.X[i]],
+        w.writerow([front.picks.label_of(i), *[d.text(v) for d, v in zip(study.design_variables, front.X[i])],
                     *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
                     repr(float(front.picks.norm[i])), *[repr(float(v)) for v in front.C[i]]])
     write_atomic(path, f.getvalue())

@@ -14,7 +14,8 @@ from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem import signals
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objectives import item_problems
-from cosim_opt.problem.study import ISO_CLASSES, ROAD_KINDS, Road, Simulation, Study, file_name_problems
+from cosim_opt.problem.study import (ISO_CLASSES, ROAD_KINDS, DesignVariable, Road, Simulation, Study,
+                                    design_variable_problems, file_name_problems)
 
 SIGNAL_TYPES = ("Real", "Float64", "Float32")  # the FMI variable types an input signal can feed
 
@@ -141,11 +142,8 @@ def _execution_and_design_problems(study: Study) -> list[str]:
         p.append("the study has no [[design_variables]]")
     if not study.objectives:
         p.append("the study has no [[objectives]]")
-    for dv in study.design_variables:
-        if not (math.isfinite(dv.low) and math.isfinite(dv.high)):
-            p.append(f"design variable {dv.parameter}: bounds must be finite numbers")
-        elif dv.low >= dv.high:
-            p.append(f"design variable {dv.parameter}: low = {dv.low} must be below high = {dv.high}")
+    p += [f"design variable {dv.parameter}: {problem}" for dv in study.design_variables
+          for problem in design_variable_problems(dv)]
     for kind, names in (("design variable", [d.parameter for d in study.design_variables]),
                         ("objective", [o.name for o in study.objectives])):
         for name in sorted({n for n in names if names.count(n) > 1}):
@@ -198,11 +196,15 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
         return v
 
     for dv in study.design_variables:
-        v = lookup(dv.parameter, f"design variable {dv.parameter}", ("parameter",), "a parameter")
+        v = lookup(dv.parameter, f"design variable {dv.parameter}", SETTABLE, SETTABLE_ROLE)
         if v is None:
             continue
         if v.variability == "constant":
             p.append(f"design variable {dv.parameter}: it is a constant in {fmu_name}")
+        elif v.causality != "parameter" and v.initial != "exact":
+            p.append(f"design variable {dv.parameter}: it is {v.causality!r} with initial = {v.initial!r} in "
+                     f"{fmu_name}: only parameters and start values (initial = \"exact\") are set before it starts")
+        p += [f"design variable {dv.parameter}: {problem}" for problem in _type_problems(dv, v, fmu_name)]
         for bound, value in (("low", dv.low), ("high", dv.high)):
             if v.min is not None and value < float(v.min):
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
@@ -212,6 +214,10 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
         v = lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
         if v is None or not math.isfinite(value):
             continue
+        if DESIGN_TYPE_OF.get(v.type, "real") != "real" and (value != round(value) or
+                                                             (v.type == "Boolean" and value not in (0, 1))):
+            p.append(f"fixed parameter {name} = {value!r}: it is {v.type} in {fmu_name}, which takes "
+                     + ("0 (false) or 1 (true)" if v.type == "Boolean" else "whole numbers"))
         if v.min is not None and value < float(v.min):
             p.append(f"fixed parameter {name} = {value!r} is below its declared min {v.min}")
         if v.max is not None and value > float(v.max):
@@ -242,6 +248,35 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
             if item.output is not None:
                 lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
     return list(dict.fromkeys(p))
+
+
+# what a design variable may be in an FMU: a parameter, or a state's start value (initial="exact")
+SETTABLE = ("parameter", "local", "output")
+SETTABLE_ROLE = "a parameter or a start value"
+# a design variable's type (study.DESIGN_TYPES) by the FMU type it sets (FMI 2 and FMI 3)
+DESIGN_TYPE_OF = {"Real": "real", "Float64": "real", "Float32": "real", "Boolean": "boolean",
+                  "Enumeration": "enumeration", "Integer": "integer",
+                  **{t: "integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")}}
+
+
+def _type_problems(dv: DesignVariable, v: Variable, fmu_name: str) -> list[str]:
+    """A design variable whose type does not fit the FMU variable it sets (an integer may vary a
+    Real in whole numbers); an enumeration's whole values between low and high that are no item."""
+    fmu_type = DESIGN_TYPE_OF.get(v.type)
+    if fmu_type is None:
+        return [f"it is a {v.type} in {fmu_name}: a design variable sets a Real, Integer, Boolean or Enumeration"]
+    if fmu_type != dv.type and not (dv.type == "integer" and fmu_type == "real"):
+        if fmu_type == "real":
+            return [f"type = {dv.type!r} needs a{'n' if dv.type[0] in 'aeiou' else ''} {dv.type.capitalize()} "
+                    f"variable and it is {v.type} in {fmu_name}: leave type out (real), or type = \"integer\" "
+                    "for whole numbers"]
+        return [f"it is {v.type} in {fmu_name}: give type = \"{fmu_type}\" in its [[design_variables]] entry"]
+    if dv.type == "enumeration" and v.items:
+        missing = [n for n in range(int(dv.low), int(dv.high) + 1) if n not in v.items]
+        if missing:
+            return [f"{', '.join(map(str, missing[:5]))} between low and high {'is' if len(missing) == 1 else 'are'} "
+                    f"no item of its enumeration in {fmu_name} (its items: {', '.join(map(str, sorted(v.items)))})"]
+    return []
 
 
 def unfed_inputs_note(study: Study, fmu: str) -> list[str]:

@@ -61,6 +61,12 @@ def combine(study: Study, cases: dict[str, dict[str, float]], design: Mapping[st
     return f, c, g
 
 
+def _number(start: str | None) -> float:
+    """A model description's start value as a number: NaN if none, 0 or 1 for a boolean's."""
+    booleans = {"true": 1.0, "false": 0.0}
+    return np.nan if not start else booleans[start] if start in booleans else float(start)
+
+
 class Evaluator:
     """Opens the study's FMU once and checks the study against it; `evaluate(x)` simulates
     one design over every load case. Close it (or use it as a context manager) to free the FMU."""
@@ -113,9 +119,8 @@ class Evaluator:
 
     @property
     def reference_design(self) -> np.ndarray:
-        """The FMU's own start values of the design variables."""
-        return np.array([float(self.runner.variables[d.parameter].start or "nan")
-                         for d in self.study.design_variables])
+        """The FMU's own start values of the design variables (a boolean's: 0 or 1)."""
+        return np.array([_number(self.runner.variables[d.parameter].start) for d in self.study.design_variables])
 
     def describe(self, names: list[str]) -> tuple[dict[str, str], dict[str, str]]:
         """Units and descriptions of FMU variables, as the model description gives them."""

@@ -1,5 +1,5 @@
 """SSP 1.0 parameter sets (.ssv) read for `simulate --parameters`: every Real value with its
-unit, converted to the unit the FMU declares for the parameter, or refused with the reason.
+unit (Integer and Boolean ones as numbers, a boolean 0 or 1), converted to the unit the FMU declares for the parameter, or refused with the reason.
 
 A unit is what SSP (ssc:Unit) and FMI (UnitDefinitions) both say of it: the exponents of
 the SI base units and value_in_SI = factor * value + offset. Two units convert into each
@@ -89,8 +89,11 @@ def read_parameter_set(path: str | Path) -> ParameterSet:
         if name in values:
             problems.append(f"{where}:{line}: parameter {name} is given a second time (first at line "
                             f"{values[name].line}): give each parameter once")
-        elif entry is None or kind != "Real":
-            problems.append(f"{where}:{line}: parameter {name} is {kind or 'without a value'}, only Real is supported")
+        elif entry is None or kind not in ("Real", "Integer", "Boolean"):
+            problems.append(f"{where}:{line}: parameter {name} is {kind or 'without a value'}, only Real, Integer "
+                            "and Boolean are supported")
+        elif kind == "Boolean":  # xs:boolean: true, false, 1 or 0
+            values[name] = ParameterValue(float(entry.get("value") in ("true", "1")), None, line)
         elif not math.isfinite(value := float(entry.get("value"))):
             problems.append(f"{where}:{line}: parameter {name} = {value} must be a finite number")
         else:

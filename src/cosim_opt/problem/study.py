@@ -44,15 +44,48 @@ class Simulation:
     output_interval_s: float = 0.01
 
 
+DESIGN_TYPES = ("real", "integer", "boolean", "enumeration")  # as the FMU declares the variable
+
+
 @dataclass(frozen=True)
 class DesignVariable:
-    """One FMU parameter that the optimiser varies within [low, high]."""
+    """One FMU variable that the optimiser varies within [low, high]: a parameter, or the start
+    value of a state (initial="exact"). type: as the FMU declares it; an integer, boolean (0 or 1)
+    or enumeration (the items' values) variable takes whole numbers only, still held as floats
+    in a design vector (the store keys designs by their float64 bytes)."""
 
     parameter: str
     low: float
     high: float
     unit: str = ""
     label: str = ""
+    type: str = "real"
+
+    @property
+    def discrete(self) -> bool:
+        return self.type != "real"
+
+    def text(self, value: float) -> str:
+        """A value of it as a CSV cell: a whole number for a discrete one (a boolean's 0 or 1),
+        else the float's repr (read back exactly)."""
+        return str(int(value)) if self.discrete else repr(float(value))
+
+
+def design_variable_problems(dv: DesignVariable) -> list[str]:
+    """What is wrong with a design variable's type and bounds on their own, one line each."""
+    if dv.type not in DESIGN_TYPES:
+        return [f"type = {dv.type!r} is not one of {', '.join(DESIGN_TYPES)}{suggest(dv.type, DESIGN_TYPES)}"]
+    if not (math.isfinite(dv.low) and math.isfinite(dv.high)):
+        return ["bounds must be finite numbers"]
+    if dv.low >= dv.high:
+        return [f"low = {dv.low} must be below high = {dv.high}"]
+    if dv.type == "boolean" and (dv.low, dv.high) != (0, 1):
+        return [f"a boolean takes 0 (false) and 1 (true): low = 0, high = 1, not low = {dv.low:g}, high = {dv.high:g}"]
+    fractional = [f"{key} = {value:g}" for key, value in (("low", dv.low), ("high", dv.high)) if value != round(value)]
+    if dv.discrete and fractional:
+        return [f"an {dv.type} takes whole numbers: {' and '.join(fractional)} is not one "
+                f"(e.g. low = {math.ceil(dv.low)}, high = {math.floor(dv.high)})"]
+    return []
 
 
 @dataclass(frozen=True)
@@ -119,6 +152,28 @@ class Study:
         """The design box: the design variables' lower and upper bounds, in their order."""
         return (np.array([d.low for d in self.design_variables], dtype=float),
                 np.array([d.high for d in self.design_variables], dtype=float))
+
+    def discrete_columns(self) -> np.ndarray:
+        """Which design variables take whole numbers only (a boolean per variable, in order)."""
+        return np.array([d.discrete for d in self.design_variables], dtype=bool)
+
+    def sampling_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box samplers draw from before on_grid: a discrete variable's widened by half a step
+        each side, so that rounding gives each of its whole values an equal share."""
+        low, high = self.bounds()
+        widen = np.where(self.discrete_columns(), 0.5, 0.0)
+        return low - widen, high + widen
+
+    def on_grid(self, X: np.ndarray) -> np.ndarray:
+        """Designs (rows) with every discrete variable rounded to its nearest whole value within
+        its bounds; X itself when the study has none (an all-Real study's designs are untouched)."""
+        mask = self.discrete_columns()
+        if not mask.any():
+            return X
+        low, high = self.bounds()
+        X = np.array(X, dtype=float)
+        X[..., mask] = np.clip(np.rint(X[..., mask]), low[mask], high[mask])
+        return X
 
     def minimisation_view(self, F: np.ndarray) -> np.ndarray:
         """Objective values (last axis: the objectives, in order) as the optimisers minimise
@@ -241,6 +296,8 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
     inputs = _inputs(raw_inputs, source, text, problems)
     dvs = [_build(DesignVariable, d, f"{source}: [[design_variables]] #{i + 1}", problems)
            for i, d in enumerate(_list(data, "design_variables", source, problems))]
+    problems += [f"{source}{_line_of(text, 'parameter', dv.parameter)}: [[design_variables]] {dv.parameter}: {p}"
+                 for dv in dvs if dv for p in design_variable_problems(dv)]
     objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
                   for i, d in enumerate(_list(data, "objectives", source, problems))]
     execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
