@@ -216,7 +216,7 @@ def _simulate(args: argparse.Namespace) -> int:
         names = [d.parameter for d in study.design_variables]
         parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
         unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{suggest(n, parameters)}"
-                   for n in overrides if n not in parameters]
+                   for n in overrides if n not in parameters and n not in names]  # a start value may be one
         if unknown:
             raise StudyError(unknown)
         reference = evaluator.reference_design
