@@ -167,7 +167,9 @@ VARIABLES = {"kf1": variable("kf1"), "n": variable("n", "Integer"), "flag": vari
              "mode": variable("mode", "Enumeration", items=(1, 2, 5)), "h": variable("h", causality="local",
                                                                                   variability="continuous"),
              "v": variable("v", causality="local", initial="calculated", variability="continuous"),
-             "k32": variable("k32", "Int32"), "label": variable("label", "String"), "y": variable("y", causality="output")}
+             "k32": variable("k32", "Int32"), "label": variable("label", "String"),
+             "y": variable("y", causality="output", initial="calculated", variability="continuous"),
+             "u": variable("u", causality="input", variability="continuous")}
 
 
 def problems_of(*dvs: DesignVariable, fixed: dict[str, float] | None = None) -> list[str]:
@@ -191,9 +193,11 @@ def test_a_design_variable_may_set_any_integer_boolean_enumeration_or_state_star
                                                   'm.fmu: leave type out (real), or type = "integer"'),
     (DesignVariable("mode", 1, 5, type="enumeration"), "design variable mode: 3, 4 between low and high are no "
                                                        "item of its enumeration in m.fmu (its items: 1, 2, 5)"),
-    (DesignVariable("v", 0, 1), "design variable v: it is 'local' with initial = 'calculated' in m.fmu: only "
-                                'parameters and start values (initial = "exact") are set before it starts'),
+    (DesignVariable("v", 0, 1), "design variable v: 'v' is 'local' in m.fmu, not a parameter or a start value "
+                                "(initial=\"exact\") (its initial is 'calculated')"),
+    (DesignVariable("y", 0, 1), "design variable y: 'y' is 'output' in m.fmu, not a parameter or a start value"),
     (DesignVariable("label", 0, 1), "design variable label: it is a String in m.fmu"),
+    (DesignVariable("u", 0, 1), "design variable u: 'u' is 'input' in m.fmu, not a parameter or a start value"),
 ])
 def test_a_design_variable_that_does_not_fit_its_fmu_variable_is_refused(dv, expected):
     problems = problems_of(dv)

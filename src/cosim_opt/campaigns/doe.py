@@ -25,7 +25,8 @@ def factorial_levels(samples: int, variables: int) -> int:
 
 
 def simulations(plan: Plan, variables: int) -> int:
-    """How many designs the plan samples, computed without sampling them."""
+    """How many designs the plan samples, computed without sampling them (at most, for a
+    factorial over a discrete variable with fewer whole values than levels)."""
     return factorial_levels(plan.samples, variables) ** variables if plan.method == "factorial" else plan.samples
 
 

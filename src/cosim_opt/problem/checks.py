@@ -202,8 +202,8 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
         if v.variability == "constant":
             p.append(f"design variable {dv.parameter}: it is a constant in {fmu_name}")
         elif v.causality != "parameter" and v.initial != "exact":
-            p.append(f"design variable {dv.parameter}: it is {v.causality!r} with initial = {v.initial!r} in "
-                     f"{fmu_name}: only parameters and start values (initial = \"exact\") are set before it starts")
+            p.append(f"design variable {dv.parameter}: '{dv.parameter}' is {v.causality!r} in {fmu_name}, not "
+                     f"{SETTABLE_ROLE} (its initial is {v.initial!r})")
         p += [f"design variable {dv.parameter}: {problem}" for problem in _type_problems(dv, v, fmu_name)]
         for bound, value in (("low", dv.low), ("high", dv.high)):
             if v.min is not None and value < float(v.min):
@@ -252,7 +252,7 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
 
 # what a design variable may be in an FMU: a parameter, or a state's start value (initial="exact")
 SETTABLE = ("parameter", "local", "output")
-SETTABLE_ROLE = "a parameter or a start value"
+SETTABLE_ROLE = 'a parameter or a start value (initial="exact")'
 # a design variable's type (study.DESIGN_TYPES) by the FMU type it sets (FMI 2 and FMI 3)
 DESIGN_TYPE_OF = {"Real": "real", "Float64": "real", "Float32": "real", "Boolean": "boolean",
                   "Enumeration": "enumeration", "Integer": "integer",

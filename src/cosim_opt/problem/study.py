@@ -296,8 +296,9 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
     inputs = _inputs(raw_inputs, source, text, problems)
     dvs = [_build(DesignVariable, d, f"{source}: [[design_variables]] #{i + 1}", problems)
            for i, d in enumerate(_list(data, "design_variables", source, problems))]
+    # a discrete one's bounds at load, naming the line (a Real one's with the study's other problems)
     problems += [f"{source}{_line_of(text, 'parameter', dv.parameter)}: [[design_variables]] {dv.parameter}: {p}"
-                 for dv in dvs if dv for p in design_variable_problems(dv)]
+                 for dv in dvs if dv and dv.type != "real" for p in design_variable_problems(dv)]
     objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
                   for i, d in enumerate(_list(data, "objectives", source, problems))]
     execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
