@@ -97,6 +97,13 @@ def test_a_mixed_run_resumes_from_its_saved_state_as_if_never_stopped():
     assert [e.x.tolist() for _, e in store.rows] == [e.x.tolist() for _, e in whole.rows]
 
 
+def test_a_first_generation_gives_every_whole_value_an_equal_share_ends_included():
+    X = new_algorithm(mixed_study(), Settings(pop_size=1000, seed=4)).ask()
+    counts = np.bincount(X[:, 1].astype(int))[1:]
+    # equal shares: about 200 each (sd 13); rounding over [1, 5] itself would give the ends 125
+    assert len(counts) == 5 and counts.min() > 160 and counts.max() < 240, counts
+
+
 def test_an_all_real_study_gets_no_repair():
     from pymoo.core.repair import NoRepair
     algorithm = new_algorithm(paper_study(), Settings(pop_size=8, seed=1))
@@ -208,6 +215,50 @@ def test_a_fixed_parameter_of_a_discrete_type_must_be_a_whole_number():
     assert problems_of(DesignVariable("kf1", 1, 2), fixed={"n": 2.5, "flag": 2.0, "mode": 2.0}) == [
         "fixed parameter n = 2.5: it is Integer in m.fmu, which takes whole numbers",
         "fixed parameter flag = 2.0: it is Boolean in m.fmu, which takes 0 (false) or 1 (true)"]
+
+
+class RecordingInstance:
+    """An fmpy instance's setters, recorded."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, list[int], list]] = []
+
+    def __getattr__(self, setter: str):
+        return lambda refs, values: self.calls.append((setter, refs, values))
+
+
+@pytest.mark.parametrize("fmi3, types, setters", [
+    (False, ["Real", "Integer", "Boolean", "Enumeration"], ["setReal", "setInteger", "setBoolean", "setInteger"]),
+    (True, ["Float64", "Int32", "Boolean", "Enumeration", "UInt8"],
+     ["setFloat64", "setInt32", "setBoolean", "setInt64", "setUInt8"]),
+])
+def test_each_start_value_goes_through_the_setter_of_its_type(fmi3, types, setters):
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+    from cosim_opt.fmi.runner import FmuRunner
+    runner = object.__new__(FmuRunner)  # no FMU: only what setting start values reads
+    runner.fmi3, runner.path = fmi3, Path("m.fmu")
+    runner.variables = {f"v{i}": Variable(f"v{i}", 10 + i, "parameter", "fixed", t, None, None, None, None, None)
+                        for i, t in enumerate(types)}
+    instance = RecordingInstance()
+    runner._set_start_values(instance, {f"v{i}": 1.0 for i in range(len(types))})
+    assert all(hasattr(FMU3Slave if fmi3 else FMU2Slave, setter) for setter in setters)  # fmpy's own names
+    by_setter: dict[str, list] = {}
+    for setter, refs, values in instance.calls:
+        by_setter.setdefault(setter, []).extend(zip(refs, values))
+    expected: dict[str, list] = {}
+    for i, (t, setter) in enumerate(zip(types, setters)):
+        expected.setdefault(setter, []).append((10 + i, True if t == "Boolean" else 1))
+    assert by_setter == expected
+    assert [type(v) for _, _, values in instance.calls for v in values] == \
+        [float if s in ("setReal", "setFloat64") else bool if s == "setBoolean" else int
+         for s in instance_order(instance)]
+    with pytest.raises(Exception, match="v1 is .* in m.fmu: 2.5 is not a whole number"):
+        runner._set_start_values(RecordingInstance(), {"v1": 2.5})
+
+
+def instance_order(instance: RecordingInstance) -> list[str]:
+    return [setter for setter, _, values in instance.calls for _ in values]
 
 
 # -- sampling --------------------------------------------------------------------------

@@ -31,9 +31,11 @@ FAILED_OBJECTIVE = 1e12
 
 def pymoo_problem(study: Study, constrained: bool = True) -> Any:
     """The study as a pymoo Problem: its objectives and, when `constrained`, one inequality
-    column per constraint (one in all when it has none: a failed design must still be infeasible)."""
+    column per constraint (one in all when it has none: a failed design must still be infeasible).
+    Its box is the study's sampling box: a discrete variable's widened by half a step, so that
+    after rounding (discrete_repair) its end values are as likely as the others."""
     from pymoo.core.problem import Problem
-    xl, xu = study.bounds()
+    xl, xu = study.sampling_box()
     return Problem(n_var=len(xl), n_obj=len(study.objectives),
                    n_ieq_constr=max(1, len(study.constraints)) if constrained else 0, xl=xl, xu=xu)
 
