@@ -211,6 +211,15 @@ def test_a_design_variable_that_does_not_fit_its_fmu_variable_is_refused(dv, exp
     assert len(problems) == 1 and expected in problems[0], problems
 
 
+def test_an_enumeration_over_a_huge_or_infinite_span_is_refused_without_scanning_it():
+    assert problems_of(DesignVariable("mode", 1, 1e15, type="enumeration")) == [
+        "design variable mode: 3, 4, 6, 7, 8 between low and high are no item of its enumeration in m.fmu "
+        "(its items: 1, 2, 5)"]
+    study = dataclasses.replace(paper_study(), design_variables=(DesignVariable("mode", 1, np.inf, type="enumeration"),))
+    assert "design variable mode: bounds must be finite numbers" in consistency_problems(study)
+    assert problems_of(DesignVariable("mode", 1, np.inf, type="enumeration")) == []  # said by the study's checks
+
+
 def test_a_fixed_parameter_of_a_discrete_type_must_be_a_whole_number():
     assert problems_of(DesignVariable("kf1", 1, 2), fixed={"n": 2.5, "flag": 2.0, "mode": 2.0}) == [
         "fixed parameter n = 2.5: it is Integer in m.fmu, which takes whole numbers",

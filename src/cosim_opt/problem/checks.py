@@ -3,6 +3,7 @@ kinds) and against an FMU's variables (`fmu_problems`: every name and bound). Ea
 every problem as one line; the caller raises them together in a StudyError."""
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Mapping
@@ -271,10 +272,11 @@ def _type_problems(dv: DesignVariable, v: Variable, fmu_name: str) -> list[str]:
                     f"variable and it is {v.type} in {fmu_name}: leave type out (real), or type = \"integer\" "
                     "for whole numbers"]
         return [f"it is {v.type} in {fmu_name}: give type = \"{fmu_type}\" in its [[design_variables]] entry"]
-    if dv.type == "enumeration" and v.items:
-        missing = [n for n in range(int(dv.low), int(dv.high) + 1) if n not in v.items]
+    if dv.type == "enumeration" and v.items and not design_variable_problems(dv):  # whole, finite bounds
+        # the first few only: scanning stops after at most len(items) + 5 values, whatever the span
+        missing = list(itertools.islice((n for n in range(int(dv.low), int(dv.high) + 1) if n not in v.items), 5))
         if missing:
-            return [f"{', '.join(map(str, missing[:5]))} between low and high {'is' if len(missing) == 1 else 'are'} "
+            return [f"{', '.join(map(str, missing))} between low and high {'is' if len(missing) == 1 else 'are'} "
                     f"no item of its enumeration in {fmu_name} (its items: {', '.join(map(str, sorted(v.items)))})"]
     return []
 
