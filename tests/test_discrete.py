@@ -433,6 +433,9 @@ def test_a_run_keeps_every_design_on_the_grid_and_its_export_carries_the_integer
         assert 1 <= n <= 4 and doubled in (0, 1) and 1 <= mode <= 3
         assert float(row["J1"]) == n * (1 + doubled) * mode  # what the FMU computed from what it received
         assert float(row["J2"]) == pytest.approx(float(row["h"]) / n, rel=1e-12)
+    with open(out / "table2.csv", newline="") as f:
+        reference = next(r for r in csv.DictReader(f) if r["design"] == "reference")
+    assert (reference["n"], reference["doubled"], reference["mode"], reference["h"]) == ("2", "0", "1", "10.0")
     assert main(["export", str(out), "--design", "0", "--out", str(tmp_path / "d.ssv")]) == 0
     text = (tmp_path / "d.ssv").read_text()
     assert f'name="n"><ssv:Integer value="{rows[0]["n"]}"/>' in text

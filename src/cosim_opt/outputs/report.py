@@ -5,6 +5,7 @@ import csv
 import html
 import io
 import json
+import math
 import platform
 from dataclasses import dataclass
 from importlib import metadata
@@ -17,7 +18,7 @@ from cosim_opt.files import write_atomic
 from cosim_opt.optimisers.pareto import Picks, normalise, pick
 from cosim_opt.outputs import page
 from cosim_opt.problem.records import Evaluation, Generation
-from cosim_opt.problem.study import Study
+from cosim_opt.problem.study import DesignVariable, Study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
 PAPER_TABLE_2 = {
@@ -88,6 +89,11 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
     return f.getvalue()
 
 
+def _value(variable: DesignVariable, value: float) -> float | int:
+    """A design value for table2: a discrete variable's as an int (its whole number)."""
+    return int(value) if variable.discrete and math.isfinite(value) else float(value)
+
+
 def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference: Evaluation) -> list[dict[str, Any]]:
     """Table-2 rows: each pick (A, B, ...) and the reference design (its Evaluation)."""
     constraints = [c.name for c in study.constraints]
@@ -99,12 +105,12 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference:
         rows.append({"design": letter, "meaning": meaning[letter],
                      **dict(zip(names, front.F[i].tolist())), NORM: float(front.picks.norm[i]),
                      **dict(zip(constraints, front.C[i].tolist())),
-                     **{d.parameter: float(v) for d, v in zip(study.design_variables, front.X[i])}})
+                     **{d.parameter: _value(d, v) for d, v in zip(study.design_variables, front.X[i])}})
     rows.append({"design": "reference",
                  "meaning": "the FMU's start values" + ("" if reference.feasible else " (violates a constraint)"),
                  **dict(zip(names, reference.f.tolist())), NORM: front.norm_of(reference.f),
                  **dict(zip(constraints, reference.c.tolist())),
-                 **{d.parameter: float(v) for d, v in zip(study.design_variables, reference_x)}})
+                 **{d.parameter: _value(d, v) for d, v in zip(study.design_variables, reference_x)}})
     return rows
 
 
