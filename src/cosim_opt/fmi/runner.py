@@ -229,14 +229,13 @@ class FmuRunner:
         by_setter: dict[str, tuple[list[int], list[Any]]] = {}
         for name, value in parameters.items():
             v = self.variables[name]
-            kind = "Int64" if self.fmi3 and v.type == "Enumeration" else \
-                "Integer" if v.type == "Enumeration" else v.type
+            kind = ("Int64" if self.fmi3 else "Integer") if v.type == "Enumeration" else v.type
+            typed: Any = float(value)
             if kind not in ("Real", "Float64", "Float32"):
-                if value != round(value) or (kind == "Boolean" and value not in (0, 1)):
+                if not typed.is_integer() or (kind == "Boolean" and typed not in (0, 1)):
                     allowed = "0 or 1" if kind == "Boolean" else "a whole number"
                     raise FmuError(f"{name} is {v.type} in {self.path.name}: {value!r} is not {allowed}")
-            typed: Any = float(value) if kind in ("Real", "Float64", "Float32") else \
-                bool(value) if kind == "Boolean" else int(value)
+                typed = bool(typed) if kind == "Boolean" else int(typed)
             refs, values = by_setter.setdefault(f"set{kind}", ([], []))
             refs.append(v.value_reference)
             values.append(typed)
