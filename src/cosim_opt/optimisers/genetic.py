@@ -31,11 +31,28 @@ FAILED_OBJECTIVE = 1e12
 
 def pymoo_problem(study: Study, constrained: bool = True) -> Any:
     """The study as a pymoo Problem: its objectives and, when `constrained`, one inequality
-    column per constraint (one in all when it has none: a failed design must still be infeasible)."""
+    column per constraint (one in all when it has none: a failed design must still be infeasible).
+    Its box is the study's sampling box: a discrete variable's widened by half a step, so that
+    after rounding (discrete_repair) its end values are as likely as the others."""
     from pymoo.core.problem import Problem
-    xl, xu = study.bounds()
+    xl, xu = study.sampling_box()
     return Problem(n_var=len(xl), n_obj=len(study.objectives),
                    n_ieq_constr=max(1, len(study.constraints)) if constrained else 0, xl=xl, xu=xu)
+
+
+def discrete_repair(study: Study) -> Any:
+    """pymoo's repair that puts every design a genetic algorithm proposes (sampled, crossed and
+    mutated) on the study's grid: its discrete columns rounded, the others untouched."""
+    from pymoo.core.repair import Repair
+
+    class OnGrid(Repair):  # defined here: pymoo takes half a second to import
+        def _do(self, problem: Any, X: np.ndarray, **kwargs: Any) -> np.ndarray:
+            return study.on_grid(X)
+
+        def __reduce__(self) -> tuple[Any, tuple[Study]]:  # pickled (the run's state) as how to build it
+            return discrete_repair, (study,)
+
+    return OnGrid()
 
 
 def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
