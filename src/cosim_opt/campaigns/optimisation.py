@@ -17,7 +17,8 @@ from cosim_opt.campaigns.rundir import new_run, opened_run, timestamp, worker_co
 from cosim_opt.campaigns.store import DATABASE, RunStore, failure_lines
 from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
-from cosim_opt.execution.protocol import Runner
+from cosim_opt.execution.local import SerialRunner
+from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
 from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
@@ -99,7 +100,8 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
             result = Result(result_set(run.store, settings.pop_size), run.store.history(), run.meta.converged,
                             0.0, 0.0, 0)
             with Evaluator(run.study, run.fmu) as evaluator:
-                summary = write_outputs(run.run_dir, run.store, run.study, evaluator, result)
+                summary = write_outputs(run.run_dir, run.store, run.study, evaluator,
+                                        SerialRunner(run.study, run.fmu, evaluator), result)
             return RunOutcome(run.run_dir, result, summary, run.store.failures())
         n_workers = worker_count(run.study, workers)
         with Evaluator(run.study, run.fmu) as evaluator:
@@ -131,7 +133,7 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path 
         if target != run.run_dir:
             write_study(run.study, target / "study.toml")  # the outputs say what they are of
         with Evaluator(run.study, run.fmu) as evaluator:
-            return write_outputs(target, run.store, run.study, evaluator)
+            return write_outputs(target, run.store, run.study, evaluator, SerialRunner(run.study, run.fmu, evaluator))
 
 
 def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, settings: Settings,
@@ -151,15 +153,16 @@ def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
             raise AllDesignsFailed(f"{error}\n" + failure_lines(store.failures())) from None
         raise
     store.set_meta(converged=result.converged, finished=timestamp())
-    summary = write_outputs(run_dir, store, study, evaluator, result, state="finished")
+    summary = write_outputs(run_dir, store, study, evaluator, runner, result, state="finished")
     store.set_meta(state="finished")  # only now: a kill while reporting leaves a run to resume
     return RunOutcome(run_dir, result, summary, store.failures())
 
 
-def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
+def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, runner: Runner,
                   result: Result | None = None, state: str | None = None) -> str:
     """pareto.csv, the summary, history, figures and provenance, all from the store; each
-    file is written whole or not at all."""
+    file is written whole or not at all. The time responses the store lacks are simulated on
+    `runner` (and stored, if the store is writable)."""
     t0 = time.perf_counter()
     meta = store.meta()
     settings = meta.settings or Settings()
@@ -173,10 +176,10 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     reference = evaluator.evaluate(reference_x)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
-    # every front design's time responses, once: the explorer shows them all, the figures E's
-    front_responses = _front_responses(evaluator, front.X)
+    # every front design's time responses, stored once (the explorer shows them all, the figures E's)
+    explorer_responses = front_responses(store, runner, evaluator, np.vstack([front.X, reference_x]))
     responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],
-                        "reference": r["reference"]} for case, r in front_responses["cases"].items()}
+                        "reference": r["reference"]} for case, r in explorer_responses["cases"].items()}
     outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
     units, descriptions = evaluator.describe(outputs)
     history = store.history()
@@ -200,7 +203,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
         "failed": sum(n for _, _, n in failures), "front_size": len(members), **extra}
     if state is not None:
         provenance["state"] = state
-    explorer = report.explorer_html(study, front, pareto_text, front_responses, units)
+    explorer = report.explorer_html(study, front, pareto_text, explorer_responses, units)
     report.write_html(run_dir, study, summary, provenance, failures, figures, report.constraints_html(study, front),
                       explorer)
     provenance["seconds_reporting"] = round(time.perf_counter() - t0, 2)
@@ -208,14 +211,33 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     return summary
 
 
-def _front_responses(evaluator: Evaluator, X: np.ndarray) -> dict[str, Any]:
-    """Every front design's time responses and the reference design's, per load case, for the explorer."""
+def front_responses(store: RunStore, runner: Runner, evaluator: Evaluator, X: np.ndarray) -> dict[str, Any]:
+    """The time responses of the front designs (X's rows but the last) and of the reference
+    design (the last), per load case, for the explorer: those the store holds, the others
+    simulated on the runner's workers, each stored as it arrives (a writable store then drops
+    those of designs no longer on the front: it holds one front's)."""
+    outputs = {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases}
+    found: dict[int, DesignResponses] = store.responses(X, outputs)
+    missing = [i for i in range(len(X)) if i not in found]
+
+    def keep(i: int, responses: DesignResponses) -> None:
+        found[i] = responses
+        if store.writable:
+            store.add_responses(X[i], responses, outputs)
+
+    if missing:
+        runner.responses(X[missing], lambda j, responses: None if responses is None else keep(missing[j], responses))
+    for i in missing:
+        if i not in found:  # lost on a worker (a timeout): once more here, where its error is seen
+            keep(i, simulated_responses(evaluator, X[i]))
+    if store.writable:
+        store.keep_responses(X)
     cases = {}
     for case in evaluator.cases:
-        outputs = evaluator.outputs_of(case.name)
-        cases[case.name] = {"times": grid_of(case).output_times, "outputs": outputs,
-                            "designs": [evaluator.response(x, outputs, case.name).outputs for x in X],
-                            "reference": evaluator.response(evaluator.reference_design, outputs, case.name).outputs}
+        names = outputs[case.name]
+        series = [dict(zip(names, found[i][case.name])) for i in range(len(X))]
+        cases[case.name] = {"times": grid_of(case).output_times, "outputs": names,
+                            "designs": series[:-1], "reference": series[-1]}
     return {"cases": cases}
 
 

@@ -9,14 +9,17 @@ A run directory holds `run.sqlite` with
 - generations: the convergence record (hypervolume, front size, best objectives);
 - population: each generation's population as rows (design keys; none for the surrogate);
 - optimiser: the optimiser's pickled state after the last generation, only for resuming
-  (pareto.csv and the figures come from the evaluations' plain rows, never from a pickle).
+  (pareto.csv and the figures come from the evaluations' plain rows, never from a pickle);
+- responses: the report's time responses of the last front's designs and of the reference
+  design, per load case (zlib of float64 samples), so that a report simulates nothing again.
 
 Schema versions (SCHEMA_VERSION is the newest; MIGRATIONS lead an older store to it):
 1. meta, evaluations (one constraint value g), generations with every generation's pickle;
 2. + evaluations c, cases, fmi_*; + population; generations' model_error (added by an ALTER
    when a store was resumed, so a version-2 store may lack it);
 3. the pickle of the last generation only, in `optimiser` (older ones dropped): a run of
-   200 generations of 120 carried 21.7 MB of them.
+   200 generations of 120 carried 21.7 MB of them;
+4. + responses.
 
 A store opened to read (report, runs, export) is never written: an old version is read
 through a migrated copy in memory; it is migrated in place when a run is resumed.
@@ -27,6 +30,7 @@ import json
 import os
 import sqlite3
 import time
+import zlib
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -38,7 +42,7 @@ from cosim_opt.problem.records import Evaluation, FmiFailure, Generation
 
 DATABASE = "run.sqlite"
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS evaluations (
@@ -79,7 +83,16 @@ CREATE TABLE IF NOT EXISTS population (
     PRIMARY KEY (generation, position)
 );
 CREATE TABLE IF NOT EXISTS optimiser (generation INTEGER PRIMARY KEY, state BLOB NOT NULL);
+CREATE TABLE IF NOT EXISTS responses (
+    x_key TEXT NOT NULL,
+    load_case TEXT NOT NULL,
+    outputs TEXT NOT NULL,
+    samples BLOB NOT NULL,
+    PRIMARY KEY (x_key, load_case)
+);
 """
+# responses: outputs is the JSON list of the FMU variables; samples the zlib of their float64
+# samples ('<f8'), one row of the time grid per output, in that order
 
 
 def _columns(db: sqlite3.Connection, table: str) -> set[str]:
@@ -106,7 +119,13 @@ def _to_3(db: sqlite3.Connection) -> None:
     db.execute("ALTER TABLE generations DROP COLUMN algorithm")
 
 
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3}  # from version -> to the next
+def _to_4(db: sqlite3.Connection) -> None:
+    db.execute("CREATE TABLE IF NOT EXISTS responses (x_key TEXT NOT NULL, load_case TEXT NOT NULL, "
+               "outputs TEXT NOT NULL, samples BLOB NOT NULL, PRIMARY KEY (x_key, load_case))")
+
+
+# from version -> to the next
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3, 3: _to_4}
 
 
 def migrate(db: sqlite3.Connection, version: int) -> None:
@@ -349,8 +368,62 @@ class RunStore:
     def generation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM generations")[0][0])
 
+    # -- time responses ----------------------------------------------------------------
+    def add_responses(self, x: np.ndarray, responses: dict[str, np.ndarray], outputs: dict[str, list[str]]) -> None:
+        """Design x's time responses: load case -> one row of samples per name in outputs[case]."""
+        key = design_key(x)
+        self._write(lambda: [
+            ("INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?)",
+             (key, case, json.dumps(outputs[case]), zlib.compress(np.asarray(rows, dtype="<f8").tobytes(), 6)))
+            for case, rows in responses.items()])
+
+    def responses(self, X: np.ndarray, outputs: dict[str, list[str]]) -> dict[int, dict[str, np.ndarray]]:
+        """Row index of X -> its stored time responses in every load case of outputs (a design
+        that lacks one, or holds other outputs or a damaged cell, is not found: simulate it again)."""
+        keys = [design_key(x) for x in X]
+        rows: dict[tuple[str, str], tuple[str, bytes]] = {}
+        wanted = list(dict.fromkeys(keys))
+        for start in range(0, len(wanted), 500):
+            chunk = wanted[start:start + 500]
+            for key, case, names, blob in self._read(
+                    f"SELECT x_key, load_case, outputs, samples FROM responses "
+                    f"WHERE x_key IN ({','.join('?' * len(chunk))})", chunk):
+                rows[(key, case)] = (names, blob)
+        found = {}
+        for i, key in enumerate(keys):
+            design = {}
+            for case, names in outputs.items():
+                samples = _samples(rows.get((key, case)), names)
+                if samples is None:
+                    break
+                design[case] = samples
+            else:
+                found[i] = design
+        return found
+
+    def keep_responses(self, X: np.ndarray) -> None:
+        """Drop the time responses of every design but X's (the front has moved on): the table
+        holds one front's."""
+        keys = [design_key(x) for x in X]
+        self._write(lambda: [(f"DELETE FROM responses WHERE x_key NOT IN ({','.join('?' * len(keys))})", keys)])
+
 
 _EVALUATION = "id, x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, fmi_time, fmi_log"
+
+
+def _samples(row: tuple[str, bytes] | None, names: list[str]) -> np.ndarray | None:
+    """One stored response's samples (rows: names), None if absent, of other outputs or damaged."""
+    if row is None or row[0] != json.dumps(names):
+        return None
+    try:
+        values = np.frombuffer(zlib.decompress(row[1]), dtype="<f8")
+    except (zlib.error, TypeError, ValueError):
+        return None
+    if not names:
+        return np.zeros((0, 0)) if values.size == 0 else None
+    if values.size % len(names):
+        return None
+    return values.reshape(len(names), -1).astype(float)
 
 
 def _reason(error: str, log: list[str]) -> str:

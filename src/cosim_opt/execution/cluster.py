@@ -10,7 +10,7 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from cosim_opt.fmi.runner import loop_info_of
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
-from cosim_opt.execution.protocol import OnResult, lost
+from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, lost_result, run_job
 from cosim_opt.problem.study import Study
 
 try:
@@ -73,8 +73,8 @@ class FmuPlugin(WorkerPlugin):
             path.unlink(missing_ok=True)
 
 
-def _dask_evaluate(batch: list[tuple[int, np.ndarray]], study: Study, sha256: str,
-                   key: str) -> list[tuple[int, Evaluation]]:
+def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, sha256: str,
+                   key: str) -> list[tuple[int, Evaluation | DesignResponses | None]]:
     with _dask_lock:
         evaluator = _dask_evaluators.get((sha256, key))
         if evaluator is None:
@@ -84,7 +84,7 @@ def _dask_evaluate(batch: list[tuple[int, np.ndarray]], study: Study, sha256: st
             contained_process()  # a crash costs this Dask worker only: its nanny starts another
             evaluator = _dask_evaluators[(sha256, key)] = Evaluator(study, path)
         name = f"dask pid {os.getpid()}"
-        return [(index, evaluator.evaluate(x, name)) for index, x in batch]
+        return [(index, run_job(job, evaluator, x, name)) for index, x in batch]
 
 
 class DaskRunner:
@@ -127,16 +127,22 @@ class DaskRunner:
         except Exception:
             return 0
 
-    def _submit(self, batch: list[tuple[int, np.ndarray]]) -> Any:
-        return self.client.submit(_dask_evaluate, batch, self.study, self.sha256, self.key, pure=False)
+    def _submit(self, job: Job, batch: list[tuple[int, np.ndarray]]) -> Any:
+        return self.client.submit(_dask_evaluate, job, batch, self.study, self.sha256, self.key, pure=False)
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        self._run("evaluate", X, on_result)
+
+    def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
+        self._run("responses", X, on_result)
+
+    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None]) -> None:
         X = np.asarray(X, dtype=float)
         workers = max(1, self.live_workers)
         # fewer, larger tasks than locally: each one costs a scheduler round trip
         size = self.batch_size or max(1, -(-len(X) // (2 * workers)))
         batches = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
-        pending = {self._submit(b): b for b in batches}
+        pending = {self._submit(job, b): b for b in batches}
         without_workers_since = None
         while pending:
             try:
@@ -166,12 +172,12 @@ class DaskRunner:
                     raise CosimOptError(f"a Dask task failed: {type(error).__name__}: {error}")
                 if error is not None and len(batch) == 1:  # it killed workers on its own
                     index, x = batch[0]
-                    on_result(index, lost(self.study, x, "failed", f"the Dask workers died simulating it ({error})",
-                                          0.0, "dask"))
+                    on_result(index, lost_result(job, self.study, x, "failed",
+                                                 f"the Dask workers died simulating it ({error})", 0.0, "dask"))
                     continue
                 # lost with its worker (cancelled) or a suspect batch: again, split if suspect
                 parts = [batch] if error is None else [[item] for item in batch]
-                pending.update({self._submit(p): p for p in parts})
+                pending.update({self._submit(job, p): p for p in parts})
 
     def close(self) -> None:
         try:

@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.runner import loop_info_of
 from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.execution.protocol import OnResult, lost
+from cosim_opt.execution.protocol import Job, OnResponses, OnResult, design_responses, lost_result, run_job
 from cosim_opt.problem.study import Study
 
 class Terminated(KeyboardInterrupt):
@@ -78,6 +78,10 @@ class SerialRunner:
         for i, x in enumerate(X):
             on_result(i, self.evaluator.evaluate(x, "main"))
 
+    def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
+        for i, x in enumerate(X):
+            on_result(i, design_responses(self.evaluator, x))
+
     def close(self) -> None:
         if self._owned:
             self.evaluator.close()
@@ -85,7 +89,7 @@ class SerialRunner:
 
 # -- local worker processes ------------------------------------------------------------
 def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
-    """A worker: open the FMU once, then evaluate batches, sending each result at once."""
+    """A worker: open the FMU once, then do jobs on batches of designs, sending each result at once."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
     contained_process()  # a crash here costs only this worker: no pre-flight child
     name = f"pid {os.getpid()}"
@@ -98,11 +102,12 @@ def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
             return
         conn.send(("ready", name))
         while True:
-            batch = conn.recv()
-            if batch is None:
+            message = conn.recv()
+            if message is None:
                 break
+            job, batch = message
             for index, x in batch:
-                conn.send(("result", index, evaluator.evaluate(x, name)))
+                conn.send(("result", index, run_job(job, evaluator, x, name)))
     except (EOFError, OSError):
         pass  # the parent went away (a broken pipe): nobody is left to tell
     finally:
@@ -167,6 +172,12 @@ class ProcessRunner:
         self.replaced += 1
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+        self._run("evaluate", X, on_result)
+
+    def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
+        self._run("responses", X, on_result)
+
+    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None]) -> None:
         X = np.asarray(X, dtype=float)
         # small batches: a worker that finishes early soon gets more, so none idles long
         size = self.batch_size or max(1, -(-len(X) // (6 * self.n_workers)))
@@ -178,7 +189,7 @@ class ProcessRunner:
                 if w.ready and not w.batch and pending:
                     w.batch = pending.pop(0)
                     w.started = time.monotonic()
-                    w.conn.send(w.batch)
+                    w.conn.send((job, w.batch))
             busy = [w for w in self._workers if w.batch]
             deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
             handles: dict[Any, _Worker] = {w.conn: w for w in self._workers} | \
@@ -211,22 +222,22 @@ class ProcessRunner:
                             raise CosimOptError(f"worker processes die as they start (exit code "
                                                 f"{w.process.exitcode}); run the same command in the "
                                                 "foreground to see why")
-                    remaining -= self._recover(w, pending, crashes, on_result)
+                    remaining -= self._recover(job, w, pending, crashes, on_result)
             now = time.monotonic()
             for w in list(self._workers):
                 if w.batch and now - w.started > self.timeout_s:
                     index, x = w.batch.pop(0)
-                    on_result(index, lost(self.study, x, "timeout",
-                                          f"no result after {self.timeout_s:g} s: the worker was killed",
-                                          now - w.started, f"pid {w.process.pid}"))
+                    on_result(index, lost_result(job, self.study, x, "timeout",
+                                                 f"no result after {self.timeout_s:g} s: the worker was killed",
+                                                 now - w.started, f"pid {w.process.pid}"))
                     remaining -= 1
                     if w.batch:
                         pending.insert(0, w.batch)
                     w.batch = []
                     self._replace(w)
 
-    def _recover(self, w: _Worker, pending: list[list[tuple[int, np.ndarray]]], crashes: dict[int, int],
-                 on_result: OnResult) -> int:
+    def _recover(self, job: Job, w: _Worker, pending: list[list[tuple[int, np.ndarray]]], crashes: dict[int, int],
+                 on_result: Callable[[int, Any], None]) -> int:
         """A worker died: its running design may be to blame; the rest go elsewhere."""
         w.process.join(1)
         finished = 0
@@ -234,9 +245,9 @@ class ProcessRunner:
             index, x = w.batch[0]
             crashes[index] = crashes.get(index, 0) + 1
             if crashes[index] >= 2:  # it killed two workers: the design itself is the problem
-                on_result(index, lost(self.study, x, "failed",
-                                      f"the worker died twice simulating it (exit code {w.process.exitcode})",
-                                      0.0, f"pid {w.process.pid}"))
+                on_result(index, lost_result(job, self.study, x, "failed",
+                                             f"the worker died twice simulating it (exit code {w.process.exitcode})",
+                                             0.0, f"pid {w.process.pid}"))
                 finished = 1
                 w.batch.pop(0)
             if w.batch:

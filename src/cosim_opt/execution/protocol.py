@@ -4,17 +4,24 @@ A `Runner` turns a batch of design vectors into Evaluations, reporting each one 
 `on_result(index, evaluation)` the moment it is done (in any order), so that it can be
 stored at once. An `EvaluationJournal` is what remembers evaluations (the run store);
 `evaluate_missing` serves a batch from it, simulating only what it does not hold.
+`Runner.responses` simulates designs again for the report's time responses (`design_responses`).
 """
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Literal, Protocol
 
 import numpy as np
 
+from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import Study
 
 OnResult = Callable[[int, Evaluation], None]
+# load case -> the samples of the outputs its objectives and constraints read (Evaluator.outputs_of),
+# one row per output, float64 as simulated
+DesignResponses = dict[str, np.ndarray]
+OnResponses = Callable[[int, "DesignResponses | None"], None]
+Job = Literal["evaluate", "responses"]  # what a worker does with a design: Runner.evaluate or .responses
 
 
 class Runner(Protocol):
@@ -34,6 +41,11 @@ class Runner(Protocol):
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         """Evaluate every row of X, calling on_result(row, evaluation) once for each, as it finishes."""
+        ...
+
+    def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
+        """Simulate every row of X again for its time responses, calling on_result(row, design_responses
+        or None if it failed) once for each, as it finishes."""
         ...
 
     def close(self) -> None:
@@ -73,6 +85,38 @@ def evaluate_missing(journal: EvaluationJournal, runner: Runner, X: np.ndarray,
     return done, len(missing)
 
 
+def simulated_responses(evaluator: Evaluator, x: np.ndarray) -> DesignResponses:
+    """x's time responses in every load case; raises as Evaluator.response does."""
+    responses = {}
+    for case in evaluator.cases:
+        response = evaluator.response(x, evaluator.outputs_of(case.name), case.name)
+        rows = np.empty((len(response.outputs), len(response.times)))
+        for i, samples in enumerate(response.outputs.values()):
+            rows[i] = samples
+        responses[case.name] = rows
+    return responses
+
+
+def design_responses(evaluator: Evaluator, x: np.ndarray) -> DesignResponses | None:
+    """simulated_responses, None if a simulation fails (an FMU's own crash too: a worker goes on,
+    the caller decides what a missing response costs)."""
+    try:
+        return simulated_responses(evaluator, x)
+    except Exception:
+        return None
+
+
 def lost(study: Study, x: np.ndarray, status: str, error: str, seconds: float, worker: str) -> Evaluation:
     """The Evaluation of a design whose simulation never reported back."""
     return Evaluation.failure(x, len(study.objectives), len(study.constraints), status, error, seconds, worker)
+
+
+def run_job(job: Job, evaluator: Evaluator, x: np.ndarray, worker: str) -> Evaluation | DesignResponses | None:
+    """A worker's answer for design x: its Evaluation, or its time responses."""
+    return evaluator.evaluate(x, worker) if job == "evaluate" else design_responses(evaluator, x)
+
+
+def lost_result(job: Job, study: Study, x: np.ndarray, status: str, error: str, seconds: float,
+                worker: str) -> Evaluation | None:
+    """The answer for a design whose simulation never reported back (no responses: None)."""
+    return lost(study, x, status, error, seconds, worker) if job == "evaluate" else None
