@@ -2,6 +2,7 @@
 simulation to the bit; a second report simulates nothing; a store it cannot write stays as it was."""
 from __future__ import annotations
 
+import json
 import shutil
 import sqlite3
 from pathlib import Path
@@ -172,7 +173,8 @@ def test_a_runs_workers_store_the_half_cars_responses_and_report_and_resume_simu
     with Evaluator(paper_study(), halfcar_fmu) as evaluator:
         outputs = {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases}
         stored = store.responses(front, outputs)
-        assert len(stored) == len(front) > 1  # the front and the reference
+        front_size = json.loads((out / "provenance.json").read_text())["front_size"]
+        assert len(stored) == len(front) == front_size + 1  # the front and the reference
         for i, x in enumerate(front):  # simulated in a worker process, equal to this process's to the bit
             for case, names in outputs.items():
                 again = evaluator.response(x, names, case).outputs
