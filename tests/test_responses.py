@@ -130,7 +130,7 @@ def test_a_response_lost_on_a_worker_is_simulated_again_here(tmp_path):
     evaluator, X = fake_evaluator(), designs(3, seed=5)
     store = RunStore(tmp_path, create=True)
     assert_equal_to_new_simulations(front_responses(store, CountingRunner(evaluator, lose=2), evaluator, X), X)
-    assert stored_keys(tmp_path) == {design_key(x) for x in X}  # stored once they are had (a report then simulates none)
+    assert stored_keys(tmp_path) == {design_key(x) for x in X}  # the lost ones too: a report simulates none
 
 
 def test_a_damaged_or_foreign_stored_response_counts_as_missing(tmp_path):
