@@ -8,6 +8,13 @@ Both versions run the same command in turn, on the same FMU build, each as its o
 the reporting times are provenance.json's "seconds_reporting". Also prints what the stored
 responses cost the store: a finished paper run (200 generations of 120) must stay under 1 KB
 per evaluation. Goal: the paper's default run reports in <= 3 s on a quiet machine.
+
+Measured (30 generations, 2 workers, a 2-core machine shared with other jobs): the response
+step 1.77 s serially in the main process, 1.57 s on the 2 workers (at the end of a run, once),
+0.02 s from the store (every report after); reporting at the end of the run 13.0 -> 9.0 s; a
+second report 7.9 -> 7.7 s, the rest being the figures (matplotlib) and the front's selection.
+Stored responses: 12.4 KB per design, 1.5 MB for the front; 0.88 KB per evaluation projected
+for a finished paper run.
 """
 from __future__ import annotations
 
