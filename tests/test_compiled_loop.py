@@ -93,7 +93,7 @@ def fmi3_values(**changes):
     values = dict(component=1, set_real=2, do_step=3, get_real=4, in_vr=np.zeros(1, np.uint32),
                   U=np.zeros((n + 1, 1)), changed=np.ones(n + 1, np.uint8), out_vr=np.zeros(2, np.uint32),
                   Y=np.zeros((n + 1, 2)), every=1, n_steps=n, t=np.arange(n + 1) * 0.1, h=0.1,
-                  where=np.zeros(1, np.int32), which=np.zeros(1, np.int32))
+                  where=np.zeros(1, np.int32), which=np.zeros(1, np.int32), stopped_at=np.zeros(1))
     values.update(changes)
     return {k: v for k, v in values.items() if v is not None}
 
@@ -101,7 +101,7 @@ def fmi3_values(**changes):
 def test_the_signature_table_turns_named_values_into_the_c_arguments():
     args = compiled_module.c_arguments("run_fmi3", fmi3_values())
     table = compiled_module.SIGNATURES["run_fmi3"]
-    assert len(args) == len(table) == 17  # master.c's run_fmi3 takes 17 parameters
+    assert len(args) == len(table) == 18  # master.c's run_fmi3 takes 18 parameters
     by_name = {a.name: v for a, v in zip(table, args)}
     assert by_name["n_in"].value == 1 and by_name["n_out"].value == 2  # sizes come from the arrays
     assert by_name["h"].value == 0.1 and by_name["n_steps"].value == 10

@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from cosim_opt.fmi.plan import CALLS, CallFailed, StepPlan
+from cosim_opt.fmi.plan import CALLS, TERMINATED, StepPlan, Terminated, step_failure
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,8 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
                  _array("D", np.float64), *_COMMON_TAIL),
     "run_fmi3": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("do_step", _FUNCTION),
                  Arg("get_real", _FUNCTION), _array("in_vr", np.uint32), _size("n_in", "in_vr"),
-                 _array("U", np.float64), _array("changed", np.uint8), *_COMMON_TAIL),
+                 _array("U", np.float64), _array("changed", np.uint8), *_COMMON_TAIL,
+                 _array("stopped_at", np.float64)),
 }
 
 
@@ -140,22 +141,33 @@ def _addresses(fmu: Any, fmi3: bool) -> dict[str, int]:
     """The FMU's own functions by address, looked up once per loaded library."""
     found = getattr(fmu, "_cosim_opt_addresses", None)
     if found is None:
-        names = [n for n in CALLS[fmi3] if n != "fmi3SetRealInputDerivatives"]
+        names = [n for n in CALLS[3 if fmi3 else 2] if n != "fmi3SetRealInputDerivatives"]
         found = {n: ctypes.cast(fmu.dll[n], ctypes.c_void_p).value for n in names}
         fmu._cosim_opt_addresses = found
     return found
 
 
+def covers(plan: StepPlan) -> str | None:
+    """Why the compiled loop cannot run this plan (None: it can)."""
+    if plan.version == 1:
+        return "FMI 1.0: the compiled loop covers FMI 2 and 3"
+    if plan.float32_in.any() or plan.float32_out.any():
+        return "Float32 inputs or outputs: the compiled loop sets and gets Float64 only"
+    return None
+
+
 def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndarray) -> None:
     """The whole stepping loop in C, the FMU's functions called by address; outputs into Y."""
-    set_real, set_derivatives, do_step, get_real = CALLS[plan.fmi3]
+    set_real, set_derivatives, do_step, get_real = CALLS[plan.version]
     address = _addresses(fmu, plan.fmi3)
-    where, which = np.zeros(1, np.int32), np.zeros(1, np.int32)
+    where, which, stopped_at = np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1)
     values: dict[str, Any] = dict(
         component=fmu.component, set_real=address[set_real], do_step=address[do_step], get_real=address[get_real],
         in_vr=plan.in_vr, U=plan.U, changed=plan.changed, out_vr=plan.out_vr, Y=Y, every=plan.grid.output_every,
         n_steps=plan.grid.n_steps, t=plan.times, h=plan.grid.step_s, where=where, which=which)
-    if not plan.fmi3:
+    if plan.fmi3:
+        values.update(stopped_at=stopped_at)
+    else:
         values.update(set_derivatives=address[set_derivatives], der_vr=plan.der_vr, orders=plan.orders, D=plan.D)
     function = "run_fmi3" if plan.fmi3 else "run_fmi2"
     n = plan.grid.n_steps
@@ -165,5 +177,7 @@ def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndar
         if name in values and values[name].shape != shape:
             raise ValueError(f"{function}: {name} has the shape {values[name].shape}, not {shape}")
     status = getattr(library, function)(*c_arguments(function, values))
+    if status == TERMINATED:
+        raise Terminated(float(stopped_at[0]))
     if status > 1:
-        raise CallFailed(plan, int(which[0]), int(where[0]), status)
+        raise step_failure(fmu, plan, int(which[0]), int(where[0]), status)

@@ -6,7 +6,10 @@
  * fmi/python_loop.py is the reference it is tested against and the fallback without a compiler.
  *
  * Returns 0, or the first status > 1 (warning) with *where the step index and *which the
- * call that failed: 0 set inputs, 1 input derivatives, 2 do step, 3 get outputs. */
+ * call that failed: 0 set inputs, 1 input derivatives, 2 do step, 3 get outputs; or, where an
+ * FMI 3 FMU asks to stop (terminateSimulation), TERMINATED with *stopped_at its last
+ * successful time. An FMI 2 fmi2Discard is returned as a failure: Python asks the FMU
+ * (fmi2Terminated) whether it meant a stop, the same way for both loops (plan.step_failure). */
 #include <stdbool.h>
 #include <stddef.h>
 
@@ -18,6 +21,7 @@ typedef int (*set_float64_t)(void *, const unsigned int *, size_t, const double 
 typedef int (*get_float64_t)(void *, const unsigned int *, size_t, double *, size_t);
 typedef int (*do_step3_t)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
+#define TERMINATED 100  /* plan.TERMINATED */
 #define FAIL(k, call) do { *where = (k); *which = (call); return s; } while (0)
 
 int run_fmi2(void *c, set_real_t set_real, set_derivatives_t set_derivatives, do_step2_t do_step,
@@ -50,7 +54,7 @@ int run_fmi2(void *c, set_real_t set_real, set_derivatives_t set_derivatives, do
 int run_fmi3(void *c, set_float64_t set_float64, do_step3_t do_step, get_float64_t get_float64,
              const unsigned int *in_vr, size_t n_in, const double *U, const unsigned char *changed,
              const unsigned int *out_vr, size_t n_out, double *Y, int every, int n_steps, const double *t,
-             double h, int *where, int *which)
+             double h, int *where, int *which, double *stopped_at)
 {
     bool event, terminate, early;
     double last;
@@ -61,7 +65,9 @@ int run_fmi3(void *c, set_float64_t set_float64, do_step3_t do_step, get_float64
             s = set_float64(c, in_vr, n_in, U + (size_t)k * n_in, n_in);
             if (s > 1) FAIL(k, 0);
         }
+        terminate = false;
         s = do_step(c, t[k], h, true, &event, &terminate, &early, &last);
+        if (terminate && s <= 2) { *stopped_at = last; s = TERMINATED; FAIL(k, 2); }
         if (s > 1) FAIL(k, 2);
         if ((k + 1) % every == 0) {
             s = get_float64(c, out_vr, n_out, Y + (size_t)((k + 1) / every) * n_out, n_out);

@@ -113,14 +113,14 @@ def describe_fmu(path: str | Path) -> ModelDescription:
 
 
 def check_runnable(path: str | Path, model_description: ModelDescription) -> list[str]:
-    """Why this process cannot co-simulate the FMU (empty: it can)."""
+    """Why this process cannot simulate the FMU (empty: it can)."""
     from fmpy import platform, supported_platforms
     problems = []
-    if model_description.coSimulation is None:
-        problems.append(f"{path} has no co-simulation interface (it is model exchange only); "
-                        "export it from its tool as a co-simulation FMU")
-    if model_description.fmiVersion not in ("2.0",) and not model_description.fmiVersion.startswith("3."):
-        problems.append(f"{path} is FMI {model_description.fmiVersion}: only FMI 2.0 and 3.0 are supported")
+    if model_description.coSimulation is None and model_description.modelExchange is None:
+        problems.append(f"{path} has neither a co-simulation nor a model-exchange interface; re-export it")
+    version = model_description.fmiVersion
+    if version not in ("1.0", "2.0") and not version.startswith("3."):
+        problems.append(f"{path} is FMI {version}: only FMI 1.0, 2.0 and 3.0 are supported")
     try:
         platforms = supported_platforms(str(path))
     except Exception:
@@ -129,3 +129,39 @@ def check_runnable(path: str | Path, model_description: ModelDescription) -> lis
         problems.append(f"{path} has no binary for this platform ({platform}); it has: "
                         f"{', '.join(p for p in platforms if p != 'c-code') or 'none'}")
     return problems
+
+
+def is_model_exchange(model_description: ModelDescription) -> bool:
+    """Simulated as model exchange (FMPy's CVODE): an FMU without a co-simulation interface;
+    one with both interfaces is co-simulated."""
+    return model_description.coSimulation is None
+
+
+def fixed_step_s(model_description: ModelDescription) -> tuple[float, str] | None:
+    """(the step every communication step must be a whole multiple of, where the FMU says so),
+    or None: FMI 3 fixedInternalStepSize, or the default experiment's step of an FMI 2
+    co-simulation FMU that cannot handle a variable communication step."""
+    cs = model_description.coSimulation
+    if cs is None:
+        return None
+    if model_description.fmiVersion.startswith("3.") and cs.fixedInternalStepSize:
+        return float(cs.fixedInternalStepSize), "its fixedInternalStepSize"
+    experiment = model_description.defaultExperiment
+    if model_description.fmiVersion == "2.0" and not cs.canHandleVariableCommunicationStepSize \
+            and experiment is not None and experiment.stepSize:
+        return float(experiment.stepSize), ("the step of its DefaultExperiment: it cannot handle a variable "
+                                            "communication step (canHandleVariableCommunicationStepSize=\"false\")")
+    return None
+
+
+def step_problem(model_description: ModelDescription, step_s: float, fmu_name: str) -> str | None:
+    """The problem of a communication step that is no whole multiple of the FMU's fixed step."""
+    fixed = fixed_step_s(model_description)
+    if fixed is None or not (step_s > 0):
+        return None
+    needed, why = fixed
+    ratio = step_s / needed
+    if round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * max(1.0, ratio):
+        return None
+    return (f"simulation.step_s = {step_s:g} is not a whole multiple of {fmu_name}'s fixed step {needed:g} s "
+            f"({why}): use step_s = {needed:g} or a whole multiple of it")

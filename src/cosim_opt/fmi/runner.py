@@ -1,11 +1,14 @@
-"""The FMU runner: open a co-simulation FMU once, simulate many designs, clean up.
+"""The FMU runner: open an FMU once, simulate many designs, clean up.
 
 An `FmuRunner` unpacks the FMU, reads its model description and instantiates it once
 (the first load is tried in a child process: see preflight); every simulation then resets
 the instance, sets parameters by name, and steps through a StepPlan in the compiled loop
 (master.c) or, where none can be built, the Python reference loop. The instance and the
 unpacked files are freed by `close()` (also on error, and as a context manager).
-FMI 2.0 and 3.0 co-simulation FMUs are supported.
+FMI 2.0 and 3.0 co-simulation FMUs run in either loop; FMI 1.0 co-simulation FMUs, and FMI 3
+Float32 inputs and outputs, in the Python loop; an FMU with only a model-exchange interface
+through FMPy's CVODE solver (fmi/model_exchange.py). An FMU that asks to stop ends its
+simulation there: a SimulationError "the FMU terminated at t = ... s".
 
 The FMU is instantiated with debug logging off, so that a chatty FMU costs no Python
 callback per call; its warnings and errors still reach the failure reasons (FMI lets an FMU
@@ -24,9 +27,11 @@ from typing import Any
 import numpy as np
 
 from cosim_opt.errors import FmuError, SimulationError
-from cosim_opt.fmi.compiled import compiled_loop, run_compiled_loop
-from cosim_opt.fmi.model import Grid, ModelDescription, Variable, check_runnable, describe_fmu, read_variables
-from cosim_opt.fmi.plan import CallFailed, plan_steps, status_label
+from cosim_opt.fmi.compiled import compiled_loop, covers, run_compiled_loop
+from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnable, describe_fmu, is_model_exchange,
+                                 read_variables)
+from cosim_opt.fmi.model_exchange import SOLVER, simulate_model_exchange
+from cosim_opt.fmi.plan import CallFailed, Terminated, plan_steps, status_label
 from cosim_opt.fmi.preflight import check_first_load
 from cosim_opt.fmi.python_loop import run_python_loop
 from cosim_opt.fmi.scratch import discard, unpack
@@ -61,8 +66,12 @@ def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, 
     (the order an FMU that interpolates inputs is sent: 0 none, 1 ramps, 2 quadratics);
     fmu_logging (debug logging on). Without an instance: what a runner here will do."""
     library, why_not = compiled_loop() if compiled else (None, "asked for")
-    interpolates = bool(model_description.coSimulation.canInterpolateInputs) \
-        and not model_description.fmiVersion.startswith("3.")
+    if is_model_exchange(model_description):
+        library, why_not = None, f"model exchange only: FMPy's {SOLVER} solver integrates it"
+    elif model_description.fmiVersion == "1.0":
+        library, why_not = None, "FMI 1.0: the compiled loop covers FMI 2 and 3"
+    interpolates = model_description.fmiVersion == "2.0" and not is_model_exchange(model_description) \
+        and bool(model_description.coSimulation.canInterpolateInputs)
     return {"loop": "compiled" if library is not None else "python",
             "reason": None if library is not None else why_not,
             "fmi_version": model_description.fmiVersion,
@@ -71,7 +80,7 @@ def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, 
 
 
 class FmuRunner:
-    """One co-simulation FMU, opened once per process and reset per simulation."""
+    """One FMU, opened once per process and reset per simulation."""
 
     def __init__(self, path: str | Path, *, workdir: str | Path | None = None,
                  debug_logging: bool | None = None) -> None:
@@ -86,17 +95,22 @@ class FmuRunner:
         if problems:
             raise FmuError("; ".join(problems))
         self.variables = read_variables(self.model_description)
-        self.fmi3 = self.model_description.fmiVersion.startswith("3.")
-        self.can_interpolate_inputs = bool(self.model_description.coSimulation.canInterpolateInputs) \
-            and not self.fmi3
+        self.version = int(self.model_description.fmiVersion.split(".")[0])
+        self.fmi3 = self.version == 3
+        self.model_exchange = is_model_exchange(self.model_description)
+        self.can_interpolate_inputs = self.version == 2 and not self.model_exchange \
+            and bool(self.model_description.coSimulation.canInterpolateInputs)
+        self._python_reason: str | None = None  # why the last plan needed the Python loop
         self.second_order_inputs = True  # until the FMU refuses them
         self.use_compiled_loop = True  # False: the Python reference loop (the tests compare with it)
         self.debug_logging = fmu_logging_requested() if debug_logging is None else debug_logging
         try:
             self._unzipdir = unpack(self.path, None if workdir is None else Path(workdir))
-            check_first_load(self.path, self._unzipdir, self.model_description)
             self._fresh = False
-            self._instantiate()
+            if not self.model_exchange:  # FMPy instantiates a model-exchange FMU per simulation
+                if self.version > 1:  # the child instantiates FMI 2 and 3 only
+                    check_first_load(self.path, self._unzipdir, self.model_description)
+                self._instantiate()
         except BaseException:
             self.close()
             raise
@@ -104,8 +118,11 @@ class FmuRunner:
     @property
     def loop_info(self) -> dict[str, Any]:
         """Which loop simulates and how (see loop_info_of), as this runner has found it."""
-        return loop_info_of(self.model_description, compiled=self.use_compiled_loop,
+        info = loop_info_of(self.model_description, compiled=self.use_compiled_loop,
                             second_order=self.second_order_inputs, fmu_logging=self.debug_logging)
+        if self._python_reason is not None:
+            info.update(loop="python", reason=self._python_reason)
+        return info
 
     @property
     def instance(self) -> Any:
@@ -179,23 +196,32 @@ class FmuRunner:
         can interpolate inputs, it gets the initial slope and the curvature as first and second
         input derivatives, or the ramp's slope alone if it refuses the second (one warning).
         """
+        if self.model_exchange:
+            return self._simulate_model_exchange(grid, parameters, inputs, outputs)
         if self._fmu is None:
             self._instantiate()
         fmu = self._fmu
         U = np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()]) if inputs \
             else np.zeros((grid.n_steps + 1, 0))
         rates = {k: v for k, v in (input_rates or {}).items() if k in inputs} if self.can_interpolate_inputs else {}
-        plan = plan_steps(fmi3=self.fmi3, grid=grid, in_vr=self.references(inputs), U=U,
+        plan = plan_steps(version=self.version, grid=grid, in_vr=self.references(inputs), U=U,
                           out_vr=self.references(outputs), rate_vr=self.references(rates),
-                          rates=list(rates.values()), second_order=self.second_order_inputs)
+                          rates=list(rates.values()), second_order=self.second_order_inputs,
+                          float32_in=[self.variables[n].type == "Float32" for n in inputs],
+                          float32_out=[self.variables[n].type == "Float32" for n in outputs])
+        self._python_reason = covers(plan)
         Y = np.empty((grid.n_steps // grid.output_every + 1, len(outputs)))
         self._log = []
         try:
-            if not self._fresh:
+            if not self._fresh and self.version == 1:  # fmiResetSlave is optional in FMI 1.0: a new instance
+                self._discard_instance()
+                self._instantiate()
+                fmu = self._fmu
+            elif not self._fresh:
                 fmu.reset()
             self._fresh = False
-            self._initialise(fmu, grid, parameters, plan.in_vr.tolist(), plan.U[0].tolist())
-            library, _ = compiled_loop() if self.use_compiled_loop else (None, None)
+            self._initialise(fmu, grid, parameters, plan.in_vr.tolist(), plan.U[0].tolist(), plan.float32_in)
+            library, _ = compiled_loop() if self.use_compiled_loop and self._python_reason is None else (None, None)
             if library is not None:
                 run_compiled_loop(library, fmu, plan, Y)
             else:
@@ -209,28 +235,60 @@ class FmuRunner:
                               "across each step (first derivatives only)", RuntimeWarning, stacklevel=2)
                 return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
                                      input_rates=input_rates)
+            if isinstance(e, Terminated):
+                raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self._problem_log(),
+                                      time_s=e.time_s) from None
             status = getattr(e, "status", None)
             # debug logging on: the whole log was asked for; off: an FMU's OK messages are noise
-            log = self._log if self.debug_logging else [m for m in self._log if not m.startswith("[OK]")]
             raise SimulationError(
-                f"simulation of {self.path.name} failed: {e}", log,
+                f"simulation of {self.path.name} failed: {e}", self._problem_log(),
                 function=getattr(e, "function", None), time_s=e.time_s if isinstance(e, CallFailed) else None,
                 status=status_label(status) if isinstance(status, int) and 0 <= status < 6 else None) from None
+        return self._checked_finite(Y, outputs)
+
+    def _problem_log(self) -> list[str]:
+        """debug logging on: the whole log was asked for; off: an FMU's OK messages are noise."""
+        return self._log if self.debug_logging else [m for m in self._log if not m.startswith("[OK]")]
+
+    def _checked_finite(self, Y: np.ndarray, outputs: list[str]) -> np.ndarray:
         if not np.all(np.isfinite(Y)):
             bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
             raise SimulationError(f"simulation of {self.path.name} produced non-finite values in "
                                   f"{', '.join(bad)}", self._log)
         return Y
 
+    def _simulate_model_exchange(self, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
+                                 outputs: list[str]) -> np.ndarray:
+        self._log = []
+        try:
+            if self._unzipdir is None:
+                raise FmuError(f"{self.path.name}: the runner is closed")
+            Y = simulate_model_exchange(self._unzipdir, self.model_description, grid=grid, start_values=parameters,
+                                        inputs=inputs, outputs=outputs, logger=self._logger,
+                                        debug_logging=self.debug_logging)
+        except Exception as e:  # FMPy's CVODE or an FMI call of the FMU
+            raise SimulationError(f"simulation of {self.path.name} (model exchange, {SOLVER}) failed: {e}",
+                                  self._problem_log(), function=getattr(e, "function", None)) from None
+        return self._checked_finite(Y, outputs)
+
     def _initialise(self, fmu: Any, grid: Grid, parameters: dict[str, float], in_vr: list[int],
-                    first_inputs: list[float]) -> None:
+                    first_inputs: list[float], float32_in: np.ndarray) -> None:
         par_vr, par_values = self.references(parameters), [float(v) for v in parameters.values()]
         if self.fmi3:
             if par_vr:
                 fmu.setFloat64(par_vr, par_values)
             fmu.enterInitializationMode(startTime=0.0, stopTime=grid.stop_time_s)
+            for narrow, setter in ((False, fmu.setFloat64), (True, fmu.setFloat32)):
+                chosen = [i for i in range(len(in_vr)) if bool(float32_in[i]) is narrow]
+                if chosen:
+                    setter([in_vr[i] for i in chosen], [first_inputs[i] for i in chosen])
+        elif self.version == 1:  # FMI 1.0 has no initialisation mode: all is set before fmiInitializeSlave
+            if par_vr:
+                fmu.setReal(par_vr, par_values)
             if in_vr:
-                fmu.setFloat64(in_vr, first_inputs)
+                fmu.setReal(in_vr, first_inputs)
+            fmu.initialize(tStart=0.0, stopTime=grid.stop_time_s)
+            return
         else:
             fmu.setupExperiment(startTime=0.0, stopTime=grid.stop_time_s)
             if par_vr:

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from cosim_opt.errors import CosimOptError
+from cosim_opt.fmi.model import ModelDescription, step_problem
 from cosim_opt.fmi.runner import Variable, describe_fmu, read_variables
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem import signals
@@ -17,6 +18,7 @@ from cosim_opt.problem.objectives import item_problems
 from cosim_opt.problem.study import ISO_CLASSES, ROAD_KINDS, Road, Simulation, Study, file_name_problems
 
 SIGNAL_TYPES = ("Real", "Float64", "Float32")  # the FMI variable types an input signal can feed
+MEASURED_TYPES = SIGNAL_TYPES  # the FMI variable types an objective or constraint can measure
 
 MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's arrays
 
@@ -182,9 +184,16 @@ def _grid_problems(sim: Simulation, study: Study) -> list[str]:
     return []
 
 
-def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: str = "the FMU") -> list[str]:
-    """Every name and bound of the study checked against the FMU's variables (fmu.Variable)."""
+def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: str = "the FMU",
+                 model_description: ModelDescription | None = None) -> list[str]:
+    """Every name, type and bound of the study checked against the FMU's variables (fmu.Variable),
+    and, given its model description, every load case's step against the FMU's fixed step."""
     p: list[str] = []
+    if model_description is not None:
+        for case in study.cases():
+            problem = step_problem(model_description, case.simulation.step_s, fmu_name)
+            if problem is not None:
+                p.append(problem if not study.load_cases else f"load case {case.name!r}: {problem}")
 
     def lookup(name: str, what: str, causalities: tuple[str, ...], role: str) -> Variable | None:
         v = variables.get(name)
@@ -240,7 +249,10 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
     for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
         for item in items:
             if item.output is not None:
-                lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
+                v = lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
+                if v is not None and v.type not in MEASURED_TYPES:
+                    p.append(f"{kind} {item.name}: '{item.output}' is of type {v.type} in {fmu_name}; a metric "
+                             f"measures only {', '.join(MEASURED_TYPES)} outputs or locals")
     return list(dict.fromkeys(p))
 
 

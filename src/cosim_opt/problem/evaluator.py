@@ -72,7 +72,8 @@ class Evaluator:
         self.runner = FmuRunner(path, workdir=workdir)
         try:
             problems = consistency_problems(study) + fmu_problems(study, self.runner.variables,
-                                                                  fmu_name=Path(path).name)
+                                                                  fmu_name=Path(path).name,
+                                                                  model_description=self.runner.model_description)
             for case in study.cases():
                 where = "" if not study.load_cases else f"load case {case.name!r}: "
                 problems += [where + p for inp in case.signals()

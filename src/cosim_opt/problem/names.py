@@ -13,8 +13,12 @@ FILE_NAME_RULE = "letters, digits, '.', '_' and '-', not starting with a dot, at
 
 
 def suggest(name: str, choices: Iterable[str]) -> str:
-    """' (did you mean 'a', 'b'?)' for the choices close to a misspelt name, else ''."""
-    close = difflib.get_close_matches(name, list(choices), n=3)
+    """' (did you mean 'a', 'b'?)' for the choices close to a misspelt name, else ''; case is
+    ignored ('Mu' suggests 'mu'), a choice that differs only in case coming first."""
+    by_lower: dict[str, list[str]] = {}
+    for choice in choices:
+        by_lower.setdefault(choice.lower(), []).append(choice)
+    close = [c for lower in difflib.get_close_matches(name.lower(), list(by_lower), n=3) for c in by_lower[lower]][:3]
     return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
 
 

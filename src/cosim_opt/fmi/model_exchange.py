@@ -1,0 +1,36 @@
+"""A model-exchange-only FMU simulated by FMPy's CVODE solver (state events handled by FMPy),
+with the inputs and outputs of a co-simulation: the input samples at the communication
+points (FMPy interpolates them linearly), the outputs on the output grid."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim_opt.fmi.model import Grid, ModelDescription
+
+SOLVER = "CVode"
+RELATIVE_TOLERANCE = 1e-6
+
+
+def simulate_model_exchange(unzipdir: Path, model_description: ModelDescription, *, grid: Grid,
+                            start_values: dict[str, Any], inputs: dict[str, np.ndarray], outputs: list[str],
+                            logger: Any, debug_logging: bool) -> np.ndarray:
+    """The outputs at grid.output_times, shape (n, len(outputs)); FMPy's exceptions propagate."""
+    from fmpy import simulate_fmu
+    signal = None
+    if inputs:
+        signal = np.zeros(grid.n_steps + 1, dtype=[("time", float)] + [(name, float) for name in inputs])
+        signal["time"] = grid.times
+        for name, values in inputs.items():
+            signal[name] = values
+    result = simulate_fmu(str(unzipdir), validate=False, start_time=0.0, stop_time=grid.stop_time_s,
+                          solver=SOLVER, relative_tolerance=RELATIVE_TOLERANCE,
+                          output_interval=grid.step_s * grid.output_every, record_events=False,
+                          fmi_type="ModelExchange", start_values=start_values, input=signal, output=outputs,
+                          model_description=model_description, logger=logger, debug_logging=debug_logging)
+    times = grid.output_times
+    # FMPy's own grid is the same points, computed its way; read the outputs there exactly
+    return np.column_stack([np.interp(times, result["time"], result[name]) for name in outputs]) if outputs \
+        else np.zeros((times.size, 0))
