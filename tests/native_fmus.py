@@ -81,3 +81,91 @@ NATIVE3_XML = """<?xml version="1.0" encoding="UTF-8"?>
   </ModelStructure>
 </fmiModelDescription>
 """
+
+
+def stop2_xml(*, variable_step: bool = True, step_s: float = 0.01) -> str:
+    """tests/fmus/stop_fmi2.c: asks to stop at t_stop (fmi2Discard + fmi2Terminated)."""
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="stop2" guid="{{stop2-test}}" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="stop2" canHandleVariableCommunicationStepSize="{str(variable_step).lower()}"/>
+  <DefaultExperiment startTime="0" stopTime="1" stepSize="{step_s}"/>
+  <ModelVariables>
+    <ScalarVariable name="t_stop" valueReference="0" causality="parameter" variability="tunable"><Real start="0.5"/></ScalarVariable>
+    <ScalarVariable name="u" valueReference="1" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="2" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="area" valueReference="3" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="count" valueReference="4" causality="output" variability="discrete" initial="exact"><Integer start="0"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="3"/><Unknown index="4"/><Unknown index="5"/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def stop3_xml(*, fixed_step_s: float | None = None) -> str:
+    """tests/fmus/stop_fmi3.c: asks to stop at t_stop (terminateSimulation); a Float32 input."""
+    fixed = f' fixedInternalStepSize="{fixed_step_s}"' if fixed_step_s else ""
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="stop3" instantiationToken="{{stop3-test}}">
+  <CoSimulation modelIdentifier="stop3" canHandleVariableCommunicationStepSize="true"{fixed}/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    <Float64 name="t_stop" valueReference="1" causality="parameter" variability="tunable" start="0.5"/>
+    <Float32 name="u" valueReference="2" causality="input" variability="continuous" start="0"/>
+    <Float64 name="y" valueReference="3" causality="output" variability="continuous"/>
+    <Float32 name="u_seen" valueReference="4" causality="output" variability="continuous"/>
+    <Int32 name="n" valueReference="5" causality="output" variability="discrete"/>
+  </ModelVariables>
+  <ModelStructure>
+    <Output valueReference="3"/><Output valueReference="4"/><Output valueReference="5"/>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+FMI1_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="1.0" modelName="fmi1cs" modelIdentifier="fmi1cs" guid="{fmi1cs-test}"
+    numberOfContinuousStates="0" numberOfEventIndicators="0">
+  <ModelVariables>
+    <ScalarVariable name="k" valueReference="0" variability="parameter"><Real start="2"/></ScalarVariable>
+    <ScalarVariable name="y0" valueReference="1" variability="parameter"><Real start="1"/></ScalarVariable>
+    <ScalarVariable name="u" valueReference="2" causality="input"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="3" causality="output"><Real start="1"/></ScalarVariable>
+  </ModelVariables>
+  <Implementation><CoSimulation_StandAlone>
+    <Capabilities canHandleVariableCommunicationStepSize="true" canHandleEvents="true"/>
+  </CoSimulation_StandAlone></Implementation>
+</fmiModelDescription>
+"""
+
+
+def oscillator_xml(*, co_simulation: bool) -> str:
+    """tests/fmus/oscillator_me.c: model exchange, and with co_simulation both interfaces."""
+    cs = '<CoSimulation modelIdentifier="oscillator" canHandleVariableCommunicationStepSize="true"/>' \
+        if co_simulation else ""
+    rows = [("x", "output", "continuous", 'initial="calculated"', ""),
+            ("v", "local", "continuous", 'initial="calculated"', ""),
+            ("der_x", "local", "continuous", 'initial="calculated"', ' derivative="1"'),
+            ("der_v", "local", "continuous", 'initial="calculated"', ' derivative="2"'),
+            ("k", "parameter", "tunable", "", ' start="40"'),
+            ("c", "parameter", "tunable", "", ' start="1"'),
+            ("m", "parameter", "tunable", "", ' start="1"'),
+            ("u", "input", "continuous", "", ' start="0"'),
+            ("crossings", "output", "discrete", 'initial="calculated"', ""),
+            ("x0", "parameter", "tunable", "", ' start="0.1"')]
+    variables = "".join(
+        f'<ScalarVariable name="{n}" valueReference="{i}" causality="{c}" variability="{v}" {init}>'
+        f'<Real{extra}/></ScalarVariable>\n' for i, (n, c, v, init, extra) in enumerate(rows))
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="oscillator" guid="{{oscillator-test}}"
+    numberOfEventIndicators="1">
+  <ModelExchange modelIdentifier="oscillator"/>{cs}
+  <ModelVariables>
+{variables}  </ModelVariables>
+  <ModelStructure>
+    <Outputs><Unknown index="1"/><Unknown index="9"/></Outputs>
+    <Derivatives><Unknown index="3"/><Unknown index="4"/></Derivatives>
+    <InitialUnknowns><Unknown index="1"/><Unknown index="2"/><Unknown index="3"/><Unknown index="4"/>
+      <Unknown index="9"/></InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
