@@ -1,6 +1,8 @@
 /* A native FMI 2.0 test FMU of a damped oscillator, x'' = (u - k x - c x') / m, x(0) = x0,
  * v(0) = 0, with one state event: every zero crossing of x increments `crossings` (a counter
- * changed only in event mode). Its model exchange interface is what FMPy's CVODE integrates;
+ * changed only in event mode: each event mode entered after initialisation is a crossing, the
+ * FMU having no time or step events; counting sign changes would miss the roots that CVODE
+ * locates just before the crossing). Its model exchange interface is what FMPy's CVODE integrates;
  * the same library also co-simulates it (fmi2DoStep: RK4 substeps, u held, crossings counted
  * at the substeps), for an FMU with both interfaces.
  * Value references: 0 x, 1 v, 2 der_x, 3 der_v, 4 k, 5 c, 6 m, 7 u, 8 crossings, 9 x0. */
@@ -10,7 +12,7 @@
 #include "fmi2_unsupported.h"
 
 #define N 10
-typedef struct { double v[N]; double time; int sign; } Inst;
+typedef struct { double v[N]; double time; int sign; int in_event; } Inst;
 
 static void derivatives(Inst *s) {
     s->v[2] = s->v[1];
@@ -66,9 +68,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     return fmi2OK;
 }
 /* model exchange */
-fmi2Status fmi2EnterEventMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2EnterEventMode(fmi2Component c) { ((Inst *)c)->in_event = 1; return fmi2OK; }
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
-    count_crossing(c);
+    Inst *s = c;
+    if (s->in_event) { s->v[8] += 1; s->in_event = 0; }
     info->newDiscreteStatesNeeded = fmi2False; info->terminateSimulation = fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False; info->valuesOfContinuousStatesChanged = fmi2False;
     info->nextEventTimeDefined = fmi2False; info->nextEventTime = 0.0;

@@ -1,6 +1,12 @@
 """A model-exchange-only FMU simulated by FMPy's CVODE solver (state events handled by FMPy),
 with the inputs and outputs of a co-simulation: the input samples at the communication
-points (FMPy interpolates them linearly), the outputs on the output grid."""
+points (FMPy interpolates them linearly), the outputs on the output grid.
+
+FMPy (0.3.x) sets the inputs at its output points and wherever CVODE evaluates the FMU's event
+indicators, not in each evaluation of the derivatives: between those, the derivatives see the
+input last set, so a fast-changing input is followed less closely than CVODE's tolerance says
+(tests/test_fmi_kinds.py measures it). Denser output points do not help (CVODE steps past them
+and interpolates back), so the outputs are asked for on the study's output grid alone."""
 from __future__ import annotations
 
 from pathlib import Path
