@@ -140,7 +140,9 @@ def test_an_fmu_without_a_binary_for_this_platform_is_refused(halfcar_fmu, tmp_p
         Evaluator(paper_study(), windows_only)
 
 
-def test_a_model_exchange_only_fmu_is_refused(halfcar_fmu, tmp_path):
+def test_a_model_exchange_only_fmu_without_its_functions_is_refused(halfcar_fmu, tmp_path):
+    """Model exchange runs (tests/test_fmi_kinds.py), but a binary without its functions is refused
+    before anything runs."""
     me_only = tmp_path / "me_only.fmu"
 
     def as_model_exchange(xml: bytes) -> bytes:
@@ -148,7 +150,7 @@ def test_a_model_exchange_only_fmu_is_refused(halfcar_fmu, tmp_path):
             b' canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false"', b"")
 
     _rewrite_zip(halfcar_fmu, me_only, replace=as_model_exchange)
-    with pytest.raises(FmuError, match="model exchange only"):
+    with pytest.raises(FmuError, match="cannot instantiate"):
         Evaluator(paper_study(), me_only)
 
 

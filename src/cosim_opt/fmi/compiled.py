@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from cosim_opt.fmi.plan import CALLS, TERMINATED, StepPlan, Terminated, step_failure
+from cosim_opt.fmi.plan import CALLS, FMI3_ASKED, TERMINATED, StepPlan, Terminated, step_failure
 
 
 @dataclass(frozen=True)
@@ -178,6 +178,6 @@ def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndar
             raise ValueError(f"{function}: {name} has the shape {values[name].shape}, not {shape}")
     status = getattr(library, function)(*c_arguments(function, values))
     if status == TERMINATED:
-        raise Terminated(float(stopped_at[0]))
+        raise Terminated(float(stopped_at[0]), FMI3_ASKED)
     if status > 1:
         raise step_failure(fmu, plan, int(which[0]), int(where[0]), status)

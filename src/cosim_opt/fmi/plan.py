@@ -101,9 +101,14 @@ class CallFailed(Exception):
 class Terminated(Exception):
     """The FMU asked to stop the simulation (FMI 2 fmi2Terminated, FMI 3 terminateSimulation)."""
 
-    def __init__(self, time_s: float) -> None:
+    def __init__(self, time_s: float, how: str) -> None:
+        """how: what the FMU did to ask, e.g. 'fmi3DoStep set terminateSimulation'."""
         self.time_s = float(time_s)
-        super().__init__(f"the FMU terminated at t = {self.time_s:.6g} s")
+        super().__init__(f"the FMU terminated at t = {self.time_s:.6g} s ({how})")
+
+
+FMI2_ASKED = "fmi2DoStep returned DISCARD with fmi2Terminated true"
+FMI3_ASKED = "fmi3DoStep set terminateSimulation"
 
 
 def step_failure(fmu: Any, plan: StepPlan, call: int, point: int, status: int) -> Exception:
@@ -117,7 +122,7 @@ def step_failure(fmu: Any, plan: StepPlan, call: int, point: int, status: int) -
             stop = False
         if stop:
             try:
-                return Terminated(float(fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME)))
+                return Terminated(float(fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME)), FMI2_ASKED)
             except Exception:
-                return Terminated(float(plan.grid.times[point]))
+                return Terminated(float(plan.grid.times[point]), FMI2_ASKED)
     return CallFailed(plan, call, point, status)

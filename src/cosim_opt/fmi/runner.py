@@ -107,10 +107,11 @@ class FmuRunner:
         try:
             self._unzipdir = unpack(self.path, None if workdir is None else Path(workdir))
             self._fresh = False
-            if not self.model_exchange:  # FMPy instantiates a model-exchange FMU per simulation
-                if self.version > 1:  # the child instantiates FMI 2 and 3 only
-                    check_first_load(self.path, self._unzipdir, self.model_description)
-                self._instantiate()
+            if self.version > 1 and not self.model_exchange:  # the child instantiates FMI 2 and 3 CS only
+                check_first_load(self.path, self._unzipdir, self.model_description)
+            self._instantiate()
+            if self.model_exchange:  # instantiated to check it can be: FMPy makes its own per simulation
+                self._discard_instance()
         except BaseException:
             self.close()
             raise
@@ -142,7 +143,8 @@ class FmuRunner:
         from fmpy.simulation import instantiate_fmu
 
         try:
-            self._fmu = instantiate_fmu(str(self._unzipdir), self.model_description, fmi_type="CoSimulation",
+            kind = "ModelExchange" if self.model_exchange else "CoSimulation"
+            self._fmu = instantiate_fmu(str(self._unzipdir), self.model_description, fmi_type=kind,
                                         logger=self._logger, debug_logging=self.debug_logging)
         except Exception as e:
             raise FmuError(f"cannot instantiate {self.path}: {e}; " + " | ".join(self._log)) from None
