@@ -151,7 +151,8 @@ def oscillator_xml(*, co_simulation: bool) -> str:
             ("m", "parameter", "tunable", "", ' start="1"'),
             ("u", "input", "continuous", "", ' start="0"'),
             ("crossings", "output", "discrete", 'initial="calculated"', ""),
-            ("x0", "parameter", "tunable", "", ' start="0.1"')]
+            ("x0", "parameter", "tunable", "", ' start="0.1"'),
+            ("stop_after", "parameter", "tunable", "", ' start="0"')]
     variables = "".join(
         f'<ScalarVariable name="{n}" valueReference="{i}" causality="{c}" variability="{v}" {init}>'
         f'<Real{extra}/></ScalarVariable>\n' for i, (n, c, v, init, extra) in enumerate(rows))

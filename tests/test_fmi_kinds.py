@@ -204,3 +204,15 @@ def test_a_model_exchange_fmu_in_a_study_and_its_failure(fmus):
         assert failed.status == "failed" and failed.error
     with pytest.raises(StudyError, match="'crossingz'.*did you mean 'crossings'"):
         Evaluator(study(objective="crossingz", parameter="k"), fmus["me"])
+
+
+@pytest.mark.slow
+def test_a_model_exchange_fmu_that_asks_to_stop_fails_where_it_asked(fmus):
+    grid = Grid(3.0, 0.01)
+    with FmuRunner(fmus["me"]) as runner:
+        with pytest.raises(SimulationError, match="the FMU terminated at t = ") as stopped:
+            runner.simulate(grid=grid, parameters={"k": 40.0, "c": 0.5, "x0": 0.1, "stop_after": 3.0},
+                            inputs={}, outputs=["x"])
+    sol = solve_ivp(lambda t, s: [s[1], -40.0 * s[0] - 0.5 * s[1]], (0.0, 3.0), [0.1, 0.0], rtol=1e-10, atol=1e-12,
+                    events=lambda t, s: s[0])
+    assert stopped.value.time_s == pytest.approx(sol.t_events[0][2], abs=1e-4)  # the third zero crossing

@@ -5,13 +5,14 @@
  * locates just before the crossing). Its model exchange interface is what FMPy's CVODE integrates;
  * the same library also co-simulates it (fmi2DoStep: RK4 substeps, u held, crossings counted
  * at the substeps), for an FMU with both interfaces.
- * Value references: 0 x, 1 v, 2 der_x, 3 der_v, 4 k, 5 c, 6 m, 7 u, 8 crossings, 9 x0. */
+ * With stop_after > 0 it asks to stop (terminateSimulation) at that many crossings.
+ * Value references: 0 x, 1 v, 2 der_x, 3 der_v, 4 k, 5 c, 6 m, 7 u, 8 crossings, 9 x0, 10 stop_after. */
 #include <stdlib.h>
 #include <string.h>
 #include "fmi2Functions.h"
 #include "fmi2_unsupported.h"
 
-#define N 10
+#define N 11
 typedef struct { double v[N]; double time; int sign; int in_event; } Inst;
 
 static void derivatives(Inst *s) {
@@ -48,9 +49,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c) {
     Inst *s = c;
-    double k = s->v[4], damping = s->v[5], m = s->v[6], x0 = s->v[9];
+    double k = s->v[4], damping = s->v[5], m = s->v[6], x0 = s->v[9], stop_after = s->v[10];
     defaults(s);
-    s->v[4] = k; s->v[5] = damping; s->v[6] = m; s->v[9] = x0;
+    s->v[4] = k; s->v[5] = damping; s->v[6] = m; s->v[9] = x0; s->v[10] = stop_after;
     return fmi2OK;
 }
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
@@ -72,7 +73,8 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) { ((Inst *)c)->in_event = 1; retu
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
     Inst *s = c;
     if (s->in_event) { s->v[8] += 1; s->in_event = 0; }
-    info->newDiscreteStatesNeeded = fmi2False; info->terminateSimulation = fmi2False;
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = s->v[10] > 0 && s->v[8] >= s->v[10] ? fmi2True : fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False; info->valuesOfContinuousStatesChanged = fmi2False;
     info->nextEventTimeDefined = fmi2False; info->nextEventTime = 0.0;
     return fmi2OK;

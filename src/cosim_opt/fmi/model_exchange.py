@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from cosim_opt.fmi.model import Grid, ModelDescription
+from cosim_opt.fmi.plan import Terminated
 
 SOLVER = "CVode"
 RELATIVE_TOLERANCE = 1e-6
@@ -23,7 +24,8 @@ RELATIVE_TOLERANCE = 1e-6
 def simulate_model_exchange(unzipdir: Path, model_description: ModelDescription, *, grid: Grid,
                             start_values: dict[str, Any], inputs: dict[str, np.ndarray], outputs: list[str],
                             logger: Any, debug_logging: bool) -> np.ndarray:
-    """The outputs at grid.output_times, shape (n, len(outputs)); FMPy's exceptions propagate."""
+    """The outputs at grid.output_times, shape (n, len(outputs)); Terminated where the FMU asked
+    to stop before the end; FMPy's exceptions propagate."""
     from fmpy import simulate_fmu
     signal = None
     if inputs:
@@ -33,10 +35,12 @@ def simulate_model_exchange(unzipdir: Path, model_description: ModelDescription,
             signal[name] = values
     result = simulate_fmu(str(unzipdir), validate=False, start_time=0.0, stop_time=grid.stop_time_s,
                           solver=SOLVER, relative_tolerance=RELATIVE_TOLERANCE,
-                          output_interval=grid.step_s * grid.output_every, record_events=False,
+                          output_interval=grid.step_s * grid.output_every, record_events=True,
                           fmi_type="ModelExchange", start_values=start_values, input=signal, output=outputs,
                           model_description=model_description, logger=logger, debug_logging=debug_logging)
     times = grid.output_times
-    # FMPy's own grid is the same points, computed its way; read the outputs there exactly
+    if result["time"][-1] < grid.stop_time_s - 1e-9 * max(1.0, grid.stop_time_s):  # FMPy stops where the FMU asks
+        raise Terminated(float(result["time"][-1]), "its model exchange interface set terminateSimulation")
+    # the output points are among FMPy's rows (with the events', recorded to see where it stopped)
     return np.column_stack([np.interp(times, result["time"], result[name]) for name in outputs]) if outputs \
         else np.zeros((times.size, 0))

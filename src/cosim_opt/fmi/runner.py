@@ -41,6 +41,7 @@ __all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "r
 
 LOG_KEPT = 50  # messages kept per simulation, the newest
 PROBLEM_CATEGORY = re.compile("warning|discard|error|fatal", re.IGNORECASE)  # e.g. logStatusError
+MODEL_EXCHANGE_REASON = "model exchange only"
 FMU_LOGGING = "COSIM_OPT_FMU_LOGGING"  # set (not "0"): instantiate FMUs with debug logging on
 
 
@@ -55,6 +56,8 @@ def loop_line(info: dict[str, Any]) -> str:
     order = info["input_derivatives"]
     inputs = {0: "inputs held across each step", 1: "inputs as ramps (derivative 1)",
               2: "inputs as quadratics (derivatives 1, 2)"}[order]
+    if (info.get("reason") or "").startswith(MODEL_EXCHANGE_REASON):
+        inputs = "inputs interpolated by FMPy"
     logging = ", FMU debug logging on" if info["fmu_logging"] else ""
     return f"{loop}, FMI {info['fmi_version']}, {inputs}{logging}"
 
@@ -67,7 +70,7 @@ def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, 
     fmu_logging (debug logging on). Without an instance: what a runner here will do."""
     library, why_not = compiled_loop() if compiled else (None, "asked for")
     if is_model_exchange(model_description):
-        library, why_not = None, f"model exchange only: FMPy's {SOLVER} solver integrates it"
+        library, why_not = None, f"{MODEL_EXCHANGE_REASON}: FMPy's {SOLVER} solver integrates it"
     elif model_description.fmiVersion == "1.0":
         library, why_not = None, "FMI 1.0: the compiled loop covers FMI 2 and 3"
     interpolates = model_description.fmiVersion == "2.0" and not is_model_exchange(model_description) \
@@ -268,6 +271,9 @@ class FmuRunner:
             Y = simulate_model_exchange(self._unzipdir, self.model_description, grid=grid, start_values=parameters,
                                         inputs=inputs, outputs=outputs, logger=self._logger,
                                         debug_logging=self.debug_logging)
+        except Terminated as e:
+            raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self._problem_log(),
+                                  time_s=e.time_s) from None
         except Exception as e:  # FMPy's CVODE or an FMI call of the FMU
             raise SimulationError(f"simulation of {self.path.name} (model exchange, {SOLVER}) failed: {e}",
                                   self._problem_log(), function=getattr(e, "function", None)) from None
