@@ -1,0 +1,141 @@
+"""Per-design overhead as a user meets it: a serial optimisation run (`--workers 0`) over the
+native C half car (tests/fmus/halfcar_native.c), per design, against a master loop written in
+C (benchmarks/c_master.c) doing the same FMI calls over the same FMU, side by side in one
+process, interleaved rounds:
+
+    (a) the C master loop, its own timing per design;
+    (b) cosim_opt.campaigns.optimisation.start(..., workers=0): the Result's optimisation
+        time (Result.seconds: from the first ask to the last generation's commit, the report
+        writing excluded) divided by the designs it simulated.
+
+Then a cProfile of one run's optimisation, its time outside the FMU grouped by layer, per
+design and per generation. The compiled loop's call (ctypes into master.c, which calls the
+FMU) is the FMU's own time plus master.c's few per-step operations.
+
+    python benchmarks/bench_overhead.py [--rounds 5] [--pop 20] [--generations 10]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import cProfile
+import pstats
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from bench_native import build, study as native_study
+from common import ratio_spread, spread
+
+from cosim_opt.campaigns.optimisation import start
+from cosim_opt.optimisers.settings import Settings
+from cosim_opt.problem.study import Study
+
+LAYERS = (  # (label, substring of the profiled function's file or name), first match wins
+    # the ctypes call into master.c shows as run_compiled_loop's own time (cProfile sees no C call)
+    ("compiled loop call (FMU + master.c)", "compiled.py:run_compiled_loop"),
+    ("FMI calls through fmpy (reset, setup, init)", "/fmpy/"),
+    ("fmi/ runner around the loop", "/cosim_opt/fmi/"),
+    ("evaluator (parameters, inputs, metrics)", "/cosim_opt/problem/"),
+    ("store commit / lookups (sqlite, json)", "/cosim_opt/campaigns/"),
+    ("sqlite3 itself", "sqlite3"),
+    ("runner / evaluate_missing", "/cosim_opt/execution/"),
+    ("optimiser ask/tell (cosim_opt)", "/cosim_opt/optimisers/"),
+    ("optimiser ask/tell (pymoo)", "/pymoo/"),
+    ("numpy", "numpy"),
+)
+
+
+BOUNDS = {"kf1": (3e3, 1e4), "kr1": (3e3, 1e4), "bf": (300, 2000), "br": (300, 2000),
+          "kf2": (5e4, 2e5), "kr2": (5e4, 2e5)}  # around bench_native's designs: every one is stable
+
+
+def study() -> Study:
+    """bench_native's study, its design box narrowed to the car's stable designs."""
+    base = native_study()
+    return dataclasses.replace(base, design_variables=tuple(
+        dataclasses.replace(v, low=BOUNDS[v.parameter][0], high=BOUNDS[v.parameter][1])
+        for v in base.design_variables))
+
+
+def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile | None = None) -> tuple[float, int]:
+    """(seconds of optimisation, designs simulated) of one serial run into `out`."""
+    def on_start(*_: Any) -> None:
+        if profile is not None:
+            profile.enable()
+
+    def on_generation(record: Any, s: Settings) -> None:
+        if profile is not None and record.number == s.generations:
+            profile.disable()
+
+    outcome = start(study(), fmu, settings, out, workers=0, on_start=on_start, on_generation=on_generation)
+    return outcome.result.seconds, outcome.result.simulated
+
+
+def layer_of(filename: str, name: str) -> str:
+    where = f"{filename}:{name}" if name.startswith("<") else f"{Path(filename).name}:{name}"
+    if "/" in filename and not where.startswith("compiled.py:run_compiled_loop"):
+        where = f"{filename}:{name}"
+    for label, key in LAYERS:
+        if key in where:
+            return label
+    return "other Python"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--pop", type=int, default=20)
+    parser.add_argument("--generations", type=int, default=10)
+    args = parser.parse_args()
+    settings = Settings(pop_size=args.pop, generations=args.generations, seed=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        fmu, library, master = build(folder)
+        c_times: list[float] = []
+        run_times: list[float] = []
+
+        def c_round(designs: int) -> None:
+            done = subprocess.run([str(master), str(library), str(designs), "3"], capture_output=True,
+                                  text=True, check=True)
+            c_times.append(float(done.stdout.split()[0]) * 1e-3)
+
+        one_run(fmu, folder / "warm", settings)
+        for r in range(args.rounds):
+            seconds, simulated = one_run(fmu, folder / f"run{r}", settings)
+            run_times.append(seconds / simulated)
+            c_round(simulated)
+        profile = cProfile.Profile()
+        seconds, simulated = one_run(fmu, folder / "profiled", settings, profile)
+    print(f"per design, a serial run of {args.pop} x {args.generations} generations ({simulated} designs), "
+          f"median (min-max) of {args.rounds} interleaved rounds:")
+    print(f"  (a) C master loop                       {spread(c_times)}")
+    print(f"  (b) serial optimisation (Result.seconds) {spread(run_times)}")
+    print(f"  (b)/(a) = {ratio_spread(run_times, c_times)} (goal <= 1.2x)")
+
+    stats = pstats.Stats(profile)
+    by_layer: dict[str, float] = {}
+    by_function: list[tuple[float, str, str]] = []
+    for (filename, line, name), (_, _, tottime, _, _) in stats.stats.items():  # type: ignore[attr-defined]
+        layer = layer_of(filename, name)
+        by_layer[layer] = by_layer.get(layer, 0.0) + tottime
+        by_function.append((tottime, layer, f"{Path(filename).name}:{line}({name})"))
+    total = sum(by_layer.values())
+    generations = args.generations
+    print(f"\nprofile of one run's optimisation (cProfile, its own overhead included: {total:.2f} s), own time "
+          "by layer, per design and per generation:")
+    for layer, t in sorted(by_layer.items(), key=lambda kv: -kv[1]):
+        print(f"  {layer:45s} {t / simulated * 1e3:8.3f} ms/design {t / generations * 1e3:8.2f} ms/gen "
+              f"{100 * t / total:5.1f} %")
+    print("\n  top functions outside the compiled loop call (own time):")
+    for t, layer, where in sorted(by_function, reverse=True)[:25]:
+        if layer.startswith("compiled loop"):
+            continue
+        print(f"  {t / simulated * 1e3:8.4f} ms/design  {where:60s} [{layer}]")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
