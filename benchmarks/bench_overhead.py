@@ -5,8 +5,12 @@ process, interleaved rounds:
 
     (a) the C master loop, its own timing per design;
     (b) cosim_opt.campaigns.optimisation.start(..., workers=0): the Result's optimisation
-        time (Result.seconds: from the first ask to the last generation's commit, the report
-        writing excluded) divided by the designs it simulated.
+        time (Result.seconds: optimise() from the first ask to the last generation's commit,
+        the report writing excluded) divided by the designs it simulated.
+
+Both as wall time and as CPU time (this process's from the first ask to the last commit; the
+C master's from getrusage of its process): on a shared, busy machine the CPU ratio is the one
+that holds still.
 
 Then a cProfile of one run's optimisation, its time outside the FMU grouped by layer, per
 design and per generation. The compiled loop's call (ctypes into master.c, which calls the
@@ -20,10 +24,11 @@ import argparse
 import dataclasses
 import cProfile
 import pstats
+import resource
 import statistics
 import subprocess
-import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +40,6 @@ from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.study import Study
 
 LAYERS = (  # (label, substring of the profiled function's file or name), first match wins
-    # the ctypes call into master.c shows as run_compiled_loop's own time (cProfile sees no C call)
-    ("compiled loop call (FMU + master.c)", "compiled.py:run_compiled_loop"),
     ("FMI calls through fmpy (reset, setup, init)", "/fmpy/"),
     ("fmi/ runner around the loop", "/cosim_opt/fmi/"),
     ("evaluator (parameters, inputs, metrics)", "/cosim_opt/problem/"),
@@ -61,28 +64,32 @@ def study() -> Study:
         for v in base.design_variables))
 
 
-def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile | None = None) -> tuple[float, int]:
-    """(seconds of optimisation, designs simulated) of one serial run into `out`."""
+def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile | None = None
+            ) -> tuple[float, float, int]:
+    """(wall seconds of optimisation (Result.seconds), CPU seconds of this process from the first
+    ask to the last generation's commit, designs simulated) of one serial run into `out`."""
+    cpu: list[float] = []
+
     def on_start(*_: Any) -> None:
+        cpu.append(time.process_time())
         if profile is not None:
             profile.enable()
 
     def on_generation(record: Any, s: Settings) -> None:
-        if profile is not None and record.number == s.generations:
-            profile.disable()
+        if record.number == s.generations:
+            if profile is not None:
+                profile.disable()
+            cpu.append(time.process_time())
 
     outcome = start(study(), fmu, settings, out, workers=0, on_start=on_start, on_generation=on_generation)
-    return outcome.result.seconds, outcome.result.simulated
+    return outcome.result.seconds, cpu[-1] - cpu[0], outcome.result.simulated
 
 
 def layer_of(filename: str, name: str) -> str:
-    where = f"{filename}:{name}" if name.startswith("<") else f"{Path(filename).name}:{name}"
-    if "/" in filename and not where.startswith("compiled.py:run_compiled_loop"):
-        where = f"{filename}:{name}"
-    for label, key in LAYERS:
-        if key in where:
-            return label
-    return "other Python"
+    if filename.endswith("compiled.py") and name == "run_compiled_loop":
+        # the ctypes call into master.c (which calls the FMU) shows as this function's own time
+        return "compiled loop call (FMU + master.c)"
+    return next((label for label, key in LAYERS if key in f"{filename}:{name}"), "other Python")
 
 
 def main() -> None:
@@ -95,26 +102,35 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         fmu, library, master = build(folder)
-        c_times: list[float] = []
-        run_times: list[float] = []
+        c_wall: list[float] = []
+        c_cpu: list[float] = []
+        run_wall: list[float] = []
+        run_cpu: list[float] = []
 
-        def c_round(designs: int) -> None:
-            done = subprocess.run([str(master), str(library), str(designs), "3"], capture_output=True,
+        def c_round(designs: int, rounds: int = 3) -> None:
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            done = subprocess.run([str(master), str(library), str(designs), str(rounds)], capture_output=True,
                                   text=True, check=True)
-            c_times.append(float(done.stdout.split()[0]) * 1e-3)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            c_wall.append(float(done.stdout.split()[0]) * 1e-3)  # its own median of its rounds
+            c_cpu.append((after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime) / (designs * rounds))
 
         one_run(fmu, folder / "warm", settings)
         for r in range(args.rounds):
-            seconds, simulated = one_run(fmu, folder / f"run{r}", settings)
-            run_times.append(seconds / simulated)
+            wall, cpu, simulated = one_run(fmu, folder / f"run{r}", settings)
+            run_wall.append(wall / simulated)
+            run_cpu.append(cpu / simulated)
             c_round(simulated)
         profile = cProfile.Profile()
-        seconds, simulated = one_run(fmu, folder / "profiled", settings, profile)
-    print(f"per design, a serial run of {args.pop} x {args.generations} generations ({simulated} designs), "
+        _, _, simulated = one_run(fmu, folder / "profiled", settings, profile)
+    print(f"per design, a serial run (workers=0) of {args.pop} x {args.generations} generations ({simulated} designs), "
           f"median (min-max) of {args.rounds} interleaved rounds:")
-    print(f"  (a) C master loop                       {spread(c_times)}")
-    print(f"  (b) serial optimisation (Result.seconds) {spread(run_times)}")
-    print(f"  (b)/(a) = {ratio_spread(run_times, c_times)} (goal <= 1.2x)")
+    print(f"  (a) C master loop, wall                   {spread(c_wall)}")
+    print(f"  (b) serial optimisation, wall (Result.seconds) {spread(run_wall)}")
+    print(f"  (b)/(a) wall = {ratio_spread(run_wall, c_wall)} (goal <= 1.2x)")
+    print(f"  (a) C master loop, CPU (process start included) {spread(c_cpu)}")
+    print(f"  (b) serial optimisation, CPU from first ask to last commit {spread(run_cpu)}")
+    print(f"  (b)/(a) CPU  = {ratio_spread(run_cpu, c_cpu)} (the load-proof figure on a busy machine)")
 
     stats = pstats.Stats(profile)
     by_layer: dict[str, float] = {}
@@ -138,4 +154,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -24,6 +24,7 @@ through a migrated copy in memory; it is migrated in place when a run is resumed
 from __future__ import annotations
 
 import json
+import math
 import os
 import sqlite3
 import time
@@ -128,11 +129,10 @@ def design_key(x: np.ndarray) -> str:
 
 
 def _floats(values: Any) -> str:
-    """JSON of a float vector; NaN and infinities (no JSON numbers) become null."""
-    values = np.asarray(values, dtype=float)
-    if np.all(np.isfinite(values)):
-        return json.dumps(values.tolist())
-    return json.dumps([float(v) if np.isfinite(v) else None for v in values])
+    """JSON of a float vector, as json.dumps writes it (float.__repr__, ", " between); NaN and
+    infinities (no JSON numbers) become null. Written by hand: four of these a design."""
+    return "[" + ", ".join(repr(v) if math.isfinite(v) else "null"
+                           for v in np.asarray(values, dtype=float).tolist()) + "]"
 
 
 class Damaged(CosimOptError):

@@ -98,6 +98,7 @@ class Evaluator:
     def study(self, study: Study) -> None:
         self._study = study
         self.cases = study.cases()
+        self._signals = {case.name: case.signals() for case in self.cases}  # built once, not per design
         self.grid = grid_of(self.cases[0])
         self._input_cache: dict[tuple[str, tuple[float, ...]], tuple[dict, dict]] = {}
         # what each load case must deliver: (name, output, metric, window) of the measured
@@ -148,7 +149,7 @@ class Evaluator:
         """(inputs, input derivatives) of a load case at every communication point, as
         signals.fmu_inputs gives them; cached by the wheels' positions (which parameters may set)."""
         load_case = self.case(case)
-        fed = load_case.signals()
+        fed = self._signals[load_case.name]
 
         def parameter(name: str) -> float:
             return params[name] if name in params else float(self.runner.variables[name].start or "nan")
