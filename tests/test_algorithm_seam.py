@@ -22,50 +22,13 @@ from cosim_opt.optimisers.algorithms import ALGORITHMS, problems_with
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
+from fakes import FakeStore
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import Constraint, DesignVariable, Objective, Study, paper_study
 
 # AGE-MOEA's numba kernels take half a minute to compile in a fresh process: its cases are slow
 GENETIC_NAMES = [name for name, info in ALGORITHMS.items() if info.build is not None]
 GENETIC = [pytest.param(name, marks=pytest.mark.slow) if name == "agemoea" else name for name in GENETIC_NAMES]
-
-
-class FakeStore:
-    """The run store's part the loop uses (protocol.Store), in memory; like the run store it
-    keeps only the last generation's algorithm state."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[int, Evaluation]] = []
-        self.records: list[Generation] = []
-        self.state: bytes | None = None
-        self.population = np.empty(0)
-        self.scale: np.ndarray | None = None
-
-    def history(self) -> list[Generation]:
-        return list(self.records)
-
-    def last_algorithm(self) -> bytes | None:
-        return self.state
-
-    def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
-        return [e for g, e in self.rows if before_generation is None or g < before_generation]
-
-    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
-        index = {np.asarray(e.x, float).tobytes(): e for _, e in self.rows}
-        return {i: index[x.tobytes()] for i, x in enumerate(np.asarray(X, float)) if x.tobytes() in index}
-
-    def add_evaluation(self, generation: int, e: Evaluation) -> None:
-        self.rows.append((generation, e))
-
-    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
-        self.records.append(record)
-        self.population, self.state = population, algorithm
-
-    def hv_scale(self) -> np.ndarray | None:
-        return self.scale
-
-    def set_hv_scale(self, scale: np.ndarray) -> None:
-        self.scale = scale
 
 
 class FakeRunner:

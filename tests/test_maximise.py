@@ -16,6 +16,8 @@ import pytest
 from moocore import hypervolume as moocore_hypervolume
 from pymoo.problems import get_problem
 
+from fakes import FakeStore as Store
+
 from cosim_opt.cli import Progress
 from cosim_opt.optimisers import algorithms
 from cosim_opt.optimisers.loop import optimise, result_set
@@ -42,43 +44,6 @@ MINIMISED, MAXIMISED = study("min"), study("max")
 
 def zdt1(X: np.ndarray) -> np.ndarray:
     return ZDT1.evaluate(np.atleast_2d(X), return_values_of=["F"])
-
-
-class Store:
-    """The run store's part the loop uses, in memory."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[int, Evaluation]] = []
-        self.records: list[Generation] = []
-        self.state: bytes | None = None
-        self.population = np.empty(0)
-        self.scale: np.ndarray | None = None
-
-    def history(self) -> list[Generation]:
-        return list(self.records)
-
-    def last_algorithm(self) -> bytes | None:
-        return self.state
-
-    def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
-        return [e for g, e in self.rows if before_generation is None or g < before_generation]
-
-    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
-        index = {e.x.tobytes(): e for _, e in self.rows}
-        return {i: index[x.tobytes()] for i, x in enumerate(np.asarray(X, float)) if x.tobytes() in index}
-
-    def add_evaluation(self, generation: int, e: Evaluation) -> None:
-        self.rows.append((generation, e))
-
-    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
-        self.records.append(record)
-        self.population, self.state = population, algorithm
-
-    def hv_scale(self) -> np.ndarray | None:
-        return self.scale
-
-    def set_hv_scale(self, scale: np.ndarray) -> None:
-        self.scale = scale
 
 
 class Runner:

@@ -36,15 +36,15 @@ def remove_stale_partials(folder: str | Path) -> list[Path]:
     removed = []
     for partial in Path(folder).glob(".*.*.partial"):
         pid = partial.name.rsplit(".", 2)[-2]
-        if pid.isdigit() and not _alive(int(pid)):
+        # this process writes none of them yet: one of its pid is a leftover of an earlier process
+        if pid.isdigit() and (int(pid) == os.getpid() or not process_alive(int(pid))):
             partial.unlink(missing_ok=True)
             removed.append(partial)
     return removed
 
 
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False  # this process writes none of them yet: a leftover of an earlier process of that pid
+def process_alive(pid: int) -> bool:
+    """Is a process of that pid running (another user's counts)?"""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

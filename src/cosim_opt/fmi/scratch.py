@@ -12,19 +12,10 @@ import zipfile
 from pathlib import Path
 
 from cosim_opt.errors import FmuError
+from cosim_opt.files import process_alive
 
 _FOLDER = re.compile(r"cosim-opt-(\d+)$")
 _mine: Path | None = None
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # another user's process
-    return True
 
 
 def remove_stale_folders() -> None:
@@ -36,7 +27,7 @@ def remove_stale_folders() -> None:
         return
     for entry in entries:
         match = _FOLDER.match(entry.name)
-        if match and int(match.group(1)) != os.getpid() and not _alive(int(match.group(1))):
+        if match and int(match.group(1)) != os.getpid() and not process_alive(int(match.group(1))):
             shutil.rmtree(entry, ignore_errors=True)
 
 
