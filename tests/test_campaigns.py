@@ -271,3 +271,16 @@ def test_a_plan_too_large_is_refused_before_anything_is_allocated(tmp_path, caps
     assert time.perf_counter() - t0 < 1 and not (tmp_path / "o").exists()
     with pytest.raises(StudyError):
         sensitivity.check_plan(Plan(argv[0], argv[2], int(argv[4]), 1), 6)
+
+
+def test_a_store_that_cannot_be_written_names_the_disk_and_a_file_size_limit(tmp_path, monkeypatch):
+    import resource
+    store = RunStore(tmp_path, create=True)
+    store.db.execute("PRAGMA query_only = ON")  # every write now fails, as on a full disk
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (1000, 1000))
+    with pytest.raises(CosimOptError, match=r"the file-size limit of 1,000 bytes reached \(ulimit -f\).*resume"):
+        store.set_meta(state="running")
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+    with pytest.raises(CosimOptError, match=r"\(is the disk full\?\); what was stored is kept"):
+        store.set_meta(state="running")
+    store.close()

@@ -307,8 +307,8 @@ def test_an_output_directory_that_cannot_be_made_is_one_message(halfcar_fmu, tmp
 def test_a_file_size_limit_while_reporting_is_a_message_and_the_run_resumes(halfcar_fmu, tmp_path):
     out = tmp_path / "limited"
 
-    def limit():  # enough for the store, not for report.html (its figures are embedded)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (600_000, 600_000))
+    def limit():  # enough for the store and its journal (with the front's responses), not for
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000))  # report.html: figures embedded
 
     done = subprocess.run([sys.executable, "-m", "cosim_opt.cli", "run", "--fmu", str(halfcar_fmu),
                            "--out", str(out), *SMALL], preexec_fn=limit, capture_output=True, text=True, timeout=300)
@@ -316,7 +316,7 @@ def test_a_file_size_limit_while_reporting_is_a_message_and_the_run_resumes(half
     assert not (out / "report.html").exists() and not list(out.glob(".*.partial"))
     assert count(out, """SELECT value FROM meta WHERE key = 'state'""") != '"finished"'
     assert main(["resume", str(out)]) == 0
-    assert (out / "report.html").stat().st_size > 600_000
+    assert (out / "report.html").stat().st_size > 1_000_000
     assert json.loads((out / "provenance.json").read_text())["state"] == "finished"
 
 

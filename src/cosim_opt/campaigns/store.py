@@ -167,6 +167,15 @@ def _array(text: str | None) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
+def _why_not_written() -> str:
+    """SQLite says "disk I/O error" for a full disk and for a file-size limit alike: name both."""
+    import resource
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    if soft != resource.RLIM_INFINITY:
+        return f"is the disk full, or the file-size limit of {soft:,} bytes reached (ulimit -f)?"
+    return "is the disk full?"
+
+
 class RunStore:
     """One run's database. Writes commit at once: a killed process loses nothing finished.
 
@@ -258,7 +267,7 @@ class RunStore:
                 for sql, args in statements():
                     self.db.execute(sql, args)
         except sqlite3.Error as error:
-            raise CosimOptError(f"cannot write to the run store {self.path}: {error} (is the disk full?); "
+            raise CosimOptError(f"cannot write to the run store {self.path}: {error} ({_why_not_written()}); "
                                 f"what was stored is kept: free space, then cosim-opt resume {self.run_dir}") from None
 
     # -- meta ------------------------------------------------------------------------
