@@ -67,7 +67,7 @@ def test_the_half_cars_indices_are_stable_between_two_seeds(halfcar_fmu, tmp_pat
     tables = []
     for seed in ("1", "2"):
         out = tmp_path / f"seed{seed}"
-        assert main(["sensitivity", "--fmu", str(halfcar_fmu), "--method", "sobol", "--samples", "1024",
+        assert main(["sensitivity", "--fmu", str(halfcar_fmu), "--method", "sobol", "--samples", "512",
                      "--seed", seed, "--workers", "2", "--out", str(out)]) == 0
         tables.append({(r["output"], r["variable"]): r for r in read(out / "sensitivity.csv")})
     assert len(tables[0]) == 4 * 6
