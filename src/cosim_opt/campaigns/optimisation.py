@@ -82,7 +82,7 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     with Evaluator(study, fmu) as evaluator, \
             new_run(study, fmu, evaluator, out, "run", n_workers, dask, seed=settings.seed,
                     settings=settings) as (run_dir, store, resolved, runner):
-        if settings.algorithm == "surrogate" and settings.batch_size is None:
+        if not proposes_generations(settings.algorithm) and settings.batch_size is None:
             # two designs per worker the runner has (a Dask cluster's too); recorded, so a resume
             # elsewhere proposes the same batches
             settings = dataclasses.replace(settings, batch_size=batch_size_for(runner.live_workers))
