@@ -14,7 +14,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from bench_native import study
+from bench_native import designs, study
 from common import interleaved_times, ratio_spread, spread
 
 from cosim_opt.fmi.runner import FMU_LOGGING
@@ -31,8 +31,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--designs", type=int, default=20)
     args = parser.parse_args()
-    X = np.array([[5000 + 100 * d, 6000 + 50 * d, 600 + 10 * d, 700, 80000, 120000 - 100 * d]
-                  for d in range(args.designs)], dtype=float)
+    X = designs(args.designs)
     with tempfile.TemporaryDirectory() as tmp:
         fmu = build_native_fmu(HERE.parent / "tests" / "fmus" / "halfcar_native.c", halfcar_native_xml(),
                                "halfcar_native", Path(tmp) / "halfcar_native.fmu")

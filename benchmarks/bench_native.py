@@ -51,13 +51,18 @@ def study():
         "objectives": [{"name": f"J{i + 1}", "output": o} for i, o in enumerate(OUTPUTS)]})
 
 
+def designs(n: int) -> np.ndarray:
+    """The benchmarks' n designs of the native half car (springs, dampers, tyres), all stable."""
+    return np.array([[5000 + 100 * d, 6000 + 50 * d, 600 + 10 * d, 700, 80000, 120000 - 100 * d]
+                     for d in range(n)], dtype=float)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--designs", type=int, default=20)
     args = parser.parse_args()
-    X = np.array([[5000 + 100 * d, 6000 + 50 * d, 600 + 10 * d, 700, 80000, 120000 - 100 * d]
-                  for d in range(args.designs)], dtype=float)
+    X = designs(args.designs)
     with tempfile.TemporaryDirectory() as tmp:
         fmu, library, master = build(Path(tmp))
         with Evaluator(study(), fmu) as compiled, Evaluator(study(), fmu) as python:
