@@ -170,3 +170,43 @@ def oscillator_xml(*, co_simulation: bool) -> str:
   </ModelStructure>
 </fmiModelDescription>
 """
+
+
+SSD_NAMESPACES = ('xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+                  'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+                  'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"')
+
+
+def write_ssp(dest: Path, components: dict[str, Path], connections: list[tuple[str, str]],
+              bindings: dict[str, dict[str, float]] | None = None, *, ssd_only: bool = False) -> Path:
+    """A test system: components (name -> FMU file, stored as resources/<file name>), connections
+    ('A.y', 'B.u'), inline parameter bindings per component. ssd_only: write dest (an .ssd) and
+    copy the FMUs beside it instead of an .ssp archive."""
+    import shutil
+    elements = []
+    for name, fmu in components.items():
+        values = "".join(f'<ssv:Parameter name="{p}"><ssv:Real value="{v!r}"/></ssv:Parameter>'
+                         for p, v in (bindings or {}).get(name, {}).items())
+        binding = (f'<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+                   f'<ssv:ParameterSet version="1.0" name="{name}"><ssv:Parameters>{values}</ssv:Parameters>'
+                   f'</ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>'
+                   if values else "")
+        elements.append(f'<ssd:Component name="{name}" type="application/x-fmu-sharedlibrary" '
+                        f'source="resources/{fmu.name}">{binding}</ssd:Component>')
+    links = "".join(f'<ssd:Connection startElement="{a.split(".")[0]}" startConnector="{a.split(".", 1)[1]}" '
+                    f'endElement="{b.split(".")[0]}" endConnector="{b.split(".", 1)[1]}"/>' for a, b in connections)
+    ssd = (f'<?xml version="1.0" encoding="UTF-8"?>\n<ssd:SystemStructureDescription {SSD_NAMESPACES} '
+           f'version="1.0" name="{dest.stem}"><ssd:System name="{dest.stem}"><ssd:Elements>{"".join(elements)}'
+           f'</ssd:Elements>' + (f'<ssd:Connections>{links}</ssd:Connections>' if links else "") +
+           '</ssd:System></ssd:SystemStructureDescription>\n')
+    if ssd_only:
+        dest.write_text(ssd)
+        (dest.parent / "resources").mkdir(exist_ok=True)
+        for fmu in components.values():
+            shutil.copy(fmu, dest.parent / "resources" / fmu.name)
+        return dest
+    with zipfile.ZipFile(dest, "w") as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        for fmu in dict.fromkeys(components.values()):
+            z.write(fmu, f"resources/{fmu.name}")
+    return dest

@@ -250,7 +250,7 @@ def test_each_start_value_goes_through_the_setter_of_its_type(fmi3, types, sette
     runner.variables = {f"v{i}": Variable(f"v{i}", 10 + i, "parameter", "fixed", t, None, None, None, None, None)
                         for i, t in enumerate(types)}
     instance = RecordingInstance()
-    runner._set_start_values(instance, {f"v{i}": 1.0 for i in range(len(types))})
+    runner.set_start_values(instance, {f"v{i}": 1.0 for i in range(len(types))})
     assert all(hasattr(FMU3Slave if fmi3 else FMU2Slave, setter) for setter in setters)  # fmpy's own names
     by_setter: dict[str, list] = {}
     for setter, refs, values in instance.calls:
@@ -263,7 +263,7 @@ def test_each_start_value_goes_through_the_setter_of_its_type(fmi3, types, sette
         [float if s in ("setReal", "setFloat64") else bool if s == "setBoolean" else int
          for s in instance_order(instance)]
     with pytest.raises(Exception, match="v1 is .* in m.fmu: 2.5 is not a whole number"):
-        runner._set_start_values(RecordingInstance(), {"v1": 2.5})
+        runner.set_start_values(RecordingInstance(), {"v1": 2.5})
 
 
 def instance_order(instance: RecordingInstance) -> list[str]:

@@ -9,11 +9,13 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cosim_opt.fmi.plan import CALLS, FMI3_ASKED, TERMINATED, StepPlan, Terminated, step_failure
+from cosim_opt.fmi.plan import (CALLS, DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, TERMINATED,
+                                StepPlan, Terminated, step_failure)
+from cosim_opt.fmi.system_loop import ComponentFailed, SystemPlan
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,14 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
                  Arg("get_real", _FUNCTION), _array("in_vr", np.uint32), _size("n_in", "in_vr"),
                  _array("U", np.float64), _array("changed", np.uint8), *_COMMON_TAIL,
                  _array("stopped_at", np.float64)),
+    "run_system": (_array("component", np.uintp), _array("version", np.int32), _size("n_comp", "version"),
+                   _array("set_real", np.uintp), _array("set_derivatives", np.uintp), _array("do_step", np.uintp),
+                   _array("get_real", np.uintp), _array("interp", np.int32), _array("in_start", np.int32),
+                   _array("in_vr", np.uint32), _array("in_sig", np.int32), _array("in_kind", np.int32),
+                   _array("out_start", np.int32), _array("out_vr", np.uint32), _array("out_sig", np.int32),
+                   _array("S", np.float64), _array("D1", np.float64), _array("D2", np.float64), Arg("n_sig", _INT),
+                   Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE), _array("who", np.int32),
+                   _array("where", np.int32), _array("which", np.int32), _array("stopped_at", np.float64)),
 }
 
 
@@ -181,3 +191,42 @@ def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndar
         raise Terminated(float(stopped_at[0]), FMI3_ASKED)
     if status > 1:
         raise step_failure(fmu, plan, int(which[0]), int(where[0]), status)
+
+
+def run_compiled_system_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: SystemPlan) -> None:
+    """A system's whole stepping loop in C (master.c's run_system); outputs into plan.S."""
+    addresses = [_addresses(f, c.version == 3) for f, c in zip(fmus, plan.components)]
+
+    def column(call: int) -> np.ndarray:
+        return np.array([a.get(CALLS[c.version][call], 0) for a, c in zip(addresses, plan.components)], np.uintp)
+
+    def starts(sizes: list[int]) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
+
+    def joined(field: str, dtype: Any) -> np.ndarray:
+        return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in plan.components]), dtype=dtype)
+
+    comps = plan.components
+    who, where, which, stopped_at = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1, np.int32),
+                                     np.zeros(1))
+    n = plan.grid.n_steps
+    for name in ("S", "D1", "D2"):  # C reads and writes these by index: a short table would crash it
+        if getattr(plan, name).shape != (n + 1, len(plan.signals)) or not getattr(plan, name).flags.c_contiguous:
+            raise ValueError(f"run_system: {name} has the shape {getattr(plan, name).shape}, not "
+                             f"{(n + 1, len(plan.signals))} (C order)")
+    values: dict[str, Any] = dict(
+        component=np.array([f.component for f in fmus], np.uintp), version=np.array([c.version for c in comps], np.int32),
+        set_real=column(SET_INPUTS), set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP),
+        get_real=column(GET_OUTPUTS), interp=np.array([c.interpolation for c in comps], np.int32),
+        in_start=starts([c.in_vr.size for c in comps]), in_vr=joined("in_vr", np.uint32),
+        in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32),
+        out_start=starts([c.out_vr.size for c in comps]), out_vr=joined("out_vr", np.uint32),
+        out_sig=joined("out_signal", np.int32), S=plan.S, D1=plan.D1, D2=plan.D2, n_sig=len(plan.signals),
+        n_steps=n, t=plan.times, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
+    status = library.run_system(*c_arguments("run_system", values))
+    if status == 0:
+        return
+    failed = comps[int(who[0])]
+    error: Exception = Terminated(float(stopped_at[0]), FMI3_ASKED) if status == TERMINATED else \
+        step_failure(fmus[int(who[0])], failed, int(which[0]), int(where[0]), status)
+    raise ComponentFailed(failed.name, error)

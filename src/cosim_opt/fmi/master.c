@@ -76,3 +76,102 @@ int run_fmi3(void *c, set_float64_t set_float64, do_step3_t do_step, get_float64
     }
     return 0;
 }
+
+/* A system of components stepped together (fmi/system_loop.py is the reference and describes
+ * the plan): per step, each component in turn gets its inputs from the signal table S (external
+ * values and derivatives, or a connection's past or fresh values, interpolated or extrapolated as
+ * input_values does), steps, and writes its outputs into S's next row. Returns 0, or the failing
+ * status with *who the component's index in the plan, *where and *which as run_fmi2's. */
+#include <stdint.h>
+#include <stdlib.h>
+#define EXTERNAL 0
+#define FRESH 2
+
+static void input_values(int k, int n, const int *sig, const int *kind, int interp, const double *S,
+                         const double *D1, const double *D2, int n_sig, double h, double *v, double *d1, double *d2)
+{
+    for (int i = 0; i < n; i++) {
+        int s = sig[i];
+        double y0 = S[(size_t)k * n_sig + s], a = 0.0, b = 0.0, value = y0;
+        if (kind[i] == EXTERNAL) {
+            a = D1[(size_t)k * n_sig + s]; b = D2[(size_t)k * n_sig + s];
+        } else if (kind[i] == FRESH) {
+            double yn = S[(size_t)(k + 1) * n_sig + s];
+            if (interp == 0) value = yn;
+            else if (interp == 2 && k >= 1) {
+                double yp = S[(size_t)(k - 1) * n_sig + s];
+                a = (yn - yp) / (2.0 * h); b = (yn - 2.0 * y0 + yp) / (h * h);
+            } else a = (yn - y0) / h;
+        } else if (interp == 2 && k >= 2) {
+            double y1 = S[(size_t)(k - 1) * n_sig + s], y2 = S[(size_t)(k - 2) * n_sig + s];
+            a = (3.0 * y0 - 4.0 * y1 + y2) / (2.0 * h); b = (y0 - 2.0 * y1 + y2) / (h * h);
+        } else if (interp >= 1 && k >= 1) {
+            a = (y0 - S[(size_t)(k - 1) * n_sig + s]) / h;
+        }
+        v[i] = value; d1[i] = a; d2[i] = b;
+    }
+}
+
+int run_system(const uintptr_t *component, const int *version, size_t n_comp, const uintptr_t *set_real,
+               const uintptr_t *set_derivatives, const uintptr_t *do_step, const uintptr_t *get_real,
+               const int *interp, const int *in_start, const unsigned int *in_vr, const int *in_sig,
+               const int *in_kind, const int *out_start, const unsigned int *out_vr, const int *out_sig,
+               double *S, const double *D1, const double *D2, int n_sig, int n_steps, const double *t,
+               double h, int *who, int *where, int *which, double *stopped_at)
+{
+    int max_in = 1, max_out = 1, s = 0;
+    for (size_t j = 0; j < n_comp; j++) {
+        if (in_start[j + 1] - in_start[j] > max_in) max_in = in_start[j + 1] - in_start[j];
+        if (out_start[j + 1] - out_start[j] > max_out) max_out = out_start[j + 1] - out_start[j];
+    }
+    /* v: input values; der: first derivatives, then (from der + max_in) second; y: outputs */
+    double *v = malloc(sizeof(double) * (3 * (size_t)max_in + (size_t)max_out)), *der = v + max_in;
+    double *y = v + 3 * (size_t)max_in;
+    unsigned int *der_vr = malloc(sizeof(unsigned int) * 2 * (size_t)max_in);
+    int *orders = malloc(sizeof(int) * 2 * (size_t)max_in);
+    if (!v || !der_vr || !orders) { free(v); free(der_vr); free(orders); *which = 2; return 4; }
+#define SYSFAIL(j, k, call) do { *who = (int)(j); *where = (k); *which = (call); goto done; } while (0)
+    for (int k = 0; k < n_steps; k++) {
+        for (size_t j = 0; j < n_comp; j++) {
+            void *c = (void *)component[j];
+            int a = in_start[j], n = in_start[j + 1] - a, o = out_start[j], m = out_start[j + 1] - o;
+            bool fmi3 = version[j] == 3;
+            if (n) {
+                input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_sig, h, v, der, der + max_in);
+                s = fmi3 ? ((set_float64_t)set_real[j])(c, in_vr + a, (size_t)n, v, (size_t)n)
+                         : ((set_real_t)set_real[j])(c, in_vr + a, (size_t)n, v);
+                if (s > 1) SYSFAIL(j, k, 0);
+                if (interp[j] && !fmi3) {
+                    int nd = interp[j] == 2 ? 2 * n : n;
+                    for (int i = 0; i < n; i++) {
+                        der_vr[i] = in_vr[a + i]; orders[i] = 1;
+                        der_vr[n + i] = in_vr[a + i]; orders[n + i] = 2;
+                    }
+                    if (interp[j] == 2) for (int i = 0; i < n; i++) der[n + i] = der[max_in + i];
+                    s = ((set_derivatives_t)set_derivatives[j])(c, der_vr, (size_t)nd, orders, der);
+                    if (s > 1) SYSFAIL(j, k, 1);
+                }
+            }
+            if (fmi3) {
+                bool event, terminate = false, early;
+                double last;
+                s = ((do_step3_t)do_step[j])(c, t[k], h, true, &event, &terminate, &early, &last);
+                if (terminate && s <= 2) { *stopped_at = last; s = TERMINATED; SYSFAIL(j, k, 2); }
+            } else {
+                s = ((do_step2_t)do_step[j])(c, t[k], h, 1);
+            }
+            if (s > 1) SYSFAIL(j, k, 2);
+            if (m) {
+                double *row = S + (size_t)(k + 1) * n_sig;
+                s = fmi3 ? ((get_float64_t)get_real[j])(c, out_vr + o, (size_t)m, y, (size_t)m)
+                         : ((get_real_t)get_real[j])(c, out_vr + o, (size_t)m, y);
+                if (s > 1) SYSFAIL(j, k + 1, 3);
+                for (int i = 0; i < m; i++) row[out_sig[o + i]] = y[i];
+            }
+        }
+    }
+    s = 0;
+done:
+    free(v); free(der_vr); free(orders);
+    return s;
+}

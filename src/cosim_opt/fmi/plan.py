@@ -8,7 +8,7 @@ import numpy as np
 
 from cosim_opt.fmi.model import Grid
 
-from typing import Any
+from typing import Any, Protocol
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 DISCARD = 2
@@ -85,10 +85,22 @@ def plan_steps(*, version: int, grid: Grid, in_vr: list[int], U: np.ndarray, out
                     np.array(float32_out or [False] * len(out_vr), dtype=bool))
 
 
+class CallSite(Protocol):
+    """What a failed call needs to know of the plan it was made in: a StepPlan, or one
+    component's part of a system's plan."""
+
+    @property
+    def version(self) -> int: ...
+    @property
+    def grid(self) -> Grid: ...
+    @property
+    def second_order(self) -> bool: ...
+
+
 class CallFailed(Exception):
     """An FMI call of a step returned a status worse than warning."""
 
-    def __init__(self, plan: StepPlan, call: int, point: int, status: int) -> None:
+    def __init__(self, plan: CallSite, call: int, point: int, status: int) -> None:
         """call: SET_INPUTS..GET_OUTPUTS; point: the index of the communication point."""
         self.function, self.status = CALLS[plan.version][call], status
         self.time_s = float(plan.grid.times[point])
@@ -111,7 +123,7 @@ FMI2_ASKED = "fmi2DoStep returned DISCARD with fmi2Terminated true"
 FMI3_ASKED = "fmi3DoStep set terminateSimulation"
 
 
-def step_failure(fmu: Any, plan: StepPlan, call: int, point: int, status: int) -> Exception:
+def step_failure(fmu: Any, plan: CallSite, call: int, point: int, status: int) -> Exception:
     """What a call that returned `status` at communication point `point` means, the same for
     both loops: an FMI 2 step returning fmi2Discard with fmi2Terminated true is the FMU asking
     to stop (at fmi2LastSuccessfulTime where it says); anything else above warning a failure."""

@@ -114,7 +114,7 @@ class FmuRunner:
                 check_first_load(self.path, self._unzipdir, self.model_description)
             self._instantiate()
             if self.model_exchange:  # instantiated to check it can be: FMPy makes its own per simulation
-                self._discard_instance()
+                self.discard_instance()
         except BaseException:
             self.close()
             raise
@@ -161,7 +161,21 @@ class FmuRunner:
             except Exception:
                 pass  # an FMU that refuses keeps logging what it logs with logging off
 
-    def _discard_instance(self) -> None:
+    def fresh_instance(self) -> Any:
+        """The instance, reset (FMI 1.0: made anew, fmiResetSlave being optional) unless it is
+        new, ready for a simulation; its log emptied."""
+        self._log = []
+        if self._fmu is None:
+            self._instantiate()
+        elif not self._fresh and self.version == 1:
+            self.discard_instance()
+            self._instantiate()
+        elif not self._fresh:
+            self._fmu.reset()
+        self._fresh = False
+        return self._fmu
+
+    def discard_instance(self) -> None:
         fmu, self._fmu = self._fmu, None
         if fmu is not None:
             try:
@@ -171,7 +185,7 @@ class FmuRunner:
 
     def close(self) -> None:
         """Free the instance and delete the unpacked files (idempotent)."""
-        self._discard_instance()
+        self.discard_instance()
         if self._unzipdir is not None:
             discard(self._unzipdir)
             self._unzipdir = None
@@ -203,9 +217,6 @@ class FmuRunner:
         """
         if self.model_exchange:
             return self._simulate_model_exchange(grid, parameters, inputs, outputs)
-        if self._fmu is None:
-            self._instantiate()
-        fmu = self._fmu
         U = np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()]) if inputs \
             else np.zeros((grid.n_steps + 1, 0))
         rates = {k: v for k, v in (input_rates or {}).items() if k in inputs} if self.can_interpolate_inputs else {}
@@ -216,15 +227,8 @@ class FmuRunner:
                           float32_out=[self.variables[n].type == "Float32" for n in outputs])
         self._python_reason = covers(plan)
         Y = np.empty((grid.n_steps // grid.output_every + 1, len(outputs)))
-        self._log = []
         try:
-            if not self._fresh and self.version == 1:  # fmiResetSlave is optional in FMI 1.0: a new instance
-                self._discard_instance()
-                self._instantiate()
-                fmu = self._fmu
-            elif not self._fresh:
-                fmu.reset()
-            self._fresh = False
+            fmu = self.fresh_instance()
             self._initialise(fmu, grid, parameters, plan.in_vr.tolist(), plan.U[0].tolist(), plan.float32_in)
             library, _ = compiled_loop() if self.use_compiled_loop and self._python_reason is None else (None, None)
             if library is not None:
@@ -233,7 +237,7 @@ class FmuRunner:
                 run_python_loop(fmu, plan, Y)
         except Exception as e:
             # after a failed call the instance state is undefined: the next run gets a new one
-            self._discard_instance()
+            self.discard_instance()
             if isinstance(e, CallFailed) and e.refuses_second_order:
                 self.second_order_inputs = False
                 warnings.warn(f"{self.path.name} refuses second input derivatives: it gets the road as a ramp "
@@ -241,17 +245,17 @@ class FmuRunner:
                 return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
                                      input_rates=input_rates)
             if isinstance(e, Terminated):
-                raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self._problem_log(),
+                raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self.problem_log(),
                                       time_s=e.time_s) from None
             status = getattr(e, "status", None)
             # debug logging on: the whole log was asked for; off: an FMU's OK messages are noise
             raise SimulationError(
-                f"simulation of {self.path.name} failed: {e}", self._problem_log(),
+                f"simulation of {self.path.name} failed: {e}", self.problem_log(),
                 function=getattr(e, "function", None), time_s=e.time_s if isinstance(e, CallFailed) else None,
                 status=status_label(status) if isinstance(status, int) and 0 <= status < 6 else None) from None
         return self._checked_finite(Y, outputs)
 
-    def _problem_log(self) -> list[str]:
+    def problem_log(self) -> list[str]:
         """debug logging on: the whole log was asked for; off: an FMU's OK messages are noise."""
         return self._log if self.debug_logging else [m for m in self._log if not m.startswith("[OK]")]
 
@@ -262,7 +266,7 @@ class FmuRunner:
                                   f"{', '.join(bad)}", self._log)
         return Y
 
-    def _set_start_values(self, fmu: Any, parameters: dict[str, float]) -> None:
+    def set_start_values(self, fmu: Any, parameters: dict[str, float]) -> None:
         """Set values by name, each through the setter of its declared type (setReal, setInteger,
         setBoolean; FMI 3 setFloat64, setInt32, ...): a whole number for an integer or an
         enumeration, 0 or 1 for a boolean, else refused before any is set."""
@@ -292,31 +296,31 @@ class FmuRunner:
                                         inputs=inputs, outputs=outputs, logger=self._logger,
                                         debug_logging=self.debug_logging)
         except Terminated as e:
-            raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self._problem_log(),
+            raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self.problem_log(),
                                   time_s=e.time_s) from None
         except Exception as e:  # FMPy's CVODE or an FMI call of the FMU
             raise SimulationError(f"simulation of {self.path.name} (model exchange, {SOLVER}) failed: {e}",
-                                  self._problem_log(), function=getattr(e, "function", None)) from None
+                                  self.problem_log(), function=getattr(e, "function", None)) from None
         return self._checked_finite(Y, outputs)
 
     def _initialise(self, fmu: Any, grid: Grid, parameters: dict[str, float], in_vr: list[int],
                     first_inputs: list[float], float32_in: np.ndarray) -> None:
         if self.fmi3:
-            self._set_start_values(fmu, parameters)
+            self.set_start_values(fmu, parameters)
             fmu.enterInitializationMode(startTime=0.0, stopTime=grid.stop_time_s)
             for narrow, setter in ((False, fmu.setFloat64), (True, fmu.setFloat32)):
                 chosen = [i for i in range(len(in_vr)) if bool(float32_in[i]) is narrow]
                 if chosen:
                     setter([in_vr[i] for i in chosen], [first_inputs[i] for i in chosen])
         elif self.version == 1:  # FMI 1.0 has no initialisation mode: all is set before fmiInitializeSlave
-            self._set_start_values(fmu, parameters)
+            self.set_start_values(fmu, parameters)
             if in_vr:
                 fmu.setReal(in_vr, first_inputs)
             fmu.initialize(tStart=0.0, stopTime=grid.stop_time_s)
             return
         else:
             fmu.setupExperiment(startTime=0.0, stopTime=grid.stop_time_s)
-            self._set_start_values(fmu, parameters)
+            self.set_start_values(fmu, parameters)
             fmu.enterInitializationMode()
             if in_vr:
                 fmu.setReal(in_vr, first_inputs)
