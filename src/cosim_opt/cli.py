@@ -18,6 +18,7 @@ from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
 from cosim_opt.execution.local import Terminated, handle_signals
+from cosim_opt.fmi.system import is_system
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables
 from cosim_opt.problem.checks import unfed_inputs_note
 from cosim_opt.problem.names import suggest
@@ -42,7 +43,7 @@ def _fmu_path(args: argparse.Namespace, study: Study) -> str:
     """The study's FMU; says once, before a command runs, which FMU inputs no signal feeds."""
     path = args.fmu or study.fmu
     if path is None:
-        raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
+        raise StudyError(["no FMU given: pass --fmu (or --system) or set 'fmu' (or 'system') in the study file"])
     for note in unfed_inputs_note(study, path):
         print(note, file=sys.stderr)
     return path
@@ -217,7 +218,7 @@ def _simulate(args: argparse.Namespace) -> int:
     assignments = parse_assignments(args.set or [])
     with Evaluator(study, fmu) as evaluator:
         overrides: dict[str, float] = {}
-        definitions = fmu_units(evaluator.runner.model_description)
+        definitions = fmu_units(getattr(evaluator.runner, "model_description", None))
         for parameter_set in parameter_sets:  # parameter sets first, in the FMU's units, then --set on top
             overrides.update(in_fmu_units(parameter_set, evaluator.runner.variables, definitions))
         overrides.update(assignments)
@@ -340,7 +341,10 @@ _positive_int, _non_negative_int = _int_at_least(1), _int_at_least(0)
 
 
 def _study_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument("--fmu", help="the vehicle FMU (default: the study's 'fmu')")
+    model.add_argument("--system", help="a system of FMUs in its place: an SSP archive (.ssp) or an .ssd beside its "
+                                        "FMUs; the study names variables component.variable")
     parser.add_argument("--study", help="a TOML study file (default: the paper's study)")
 
 
@@ -440,7 +444,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "system", None):
+        if not is_system(args.system):
+            parser.error(f"--system {args.system}: a system is an .ssp archive or an .ssd file; give an FMU with --fmu")
+        args.fmu = args.system
     handle_signals()
     if getattr(args, "fmu_logging", False):
         os.environ[FMU_LOGGING] = "1"  # for this process and the workers, which inherit it

@@ -205,7 +205,7 @@ def new_run(study: Study, fmu: Path, evaluator: Evaluator, out: str | Path | Non
             try:
                 store.set_meta(kind=kind, study=resolved.to_dict(), fmu=str(fmu), fmu_sha256=sha256_of(fmu),
                                road_sha256=inputs_sha256(input_files(study)),
-                               fmu_guid=evaluator.runner.model_description.guid,
+                               fmu_guid=evaluator.runner.guid,
                                versions=report.package_versions(), started=timestamp(), **meta)
                 write_study(resolved, run_dir / "study.toml")
                 yield run_dir, store, resolved, runner

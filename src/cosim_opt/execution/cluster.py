@@ -15,9 +15,8 @@ from typing import Any, Callable
 import numpy as np
 
 from cosim_opt.errors import CosimOptError
-from cosim_opt.fmi.model import describe_fmu
+from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
-from cosim_opt.fmi.runner import loop_info_of
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
@@ -52,13 +51,14 @@ class FmuPlugin(WorkerPlugin):
 
     idempotent = True
 
-    def __init__(self, data: bytes, sha256: str) -> None:
-        self.data, self.sha256 = data, sha256
+    def __init__(self, data: bytes, sha256: str, suffix: str = ".fmu") -> None:
+        """suffix: the file's, which tells an FMU (.fmu) from a system (.ssp)."""
+        self.data, self.sha256, self.suffix = data, sha256, suffix
         self.name = f"cosim-opt-fmu-{sha256[:16]}"
 
     def setup(self, worker: object = None) -> None:
         # in this process's unpacking folder: removed at exit, or by the next process if this one is killed
-        path = process_folder() / f"{self.sha256}.fmu"
+        path = process_folder() / f"{self.sha256}{self.suffix}"
         if not path.exists():
             partial = path.with_suffix(".partial")
             partial.write_bytes(self.data)
@@ -101,6 +101,9 @@ class DaskRunner:
 
     def __init__(self, study: Study, fmu: str | Path, address: str, *, batch_size: int | None = None,
                  start_timeout_s: float = 30.0, no_worker_timeout_s: float = 300.0) -> None:
+        if Path(fmu).suffix.lower() == ".ssd":
+            raise CosimOptError(f"{fmu}: a Dask cluster gets the model as one file; pack the .ssd with its FMUs "
+                                "into an .ssp archive (SystemStructure.ssd at its root, the FMUs under resources/)")
         data = Path(fmu).read_bytes()
         self.study, self.address = study, address
         self.sha256, self.key = hashlib.sha256(data).hexdigest(), problem_key(study)
@@ -115,9 +118,9 @@ class DaskRunner:
             self.client.close()
             raise CosimOptError(f"the Dask scheduler at {address} has no worker (waited {start_timeout_s:g} s): "
                                 f"start some with 'dask worker {address} --nthreads 1'") from None
-        self.client.register_plugin(FmuPlugin(data, self.sha256))
+        self.client.register_plugin(FmuPlugin(data, self.sha256, Path(fmu).suffix.lower()))
         # each worker builds (or not) its own compiled loop: this machine's view, said as such
-        self.loop_info: dict[str, Any] = {**loop_info_of(describe_fmu(fmu)), "loop": "chosen on each Dask worker",
+        self.loop_info: dict[str, Any] = {**loop_info_for(fmu), "loop": "chosen on each Dask worker",
                                           "reason": None}
 
     @property

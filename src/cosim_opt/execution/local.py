@@ -30,9 +30,8 @@ from typing import Any, Callable
 import numpy as np
 
 from cosim_opt.errors import CosimOptError
-from cosim_opt.fmi.model import describe_fmu
+from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
-from cosim_opt.fmi.runner import loop_info_of
 from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.protocol import Job, OnResponses, OnResult, design_responses, lost_result, run_job
@@ -159,7 +158,7 @@ class ProcessRunner:
     def loop_info(self) -> dict[str, Any]:
         """fmi.runner.loop_info_of: the loop the workers simulate with (same machine, same code)."""
         if self._loop_info is None:
-            self._loop_info = loop_info_of(describe_fmu(self.fmu))
+            self._loop_info = loop_info_for(self.fmu)
         return self._loop_info
 
     def _replace(self, worker: _Worker) -> None:

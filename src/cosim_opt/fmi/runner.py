@@ -29,7 +29,7 @@ import numpy as np
 from cosim_opt.errors import FmuError, SimulationError
 from cosim_opt.fmi.compiled import compiled_loop, covers, run_compiled_loop
 from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnable, describe_fmu, is_model_exchange,
-                                 read_variables)
+                                 read_variables, step_problem)
 from cosim_opt.fmi.model_exchange import SOLVER, simulate_model_exchange
 from cosim_opt.fmi.plan import CallFailed, Terminated, plan_steps, status_label
 from cosim_opt.fmi.preflight import check_first_load
@@ -59,7 +59,8 @@ def loop_line(info: dict[str, Any]) -> str:
     if (info.get("reason") or "").startswith(MODEL_EXCHANGE_REASON):
         inputs = "inputs interpolated by FMPy"
     logging = ", FMU debug logging on" if info["fmu_logging"] else ""
-    return f"{loop}, FMI {info['fmi_version']}, {inputs}{logging}"
+    system = f"system of {', '.join(info['components'])} ({info['master']}), " if info.get("components") else ""
+    return f"{system}{loop}, FMI {info['fmi_version']}, {inputs}{logging}"
 
 
 def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, second_order: bool = True,
@@ -127,6 +128,15 @@ class FmuRunner:
         if self._python_reason is not None:
             info.update(loop="python", reason=self._python_reason)
         return info
+
+    @property
+    def guid(self) -> str:
+        return str(self.model_description.guid)
+
+    def step_problems(self, step_s: float) -> list[str]:
+        """A communication step that is no whole multiple of the FMU's fixed step."""
+        problem = step_problem(self.model_description, step_s, self.path.name)
+        return [problem] if problem else []
 
     @property
     def instance(self) -> Any:

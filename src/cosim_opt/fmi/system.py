@@ -288,7 +288,7 @@ def system_problems(system: System) -> list[str]:
     """Why the system cannot be co-simulated as it is: each connection's ends exist with fitting
     causalities and types, no input fed twice, every component a co-simulation FMU of FMI 2 or
     3, at most one PythonFMU component, and no algebraic loop."""
-    problems = list(system.problems)
+    problems = list(system.problems) + ([] if system.components else ["the system has no components"])
     for c in system.components.values():
         if is_model_exchange(c.model_description):
             problems.append(f"component {c.name} ({c.fmu.name}) has no co-simulation interface; the system master "

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.model import ModelDescription, step_problem
-from cosim_opt.fmi.runner import Variable, describe_fmu, read_variables
+from cosim_opt.fmi.model import Variable
+from cosim_opt.fmi.models import variables_of
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem import signals
 from cosim_opt.problem.names import suggest
@@ -293,11 +294,12 @@ def unfed_inputs_note(study: Study, fmu: str) -> list[str]:
     """[a note naming the FMU's inputs that no signal feeds in some load case], or [] (also for an
     FMU that cannot be read: the evaluator reports that with the study's other problems)."""
     try:
-        variables = read_variables(describe_fmu(fmu))
+        variables, connected = variables_of(fmu)
     except CosimOptError:
         return []
     fed = [{name for inp in case.signals() for name in inp.fed()} for case in study.cases()]
-    unfed = [name for name, v in variables.items() if v.causality == "input" and any(name not in f for f in fed)]
+    unfed = [name for name, v in variables.items()
+             if v.causality == "input" and name not in connected and any(name not in f for f in fed)]
     if not unfed:
         return []
     return [f"note: no signal feeds {', '.join(unfed)} of {Path(fmu).name}"

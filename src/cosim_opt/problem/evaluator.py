@@ -10,7 +10,8 @@ import numpy as np
 
 from cosim_opt.problem import signals
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
-from cosim_opt.fmi.runner import FmuRunner, Grid
+from cosim_opt.fmi.model import Grid
+from cosim_opt.fmi.models import open_runner
 from cosim_opt.problem.metrics import AGGREGATES, metric_over
 from cosim_opt.problem.objectives import derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
@@ -74,12 +75,19 @@ class Evaluator:
     def __init__(self, study: Study, fmu_path: str | Path | None = None, *, workdir: str | Path | None = None):
         path = fmu_path or study.fmu
         if path is None:
-            raise StudyError(["no FMU given: pass --fmu or set 'fmu' in the study file"])
-        self.runner = FmuRunner(path, workdir=workdir)
+            raise StudyError(["no FMU given: pass --fmu (or --system) or set 'fmu' (or 'system') in the study file"])
+        self.runner = open_runner(path, workdir=workdir)
         try:
             problems = consistency_problems(study) + fmu_problems(study, self.runner.variables,
-                                                                  fmu_name=Path(path).name,
-                                                                  model_description=self.runner.model_description)
+                                                                  fmu_name=Path(path).name)
+            for case in study.cases():
+                where = "" if not study.load_cases else f"load case {case.name!r}: "
+                problems += [where + p for p in self.runner.step_problems(case.simulation.step_s)]
+            connected = getattr(self.runner, "sources", {})
+            problems += [f"input {name} is connected in {Path(path).name} (from {connected[name]}): no signal "
+                         "of the study may feed it; remove it from the study's inputs or from the system's connections"
+                         for name in sorted({n for case in study.cases() for inp in case.signals() for n in inp.fed()})
+                         if name in connected]
             for case in study.cases():
                 where = "" if not study.load_cases else f"load case {case.name!r}: "
                 problems += [where + p for inp in case.signals()

@@ -120,7 +120,9 @@ def _is_toml(path: Path, text: bytes) -> bool:
 
 def fmu_units(model_description: Any) -> dict[str, Unit]:
     """The FMU's UnitDefinitions (fmpy's model description) by unit name; a unit without a
-    BaseUnit says nothing of its relation to SI, so it is left out."""
+    BaseUnit says nothing of its relation to SI, so it is left out (None, a system: none)."""
+    if model_description is None:
+        return {}
     return {unit.name: Unit(tuple(int(getattr(unit.baseUnit, b)) for b in BASE_UNITS),
                             float(unit.baseUnit.factor), float(unit.baseUnit.offset))
             for unit in model_description.unitDefinitions or [] if unit.baseUnit is not None}

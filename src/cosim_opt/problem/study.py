@@ -23,6 +23,7 @@ import numpy as np
 
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
+from cosim_opt.fmi.system import is_system
 from cosim_opt.problem.names import file_name_problem, suggest
 # Objective and Constraint live with their checks; they are imported from here as before
 from cosim_opt.problem.objectives import Constraint, Objective, item_problems
@@ -286,7 +287,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
     """Build a Study from plain data (parsed TOML; `text`, the file's, to name lines in the
     problems); raises StudyError listing every problem."""
     problems: list[str] = []
-    known = {f.name for f in dataclasses.fields(Study)}
+    known = {f.name for f in dataclasses.fields(Study)} | {"system"}
     for key in data:
         if key not in known:
             problems.append(f"{source}: unknown key '{key}'{suggest(key, known)}")
@@ -349,9 +350,15 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
                                      _RUN_DIRECTORY)
         if bad_name:
             problems.append(f"{source}{_line_of(text, 'name', name)}: {bad_name}")
-    fmu = data.get("fmu")
-    if fmu is not None and not isinstance(fmu, str):
-        problems.append(f"{source}: fmu must be a path string")
+    fmu = data.get("fmu", data.get("system"))  # a system (.ssp, .ssd) takes the FMU's place
+    key = "fmu" if "fmu" in data else "system"
+    if "fmu" in data and "system" in data:
+        problems.append(f"{source}: give 'fmu' (one FMU) or 'system' (an .ssp or .ssd), not both")
+    elif fmu is not None and not isinstance(fmu, str):
+        problems.append(f"{source}: {key} must be a path string")
+    elif key == "system" and fmu is not None and not is_system(fmu):
+        problems.append(f"{source}: system = {fmu!r}: a system is an .ssp archive or an .ssd file; give an FMU "
+                        "as fmu = ...")
     default = {"default": (simulation.stop_time_s, simulation.output_interval_s)} if simulation else {}
     problems += item_problems(
         [i for i in [*objectives, *constraints] if i], parameters=[*(d.parameter for d in dvs if d), *fixed],

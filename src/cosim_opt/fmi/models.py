@@ -1,0 +1,49 @@
+"""One FMU or a system of FMUs, told apart by the path (.ssp, .ssd: a system), so that the
+layers above open, read and describe either the same way."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from cosim_opt.errors import FmuError
+from cosim_opt.fmi.model import Variable, describe_fmu, read_variables
+from cosim_opt.fmi.runner import FmuRunner, loop_info_of
+from cosim_opt.fmi.system import is_system, read_system
+from cosim_opt.fmi.system_runner import SystemRunner
+
+ModelRunner = FmuRunner | SystemRunner
+
+
+def open_runner(path: str | Path, *, workdir: str | Path | None = None) -> ModelRunner:
+    """An FmuRunner, or a SystemRunner for an .ssp or .ssd."""
+    return SystemRunner(path, workdir=workdir) if is_system(path) else FmuRunner(path, workdir=workdir)
+
+
+def variables_of(path: str | Path) -> tuple[dict[str, Variable], set[str]]:
+    """(the variables of an FMU, or of a system as component.variable with its bound values as
+    start; the inputs a system's connections feed)."""
+    if not is_system(path):
+        return read_variables(describe_fmu(path)), set()
+    system = read_system(path)
+    try:
+        return system.variables, set(system.sources())
+    finally:
+        system.close()
+
+
+def loop_info_for(path: str | Path) -> dict[str, Any]:
+    """Which loop simulates this FMU or system in this process (fmi.runner.loop_info_of), without
+    instantiating it; for a system, the components in stepping order too."""
+    if not is_system(path):
+        return loop_info_of(describe_fmu(path))
+    system = read_system(path)
+    try:
+        infos = [loop_info_of(c.model_description) for c in system.components.values()]
+        if not infos:
+            raise FmuError(f"{path}: the system has no components")
+        orders = [i["input_derivatives"] for i in infos if i["input_derivatives"]]
+        return {**infos[0], "fmi_version": " and ".join(sorted({i["fmi_version"] for i in infos})),
+                "input_derivatives": min(orders) if orders else 0, "master": "gauss-seidel",
+                "components": system.order()}
+    finally:
+        system.close()
