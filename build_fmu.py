@@ -1,4 +1,5 @@
-"""Build halfcar.fmu and fullcar.fmu (FMI 2.0 co-simulation) from fmu_src/ with PythonFMU and validate them.
+"""Build halfcar.fmu and fullcar.fmu (FMI 2.0 co-simulation) from fmu_src/ with PythonFMU and validate them;
+and next to halfcar.fmu the split half car's systems halfcar_split.ssp and semi_active.ssp (C FMUs, gcc).
 
     python build_fmu.py [--dest halfcar.fmu] [--fullcar-dest fullcar.fmu]
 """
@@ -8,15 +9,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from fmu_src.split.build import BuildError, build_systems
+
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "fmu_src"
 # slave module -> the project files it needs (module names differ: PythonFMU#228)
 HALFCAR = (SOURCE / "halfcar.py", [SOURCE / "halfcar_dynamics.py", SOURCE / "requirements.txt"])
 FULLCAR = (SOURCE / "fullcar.py", [SOURCE / "fullcar_dynamics.py", SOURCE / "requirements.txt"])
-
-
-class BuildError(RuntimeError):
-    """The FMU cannot be built or did not validate."""
 
 
 def build(dest: Path) -> Path:
@@ -73,6 +72,13 @@ def main(argv: list[str] | None = None) -> int:
         except BuildError as e:
             print(f"build_fmu: error: {e}", file=sys.stderr)
             return 1
+        print(f"built and validated {path}")
+    try:
+        systems = build_systems(args.dest.parent)
+    except BuildError as e:
+        print(f"build_fmu: error: {e}", file=sys.stderr)
+        return 1
+    for path in systems:
         print(f"built and validated {path}")
     return 0
 

@@ -171,8 +171,8 @@ def model_description(component: Component, guid: str) -> str:
             kind, start = 'causality="output" variability="continuous" initial="calculated"', ""
         rows.append(f'    <ScalarVariable name="{v.name}" valueReference="{vr}" {kind} '
                     f'description={quoteattr(v.description)}><Real unit="{v.unit}"{start}/></ScalarVariable>')
-    outputs = [f'      <Unknown index="{index[v.name]}" dependencies="{" ".join(str(index[d]) for d in v.depends_on)}"/>'
-               for v in component.outputs]
+    feed_through = {v.name: " ".join(str(index[d]) for d in v.depends_on) for v in component.outputs}
+    outputs = [f'      <Unknown index="{index[n]}" dependencies="{d}"/>' for n, d in feed_through.items()]
     initial = [f'      <Unknown index="{index[v.name]}"/>' for v in component.outputs]
     units = sorted({v.unit for v in component.variables})
     return "\n".join([
@@ -271,7 +271,8 @@ def wiring_problems(elements: Sequence[Element], connections: Sequence[tuple[str
     kinds = {f"{e.name}.{v.name}": kind for e in elements
              for kind, variables in (("output", e.component.outputs), ("input", e.component.inputs))
              for v in variables}
-    problems = [f"{start} -> {end}: {start} is not an output" for start, end in connections if kinds.get(start) != "output"]
+    problems = [f"{start} -> {end}: {start} is not an output"
+                for start, end in connections if kinds.get(start) != "output"]
     problems += [f"{start} -> {end}: {end} is not an input" for start, end in connections if kinds.get(end) != "input"]
     ends = [end for _, end in connections]
     problems += [f"{end} is fed twice" for end in sorted(set(ends)) if ends.count(end) > 1]
@@ -283,7 +284,8 @@ def wiring_problems(elements: Sequence[Element], connections: Sequence[tuple[str
 def system_structure(name: str, elements: Sequence[Element], connections: Sequence[tuple[str, str]]) -> str:
     """SystemStructure.ssd (SSP 1.0) of the elements, each FMU under resources/."""
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             f'<ssd:SystemStructureDescription {SSD_NAMESPACES} version="1.0" name="{name}" generationTool="{GENERATION_TOOL}">',
+             f'<ssd:SystemStructureDescription {SSD_NAMESPACES} version="1.0" name="{name}"',
+             f'    generationTool="{GENERATION_TOOL}">',
              f'  <ssd:System name="{name}">', "    <ssd:Elements>"]
     for e in elements:
         lines += [f'      <ssd:Component name="{e.name}" type="application/x-fmu-sharedlibrary" '
@@ -293,7 +295,8 @@ def system_structure(name: str, elements: Sequence[Element], connections: Sequen
     lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
     for start, end in connections:
         (a, x), (b, y) = start.split(".", 1), end.split(".", 1)
-        lines.append(f'      <ssd:Connection startElement="{a}" startConnector="{x}" endElement="{b}" endConnector="{y}"/>')
+        lines.append(f'      <ssd:Connection startElement="{a}" startConnector="{x}" '
+                     f'endElement="{b}" endConnector="{y}"/>')
     lines += ["    </ssd:Connections>", "  </ssd:System>",
               '  <ssd:DefaultExperiment startTime="0" stopTime="4.5"/>', "</ssd:SystemStructureDescription>", ""]
     return "\n".join(lines)
