@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_src.split.build import build_systems
-
-pytestmark = pytest.mark.slow
+from fmu_src.split import build
+from fmu_src.split.build import BuildError, Element, build_systems
 
 STEP_S = 1e-3
 Signal = Callable[[float], tuple[float, float, float]]  # t -> value, first and second derivative
@@ -160,6 +159,7 @@ def integrate(rhs: Callable[[float, np.ndarray, Inputs], np.ndarray], signals: d
     return np.array(rows).T
 
 
+@pytest.mark.slow
 def test_body_matches_an_independent_integration(fmus: dict[str, Path], open_slave: Callable[[Path], Slave]) -> None:
     """Heave and pitch (large enough for sin and cos to matter) under prescribed forces."""
     M, I, a, b = 600.0, 950.0, 1.2, 1.5
@@ -203,6 +203,7 @@ CORNER_SIGNALS = {"z_body": sine(0.03, BOB_HZ), "v_body": sine(0.03 * 2 * math.p
 REAR_CORNER = {"k_spring": 12000.0, "damping": 1500.0, "k_tyre": 90000.0, "m_unsprung": 30.0, "static_load": 2900.0}
 
 
+@pytest.mark.slow
 def test_corner_matches_an_independent_integration(fmus: dict[str, Path],
                                                    open_slave: Callable[[Path], Slave]) -> None:
     """The unsprung mass between its suspension and its tyre, under prescribed body and road motion."""
@@ -211,6 +212,7 @@ def test_corner_matches_an_independent_integration(fmus: dict[str, Path],
     assert relative_error(y, reference) < 1e-6
 
 
+@pytest.mark.slow
 def test_semi_active_corner_clips_its_command(fmus: dict[str, Path], open_slave: Callable[[Path], Slave]) -> None:
     """The delivered damping is the command clipped to [c_min, c_max], both bounds reached."""
     p = {"k_spring": 12000.0, "c_min": 400.0, "c_max": 3000.0, "k_tyre": 90000.0, "m_unsprung": 30.0,
@@ -235,6 +237,7 @@ def skyhook_groundhook(c_sky: float, c_ground: float, c_min: float, c_max: float
     return min(max(wanted / v_rel, c_min), c_max)
 
 
+@pytest.mark.slow
 def test_controller_follows_the_skyhook_groundhook_law(fmus: dict[str, Path],
                                                        open_slave: Callable[[Path], Slave]) -> None:
     """The command over many velocity pairs, including equal velocities and nearly equal ones."""
@@ -267,6 +270,7 @@ EXPECTED_FEED_THROUGH = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(EXPECTED_FEED_THROUGH))
 def test_declared_feed_through_is_the_behaviour(name: str, fmus: dict[str, Path],
                                                 open_slave: Callable[[Path], Slave]) -> None:
@@ -293,6 +297,7 @@ def test_declared_feed_through_is_the_behaviour(name: str, fmus: dict[str, Path]
         slave.set(start)
 
 
+@pytest.mark.slow
 def test_semi_active_corner_without_control_is_the_passive_corner(
         fmus: dict[str, Path], open_slave: Callable[[Path], Slave]) -> None:
     """c_sky = c_ground = 0 and c_min = c_max = damping: corner_sa + controller give corner's outputs."""
@@ -316,6 +321,7 @@ def test_semi_active_corner_without_control_is_the_passive_corner(
     assert worst < 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmu, parameter, value", [("corner", "m_unsprung", 0.0), ("corner_sa", "m_unsprung", 0.0),
                                                    ("body", "I", -1.0), ("controller", "c_max", 100.0)])
 def test_a_bad_parameter_fails_initialisation_naming_it(fmu: str, parameter: str, value: float, fmus: dict[str, Path],
@@ -328,6 +334,7 @@ def test_a_bad_parameter_fails_initialisation_naming_it(fmu: str, parameter: str
     assert any(f"{parameter} = {value:g}" in m for m in slave.log), slave.log
 
 
+@pytest.mark.slow
 def test_a_diverging_state_is_an_error_naming_it(fmus: dict[str, Path], open_slave: Callable[[Path], Slave]) -> None:
     """A tyre far too stiff for the internal step blows up: fmi2Error and a message, not NaN outputs."""
     from fmpy.fmi1 import FMICallException
@@ -340,6 +347,7 @@ def test_a_diverging_state_is_an_error_naming_it(fmus: dict[str, Path], open_sla
     assert any("is no longer finite" in m and ("state z " in m or "state z_dot" in m) for m in slave.log), slave.log
 
 
+@pytest.mark.slow
 def test_reset_restores_the_start_values(fmus: dict[str, Path], open_slave: Callable[[Path], Slave]) -> None:
     """After a run with other parameters, fmi2Reset brings back the model description's start values."""
     slave = open_slave(fmus["corner"])
@@ -373,6 +381,7 @@ def read_system(path: Path) -> tuple[dict[str, tuple[str, dict[str, float]]], se
     return elements, connections
 
 
+@pytest.mark.slow
 def test_halfcar_split_system_holds_the_paper_values(systems: dict[str, Path], fmus: dict[str, Path]) -> None:
     """Table-1 and the reference design bound to body, front and rear; the corners wired to the body."""
     elements, connections = read_system(systems["halfcar_split"])
@@ -390,6 +399,7 @@ def test_halfcar_split_system_holds_the_paper_values(systems: dict[str, Path], f
         assert starts == pytest.approx(values)
 
 
+@pytest.mark.slow
 def test_semi_active_system_wires_the_controllers(systems: dict[str, Path]) -> None:
     """Each controller reads its corner's body and wheel velocities and commands its damper."""
     elements, connections = read_system(systems["semi_active"])
@@ -408,3 +418,21 @@ def test_semi_active_system_wires_the_controllers(systems: dict[str, Path]) -> N
         ("body", f"v_{c}", f"{c}_controller", "v_body") for c in ("front", "rear")} | {
         (c, "z_dot", f"{c}_controller", "v_wheel") for c in ("front", "rear")} | {
         (f"{c}_controller", "c_command", c, "c_command") for c in ("front", "rear")}
+
+
+def test_without_gcc_the_build_says_so_in_one_line(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """No compiler: one line naming gcc, before anything is written."""
+    monkeypatch.setattr(build.shutil, "which", lambda name: None)
+    with pytest.raises(BuildError, match="^gcc is not on PATH") as raised:
+        build.build_component(build.BODY_FMU, tmp_path / "body.fmu")
+    assert "\n" not in str(raised.value) and not list(tmp_path.iterdir())
+
+
+def test_miswired_systems_are_refused() -> None:
+    """An output fed to an output, an input fed twice and an unknown parameter are each reported."""
+    elements = [Element("body", build.BODY_FMU, {"M": 580.0}), Element("front", build.CORNER_FMU, {"mass": 40.0})]
+    problems = build.wiring_problems(elements, [("body.z_front", "front.force"), ("body.z_front", "front.z_body"),
+                                                ("body.z_rear", "front.z_body")])
+    assert problems == ["body.z_front -> front.force: front.force is not an input", "front.z_body is fed twice",
+                        "front.mass is not a parameter of corner"]
+    assert build.wiring_problems(*build.HALFCAR_SPLIT) == [] and build.wiring_problems(*build.SEMI_ACTIVE) == []

@@ -161,16 +161,15 @@ CONTROLLER_FMU = Component(
 def model_description(component: Component, guid: str) -> str:
     """The FMI 2.0 co-simulation modelDescription.xml of the component."""
     index = {v.name: i + 1 for i, v in enumerate(component.variables)}
+    kinds = [('causality="parameter" variability="fixed"', component.parameters),
+             ('causality="input" variability="continuous"', component.inputs),
+             ('causality="output" variability="continuous" initial="calculated"', component.outputs)]
     rows = []
-    for vr, v in enumerate(component.variables):
-        if v in component.parameters:
-            kind, start = 'causality="parameter" variability="fixed"', f' start="{component.start[v.name]!r}"'
-        elif v in component.inputs:
-            kind, start = 'causality="input" variability="continuous"', f' start="{component.start.get(v.name, 0.0)!r}"'
-        else:
-            kind, start = 'causality="output" variability="continuous" initial="calculated"', ""
-        rows.append(f'    <ScalarVariable name="{v.name}" valueReference="{vr}" {kind} '
-                    f'description={quoteattr(v.description)}><Real unit="{v.unit}"{start}/></ScalarVariable>')
+    for kind, variables in kinds:
+        for v in variables:
+            start = "" if variables is component.outputs else f' start="{component.start.get(v.name, 0.0)!r}"'
+            rows.append(f'    <ScalarVariable name="{v.name}" valueReference="{index[v.name] - 1}" {kind} '
+                        f'description={quoteattr(v.description)}><Real unit="{v.unit}"{start}/></ScalarVariable>')
     feed_through = {v.name: " ".join(str(index[d]) for d in v.depends_on) for v in component.outputs}
     outputs = [f'      <Unknown index="{index[n]}" dependencies="{d}"/>' for n, d in feed_through.items()]
     initial = [f'      <Unknown index="{index[v.name]}"/>' for v in component.outputs]

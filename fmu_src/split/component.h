@@ -70,7 +70,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
     Instance *in = calloc(1, sizeof(Instance));
     if (!in) return NULL;
-    in->cb = *cb;
+    if (cb) in->cb = *cb;
     in->name = strdup(name ? name : "");
     if (type != fmi2CoSimulation) {
         fail(in, "this FMU supports co-simulation only, not model exchange");
