@@ -116,13 +116,14 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
                const uintptr_t *set_derivatives, const uintptr_t *do_step, const uintptr_t *get_real,
                const int *interp, const int *in_start, const unsigned int *in_vr, const int *in_sig,
                const int *in_kind, const int *out_start, const unsigned int *out_vr, const int *out_sig,
-               double *S, const double *D1, const double *D2, int n_sig, int n_steps, const double *t,
+               const int *ref_start, const unsigned int *ref_vr, const int *ref_sig, double *S, const double *D1, const double *D2, int n_sig, int n_steps, const double *t,
                double h, int *who, int *where, int *which, double *stopped_at)
 {
     int max_in = 1, max_out = 1, s = 0;
     for (size_t j = 0; j < n_comp; j++) {
         if (in_start[j + 1] - in_start[j] > max_in) max_in = in_start[j + 1] - in_start[j];
         if (out_start[j + 1] - out_start[j] > max_out) max_out = out_start[j + 1] - out_start[j];
+        if (ref_start[j + 1] - ref_start[j] > max_out) max_out = ref_start[j + 1] - ref_start[j];
     }
     /* v: input values; der: first derivatives, then (from der + max_in) second; y: outputs */
     double *v = malloc(sizeof(double) * (3 * (size_t)max_in + (size_t)max_out)), *der = v + max_in;
@@ -131,16 +132,26 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
     int *orders = malloc(sizeof(int) * 2 * (size_t)max_in);
     if (!v || !der_vr || !orders) { free(v); free(der_vr); free(orders); *which = 2; return 4; }
 #define SYSFAIL(j, k, call) do { *who = (int)(j); *where = (k); *which = (call); goto done; } while (0)
-    for (int k = 0; k < n_steps; k++) {
+    for (int k = 0; k <= n_steps; k++) {  /* k = n_steps: the inputs at the end and the feed-through only */
+        bool last = k == n_steps;
         for (size_t j = 0; j < n_comp; j++) {
             void *c = (void *)component[j];
             int a = in_start[j], n = in_start[j + 1] - a, o = out_start[j], m = out_start[j + 1] - o;
+            int r = ref_start[j], nr = ref_start[j + 1] - r;
             bool fmi3 = version[j] == 3;
             if (n) {
-                input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_sig, h, v, der, der + max_in);
+                if (last) for (int i = 0; i < n; i++) v[i] = S[(size_t)k * n_sig + in_sig[a + i]];
+                else input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_sig, h, v, der, der + max_in);
                 s = fmi3 ? ((set_float64_t)set_real[j])(c, in_vr + a, (size_t)n, v, (size_t)n)
                          : ((set_real_t)set_real[j])(c, in_vr + a, (size_t)n, v);
                 if (s > 1) SYSFAIL(j, k, 0);
+                if (nr) {  /* feed-through outputs again, now of the inputs' values at t_k */
+                    s = fmi3 ? ((get_float64_t)get_real[j])(c, ref_vr + r, (size_t)nr, y, (size_t)nr)
+                             : ((get_real_t)get_real[j])(c, ref_vr + r, (size_t)nr, y);
+                    if (s > 1) SYSFAIL(j, k, 3);
+                    for (int i = 0; i < nr; i++) S[(size_t)k * n_sig + ref_sig[r + i]] = y[i];
+                }
+                if (last) continue;
                 if (interp[j] && !fmi3) {
                     int nd = interp[j] == 2 ? 2 * n : n;
                     for (int i = 0; i < n; i++) {
@@ -152,6 +163,7 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
                     if (s > 1) SYSFAIL(j, k, 1);
                 }
             }
+            if (last) continue;
             if (fmi3) {
                 bool event, terminate = false, early;
                 double last;

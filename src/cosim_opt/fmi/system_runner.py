@@ -120,7 +120,9 @@ class SystemRunner:
                     ins.append((v.value_reference, source, FRESH if fresh else PAST))
             wanted = [s for s in dict.fromkeys([*self.sources.values(), *read_as]) if split_name(s)[0] == name]
             outs = tuple((runner.variables[split_name(s)[1]].value_reference, s) for s in wanted if s not in inputs)
-            wiring.append(Wiring(name, component.version, interpolation, tuple(ins), outs))
+            feedthrough = component.feedthrough()
+            refresh = tuple((vr, s) for vr, s in outs if feedthrough.get(split_name(s)[1]))
+            wiring.append(Wiring(name, component.version, interpolation, tuple(ins), outs, refresh))
         return wiring, read_as
 
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
