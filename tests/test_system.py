@@ -217,3 +217,45 @@ def test_an_input_both_connected_and_fed_is_refused(native: dict[str, Path], tmp
 
     with SystemRunner(chain(native, tmp_path)) as runner, pytest.raises(FmuError, match="B.u: connected in chain.ssp"):
         runner.simulate(grid=Grid(0.1, 0.01), parameters={}, inputs={"B.u": np.zeros(11)}, outputs=["B.area"])
+
+
+def test_a_study_names_a_system_with_system_and_not_both(tmp_path: Path) -> None:
+    from cosim_opt.errors import StudyError
+    from cosim_opt.problem.study import study_from_dict
+
+    base = {"simulation": {"stop_time_s": 1.0, "step_s": 0.01, "output_interval_s": 0.01},
+            "design_variables": [{"parameter": "A.p", "low": 1.0, "high": 2.0}],
+            "objectives": [{"name": "J", "output": "B.area", "metric": "max"}]}
+    assert study_from_dict({**base, "system": "car.ssp"}).fmu == "car.ssp"
+    with pytest.raises(StudyError, match="system = 'car.fmu': a system is an .ssp archive or an .ssd file"):
+        study_from_dict({**base, "system": "car.fmu"})
+    with pytest.raises(StudyError, match="give 'fmu' \\(one FMU\\) or 'system'"):
+        study_from_dict({**base, "system": "car.ssp", "fmu": "car.fmu"})
+
+
+def test_the_command_line_takes_a_system_only_as_one(capsys: pytest.CaptureFixture[str]) -> None:
+    from cosim_opt.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["simulate", "--system", "car.fmu"])
+    assert e.value.code == 2 and "--system car.fmu: a system is an .ssp archive or an .ssd file" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["simulate", "--system", "car.ssp", "--fmu", "car.fmu"])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "python"])
+def test_a_component_that_asks_to_stop_ends_the_design_with_its_name(tmp_path: Path, compiled: bool) -> None:
+    """stop_fmi2.c returns fmi2Discard with fmi2Terminated true from t_stop on."""
+    from native_fmus import stop2_xml
+
+    from cosim_opt.fmi.system_runner import SystemRunner
+
+    stop = build_native_fmu(FMUS / "stop_fmi2.c", stop2_xml(), "stop2", tmp_path / "stop2.fmu")
+    ssp = write_ssp(tmp_path / "stops.ssp", {"S": stop}, [], {"S": {"t_stop": 0.3}})
+    with SystemRunner(ssp) as runner, pytest.raises(SimulationError, match=r"stopped early: component S \(stop2.fmu\)"
+                                                    r": the FMU terminated at t = 0.3") as e:
+        runner.use_compiled_loop = compiled
+        runner.simulate(grid=Grid(1.0, 0.01), parameters={}, inputs={"S.u": np.zeros(101)}, outputs=["S.y"])
+    assert e.value.time_s == pytest.approx(0.3)
