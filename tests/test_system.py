@@ -259,3 +259,19 @@ def test_a_component_that_asks_to_stop_ends_the_design_with_its_name(tmp_path: P
         runner.use_compiled_loop = compiled
         runner.simulate(grid=Grid(1.0, 0.01), parameters={}, inputs={"S.u": np.zeros(101)}, outputs=["S.y"])
     assert e.value.time_s == pytest.approx(0.3)
+
+
+def test_inspect_shows_a_systems_components_wiring_order_and_open_inputs(tmp_path: Path,
+                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from cosim_opt.cli import main
+
+    body = description_only(tmp_path / "body.fmu", inputs=("F",), outputs={"z": ""})
+    corner = description_only(tmp_path / "corner.fmu", inputs=("z_body", "z_road"), outputs={"force": "2"})
+    ssp = write_ssp(tmp_path / "car.ssp", {"body": body, "front": corner},
+                    [("body.z", "front.z_body"), ("front.force", "body.F")])
+    assert main(["inspect", "--system", str(ssp)]) == 0
+    out = capsys.readouterr().out
+    assert "2 components, 2 connections" in out and "  body.z -> front.z_body" in out
+    assert "stepping order (Gauss-Seidel): front, body" in out
+    assert "open inputs (a study's signals feed them, or they keep their start values): front.z_road" in out
+    assert "front.force" in out.split("outputs")[1]

@@ -158,6 +158,27 @@ class System:
         return None
 
 
+def summary_lines(system: System) -> list[str]:
+    """What `cosim-opt inspect --system` prints before the variables: the components, the
+    connections, the stepping order, the open inputs and the system's problems."""
+    lines = [f"{system.path}: system {system.name}, {len(system.components)} components, "
+             f"{len(system.connections)} connections"]
+    for c in system.components.values():
+        md = c.model_description
+        lines.append(f"  component {c.name}: {c.fmu.name}, FMI {md.fmiVersion}, {md.generationTool or 'unknown tool'}"
+                     + (", interpolates inputs" if c.interpolates_inputs else "") + f", {len(c.bindings)} bound values")
+    lines += [f"  {c.start} -> {c.end}" for c in system.connections]
+    problems = system_problems(system)
+    if not problems:
+        lines.append(f"stepping order (Gauss-Seidel): {', '.join(system.order())}")
+    fed = set(system.sources())
+    open_inputs = [n for n, v in system.variables.items() if v.causality == "input" and n not in fed]
+    lines.append(f"open inputs (a study's signals feed them, or they keep their start values): "
+                 f"{', '.join(open_inputs) or 'none'}")
+    lines += [f"  problem: {p}" for p in problems]
+    return lines
+
+
 def split_name(full: str) -> tuple[str, str]:
     """'front.k_spring' -> ('front', 'k_spring'); the variable may itself contain dots."""
     component, _, variable = full.partition(".")
