@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from cosim_opt.errors import SimulationError, StudyError
+from cosim_opt.fmi.model import step_problem
 from cosim_opt.fmi.runner import FmuRunner, Grid, read_variables
 from cosim_opt.problem.checks import fmu_problems
 from cosim_opt.problem.evaluator import Evaluator
@@ -56,18 +57,16 @@ def test_an_objective_on_an_integer_output_is_refused_before_it_runs(tmp_path):
 
 def test_a_step_off_the_fmus_fixed_internal_step_is_refused_with_the_step_it_needs(tmp_path):
     md = model_description(stop3_xml(fixed_step_s=0.01), tmp_path)
-    variables = read_variables(md)
-    problems = fmu_problems(study(step_s=0.015, stop_time_s=0.99), variables, fmu_name="m.fmu", model_description=md)
-    assert any("step_s = 0.015 is not a whole multiple of m.fmu's fixed step 0.01 s (its fixedInternalStepSize): "
-               "use step_s = 0.01" in p for p in problems), problems
+    problem = step_problem(md, 0.015, "m.fmu")
+    assert problem is not None and "step_s = 0.015 is not a whole multiple of m.fmu's fixed step 0.01 s (its " \
+        "fixedInternalStepSize): use step_s = 0.01" in problem
     for fine in (0.01, 0.02):
-        assert fmu_problems(study(step_s=fine), variables, fmu_name="m.fmu", model_description=md) == []
+        assert step_problem(md, fine, "m.fmu") is None
     # an FMI 2 FMU that cannot handle a variable step: its DefaultExperiment's step
     md2 = model_description(stop2_xml(variable_step=False, step_s=0.01), tmp_path)
-    problems = fmu_problems(study(step_s=0.005), read_variables(md2), fmu_name="m.fmu", model_description=md2)
-    assert any("fixed step 0.01 s (the step of its DefaultExperiment" in p for p in problems), problems
+    assert "fixed step 0.01 s (the step of its DefaultExperiment" in (step_problem(md2, 0.005, "m.fmu") or "")
     md2 = model_description(stop2_xml(variable_step=True, step_s=0.01), tmp_path)
-    assert fmu_problems(study(step_s=0.005), read_variables(md2), fmu_name="m.fmu", model_description=md2) == []
+    assert step_problem(md2, 0.005, "m.fmu") is None
 
 
 # -- built FMUs ------------------------------------------------------------------------------

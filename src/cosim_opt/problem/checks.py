@@ -10,7 +10,6 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from cosim_opt.errors import CosimOptError
-from cosim_opt.fmi.model import ModelDescription, step_problem
 from cosim_opt.fmi.model import Variable
 from cosim_opt.fmi.models import variables_of
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
@@ -180,16 +179,10 @@ def _grid_problems(sim: Simulation, study: Study) -> list[str]:
     return []
 
 
-def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: str = "the FMU",
-                 model_description: ModelDescription | None = None) -> list[str]:
-    """Every name, type and bound of the study checked against the FMU's variables (fmu.Variable),
-    and, given its model description, every load case's step against the FMU's fixed step."""
+def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: str = "the FMU") -> list[str]:
+    """Every name, type and bound of the study checked against the FMU's variables (fmu.Variable);
+    the steps against an FMU's fixed step are the runner's (step_problems)."""
     p: list[str] = []
-    if model_description is not None:
-        for case in study.cases():
-            problem = step_problem(model_description, case.simulation.step_s, fmu_name)
-            if problem is not None:
-                p.append(problem if not study.load_cases else f"load case {case.name!r}: {problem}")
 
     def lookup(name: str, what: str, causalities: tuple[str, ...], role: str) -> Variable | None:
         v = variables.get(name)
