@@ -2,6 +2,7 @@
 description), and the master's answers against analytic ones (slow: native FMUs built with gcc)."""
 from __future__ import annotations
 
+import re
 import sys
 import zipfile
 from pathlib import Path
@@ -275,3 +276,26 @@ def test_inspect_shows_a_systems_components_wiring_order_and_open_inputs(tmp_pat
     assert "stepping order (Gauss-Seidel): front, body" in out
     assert "open inputs (a study's signals feed them, or they keep their start values): front.z_road" in out
     assert "front.force" in out.split("outputs")[1]
+
+
+@pytest.mark.slow
+def test_a_step_off_a_components_fixed_step_is_refused_naming_the_component(tmp_path: Path) -> None:
+    from native_fmus import stop2_xml
+
+    from cosim_opt.errors import StudyError
+    from cosim_opt.problem.evaluator import Evaluator
+    from cosim_opt.problem.study import study_from_dict
+
+    fixed = build_native_fmu(FMUS / "stop_fmi2.c", stop2_xml(variable_step=False, step_s=0.01), "stop2",
+                             tmp_path / "stop2.fmu")
+    ssp = write_ssp(tmp_path / "fixed.ssp", {"S": fixed}, [])
+    study = study_from_dict({"simulation": {"stop_time_s": 0.1, "step_s": 0.005, "output_interval_s": 0.01},
+                             "design_variables": [{"parameter": "S.t_stop", "low": 0.5, "high": 1.0}],
+                             "objectives": [{"name": "J", "output": "S.y", "metric": "max"}]})
+    for model, name in ((ssp, "component S (stop2.fmu)"), (fixed, "stop2.fmu")):
+        with pytest.raises(StudyError, match=rf"step_s = 0.005 is not a whole multiple of {re.escape(name)}'s fixed "
+                                             r"step 0.01 s"):
+            Evaluator(study if model == ssp else study_from_dict(
+                {**{"simulation": {"stop_time_s": 0.1, "step_s": 0.005, "output_interval_s": 0.01}},
+                 "design_variables": [{"parameter": "t_stop", "low": 0.5, "high": 1.0}],
+                 "objectives": [{"name": "J", "output": "y", "metric": "max"}]}), model)
