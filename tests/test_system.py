@@ -299,3 +299,39 @@ def test_a_step_off_a_components_fixed_step_is_refused_naming_the_component(tmp_
                 {**{"simulation": {"stop_time_s": 0.1, "step_s": 0.005, "output_interval_s": 0.01}},
                  "design_variables": [{"parameter": "t_stop", "low": 0.5, "high": 1.0}],
                  "objectives": [{"name": "J", "output": "y", "metric": "max"}]}), model)
+
+
+def test_the_master_is_chosen_in_the_simulation_table_and_checked() -> None:
+    from cosim_opt.problem.checks import consistency_problems
+    from cosim_opt.problem.study import study_from_dict
+
+    def study(master: str, case_master: str | None = None) -> object:
+        case = {"name": "other", "simulation": {"stop_time_s": 1.0, "step_s": 0.01, "output_interval_s": 0.01,
+                                                **({"master": case_master} if case_master else {})}}
+        return study_from_dict({"simulation": {"stop_time_s": 1.0, "step_s": 0.01, "output_interval_s": 0.01,
+                                               "master": master},
+                                "design_variables": [{"parameter": "A.p", "low": 1.0, "high": 2.0}],
+                                "objectives": [{"name": "J", "output": "B.area", "metric": "max"}],
+                                "load_cases": [case]})
+
+    assert "simulation.master = 'jacobbi' must be one of 'gauss-seidel', 'jacobi' (did you mean 'jacobi'?)" in \
+        "\n".join(consistency_problems(study("jacobbi")))  # type: ignore[arg-type]
+    assert consistency_problems(study("jacobi", "jacobi")) == []  # type: ignore[arg-type]
+    assert "load case 'other': simulation.master must be the study's" in \
+        "\n".join(consistency_problems(study("jacobi", "gauss-seidel")))  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_a_study_asking_for_jacobi_gets_it(native: dict[str, Path], tmp_path: Path) -> None:
+    from cosim_opt.problem.evaluator import Evaluator
+    from cosim_opt.problem.study import study_from_dict
+
+    ssp = chain(native, tmp_path)
+    for master, area in (("jacobi", 3.0 / 2 - 3.0 * 0.01 ** 2 / 2), ("gauss-seidel", 3.0 / 2)):
+        study = study_from_dict({"simulation": {"stop_time_s": 1.0, "step_s": 0.01, "output_interval_s": 0.01,
+                                                "master": master},
+                                 "design_variables": [{"parameter": "B.p", "low": 0.85, "high": 1.0}],
+                                 "objectives": [{"name": "J", "output": "B.area", "metric": "max"}]})
+        with Evaluator(study, ssp) as evaluator:
+            assert evaluator.runner.loop_info["master"] == master
+            assert evaluator.objectives(np.array([0.9]))[0] == pytest.approx(area, rel=1e-12)

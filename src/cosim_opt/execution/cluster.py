@@ -120,7 +120,7 @@ class DaskRunner:
                                 f"start some with 'dask worker {address} --nthreads 1'") from None
         self.client.register_plugin(FmuPlugin(data, self.sha256, Path(fmu).suffix.lower()))
         # each worker builds (or not) its own compiled loop: this machine's view, said as such
-        self.loop_info: dict[str, Any] = {**loop_info_for(fmu), "loop": "chosen on each Dask worker",
+        self.loop_info: dict[str, Any] = {**loop_info_for(fmu, study.simulation.master), "loop": "chosen on each Dask worker",
                                           "reason": None}
 
     @property

@@ -158,7 +158,7 @@ class ProcessRunner:
     def loop_info(self) -> dict[str, Any]:
         """fmi.runner.loop_info_of: the loop the workers simulate with (same machine, same code)."""
         if self._loop_info is None:
-            self._loop_info = loop_info_for(self.fmu)
+            self._loop_info = loop_info_for(self.fmu, self.study.simulation.master)
         return self._loop_info
 
     def _replace(self, worker: _Worker) -> None:

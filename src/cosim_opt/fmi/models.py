@@ -9,14 +9,16 @@ from cosim_opt.errors import FmuError
 from cosim_opt.fmi.model import Variable, describe_fmu, read_variables
 from cosim_opt.fmi.runner import FmuRunner, loop_info_of
 from cosim_opt.fmi.system import is_system, read_system
-from cosim_opt.fmi.system_runner import SystemRunner
+from cosim_opt.fmi.system_runner import MASTERS, SystemRunner
 
 ModelRunner = FmuRunner | SystemRunner
 
 
-def open_runner(path: str | Path, *, workdir: str | Path | None = None) -> ModelRunner:
-    """An FmuRunner, or a SystemRunner for an .ssp or .ssd."""
-    return SystemRunner(path, workdir=workdir) if is_system(path) else FmuRunner(path, workdir=workdir)
+def open_runner(path: str | Path, *, workdir: str | Path | None = None, master: str | None = None) -> ModelRunner:
+    """An FmuRunner, or a SystemRunner for an .ssp or .ssd (master: its stepping, None the default)."""
+    if is_system(path):
+        return SystemRunner(path, workdir=workdir, master=master or MASTERS[0])
+    return FmuRunner(path, workdir=workdir)
 
 
 def variables_of(path: str | Path) -> tuple[dict[str, Variable], set[str]]:
@@ -31,7 +33,7 @@ def variables_of(path: str | Path) -> tuple[dict[str, Variable], set[str]]:
         system.close()
 
 
-def loop_info_for(path: str | Path) -> dict[str, Any]:
+def loop_info_for(path: str | Path, master: str | None = None) -> dict[str, Any]:
     """Which loop simulates this FMU or system in this process (fmi.runner.loop_info_of), without
     instantiating it; for a system, the components in stepping order too."""
     if not is_system(path):
@@ -43,7 +45,7 @@ def loop_info_for(path: str | Path) -> dict[str, Any]:
             raise FmuError(f"{path}: the system has no components")
         orders = [i["input_derivatives"] for i in infos if i["input_derivatives"]]
         return {**infos[0], "fmi_version": " and ".join(sorted({i["fmi_version"] for i in infos})),
-                "input_derivatives": min(orders) if orders else 0, "master": "gauss-seidel",
+                "input_derivatives": min(orders) if orders else 0, "master": master or MASTERS[0],
                 "components": system.order()}
     finally:
         system.close()

@@ -12,6 +12,7 @@ from pathlib import Path
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.model import Variable
 from cosim_opt.fmi.models import variables_of
+from cosim_opt.fmi.system_runner import MASTERS
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem import signals
 from cosim_opt.problem.names import suggest
@@ -49,6 +50,11 @@ def consistency_problems(study: Study) -> list[str]:
 
 def _simulation_problems(sim: Simulation, study: Study) -> list[str]:
     p: list[str] = []
+    if sim.master not in (None, *MASTERS):
+        p.append(f"simulation.master = {sim.master!r} must be one of {', '.join(map(repr, MASTERS))}"
+                 f"{suggest(str(sim.master), MASTERS)}")
+    elif sim.master != study.simulation.master:
+        p.append("simulation.master must be the study's: one system runner steps every load case")
     for name in ("stop_time_s", "step_s", "output_interval_s"):
         value = getattr(sim, name)
         if not (math.isfinite(value) and value > 0):

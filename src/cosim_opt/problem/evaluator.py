@@ -76,7 +76,7 @@ class Evaluator:
         path = fmu_path or study.fmu
         if path is None:
             raise StudyError(["no FMU given: pass --fmu (or --system) or set 'fmu' (or 'system') in the study file"])
-        self.runner = open_runner(path, workdir=workdir)
+        self.runner = open_runner(path, workdir=workdir, master=study.simulation.master)
         try:
             problems = consistency_problems(study) + fmu_problems(study, self.runner.variables,
                                                                   fmu_name=Path(path).name)

@@ -43,6 +43,7 @@ class Simulation:
     stop_time_s: float = 4.5
     step_s: float = 0.01
     output_interval_s: float = 0.01
+    master: str | None = None  # a system's: "gauss-seidel" (None: the default) or "jacobi"
 
 
 DESIGN_TYPES = ("real", "integer", "boolean", "enumeration")  # as the FMU declares the variable
