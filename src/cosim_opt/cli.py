@@ -290,18 +290,22 @@ def _write_series(path: Path, response: Response, inputs: dict[str, np.ndarray])
 
 
 def _export(args: argparse.Namespace) -> int:
-    from cosim_opt.campaigns import sensitivity
-    from cosim_opt.outputs import export
-    from cosim_opt.campaigns import rundir
-    run_dir = Path(args.run_dir)
-    study = rundir.recorded_study(run_dir)
+    from cosim_opt.campaigns import rundir, sensitivity
+    from cosim_opt.outputs import export, system_export
+    run_dir, out = Path(args.run_dir), Path(args.out)
+    meta, study = rundir.recorded(run_dir)
     if sensitivity.is_analysis(run_dir):
         raise CosimOptError(f"{run_dir} holds a sensitivity analysis or a DOE, which has no Pareto front: export "
                             "takes a design of an optimisation run (cosim-opt run), a pick letter or a row of "
                             "its pareto.csv")
+    system_export.check_kind(out, meta.fmu)
     label, design = export.chosen_design(run_dir, study, args.design)
     values = export.parameter_values(study, design)
-    export.write_design(Path(args.out), f"{study.name} {label}", values, Path(study.fmu or "model.fmu").name)
+    if out.suffix.lower() == ".ssp":
+        ssv = system_export.write_system(out, meta.fmu, meta.fmu_sha256, study.name, label, values)
+        print(f"design {label} of {run_dir}: the system with {len(values)} parameters bound ({ssv}) written to {out}")
+        return 0
+    export.write_design(out, f"{study.name} {label}", values, Path(study.fmu or "model.fmu").name)
     print(f"design {label} of {run_dir}: {len(values)} parameters written to {args.out}")
     return 0
 
@@ -429,11 +433,14 @@ def build_parser() -> argparse.ArgumentParser:
         _runner_options(analysis)
         analysis.set_defaults(func=_analyse)
 
-    export = sub.add_parser("export", help="write a chosen design as an SSP parameter set (.ssv) or TOML")
+    export = sub.add_parser("export", help="write a chosen design as an SSP parameter set (.ssv), TOML, or, for a "
+                                           "system run, the system (.ssp) with the design bound")
     export.add_argument("run_dir")
     export.add_argument("--design", required=True, help="a pick letter (A, ..., E) or a pareto.csv row number")
-    export.add_argument("--out", required=True, help="e.ssv (SSP 1.0 ParameterSet), e.toml ([fixed_parameters]) or "
-                                                     "e.csv (for fmucontainer: an FMU with the design as start values)")
+    export.add_argument("--out", required=True, help="e.ssv (SSP 1.0 ParameterSet), e.toml ([fixed_parameters]), "
+                                                     "e.csv (for fmucontainer: an FMU with the design as start values) "
+                                                     "or, for a system run, e.ssp (the run's system, its SSD binding "
+                                                     "the design from resources/<study>_<label>.ssv)")
     export.set_defaults(func=_export)
 
     inspect = sub.add_parser("inspect", help="list an FMU's parameters, inputs and outputs")

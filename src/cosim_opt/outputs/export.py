@@ -1,7 +1,7 @@
 """A chosen design leaves as a standard file: an SSP 1.0 parameter set (SSV), which FMPy,
 OMSimulator and libcosim read; a study's [fixed_parameters] table; or a description for
 fmu-manipulation-toolbox's `fmucontainer`, which builds an FMU that carries the design as
-its start values."""
+its start values. A system run's design can also leave as its system (outputs/system_export.py)."""
 from __future__ import annotations
 
 import csv
@@ -139,12 +139,8 @@ WRITERS: dict[str, Callable[[str, dict[str, Value], str], str]] = {
 RUN_STORE = "run.sqlite"
 
 
-def write_design(path: Path, name: str, values: dict[str, Value], fmu_name: str) -> None:
-    """The design as the file its suffix names, never inside a run directory."""
-    writer = WRITERS.get(path.suffix)
-    if writer is None:
-        raise CosimOptError(f"--out {path}: give a .ssv (an SSP parameter set), a .toml (a study's "
-                            "fixed parameters) or a .csv (an fmucontainer description) file")
+def check_destination(path: Path) -> None:
+    """An --out outside every run directory (whose files are the run's own), in a folder that exists."""
     run_dir = next((d for d in path.resolve().parents if (d / RUN_STORE).is_file()), None)
     if run_dir is not None:
         raise CosimOptError(f"--out {path}: {run_dir} is a run directory, whose files are the run's own; "
@@ -152,8 +148,17 @@ def write_design(path: Path, name: str, values: dict[str, Value], fmu_name: str)
     if not path.parent.is_dir():
         raise CosimOptError(f"--out {path}: the folder {path.parent} does not exist; create it "
                             "or choose another --out")
+
+
+def write_design(path: Path, name: str, values: dict[str, Value], fmu_name: str) -> None:
+    """The design as the file its suffix names, never inside a run directory."""
+    writer = WRITERS.get(path.suffix)
+    if writer is None:
+        raise CosimOptError(f"--out {path}: give a .ssv (an SSP parameter set), a .toml (a study's "
+                            "fixed parameters), a .csv (an fmucontainer description) or, for a system run, "
+                            "a .ssp (the system with the design bound) file")
+    check_destination(path)
     try:
         write_atomic(path, writer(name, values, fmu_name))
     except OSError as e:
         raise CosimOptError(f"--out {path}: cannot write it: {e.strerror}; nothing was written") from None
-
