@@ -61,7 +61,7 @@ def export(tmp_path: Path, system: Path, values: dict[str, float | int | bool], 
 def system_starts(path: Path) -> dict[str, float]:
     system = read_system(path)
     try:
-        return {n: float(v.start) for n, v in system.variables.items() if n.endswith(".k")}
+        return {n: float(v.start or "nan") for n, v in system.variables.items() if n.endswith(".k")}
     finally:
         system.close()
 
@@ -71,7 +71,9 @@ def without_added_binding(ssd: bytes, source: str, drop_empty: bool) -> str:
     system's ParameterBindings) taken out again."""
     root = ET.fromstring(ssd)
     system = root.find(f"{SSD}System")
+    assert system is not None
     bindings = system.find(f"{SSD}ParameterBindings")
+    assert bindings is not None
     added = [b for b in bindings if b.get("source") == source]
     assert len(added) == 1 and bindings[-1] is added[0]  # the last binding of the system
     bindings.remove(added[0])
@@ -230,8 +232,11 @@ sense = "max"
 """
 
 
+ChainRun = tuple[Path, Path, Path, list[dict[str, str]]]  # run directory, its system, its study, pareto.csv
+
+
 @pytest.fixture(scope="module")
-def chain_run(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, list[dict]]:
+def chain_run(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> ChainRun:
     """A tiny optimisation of A -> B (native.fmu twice: A.y = p q t, B integrates it, so
     area = p q / 2 and height = p q at t = 1), A bound p = 2, q = 1.5 in the SSD."""
     from cosim_opt.campaigns import optimisation
@@ -250,7 +255,7 @@ def chain_run(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> tup
 
 
 @pytest.mark.slow
-def test_the_exported_system_simulates_the_design_with_no_parameter_given(chain_run, tmp_path: Path,
+def test_the_exported_system_simulates_the_design_with_no_parameter_given(chain_run: ChainRun, tmp_path: Path,
                                                                           capsys: pytest.CaptureFixture) -> None:
     from fmpy.ssp.ssd import read_ssd
     from cosim_opt.cli import main
@@ -265,11 +270,11 @@ def test_the_exported_system_simulates_the_design_with_no_parameter_given(chain_
     bound = {**design, "B.q": 1.25}
     binding = read_ssd(str(out), validate=True).system.parameterBindings[-1]
     assert {p.name: float(p.value) for p in binding.parameterValues[0].parameters} == bound
-    exported = read_system(out)
+    bound_system = read_system(out)
     try:
-        assert {n: float(exported.variables[n].start or "nan") for n in bound} == bound
+        assert {n: float(bound_system.variables[n].start or "nan") for n in bound} == bound
     finally:
-        exported.close()
+        bound_system.close()
     # the run's system with the design given, and the exported one with none: the same master, the same values
     grid = Grid(1.0, 0.01)
     outputs = ["B.area", "A.y", "B.last_du"]
@@ -321,7 +326,7 @@ sense = "max"
 
 @pytest.mark.slow
 def test_a_system_run_still_exports_a_parameter_set_and_an_fmu_run_refuses_an_ssp(
-        chain_run, native_fmu: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+        chain_run: ChainRun, native_fmu: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from fmpy.ssp.ssd import read_ssv
     from cosim_opt.cli import main
 

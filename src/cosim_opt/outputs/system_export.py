@@ -15,6 +15,7 @@ from __future__ import annotations
 import re
 import zipfile
 from pathlib import Path, PurePosixPath
+from typing import Any
 from urllib.parse import urlparse
 
 from cosim_opt.errors import CosimOptError
@@ -70,12 +71,9 @@ def bind_system(ssd: bytes, source: str, path: Path) -> bytes:
     """The SSD with `<ssd:ParameterBinding source=.../>` last in its system's ParameterBindings
     (made, where there are none, at the place the schema gives them: after the system's
     Connectors and ElementGeometry); everything else, prefixes and comments too, as it was."""
-    from lxml import etree
+    from lxml import etree  # type: ignore[import-untyped]  # fmpy's XML library, without stubs
 
-    try:
-        root = etree.fromstring(ssd, etree.XMLParser(resolve_entities=False, no_network=True))
-    except etree.XMLSyntaxError as e:
-        raise CosimOptError(f"{path}: its {SSD_NAME} is not XML: {e}") from None
+    root = _parsed(ssd, f"{path}: its {SSD_NAME}")
     system = root.find(f"{{{SSD_NAMESPACE}}}System")
     if system is None:
         raise CosimOptError(f"{path}: its {SSD_NAME} has no ssd:System")
@@ -104,13 +102,8 @@ def _ssd_members(path: Path) -> list[Member]:
     """An .ssd beside its files, as the members of an archive: the SSD and every file it names
     by a relative `source` (FMUs, parameter sets, mappings; a source resolved against its
     component lies inside that component's FMU)."""
-    from lxml import etree
-
     ssd = path.read_bytes()
-    try:
-        root = etree.fromstring(ssd, etree.XMLParser(resolve_entities=False, no_network=True))
-    except etree.XMLSyntaxError as e:
-        raise CosimOptError(f"{path} is not XML: {e}") from None
+    root = _parsed(ssd, str(path))
     members: dict[str, Member] = {SSD_NAME: (_new_member(SSD_NAME), ssd)}
     for element in root.iter():
         source = element.get("source") if isinstance(element.tag, str) else None
@@ -125,6 +118,16 @@ def _ssd_members(path: Path) -> list[Member]:
             raise CosimOptError(f"{path}: source {source!r} is not in the SSD's folder ({file} is missing)")
         members[source] = (_new_member(source), file.read_bytes())
     return list(members.values())
+
+
+def _parsed(data: bytes, what: str) -> Any:
+    """The XML's root element (lxml: it keeps the document's prefixes and comments)."""
+    from lxml import etree
+
+    try:
+        return etree.fromstring(data, etree.XMLParser(resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError as e:
+        raise CosimOptError(f"{what} is not XML: {e}") from None
 
 
 def _new_member(name: str) -> zipfile.ZipInfo:
