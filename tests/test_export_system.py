@@ -33,18 +33,17 @@ SYSTEM_BINDING = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterVa
                   '</ssd:ParameterBindings>')
 
 
-def two_components(tmp_path: Path, *, system_binding: bool = False, ssd_only: bool = False) -> Path:
-    """A.y -> B.u, component A binding k = 2.5 (and, with system_binding, the system binding
-    B.k = 5 and A.k = 6 before the export's)."""
+def two_components(tmp_path: Path, *, system_children: str = "", ssd_only: bool = False) -> Path:
+    """A.y -> B.u, component A binding k = 2.5; system_children: XML put first into the system."""
     a = description_only(tmp_path / "a.fmu")
     b = description_only(tmp_path / "b.fmu")
     path = write_ssp(tmp_path / ("car.ssd" if ssd_only else "car.ssp"), {"A": a, "B": b}, [("A.y", "B.u")],
                      {"A": {"k": 2.5}}, ssd_only=ssd_only)
-    if system_binding:
+    if system_children:
         with zipfile.ZipFile(path) as z:
             members = {n: z.read(n) for n in z.namelist()}
         ssd = members[SSD_NAME].decode()
-        members[SSD_NAME] = ssd.replace('<ssd:System name="car">', f'<ssd:System name="car">{SYSTEM_BINDING}').encode()
+        members[SSD_NAME] = ssd.replace('<ssd:System name="car">', f'<ssd:System name="car">{system_children}').encode()
         with zipfile.ZipFile(path, "w") as z:
             for name, data in members.items():
                 z.writestr(name, data)
@@ -114,7 +113,7 @@ def test_the_copy_keeps_every_member_and_adds_one_system_binding_last(tmp_path: 
 def test_existing_system_bindings_are_kept_and_the_design_comes_after_them(tmp_path: Path) -> None:
     from fmpy.ssp.ssd import read_ssd
 
-    system = two_components(tmp_path, system_binding=True)
+    system = two_components(tmp_path, system_children=SYSTEM_BINDING)
     assert system_starts(system) == {"A.k": 6.0, "B.k": 5.0}
     out = export(tmp_path, system, {"B.k": 9.0})
     with zipfile.ZipFile(system) as before, zipfile.ZipFile(out) as after:
@@ -123,6 +122,18 @@ def test_existing_system_bindings_are_kept_and_the_design_comes_after_them(tmp_p
     bindings = read_ssd(str(out), validate=True).system.parameterBindings
     assert [b.source for b in bindings] == [None, "resources/chain_study_E.ssv"]
     assert system_starts(out) == {"A.k": 6.0, "B.k": 9.0}  # the later system binding wins; A.k as it was
+
+
+def test_new_system_bindings_go_where_the_schema_puts_them_after_the_systems_connectors(tmp_path: Path) -> None:
+    from fmpy.ssp.ssd import read_ssd
+
+    connectors = '<ssd:Connectors><ssd:Connector name="x" kind="parameter"><ssc:Real/></ssd:Connector></ssd:Connectors>'
+    out = export(tmp_path, two_components(tmp_path, system_children=connectors), {"B.k": 9.0})
+    assert read_ssd(str(out), validate=True).system.parameterBindings[-1].source == "resources/chain_study_E.ssv"
+    with zipfile.ZipFile(out) as z:
+        system = ET.fromstring(z.read(SSD_NAME)).find(f"{SSD}System")
+    assert system is not None and [c.tag for c in system][:3] == [f"{SSD}Connectors", f"{SSD}ParameterBindings",
+                                                                   f"{SSD}Elements"]
 
 
 def test_a_system_exported_twice_gets_a_second_parameter_set_that_wins(tmp_path: Path) -> None:

@@ -81,8 +81,10 @@ def bind_system(ssd: bytes, source: str, path: Path) -> bytes:
     if bindings is None:
         before = [i for i, child in enumerate(system)
                   if child.tag in (f"{{{SSD_NAMESPACE}}}Connectors", f"{{{SSD_NAMESPACE}}}ElementGeometry")]
+        index = before[-1] + 1 if before else 0
         bindings = etree.SubElement(system, f"{{{SSD_NAMESPACE}}}ParameterBindings")  # the ssd prefix in use
-        system.insert(before[-1] + 1 if before else 0, bindings)
+        system.insert(index, bindings)
+        bindings.tail = system[index - 1].tail if index else system.text  # the indentation of what follows
     etree.SubElement(bindings, f"{{{SSD_NAMESPACE}}}ParameterBinding", source=source)
     return bytes(etree.tostring(root.getroottree(), xml_declaration=True, encoding="UTF-8"))
 
