@@ -190,6 +190,8 @@ def test_refusals_name_the_fix(tmp_path: Path) -> None:
     (tmp_path / "run" / "run.sqlite").write_bytes(b"")
     with pytest.raises(CosimOptError, match="is a run directory"):
         write_system(tmp_path / "run" / "e.ssp", str(system), None, "s", "E", {"A.k": 1.0})
+    with pytest.raises(CosimOptError, match="is the run's system itself"):
+        write_system(system, str(system), None, "s", "E", {"A.k": 1.0})
     with pytest.raises(CosimOptError, match="changed since the run"):
         write_system(tmp_path / "e.ssp", str(system), "0" * 64, "s", "E", {"A.k": 1.0})
     with pytest.raises(CosimOptError, match="the run's system .*gone.* or export it as a parameter set"):

@@ -50,6 +50,9 @@ def write_system(out: Path, model: str | None, model_sha256: str | None, study: 
     if model is None or not path.is_file():
         raise CosimOptError(f"the run's system {model or '(not recorded)'} is gone: put it back to export "
                             "the design as a system, or export it as a parameter set (--out e.ssv)")
+    if out.resolve() == path.resolve():
+        raise CosimOptError(f"--out {out} is the run's system itself, which the run needs as it is; write the "
+                            f"design to another file (e.g. --out {out.stem}_design.ssp)")
     if model_sha256 is not None and sha256_of(path) != model_sha256:
         raise CosimOptError(f"{path} changed since the run (its sha256 differs from the recorded one): restore "
                             "the run's system, or export the design as a parameter set (--out e.ssv)")
