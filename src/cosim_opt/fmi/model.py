@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import zipfile
 from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree
@@ -64,6 +65,20 @@ def read_variables(model_description: ModelDescription) -> dict[str, Variable]:
         out[v.name] = Variable(v.name, v.valueReference, v.causality, v.variability, v.type,
                                unit, v.start, v.min, v.max, v.description, v.initial, items)
     return out
+
+
+def variable_lines(variables: Mapping[str, Variable]) -> list[str]:
+    """The variables by causality, one line each, as `cosim-opt inspect` lists them."""
+    lines = []
+    for causality in ("parameter", "input", "output", "local"):
+        rows = [v for v in variables.values() if v.causality == causality]
+        if rows:
+            lines.append(f"\n{causality}s ({len(rows)}):")
+        for v in rows:
+            bounds = f" [{v.min or '-inf'}, {v.max or 'inf'}]" if (v.min or v.max) else ""
+            lines.append(f"  {v.name:<18} {v.type:<8} {v.unit or '':<7} start={v.start or '-':<10}{bounds}"
+                         f"  {v.variability:<10} {v.description or ''}")
+    return lines
 
 
 def check_archive(path: Path) -> None:
