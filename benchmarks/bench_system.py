@@ -86,40 +86,38 @@ def main() -> None:
         with Evaluator(split_study(), ssp) as evaluator, SystemRunner(ssp) as python_system:
             python_system.use_compiled_loop = False
             system = evaluator.runner
+            assert isinstance(system, SystemRunner)
             grid = grid_of(evaluator.cases[0])
             X = designs(evaluator, args.designs)
             params = [evaluator.parameters(x) for x in X]
             inputs, rates = evaluator.input_series(params[0])  # the wheelbase is no design variable
             outputs = evaluator.outputs_of()
             wiring, _ = system.wiring(list(inputs), outputs)
-            # every signal a component reads or writes, recorded from a system run of each design
-            component_outputs = {w.name: [s for _, s in w.outputs] for w in wiring}
-            recorded_names = [s for w in wiring for _, s in w.outputs]
             components = [Component(system, w.name, _input_names(system, w.name, list(inputs)),
-                                    component_outputs[w.name]) for w in wiring]
-            cases = []
-            for p in params:
-                y = system.simulate(grid=grid, parameters=p, inputs=inputs, outputs=recorded_names, input_rates=rates)
-                recorded = {**inputs, **{n: y[:, i] for i, n in enumerate(recorded_names)}}
-                cases.append([c.case(p, recorded, rates, grid.step_s) for c in components])
-            # each component alone reproduces its part of the system run (a check, not exact: its
-            # connected inputs come as finite-difference quadratics of the recorded signals)
-            alone = {c.name: c.simulate(grid, case) for c, case in zip(components, cases[0])}
-            y0 = system.simulate(grid=grid, parameters=params[0], inputs=inputs, outputs=recorded_names,
-                                 input_rates=rates)
-            worst = max(float(np.abs(alone[c.name][:, j] - y0[:, recorded_names.index(f"{c.name}.{o}")]).max()
-                              / max(np.abs(y0[:, recorded_names.index(f"{c.name}.{o}")]).max(), 1e-12))
-                        for c in components for j, o in enumerate(c.outputs))
+                                    [s for _, s in w.outputs]) for w in wiring]
+            # every signal a component writes, recorded from a system run of each design
+            recorded_names = [s for w in wiring for _, s in w.outputs]
+            runs = [system.simulate(grid=grid, parameters=p, inputs=inputs, outputs=recorded_names,
+                                    input_rates=rates) for p in params]
+            cases = [[c.case(p, {**inputs, **dict(zip(recorded_names, y.T))}, rates, grid.step_s) for c in components]
+                     for p, y in zip(params, runs)]
+            # each component alone reproduces its part of the system run (not exactly: its connected
+            # inputs come as finite-difference quadratics of the recorded signals)
+            worst = 0.0
+            for c, case in zip(components, cases[0]):
+                alone = c.simulate(grid, case)
+                for j, o in enumerate(c.outputs):
+                    in_system = runs[0][:, recorded_names.index(f"{c.name}.{o}")]
+                    worst = max(worst, float(np.abs(alone[:, j] - in_system).max() / np.abs(in_system).max()))
             loops = {c.name: c.runner.loop_info["loop"] for c in components}
-            assert system.loop_info["loop"] == "compiled" and set(loops.values()) == {"compiled"}, (system.loop_info,
-                                                                                                  loops)
+            assert system.loop_info["loop"] == "compiled" and set(loops.values()) == {"compiled"}, loops
             per_component: dict[str, list[float]] = {c.name: [] for c in components}
 
             def components_round() -> None:
-                for c in components:
+                for i, c in enumerate(components):
                     t0 = time.perf_counter()
                     for case in cases:
-                        c.simulate(grid, case[components.index(c)])
+                        c.simulate(grid, case[i])
                     per_component[c.name].append(time.perf_counter() - t0)
 
             times = interleaved_times({
@@ -155,4 +153,4 @@ def _input_names(system: SystemRunner, name: str, fed: list[str]) -> list[str]:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
