@@ -2,16 +2,16 @@
 the monolithic halfcar.fmu, through the evaluator with the paper's study (J1..J4: 2-norms of
 the 10 ms output samples over the double bump), at the same communication step.
 
-Measured (Dec 2026), J relative to the monolithic, reference design:
-    10 ms   -0.144 %  -0.156 %  -0.079 %  -0.091 %
-     5 ms   -0.022 %  -0.024 %  -0.011 %  -0.013 %
-   2.5 ms   -0.0030 % -0.0033 % -0.0015 % -0.0017 %
-  1.25 ms   -0.00038 % ...
-     1 ms   -0.00020 % -0.00022 % -0.00010 % -0.00011 %
-so the coupling error falls by ~7.5x per halving: order ~2.9 (the master hands a connection on
+Measured (2026-12-16), J relative to the monolithic, reference design:
+    10 ms   +0.0329 %   +0.0287 %   +0.0049 %   +0.0007 %
+     5 ms   +0.0040 %   +0.0034 %   +0.0006 %   +0.00004 %
+   2.5 ms   +0.00048 %  +0.00040 %  +0.00007 %  +0.000003 %
+     1 ms   +0.00003 %  +0.00002 %  +0.000004 % ...
+so the coupling error falls by ~8x per halving: order ~3 (the master hands a connection on
 as a quadratic across the step, interpolated or extrapolated: local error O(h^3) in the input,
-so O(h^3) globally). Over the 64 corners of the design box the worst is 0.44 % at 10 ms and
-0.0005 % at 1 ms (soft springs, hard dampers, stiff tyres), the design checked below.
+and reads feed-through outputs again once a component's inputs at t_k are set). The worst
+of the design box's corners (soft springs, hard dampers, stiff tyres), the design checked
+below, is 0.085 % at 10 ms and 0.00006 % at 1 ms.
 """
 from __future__ import annotations
 
