@@ -14,14 +14,15 @@ class FakeStore:
         self.rows: list[tuple[int, Evaluation]] = []
         self.records: list[Generation] = []
         self.state: bytes | None = None
+        self.state_generation = 0  # the generation `state` is of
         self.population = np.empty(0)
         self.scale: np.ndarray | None = None
 
     def history(self) -> list[Generation]:
         return list(self.records)
 
-    def last_algorithm(self) -> bytes | None:
-        return self.state
+    def last_algorithm(self) -> tuple[int, bytes] | None:
+        return None if self.state is None else (self.state_generation, self.state)
 
     def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
         return [e for g, e in self.rows if before_generation is None or g < before_generation]
@@ -33,9 +34,11 @@ class FakeStore:
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
         self.rows.append((generation, e))
 
-    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
+    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes | None) -> None:
         self.records.append(record)
-        self.population, self.state = population, algorithm
+        self.population = population
+        if algorithm is not None:
+            self.state, self.state_generation = algorithm, record.number
 
     def hv_scale(self) -> np.ndarray | None:
         return self.scale

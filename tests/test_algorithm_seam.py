@@ -122,15 +122,22 @@ def test_every_genetic_algorithm_runs_through_the_loop_as_pymoos_minimize_runs_i
     assert len(store.records) == 5
 
 
+@pytest.mark.parametrize("every_s, saved_at", [(0.0, 3), (math.inf, 1)])
 @pytest.mark.parametrize("name", GENETIC)
-def test_every_genetic_algorithm_resumes_from_its_saved_state_as_if_never_stopped(name):
+def test_every_genetic_algorithm_resumes_from_its_saved_state_as_if_never_stopped(name, every_s, saved_at):
     problem, settings = problem_for(runnable(name)), settings_for(name)
     whole = FakeStore()
-    optimise(study_of(problem), FakeRunner(problem), settings, whole)
+    optimise(study_of(problem), FakeRunner(problem), settings, whole, state_every_s=every_s)
+    assert whole.state_generation == 5  # the state after the last generation is always saved
     store = FakeStore()
     with pytest.raises(Killed):
-        optimise(study_of(problem), FakeRunner(problem), settings, store, on_generation=killed_after(3))
-    optimise(study_of(problem), FakeRunner(problem), settings, store)  # from the state the store kept
+        optimise(study_of(problem), FakeRunner(problem), settings, store, on_generation=killed_after(3),
+                 state_every_s=every_s)
+    # saved after every generation, or after the first only (then replayed from the store up to 3)
+    assert store.state_generation == saved_at
+    runner = FakeRunner(problem)
+    optimise(study_of(problem), runner, settings, store)  # from the state the store kept
+    assert len(runner.simulated) == sum(g > 3 for g, _ in whole.rows)  # generations 4 and 5 only
     assert np.array_equal(store.population, whole.population)
     assert [e.x.tolist() for _, e in store.rows] == [e.x.tolist() for _, e in whole.rows]
 

@@ -83,9 +83,26 @@ def test_metadata_written_is_metadata_read(tmp_path):
 def test_only_the_last_optimiser_state_is_kept(tmp_path):
     synthetic_run(tmp_path / "r", generations=5)
     store = RunStore(tmp_path / "r")
-    assert store.last_algorithm() == b"state of generation 5"
+    assert store.last_algorithm() == (5, b"state of generation 5")
     assert [g.number for g in store.history()] == [1, 2, 3, 4, 5]
     assert tables(tmp_path / "r", "SELECT COUNT(*) FROM optimiser") == [(1,)]
+
+
+def test_a_generation_saved_without_a_state_keeps_the_earlier_state(tmp_path):
+    store = RunStore(tmp_path, create=True)
+    for n, state in ((1, b"first"), (2, None), (3, None)):
+        store.save_generation(Generation(n, 3 * n, 0, float(n), 3, 0.5, np.ones(4), None), np.ones((3, 6)), state)
+    assert store.last_algorithm() == (1, b"first") and store.generation_count() == 3
+
+
+def test_a_generation_is_saved_whole_or_not_at_all(tmp_path):
+    store = RunStore(tmp_path, create=True)
+    # the last of its statements fails (as on a full disk): its record and population go with it
+    store.db.execute("CREATE TRIGGER full BEFORE INSERT ON optimiser BEGIN SELECT RAISE(ABORT, 'disk full'); END")
+    with pytest.raises(CosimOptError, match="disk full.*what was stored is kept"):
+        store.save_generation(Generation(1, 3, 0, 1.0, 3, 0.5, np.ones(4), None), np.ones((3, 6)), b"state")
+    assert tables(tmp_path, "SELECT COUNT(*) FROM generations") == [(0,)]
+    assert tables(tmp_path, "SELECT COUNT(*) FROM population") == [(0,)]
 
 
 # -- migrations ------------------------------------------------------------------------------
@@ -101,7 +118,7 @@ def test_a_store_of_the_old_code_is_read_without_being_written_and_migrated_on_r
     store.close()
     assert (run_dir / "run.sqlite").read_bytes() == before
     assert read[2].settings.pop_size == 16 and read[2].seed == 5 and len(read[0]) > 0
-    assert read[3] == old_blobs[-1][1]  # the last generation's state, not another
+    assert read[3] == old_blobs[-1]  # the last generation's state, not another
     migrated = RunStore(run_dir, write=True)  # to resume
     assert ([e.f.tolist() for e in migrated.evaluations()], [g.hypervolume for g in migrated.history()],
             migrated.meta(), migrated.last_algorithm()) == read
@@ -130,7 +147,7 @@ def test_a_version_1_store_reads_with_its_one_constraint_value_as_a_list(tmp_pat
     store = RunStore(tmp_path)
     (e,) = store.evaluations()
     assert e.g.tolist() == [-0.5] and e.f.tolist() == [3.0] and e.c.size == 0
-    assert store.history()[0].model_error is None and store.last_algorithm() == b"\x00"
+    assert store.history()[0].model_error is None and store.last_algorithm() == (1, b"\x00")
 
 
 def test_a_store_of_a_newer_version_is_refused_by_name(tmp_path):

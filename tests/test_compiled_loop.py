@@ -103,8 +103,12 @@ def test_the_signature_table_turns_named_values_into_the_c_arguments():
     table = compiled_module.SIGNATURES["run_fmi3"]
     assert len(args) == len(table) == 18  # master.c's run_fmi3 takes 18 parameters
     by_name = {a.name: v for a, v in zip(table, args)}
-    assert by_name["n_in"].value == 1 and by_name["n_out"].value == 2  # sizes come from the arrays
-    assert by_name["h"].value == 0.1 and by_name["n_steps"].value == 10
+    assert by_name["n_in"] == 1 and by_name["n_out"] == 2  # sizes come from the arrays
+    assert by_name["h"] == 0.1 and by_name["n_steps"] == 10
+    values = fmi3_values()
+    values["U"].flags.writeable = False  # C only reads it: an array that cannot be written goes in too
+    addresses = compiled_module.c_arguments("run_fmi3", values)
+    assert all(address == values[a.name].ctypes.data for a, address in zip(table, addresses) if a.dtype is not None)
 
 
 @pytest.mark.parametrize("change, message", [

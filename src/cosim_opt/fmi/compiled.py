@@ -52,31 +52,35 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
 }
 
 
+_NAMED = {function: frozenset(a.name for a in table if a.size_of is None) for function, table in SIGNATURES.items()}
+_ADDRESS = ctypes.c_char * 0  # a view of an array's buffer, for its address: a third of .ctypes.data's time
+
+
 def c_arguments(function: str, values: Mapping[str, Any]) -> list[Any]:
-    """The ctypes arguments of master.c's `function` from named values (sizes are derived)."""
+    """The arguments of master.c's `function` from named values (sizes are derived): ints,
+    floats and arrays' addresses, each checked, which the library's argtypes (bind) convert."""
     table = SIGNATURES[function]
-    expected = {a.name for a in table if a.size_of is None}
-    if set(values) != expected:
-        missing, extra = sorted(expected - set(values)), sorted(set(values) - expected)
+    if values.keys() != _NAMED[function]:
+        missing, extra = sorted(_NAMED[function] - set(values)), sorted(set(values) - _NAMED[function])
         raise TypeError(f"{function}: " + "; ".join(
             ([f"missing {', '.join(missing)}"] if missing else []) + ([f"unexpected {', '.join(extra)}"] if extra else [])))
     out: list[Any] = []
     for arg in table:
         if arg.size_of is not None:
-            out.append(arg.ctype(values[arg.size_of].size))
+            out.append(values[arg.size_of].size)
             continue
         value = values[arg.name]
         if arg.dtype is not None:
             if not isinstance(value, np.ndarray) or value.dtype != arg.dtype or not value.flags.c_contiguous:
                 got = f"{value.dtype} array" if isinstance(value, np.ndarray) else type(value).__name__
                 raise TypeError(f"{function}: {arg.name} must be a C-ordered {arg.dtype} array, not {got}")
-            out.append(arg.ctype(value.ctypes.data))
+            out.append(ctypes.addressof(_ADDRESS.from_buffer(value)) if value.flags.writeable else value.ctypes.data)
         else:
             number = (int, float) if arg.ctype is _DOUBLE else int
             if isinstance(value, bool) or not isinstance(value, number):
                 raise TypeError(f"{function}: {arg.name} must be {'a number' if arg.ctype is _DOUBLE else 'an int'}, "
                                 f"not {type(value).__name__}")
-            out.append(arg.ctype(value))
+            out.append(value)
     return out
 
 

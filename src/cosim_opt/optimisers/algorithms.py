@@ -16,8 +16,10 @@ energy (seeded), so their population is pop_size for any number of objectives; r
 need at least two objectives. Every genetic algorithm uses the same SBX crossover and
 polynomial mutation (Settings).
 
-A state that cannot be loaded (another pymoo, another cosim-opt) is rebuilt by `replay`:
-the algorithm from its seed, told the stored evaluations of every generation again.
+A resumed run's algorithm is its last saved state, asked and told the generations stored
+since again (`continued`); a state that cannot be loaded (another pymoo, another cosim-opt)
+is rebuilt by `replay`: the algorithm from its seed, told the stored evaluations of every
+generation again.
 
 Every algorithm minimises: it is told the study's minimisation view (pareto.minimised).
 """
@@ -192,34 +194,47 @@ def restore(state: bytes, study: Study) -> Algorithm:
 
 
 def continued(study: Study, settings: Settings, store: Store) -> Algorithm:
-    """The run's algorithm as its last generation left it: a new one for a new run, its saved
-    state when that loads, else the replay of every stored generation."""
+    """The run's algorithm as its last generation left it: a new one for a new run; else its
+    last saved state (loop.optimise saves one every few seconds) brought up to the last stored
+    generation by replaying those since; else, when none loads, every stored generation
+    replayed from the seed."""
     history = store.history()
     saved = store.last_algorithm()
-    if saved is None:
-        return replay(study, settings, store, "none saved") if history else new_algorithm(study, settings)
+    if not history:
+        return new_algorithm(study, settings)  # a state without generations (deleted: damaged) is not used
+    if saved is None or saved[0] > len(history):
+        return replay(study, settings, store, "none saved")
+    generation, state = saved
     try:
-        algorithm = restore(saved, study)
+        algorithm = restore(state, study)
     except Exception as error:  # another pymoo or cosim-opt wrote it: rebuild it from the evaluations
         return replay(study, settings, store, f"{type(error).__name__}: {error}")
-    algorithm.resumed(minimised(study, store.evaluations(before_generation=len(history) + 1)))
-    return algorithm
+    algorithm.resumed(minimised(study, store.evaluations(before_generation=generation + 1)))
+    return replayed(algorithm, generation, study, settings, store,
+                    f"replaying {settings.algorithm} from its state saved after generation {generation}")
 
 
 def replay(study: Study, settings: Settings, store: Store, why: str) -> Algorithm:
-    """The algorithm from its seed, asked and told every stored generation again: what it
-    asks is deterministic, so every design is in the store and none is simulated again."""
+    """The algorithm from its seed, asked and told every stored generation again."""
+    return replayed(new_algorithm(study, settings), 0, study, settings, store,
+                    f"the optimiser's saved state cannot be read ({why}), and replaying {settings.algorithm} "
+                    f"from seed {settings.seed}")
+
+
+def replayed(algorithm: Algorithm, after: int, study: Study, settings: Settings, store: Store,
+             replaying: str) -> Algorithm:
+    """The algorithm as it was after generation `after`, asked and told the stored generations
+    since: what it asks is deterministic, so every design is in the store and none is
+    simulated again (`replaying`: how it came to be, for the message when one is missing)."""
     history = store.history()
     rule = stopping.rule_for(settings)
-    algorithm = new_algorithm(study, settings)
-    for g in range(len(history)):
+    for g in range(after, len(history)):
         allowance = rule.allowance(history[:g])
         X = algorithm.ask(None if np.isinf(allowance) else int(allowance))
         found = store.known(X)
         if len(X) == 0 or len(found) < len(X):
             raise CosimOptError(
-                f"the optimiser's saved state cannot be read ({why}), and replaying {settings.algorithm} from "
-                f"seed {settings.seed} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "
+                f"{replaying} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "
                 "the store does not hold, so the run cannot continue as it began: resume it with the pymoo "
                 "and cosim-opt versions it was started with, or start a new run")
         algorithm.tell(minimised(study, [found[i] for i in range(len(X))]))

@@ -2,10 +2,13 @@
 in the run store (protocol.Store), stopped by the settings' rule (stopping.py).
 
 A failed simulation is an evaluation with NaN objectives and its reason; no algorithm
-learns from it as if it were a value (algorithms.py says how each sees it). The algorithm's
-state is saved at the end of every generation (a round, for the surrogate), so a run killed
-at any moment resumes from its last generation, re-using every evaluation already stored:
-the same seed gives the same designs, hence the same front as an uninterrupted run. A
+learns from it as if it were a value (algorithms.py says how each sees it). Every generation
+(a round, for the surrogate) is stored as it ends; the algorithm's state with it after the
+first generation, then at most every STATE_EVERY_S seconds (pickling it costs more than a
+fast FMU's simulations) and after the last. A run killed at any moment resumes from its last
+saved state, replaying the generations stored since (algorithms.continued) and re-using every
+evaluation already stored: the same seed gives the same designs, hence the same front as an
+uninterrupted run. A
 run's result is the non-dominated feasible set of every evaluation, reduced to the
 population size by hypervolume.
 
@@ -48,17 +51,23 @@ class Result:
         return np.array([e.x for e in self.front])
 
 
+STATE_EVERY_S = 5.0  # a resume replays at most this much of the optimiser's own work
+
+
 def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
-             on_generation: Callable[[Generation, Settings], None] | None = None) -> Result:
+             on_generation: Callable[[Generation, Settings], None] | None = None,
+             state_every_s: float = STATE_EVERY_S) -> Result:
     """Run (or continue) the settings' algorithm on the study; `runner` simulates, `store` keeps everything."""
     start = time.perf_counter()
     algorithm = continued(study, settings, store)
+    state_saved = -math.inf
     history = store.history()
     rule = stopping.rule_for(settings)
     scale = store.hv_scale()
     waited, simulated = 0.0, 0
     elapsed_before = history[-1].seconds if history else 0.0
     n_objectives = len(study.objectives)
+    recent: dict[bytes, Evaluation] = {}  # the last members and this generation's evaluations, by design
     while (allowance := rule.allowance(history)) > 0:
         X = algorithm.ask(None if math.isinf(allowance) else int(allowance))
         if len(X) == 0:
@@ -68,9 +77,12 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
         done, simulated_now = evaluate_missing(store, runner, X, generation)
         waited += time.perf_counter() - t0
         simulated += simulated_now
-        algorithm.tell(minimised(study, done))
+        told = minimised(study, done)
+        algorithm.tell(told)
         failed = sum(not succeeded(e) for e in done)
-        members = algorithm.members(lambda X: _minimised_known(study, store, X))
+        recent.update((_key(e.x), e) for e in told)
+        members = algorithm.members(lambda X: _known(recent, study, store, X))
+        recent = {_key(e.x): e for e in members}
         front_F = np.array([members[i].f for i in feasible_front(members)]).reshape(-1, n_objectives)
         if scale is None and len(front_F):
             scale = hypervolume_scale(front_F)  # from the first front's worst values: fixed for the run
@@ -83,7 +95,10 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
                             algorithm.model_error)
         history.append(record)
         kept = np.array([e.x for e in members]) if algorithm.keeps_population else np.empty((0, X.shape[1]))
-        store.save_generation(record, kept.reshape(-1, X.shape[1]), algorithm.state())
+        state = None
+        if time.perf_counter() - state_saved >= state_every_s or rule.allowance(history) <= 0:
+            state, state_saved = algorithm.state(), time.perf_counter()
+        store.save_generation(record, kept.reshape(-1, X.shape[1]), state)
         if on_generation is not None:
             on_generation(record, settings)
         if failed == len(done):  # the next generation would fail the same way: stop and say why
@@ -93,9 +108,20 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
                   time.perf_counter() - start, waited, simulated)
 
 
-def _minimised_known(study: Study, store: Store, X: np.ndarray) -> dict[int, Evaluation]:
-    found = store.known(X)
-    return dict(zip(found, minimised(study, list(found.values()))))
+def _key(x: np.ndarray) -> bytes:
+    return np.asarray(x, dtype=float).tobytes()
+
+
+def _known(recent: dict[bytes, Evaluation], study: Study, store: Store, X: np.ndarray) -> dict[int, Evaluation]:
+    """Row of X -> its Evaluation (minimised): from `recent` (an algorithm's members are its last
+    members and what it was told last), else from the store (after a resume)."""
+    keys = [_key(x) for x in X]
+    found = {i: recent[key] for i, key in enumerate(keys) if key in recent}
+    missing = [i for i in range(len(X)) if i not in found]
+    if missing:
+        stored = store.known(X[missing])
+        found.update(zip((missing[j] for j in stored), minimised(study, list(stored.values()))))
+    return found
 
 
 def result_set(study: Study, store: Store, size: int) -> list[Evaluation]:

@@ -1,7 +1,7 @@
 """The seams of the ask/tell loop: what it needs of an algorithm, and of the run store.
 
 The loop (loop.optimise) names no concrete algorithm: anything with this shape runs
-through it, is saved after every generation and resumed from its state.
+through it, is saved every few seconds and resumed from its state.
 """
 from __future__ import annotations
 
@@ -55,8 +55,8 @@ class Store(Protocol):
     def history(self) -> list[Generation]:
         ...
 
-    def last_algorithm(self) -> bytes | None:
-        """The last generation's algorithm state (the only one kept)."""
+    def last_algorithm(self) -> tuple[int, bytes] | None:
+        """(generation, the algorithm's state after it) of the last state saved (the only one kept)."""
         ...
 
     def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
@@ -68,7 +68,8 @@ class Store(Protocol):
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
         ...
 
-    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes) -> None:
+    def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes | None) -> None:
+        """The generation's record and population; the algorithm's state after it unless None."""
         ...
 
     def hv_scale(self) -> np.ndarray | None:
