@@ -2,6 +2,7 @@
 case -> objectives (aggregated over their load cases) and constraints."""
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,13 +36,13 @@ def combine(study: Study, cases: dict[str, dict[str, float]], design: Mapping[st
     Raises SimulationError if any of them is not a finite number: a simulation whose outputs
     overflow a metric (1e200 squared is inf) is a failed design, not a design with an infinite
     objective that the front, its hypervolume and every index downstream would have to carry."""
-    kinds = {**{o.name: "objective" for o in study.objectives}, **{c.name: "constraint" for c in study.constraints}}
     for case, metrics in cases.items():
         for name, value in metrics.items():
-            if not np.isfinite(value):
+            if not math.isfinite(value):
                 on = f" on load case {case}" if study.load_cases else ""
-                raise SimulationError(f"{kinds.get(name, 'metric')} {name} is {value}{on}: the simulation overflowed")
+                raise SimulationError(f"{_kind(study, name)} {name} is {value}{on}: the simulation overflowed")
     values: dict[str, float] = {}
+    items = [*study.objectives, *study.constraints]
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
         for o in study.objectives:
             if not o.derived:
@@ -50,15 +51,23 @@ def combine(study: Study, cases: dict[str, dict[str, float]], design: Mapping[st
             if not constraint.derived:  # the value of the case it is worst on (the first such)
                 values[constraint.name] = max((v[constraint.name] for v in cases.values() if constraint.name in v),
                                               key=constraint.violation)
-        values.update(derived_values([*study.objectives, *study.constraints], design or {}, values))
-        f = np.array([values[o.name] for o in study.objectives])
-        c = np.array([values[k.name] for k in study.constraints])
-        g = np.array([k.violation(value) for k, value in zip(study.constraints, c)])
+        if any(item.derived for item in items):
+            values.update(derived_values(items, design or {}, values))
+        f = [values[o.name] for o in study.objectives]
+        c = [values[k.name] for k in study.constraints]
+        g = [k.violation(value) for k, value in zip(study.constraints, c)]
     for name, value in [*zip([o.name for o in study.objectives], f), *zip([k.name for k in study.constraints], g)]:
-        if not np.isfinite(value):
-            kind = "objective" if kinds[name] == "objective" else "violation of constraint"
+        if not math.isfinite(value):
+            kind = "objective" if _kind(study, name) == "objective" else "violation of constraint"
             raise SimulationError(f"{kind} {name} is {value} over its load cases: the simulation overflowed")
-    return f, c, g
+    return np.array(f, dtype=float), np.array(c, dtype=float), np.array(g, dtype=float)
+
+
+def _kind(study: Study, name: str) -> str:
+    """'objective', 'constraint' or 'metric': what the study calls `name`."""
+    if any(o.name == name for o in study.objectives):
+        return "objective"
+    return "constraint" if any(c.name == name for c in study.constraints) else "metric"
 
 
 def _number(start: str | None) -> float:
@@ -109,6 +118,10 @@ class Evaluator:
                                    if item.output is not None and item.metric is not None
                                    and (not item.load_cases or case.name in item.load_cases)]
                        for case in self.cases}
+        self._outputs = {name: list(dict.fromkeys(output for _, output, _, _ in needs))
+                         for name, needs in self._needs.items()}
+        self._grids = {case.name: grid_of(case) for case in self.cases}
+        self._derived = any(item.derived for item in [*study.objectives, *study.constraints])
 
     def close(self) -> None:
         self.runner.close()
@@ -134,7 +147,7 @@ class Evaluator:
 
     def outputs_of(self, case: str | None = None) -> list[str]:
         """The FMU variables that the objectives and constraints read in a load case."""
-        return list(dict.fromkeys(output for _, output, _, _ in self._needs[self.case(case).name]))
+        return list(self._outputs[self.case(case).name])
 
     def parameters(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, float]:
         """FMU parameter values of design x (None: leave the design variables at their start values),
@@ -159,7 +172,7 @@ class Evaluator:
         cached = self._input_cache.get((load_case.name, positions))
         if cached is None:
             sim = load_case.simulation
-            cached = signals.fmu_inputs(fed, positions, sim.stop_time_s, sim.step_s, grid_of(load_case).times)
+            cached = signals.fmu_inputs(fed, positions, sim.stop_time_s, sim.step_s, self._grids[load_case.name].times)
             self._input_cache[(load_case.name, positions)] = cached
         return cached
 
@@ -169,21 +182,26 @@ class Evaluator:
         (default: those its objectives and constraints read)."""
         load_case = self.case(case)
         names = list(outputs or self.outputs_of(load_case.name))
-        params = self.parameters(x, fixed)
-        inputs, rates = self.input_series(params, load_case.name)
-        grid = grid_of(load_case)
-        samples = self.runner.simulate(grid=grid, parameters=params, inputs=inputs, outputs=names,
-                                       input_rates=rates)
-        return Response(grid.output_times, {n: samples[:, i] for i, n in enumerate(names)})
+        samples = self._simulate(self.parameters(x, fixed), names, load_case)
+        return Response(self._grids[load_case.name].output_times, {n: samples[:, i] for i, n in enumerate(names)})
+
+    def _simulate(self, params: dict[str, float], outputs: list[str], case: LoadCase) -> np.ndarray:
+        """The outputs' samples (a column each) of one simulation of a load case."""
+        inputs, rates = self.input_series(params, case.name)
+        return self.runner.simulate(grid=self._grids[case.name], parameters=params, inputs=inputs, outputs=outputs,
+                                    input_rates=rates)
 
     def case_values(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, dict[str, float]]:
         """Load case -> {objective or constraint name: its metric in that case}; raises on failure."""
+        params = self.parameters(x, fixed)
         values = {}
-        for case in self.cases:
-            response = self.response(x, case=case.name, fixed=fixed)
-            dt = case.simulation.output_interval_s
-            with np.errstate(over="ignore", invalid="ignore"):  # an overflow fails the design in combine()
-                values[case.name] = {name: metric_over(metric, response.outputs[output], dt, window)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow fails the design in combine()
+            for case in self.cases:
+                outputs = self._outputs[case.name]
+                samples = self._simulate(params, outputs, case)
+                column = {output: i for i, output in enumerate(outputs)}
+                dt = case.simulation.output_interval_s
+                values[case.name] = {name: metric_over(metric, samples[:, column[output]], dt, window)
                                      for name, output, metric, window in self._needs[case.name]}
         return values
 
@@ -202,7 +220,7 @@ class Evaluator:
         t0 = time.perf_counter()
         try:
             cases = self.case_values(x, fixed)
-            f, c, g = combine(self.study, cases, self.design_values(x, fixed))
+            f, c, g = combine(self.study, cases, self.design_values(x, fixed) if self._derived else None)
             return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
         except SimulationError as e:
             error, fmi = str(e), FmiFailure(e.function, e.status, e.time_s, tuple(e.log))

@@ -118,8 +118,11 @@ METRICS: dict[str, Callable[[np.ndarray, float], float]] = {
     "integral_square": integral_square, "iso2631_wk_rms": iso2631_wk_rms, "iso2631_vdv": iso2631_vdv}
 # a difference, an integral or a filter means nothing over one sample
 NEEDS_TWO_SAMPLES = frozenset({"peak_to_peak", "integral_abs", "integral_square", "iso2631_wk_rms", "iso2631_vdv"})
-AGGREGATES: dict[str, Callable[[list[float]], float]] = {
+_AGGREGATES: dict[str, Callable[[list[float]], float]] = {
     "max": lambda v: float(np.max(v)), "mean": lambda v: float(np.mean(v)), "sum": lambda v: float(np.sum(v))}
+# one load case's value is its own aggregate (exactly): no numpy call for it
+AGGREGATES: dict[str, Callable[[list[float]], float]] = {
+    name: (lambda v, over=over: float(v[0]) if len(v) == 1 else over(v)) for name, over in _AGGREGATES.items()}
 
 # of the Wk-weighted signal: over a window, the whole record is weighted first, so that the
 # window's value is the steady weighted signal's, not a filter starting up at t0
@@ -128,10 +131,10 @@ _OF_WEIGHTED: dict[str, Callable[[np.ndarray, float], float]] = {"iso2631_wk_rms
 
 def metric_over(name: str, x: np.ndarray, dt: float, window_s: tuple[float, float] | None = None) -> float:
     """The metric `name` of the samples x (every dt from t = 0) within window_s (None: all)."""
-    part = window_slice(len(x), dt, window_s)
     if name in _OF_WEIGHTED:
-        return _OF_WEIGHTED[name](wk_weighted(x, dt)[part], dt)
-    return METRICS[name](np.asarray(x)[part], dt)
+        return _OF_WEIGHTED[name](wk_weighted(x, dt)[window_slice(len(x), dt, window_s)], dt)
+    x = np.asarray(x)
+    return METRICS[name](x if window_s is None else x[window_slice(len(x), dt, window_s)], dt)
 
 
 def window_slice(n: int, dt: float, window_s: tuple[float, float] | None) -> slice:
