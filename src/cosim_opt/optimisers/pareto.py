@@ -31,7 +31,7 @@ def minimised(study: Study, evaluations: list[Evaluation]) -> list[Evaluation]:
 
 def succeeded(e: Evaluation) -> bool:
     """Simulated, with finite objectives and constraints: something an optimiser may learn from."""
-    return e.ok and bool(np.all(np.isfinite(e.f))) and bool(np.all(np.isfinite(e.g)))
+    return e.ok and bool(np.isfinite(e.f).all()) and bool(np.isfinite(e.g).all())
 
 
 def feasible(e: Evaluation) -> bool:
