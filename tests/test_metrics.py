@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim_opt.problem.metrics import METRICS, iso2631_vdv, iso2631_wk_rms, metric_over, window_slice, wk
+from cosim_opt.problem.metrics import AGGREGATES, METRICS, iso2631_vdv, iso2631_wk_rms, metric_over, window_slice, wk
 
 # ISO 2631-1:1997 Table 3 (SPEC section 7): |Wk| at the one-third-octave centre frequencies
 WK_TABLE = {0.5: 0.418, 0.63: 0.459, 0.8: 0.477, 1.0: 0.482, 1.25: 0.485, 1.6: 0.494, 2.0: 0.531,
@@ -119,3 +119,11 @@ def test_a_windowed_weighted_metric_is_the_steady_signals_not_a_filter_starting_
     assert metric_over("iso2631_wk_rms", x, dt, (t0, t1)) == pytest.approx(W * A / math.sqrt(2), rel=0.005)
     assert metric_over("iso2631_vdv", x, dt, (t0, t1)) == pytest.approx(W * A * (3 * (t1 - t0) / 8) ** 0.25, rel=0.005)
     assert metric_over("rms", x, dt, (t0, t1)) == pytest.approx(A / math.sqrt(2), rel=0.005)  # 201 samples, 2 zeros
+
+
+@pytest.mark.parametrize("name, numpy_aggregate", [("max", np.max), ("mean", np.mean), ("sum", np.sum)])
+def test_an_aggregate_over_load_cases_is_numpys_also_for_one_case(name, numpy_aggregate):
+    # the largest of one load case's value takes a shortcut past numpy: numpy's value to the bit
+    for values in ([-0.0], [1e308], [0.1], [0.1, 0.2, 0.3], [3.0, -1.0, 2.5]):
+        got, expected = AGGREGATES[name](values), float(numpy_aggregate(values))
+        assert type(got) is float and np.float64(got).tobytes() == np.float64(expected).tobytes()

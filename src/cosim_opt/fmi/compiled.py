@@ -9,7 +9,7 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 
@@ -74,7 +74,8 @@ def c_arguments(function: str, values: Mapping[str, Any]) -> list[Any]:
             if not isinstance(value, np.ndarray) or value.dtype != arg.dtype or not value.flags.c_contiguous:
                 got = f"{value.dtype} array" if isinstance(value, np.ndarray) else type(value).__name__
                 raise TypeError(f"{function}: {arg.name} must be a C-ordered {arg.dtype} array, not {got}")
-            out.append(ctypes.addressof(_ADDRESS.from_buffer(value)) if value.flags.writeable else value.ctypes.data)
+            out.append(ctypes.addressof(_ADDRESS.from_buffer(cast(Any, value))) if value.flags.writeable
+                       else value.ctypes.data)
         else:
             number = (int, float) if arg.ctype is _DOUBLE else int
             if isinstance(value, bool) or not isinstance(value, number):

@@ -13,7 +13,7 @@ from cosim_opt.problem import signals
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.runner import FmuRunner, Grid
 from cosim_opt.problem.metrics import AGGREGATES, metric_over
-from cosim_opt.problem.objectives import derived_values
+from cosim_opt.problem.objectives import Item, derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
 from cosim_opt.problem.checks import consistency_problems, fmu_problems
 from cosim_opt.problem.study import LoadCase, Study
@@ -42,7 +42,7 @@ def combine(study: Study, cases: dict[str, dict[str, float]], design: Mapping[st
                 on = f" on load case {case}" if study.load_cases else ""
                 raise SimulationError(f"{_kind(study, name)} {name} is {value}{on}: the simulation overflowed")
     values: dict[str, float] = {}
-    items = [*study.objectives, *study.constraints]
+    items: list[Item] = [*study.objectives, *study.constraints]
     with np.errstate(over="ignore", invalid="ignore"):  # checked below
         for o in study.objectives:
             if not o.derived:

@@ -118,11 +118,10 @@ METRICS: dict[str, Callable[[np.ndarray, float], float]] = {
     "integral_square": integral_square, "iso2631_wk_rms": iso2631_wk_rms, "iso2631_vdv": iso2631_vdv}
 # a difference, an integral or a filter means nothing over one sample
 NEEDS_TWO_SAMPLES = frozenset({"peak_to_peak", "integral_abs", "integral_square", "iso2631_wk_rms", "iso2631_vdv"})
-_AGGREGATES: dict[str, Callable[[list[float]], float]] = {
-    "max": lambda v: float(np.max(v)), "mean": lambda v: float(np.mean(v)), "sum": lambda v: float(np.sum(v))}
-# one load case's value is its own aggregate (exactly): no numpy call for it
+# the largest of one load case's value is that value (numpy's sum and mean of -0.0 are 0.0: no shortcut)
 AGGREGATES: dict[str, Callable[[list[float]], float]] = {
-    name: (lambda v, over=over: float(v[0]) if len(v) == 1 else over(v)) for name, over in _AGGREGATES.items()}
+    "max": lambda v: float(v[0]) if len(v) == 1 else float(np.max(v)), "mean": lambda v: float(np.mean(v)),
+    "sum": lambda v: float(np.sum(v))}
 
 # of the Wk-weighted signal: over a window, the whole record is weighted first, so that the
 # window's value is the steady weighted signal's, not a filter starting up at t0
