@@ -4,23 +4,22 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from PIL import Image
 
-matplotlib.use("Agg")  # files only: no screen is assumed
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from cosim_opt.files import atomic_path  # noqa: E402
+from cosim_opt.files import atomic_path
 
 
 def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
                    units: dict[str, str], title: str, descriptions: dict[str, str] | None = None) -> Figure:
     """One panel per variable; series maps a design label to {variable: samples}."""
     names = list(next(iter(series.values())))
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True, squeeze=False)
+    fig = Figure(figsize=(9, 2.6 * len(names)))
+    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
     styles = ["-", "--", ":", "-."]
     for ax, name in zip(axes[:, 0], names):
         for i, (label, values) in enumerate(series.items()):
@@ -39,12 +38,17 @@ def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
     return fig
 
 
-def save(fig: Figure, path: Path) -> None:
-    try:
-        with atomic_path(path) as partial:
-            fig.savefig(partial, dpi=110, format="png")
-    finally:
-        plt.close(fig)
+def save(fig: Figure, path: Path, dpi: float = 110) -> None:
+    """The figure as a PNG file, drawn by Agg (never a screen), written whole or not at all."""
+    fig.set_dpi(dpi)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    pixels = np.asarray(canvas.buffer_rgba())
+    if np.all(pixels[..., 3] == 255):
+        pixels = pixels[..., :3]  # opaque: the alpha channel says nothing and costs a quarter of the encoding
+    with atomic_path(path) as partial:
+        # zlib's fastest level: the encoding in about half the time, the file a few per cent larger
+        Image.fromarray(pixels).save(partial, format="png", compress_level=1)
 
 
 PICK_STYLE: dict[str, Any] = {"marker": "*", "s": 180, "edgecolor": "black", "linewidth": 0.8, "zorder": 5}
@@ -64,7 +68,8 @@ def level_diagrams(columns: list[tuple[str, np.ndarray]], norm: np.ndarray, labe
     n = len(columns)
     ncols = min(4, n)
     nrows = (n + ncols - 1) // ncols
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False, sharey=True)
+    fig = Figure(figsize=(4.2 * ncols, 3.4 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
     for ax, (label, values) in zip(axes.flat, columns):
         ax.scatter(values, norm, s=14, color="tab:blue", alpha=0.7, label="Pareto designs")
         _mark_picks(ax, values, norm, labels)
@@ -86,13 +91,11 @@ def scatter_matrix(F: np.ndarray, names: list[str], labels: dict[str, int], titl
     """Every pair of objectives of the front (lower triangle), the picks marked;
     histograms on the diagonal."""
     k = F.shape[1]
-    fig, axes = plt.subplots(k, k, figsize=(2.6 * k, 2.6 * k), squeeze=False)
+    fig = Figure(figsize=(2.6 * k, 2.6 * k))
+    grid = fig.add_gridspec(k, k)
     for i in range(k):
-        for j in range(k):
-            ax = axes[i, j]
-            if j > i:
-                ax.set_visible(False)
-                continue
+        for j in range(i + 1):  # the lower triangle only: an axes costs as much to make as to draw
+            ax = fig.add_subplot(grid[i, j])
             if i == j:
                 ax.hist(F[:, i], bins=20, color="tab:blue", alpha=0.7)
             else:
@@ -106,8 +109,8 @@ def scatter_matrix(F: np.ndarray, names: list[str], labels: dict[str, int], titl
             if j == 0:
                 ax.set_ylabel(names[i])
             ax.tick_params(labelsize=7)
-    if k > 1:
-        fig.legend(*axes[1, 0].get_legend_handles_labels(), loc="upper right", ncol=len(labels), fontsize=9)
+    if k > 1:  # the picks of the first off-diagonal panel, the only ones labelled
+        fig.legend(loc="upper right", ncol=len(labels), fontsize=9)
     fig.suptitle(title)
     fig.subplots_adjust(left=0.09, right=0.98, top=0.93, bottom=0.08, wspace=0.3, hspace=0.3)
     return fig
@@ -119,10 +122,12 @@ def parallel_coordinates(columns: list[tuple[str, np.ndarray]], labels: dict[str
     data = np.column_stack([c[1] for c in columns])
     lo, hi = data.min(axis=0), data.max(axis=0)
     scaled = np.where(hi > lo, (data - lo) / np.where(hi > lo, hi - lo, 1.0), 0.5)
-    fig, ax = plt.subplots(figsize=(1.3 * len(names) + 3, 5))
+    fig = Figure(figsize=(1.3 * len(names) + 3, 5))
+    ax = fig.subplots()
     x = np.arange(len(names))
-    for row in scaled:
-        ax.plot(x, row, color="tab:blue", alpha=0.15, lw=0.8)
+    # one collection, not a line per design: the same strokes, drawn in one call
+    ax.add_collection(LineCollection([np.column_stack([x, row]) for row in scaled], colors="tab:blue",
+                                     alpha=0.15, linewidths=0.8, capstyle="projecting"))
     for n, (letter, idx) in enumerate(labels.items()):
         ax.plot(x, scaled[idx], color=PICK_COLOURS[n % len(PICK_COLOURS)], lw=2.2, label=letter)
     ax.set_xticks(x)
@@ -138,7 +143,8 @@ def parallel_coordinates(columns: list[tuple[str, np.ndarray]], labels: dict[str
 
 def convergence(generations: np.ndarray, hypervolume: np.ndarray, n_front: np.ndarray, title: str) -> Figure:
     """Hypervolume and size of the non-dominated set per generation."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = Figure(figsize=(8, 4))
+    ax = fig.subplots()
     ax.plot(generations, hypervolume, color="tab:blue", label="hypervolume")
     ax.set_xlabel("generation")
     ax.set_ylabel("hypervolume of the normalised front", color="tab:blue")
@@ -154,8 +160,8 @@ def convergence(generations: np.ndarray, hypervolume: np.ndarray, n_front: np.nd
 def main_effects(X: np.ndarray, Y: np.ndarray, variables: list[str], outputs: list[str], title: str) -> Figure:
     """Each output (rows) against each variable (columns) over the samples."""
     rows, cols = len(outputs), len(variables)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols + 1, 1.8 * rows + 1), squeeze=False, sharex="col",
-                             sharey="row")
+    fig = Figure(figsize=(2.2 * cols + 1, 1.8 * rows + 1))
+    axes = fig.subplots(rows, cols, squeeze=False, sharex="col", sharey="row")
     ok = np.all(np.isfinite(Y), axis=1)
     for i in range(rows):
         for j in range(cols):
@@ -176,7 +182,8 @@ def sensitivity_bars(variables: list[str], total: list[float], total_conf: list[
                      first: list[float] | None, first_conf: list[float] | None, key: str, title: str) -> Figure:
     """The variables of one output sorted by their total index (or mu*), with 95 % confidence bars."""
     order = np.argsort(np.nan_to_num(np.asarray(total, dtype=float), nan=-np.inf))[::-1]
-    fig, ax = plt.subplots(figsize=(1.0 * len(variables) + 3, 3.6))
+    fig = Figure(figsize=(1.0 * len(variables) + 3, 3.6))
+    ax = fig.subplots()
     x = np.arange(len(variables))
     width = 0.4 if first is not None else 0.6
     ax.bar(x - (width / 2 if first is not None else 0), np.asarray(total)[order], width,
