@@ -22,7 +22,7 @@ from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_resp
 from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
-from cosim_opt.outputs import report
+from cosim_opt.outputs import drawing, report
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.names import suggest
@@ -164,6 +164,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     file is written whole or not at all. The time responses the store lacks are simulated on
     `runner` (and stored, if the store is writable)."""
     t0 = time.perf_counter()
+    drawing.start()  # the drawing processes' matplotlib is imported meanwhile
     meta = store.meta()
     settings = meta.settings or Settings()
     members = result_set(study, store, settings.pop_size)

@@ -17,6 +17,7 @@ import numpy as np
 from cosim_opt.files import write_atomic
 from cosim_opt.optimisers.pareto import Picks, normalise, pick
 from cosim_opt.outputs import page
+from cosim_opt.outputs.drawing import Plot, draw_all
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import DesignVariable, Study
 
@@ -194,37 +195,35 @@ def write_history(path: Path, study: Study, history: Sequence[Generation]) -> No
 def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[Generation],
                   responses: dict[str, dict[str, Any]], units: dict[str, str],
                   descriptions: dict[str, str] | None = None) -> list[str]:
-    """The run's PNG figures; returns their file names."""
-    from cosim_opt.outputs import figures as plots
+    """The run's PNG figures (those whose data changed since the last report of run_dir);
+    returns their file names."""
     labels = front.picks.labels()
     obj_cols = [((f"{o.name} [{o.unit}]" if o.unit else o.name) + (" (max)" if o.sense == "max" else ""), front.F[:, i])
                 for i, o in enumerate(study.objectives)]
     dv_cols = [(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter, front.X[:, i])
                for i, d in enumerate(study.design_variables)]
-    figures = {
-        "level_diagrams_objectives.png": plots.level_diagrams(
-            obj_cols, front.picks.norm, labels, f"{study.name}: Level Diagrams of the objectives"),
-        "level_diagrams_design_variables.png": plots.level_diagrams(
-            dv_cols, front.picks.norm, labels, f"{study.name}: Level Diagrams of the design variables"),
-        "scatter_matrix.png": plots.scatter_matrix(
-            front.F, [c[0] for c in obj_cols], labels, f"{study.name}: objectives of the Pareto front"),
-        "parallel_coordinates.png": plots.parallel_coordinates(
-            dv_cols + obj_cols, labels, f"{study.name}: Pareto designs (design variables, then objectives)"),
-        "convergence.png": plots.convergence(
+    plots = [
+        Plot("level_diagrams_objectives.png", "level_diagrams", (
+            obj_cols, front.picks.norm, labels, f"{study.name}: Level Diagrams of the objectives")),
+        Plot("level_diagrams_design_variables.png", "level_diagrams", (
+            dv_cols, front.picks.norm, labels, f"{study.name}: Level Diagrams of the design variables")),
+        Plot("scatter_matrix.png", "scatter_matrix", (
+            front.F, [c[0] for c in obj_cols], labels, f"{study.name}: objectives of the Pareto front")),
+        Plot("parallel_coordinates.png", "parallel_coordinates", (
+            dv_cols + obj_cols, labels, f"{study.name}: Pareto designs (design variables, then objectives)")),
+        Plot("convergence.png", "convergence", (
             np.array([g.number for g in history]), np.array([g.hypervolume for g in history]),
-            np.array([g.n_front for g in history]), f"{study.name}: convergence"),
-    }
+            np.array([g.n_front for g in history]), f"{study.name}: convergence")),
+    ]
     trade_off = list(labels)[-1]
     for case, r in responses.items():  # one figure per load case
         name = "responses_trade_off_vs_reference" + (f"_{case}" if study.load_cases else "") + ".png"
         where = f", load case {case}" if study.load_cases else ""
-        figures[name] = plots.time_responses(
+        plots.append(Plot(name, "time_responses", (
             r["times"], {f"design {trade_off} (trade-off)": r["trade_off"], "reference design": r["reference"]},
             units, f"{study.name}: time responses of design {trade_off} against the reference design{where}",
-            descriptions)
-    for name, fig in figures.items():
-        plots.save(fig, run_dir / name)
-    return list(figures)
+            descriptions)))
+    return draw_all(run_dir, plots)
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
