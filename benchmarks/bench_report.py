@@ -1,27 +1,29 @@
-"""Reporting, before and after the time responses were stored: the paper's default run and a
-second `cosim-opt report` of it, on the code of a git revision before (default fe73feb, the last
-that re-simulated the front in the main process at every report) and on this tree's.
+"""Reporting the paper's default run, on the code of a git revision before (default 8ee9941, the
+last that drew every figure at every report, serially in the main process) and on this tree's.
 
-    python benchmarks/bench_report.py [--generations 30] [--workers 2] [--before fe73feb]
+    python benchmarks/bench_report.py [--generations 30] [--workers 2] [--reports 3] [--before 8ee9941]
 
-Both versions run the same command in turn, on the same FMU build, each as its own process;
-the reporting times are provenance.json's "seconds_reporting". Also prints what the stored
-responses cost the store: a finished paper run (200 generations of 120) must stay under 1 KB
-per evaluation. Goal: the paper's default run reports in <= 3 s on a quiet machine.
+Both versions run the same commands in turn, on the same FMU build, each as its own process:
+the run (its report at the end), then `--reports` rounds of `cosim-opt report` twice: once
+with the figures to draw (this tree's key file .figures.json removed first: what the end of a
+run costs) and once as it comes (this tree's figures are then current). The reporting times are
+provenance.json's "seconds_reporting", medians (min-max). Then a cProfile of this tree's
+`report` with the figures to draw (the main process: the drawing processes are not in it), the
+time-response step alone, and what the stored responses cost the store: a finished paper run
+(200 generations of 120) must stay under 1 KB per evaluation. Goal: the paper's default run
+reports in <= 3 s on a quiet machine.
 
-Measured (30 generations, 2 workers, a 2-core machine shared with other jobs): the response
-step 1.77 s serially in the main process, 1.57 s on the 2 workers (at the end of a run, once),
-0.02 s from the store (every report after); reporting at the end of the run 13.0 -> 9.0 s; a
-second report 7.9 -> 7.7 s, the rest being the figures (matplotlib) and the front's selection.
-Stored responses: 12.4 KB per design, 1.5 MB for the front; 0.88 KB per evaluation projected
-for a finished paper run.
+Measured on 2026-12-16 (30 generations, 2 workers, the 2-core machine shared with three other
+engineers' jobs, load 2-5): see docs/speed.md, "Reporting".
 """
 from __future__ import annotations
 
 import argparse
 import io
+import cProfile
 import json
 import os
+import pstats
 import resource
 import sqlite3
 import subprocess
@@ -32,7 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, build_fmu, interleaved_times, spread
+from common import ROOT, build_fmu, interleaved_times, ratio_spread, spread
 
 CLI = "from cosim_opt.cli import main; raise SystemExit(main())"
 PAPER_EVALUATIONS = 200 * 120
@@ -72,7 +74,7 @@ def responses_step(run_dir: Path, fmu: Path, workers: int, repeats: int) -> dict
     recorded = stored.meta().study
     assert recorded is not None
     with Evaluator(study_from_dict(recorded), fmu) as evaluator:
-        X = np.array([e.x for e in result_set(stored, 120)] + [evaluator.reference_design])
+        X = np.array([e.x for e in result_set(evaluator.study, stored, 120)] + [evaluator.reference_design])
         serial = SerialRunner(evaluator.study, fmu, evaluator)
         processes = ProcessRunner(evaluator.study, fmu, workers)
         try:
@@ -85,6 +87,20 @@ def responses_step(run_dir: Path, fmu: Path, workers: int, repeats: int) -> dict
             processes.close()
             stored.close()
             bare.close()
+
+
+def profile_report(src: Path, run_dir: Path, top: int) -> str:
+    """The costliest calls of one `report` with the figures to draw, in the main process."""
+    (run_dir / ".figures.json").unlink(missing_ok=True)
+    out = run_dir.parent / "report.prof"
+    subprocess.run([sys.executable, "-m", "cProfile", "-o", str(out), "-m", "cosim_opt.cli", "report", str(run_dir)], check=True,
+                   stdout=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(src)})
+    text = io.StringIO()
+    stats = pstats.Stats(str(out), stream=text).strip_dirs().sort_stats("cumulative")
+    stats.print_stats(r"cosim_opt|savefig|_in_processes|result_set|explorer_html", top)
+    return "\n".join(line for line in text.getvalue().splitlines()
+                     if line.strip() and "function calls" not in line and "Ordered by" not in line
+                     and "List reduced" not in line)
 
 
 def seconds_reporting(run_dir: Path) -> float:
@@ -114,34 +130,36 @@ def main() -> None:
     parser.add_argument("--generations", type=int, default=30)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3, help="of the response step alone")
-    parser.add_argument("--before", default="fe73feb", help="git revision of the code to compare with")
+    parser.add_argument("--reports", type=int, default=3, help="rounds of cosim-opt report, each version in turn")
+    parser.add_argument("--top", type=int, default=14, help="lines of the profile")
+    parser.add_argument("--before", default="8ee9941", help="git revision of the code to compare with")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         tmp = Path(folder)
         fmu = build_fmu.build(tmp / "halfcar.fmu")
         sources = {"before": export_source(args.before, tmp / "before"), "after": ROOT / "src"}
         runs = {label: tmp / label / "run" for label in sources}
-        measured: dict[str, dict[str, tuple[float, float, float]]] = {label: {} for label in sources}
-        for step in ("run", "report"):
-            for label, src in sources.items():
-                command = ["run", "--fmu", str(fmu), "--out", str(runs[label]), "--generations",
-                           str(args.generations), "--workers", str(args.workers)] if step == "run" \
-                    else ["report", str(runs[label])]
-                wall, cpu = cosim_opt(src, *command)
-                measured[label][step] = (seconds_reporting(runs[label]), wall, cpu)
-        same_front = (runs["before"] / "pareto.csv").read_bytes() == (runs["after"] / "pareto.csv").read_bytes()
+        steps = ("run", "report, figures to draw", "report, figures current")
+        measured: dict[str, dict[str, list[tuple[float, float, float]]]] = {
+            label: {step: [] for step in steps} for label in sources}
+        for label, src in sources.items():
+            wall, cpu = cosim_opt(src, "run", "--fmu", str(fmu), "--out", str(runs[label]), "--generations",
+                                  str(args.generations), "--workers", str(args.workers))
+            measured[label]["run"].append((seconds_reporting(runs[label]), wall, cpu))
+        for _ in range(args.reports):
+            for step in steps[1:]:
+                for label, src in sources.items():
+                    if step == steps[1]:
+                        (runs[label] / ".figures.json").unlink(missing_ok=True)
+                    wall, cpu = cosim_opt(src, "report", str(runs[label]))
+                    measured[label][step].append((seconds_reporting(runs[label]), wall, cpu))
+        same_front = all((runs["before"] / name).read_bytes() == (runs["after"] / name).read_bytes()
+                         for name in ("pareto.csv", "table2.csv"))
+        profile = profile_report(sources["after"], runs["after"], args.top)
+        print_reporting(args, same_front, measured, profile)
         size, evaluations, responses, blob = store_sizes(runs["after"])
         alone = responses_step(runs["after"], fmu, args.workers, args.repeats)
 
-    print(f"\nthe paper's study, {args.generations} generations of 120, {args.workers} workers "
-          f"(before: {args.before}, after: this tree); the same front: {'yes' if same_front else 'NO'}")
-    print(f"{'':36}{'before':>9}{'after':>9}{'before/after':>14}")
-    for step, what in (("run", "reporting at the end of the run"), ("report", "a second cosim-opt report")):
-        (b, b_wall, b_cpu), (a, a_wall, a_cpu) = measured["before"][step], measured["after"][step]
-        print(f"  {what:34}{b:8.2f}s{a:8.2f}s{b / a:13.1f}x   (seconds_reporting)")
-        print(f"  {'  the whole ' + step + ', wall':34}{b_wall:8.1f}s{a_wall:8.1f}s{b_wall / a_wall:13.1f}x")
-        print(f"  {'  the whole ' + step + ', CPU':34}{b_cpu:8.1f}s{a_cpu:8.1f}s{b_cpu / a_cpu:13.1f}x   "
-              "(every process)")
     print(f"\nthe time-response step alone ({len(alone)} ways, {args.repeats} rounds, interleaved; "
           "median (min-max)):")
     for name, times in alone.items():
@@ -153,6 +171,24 @@ def main() -> None:
     print(f"store: {size / 1e6:.2f} MB for {evaluations} evaluations; a finished paper run of "
           f"{PAPER_EVALUATIONS} evaluations ~ {projected / 1e6:.1f} MB, {projected / PAPER_EVALUATIONS / 1e3:.2f} KB "
           "per evaluation (goal < 1 KB)")
+
+
+def print_reporting(args: argparse.Namespace, same_front: bool,
+                    measured: dict[str, dict[str, list[tuple[float, float, float]]]], profile: str) -> None:
+    """The reporting times side by side, then the profile."""
+    print(f"\nthe paper's study, {args.generations} generations of 120, {args.workers} workers "
+          f"(before: {args.before}, after: this tree); the same pareto.csv and table2.csv: "
+          f"{'yes' if same_front else 'NO'}")
+    print(f"seconds_reporting, median (min-max) of {args.reports} (the run: 1); before/after paired per round")
+    print(f"  {'':26}{'before':>22}{'after':>22}{'before/after':>22}")
+    for step in measured["after"]:
+        before, after = ([m[0] for m in measured[label][step]] for label in measured)
+        print(f"  {step:26}{spread(before, 1.0, 's'):>22}{spread(after, 1.0, 's'):>22}"
+              f"{ratio_spread(before, after):>22}")
+        walls = [[m[1] for m in measured[label][step]] for label in measured]
+        print(f"  {'  the whole command, wall':26}{spread(walls[0], 1.0, 's'):>22}{spread(walls[1], 1.0, 's'):>22}")
+    print(f"\nthis tree's report with the figures to draw, cProfile of the main process (cumulative):\n{profile}",
+          flush=True)
 
 
 if __name__ == "__main__":
