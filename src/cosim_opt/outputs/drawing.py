@@ -10,7 +10,6 @@ import json
 import multiprocessing
 import multiprocessing.forkserver
 import pickle
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -87,12 +86,10 @@ def start() -> None:
 
 def _context() -> multiprocessing.context.BaseContext:
     """Processes forked from a fresh server, never from this process (it may hold a loaded
-    PythonFMU); the server imports matplotlib and this program's main module once, which every
-    process would otherwise import again (multiprocessing prepares each with the main module)."""
+    PythonFMU); the server imports matplotlib and this program's main script once (the
+    `cosim-opt` command's), which every process would otherwise import again."""
     context = multiprocessing.get_context("forkserver")
-    main = getattr(sys.modules["__main__"].__spec__, "name", None) or ""  # python -m NAME
-    context.set_forkserver_preload(["__main__", "cosim_opt.outputs.figures",
-                                    *([main] if main and not main.endswith("__main__") else [])])
+    context.set_forkserver_preload(["__main__", "cosim_opt.outputs.figures"])
     return context
 
 
