@@ -14,7 +14,7 @@ time-response step alone, and what the stored responses cost the store: a finish
 reports in <= 3 s on a quiet machine.
 
 Measured on 2026-12-16 (30 generations, 2 workers, the 2-core machine shared with three other
-engineers' jobs, load 2-5): see docs/speed.md, "Reporting".
+engineers' jobs): see docs/speed.md, under bench_report.py.
 """
 from __future__ import annotations
 
@@ -96,11 +96,9 @@ def profile_report(src: Path, run_dir: Path, top: int) -> str:
     subprocess.run([sys.executable, "-m", "cProfile", "-o", str(out), "-m", "cosim_opt.cli", "report", str(run_dir)], check=True,
                    stdout=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(src)})
     text = io.StringIO()
-    stats = pstats.Stats(str(out), stream=text).strip_dirs().sort_stats("cumulative")
-    stats.print_stats(r"cosim_opt|savefig|_in_processes|result_set|explorer_html", top)
-    return "\n".join(line for line in text.getvalue().splitlines()
-                     if line.strip() and "function calls" not in line and "Ordered by" not in line
-                     and "List reduced" not in line)
+    pstats.Stats(str(out), stream=text).sort_stats("cumulative").print_stats(r"cosim_opt/(?!cli)", top)
+    return "\n".join(line.replace(str(src) + "/", "") for line in text.getvalue().splitlines()
+                     if "(" in line and "cosim_opt/" in line and "List reduced" not in line)
 
 
 def seconds_reporting(run_dir: Path) -> float:
