@@ -335,3 +335,15 @@ def test_a_study_asking_for_jacobi_gets_it(native: dict[str, Path], tmp_path: Pa
         with Evaluator(study, ssp) as evaluator:
             assert evaluator.runner.loop_info["master"] == master
             assert evaluator.objectives(np.array([0.9]))[0] == pytest.approx(area, rel=1e-12)
+
+
+def test_table2_sets_the_papers_values_beside_the_papers_question_only() -> None:
+    """The split half car asks the paper's question under other names; the semi-active study
+    (other design variables) does not, whatever its objectives are called."""
+    from cosim_opt.outputs.report import is_paper_study
+    from cosim_opt.problem.study import load_study, paper_study
+
+    examples = Path(__file__).parent.parent / "examples"
+    assert is_paper_study(paper_study())
+    assert is_paper_study(load_study(examples / "halfcar_split.toml"))
+    assert not is_paper_study(load_study(examples / "semi_active.toml"))

@@ -19,7 +19,7 @@ from cosim_opt.optimisers.pareto import Picks, normalise, pick
 from cosim_opt.outputs import page
 from cosim_opt.outputs.drawing import Plot, draw_all
 from cosim_opt.problem.records import Evaluation, Generation
-from cosim_opt.problem.study import DesignVariable, Study
+from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
 PAPER_TABLE_2 = {
@@ -129,7 +129,11 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference:
 
 
 def is_paper_study(study: Study) -> bool:
-    return [o.name for o in study.objectives] == ["J1", "J2", "J3", "J4"]
+    """The paper's question, whatever the model calls its variables (halfcar.fmu, or the split
+    half car's components): J1..J4 over the paper's six design variables, by their bounds."""
+    paper = paper_study()
+    return [o.name for o in study.objectives] == [o.name for o in paper.objectives] and \
+        [(d.low, d.high) for d in study.design_variables] == [(d.low, d.high) for d in paper.design_variables]
 
 
 def write_summary(run_dir: Path, study: Study, rows: list[dict[str, Any]]) -> str:
