@@ -1,6 +1,8 @@
 """cosim-opt in a process of its own, killed at a chosen moment: for the tests of resuming."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import os
 import signal
 import sqlite3
@@ -11,7 +13,7 @@ from pathlib import Path
 
 
 def rows(run_dir: Path, sql: str) -> list:
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         return db.execute(sql).fetchall()
 
 

@@ -2,6 +2,8 @@
 store keeps, damaged and read-only stores, the lock's race, stale partial files, plan sizes."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import fcntl
 import json
 import os
@@ -132,7 +134,7 @@ def test_a_store_of_the_old_code_is_read_without_being_written_and_migrated_on_r
 
 
 def test_a_version_1_store_reads_with_its_one_constraint_value_as_a_list(tmp_path):
-    with sqlite3.connect(tmp_path / "run.sqlite") as db:  # the schema before versions were written
+    with closing(sqlite3.connect(tmp_path / "run.sqlite")) as db, db:  # the schema before versions were written
         db.executescript("""
             CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
             CREATE TABLE evaluations (id INTEGER PRIMARY KEY, generation INTEGER NOT NULL, x_key TEXT NOT NULL,
@@ -152,7 +154,7 @@ def test_a_version_1_store_reads_with_its_one_constraint_value_as_a_list(tmp_pat
 
 def test_a_store_of_a_newer_version_is_refused_by_name(tmp_path):
     RunStore(tmp_path, create=True).close()
-    with sqlite3.connect(tmp_path / "run.sqlite") as db:
+    with closing(sqlite3.connect(tmp_path / "run.sqlite")) as db, db:
         db.execute("UPDATE meta SET value = '9' WHERE key = 'schema'")
     with pytest.raises(CosimOptError, match="newer cosim-opt.*schema 9"):
         RunStore(tmp_path)
@@ -162,7 +164,7 @@ def test_a_store_of_a_newer_version_is_refused_by_name(tmp_path):
 @pytest.mark.parametrize("cell", ["NULL", "'\"fast\"'", "'{\"J1\": 1}'"])
 def test_a_damaged_objective_cell_names_its_row_and_the_way_out(tmp_path, cell):
     run_dir = synthetic_run(tmp_path / "r")
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         db.execute(f"UPDATE evaluations SET f = {cell} WHERE id = 4")
     with pytest.raises(CosimOptError) as error:
         RunStore(run_dir).evaluations()
@@ -173,7 +175,7 @@ def test_a_damaged_objective_cell_names_its_row_and_the_way_out(tmp_path, cell):
 
 def test_a_store_without_generations_says_what_it_holds_and_what_resume_does(tmp_path, capsys):
     run_dir = synthetic_run(tmp_path / "r", evaluations=240)
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         db.execute("DELETE FROM generations")
     assert main(["report", str(run_dir)]) == 1
     err = capsys.readouterr().err
@@ -183,7 +185,7 @@ def test_a_store_without_generations_says_what_it_holds_and_what_resume_does(tmp
 
 def test_a_store_without_its_study_says_it_is_damaged_not_stillborn(tmp_path, capsys):
     run_dir = synthetic_run(tmp_path / "r", evaluations=240)
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         db.execute("DELETE FROM meta WHERE key = 'study'")
     for command in ("report", "resume", "export"):
         extra = ["--design", "A", "--out", str(tmp_path / "e.ssv")] if command == "export" else []

@@ -1,6 +1,8 @@
 """Failing designs never end a run; bad input is refused at the door."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import sqlite3
 import tempfile
 import zipfile
@@ -21,7 +23,7 @@ def test_a_faulty_fmu_costs_only_its_failing_designs(faulty_fmu, tmp_path, capsy
     out = tmp_path / "run"
     assert main(["run", "--fmu", str(faulty_fmu), "--study", str(FMUS / "faulty.toml"), "--out", str(out),
                  "--pop-size", "24", "--generations", "3", "--seed", "2", "--workers", "2"]) == 0
-    with sqlite3.connect(out / "run.sqlite") as db:
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         rows = db.execute("SELECT x, status, error, f FROM evaluations").fetchall()
     import json
     by_status = {}

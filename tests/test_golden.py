@@ -3,6 +3,8 @@ layers (tests/golden/, written by tests/golden/make_golden.py at commit 58a16ad)
 code gives today, and the stores it wrote still open, resume and report."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import csv
 import json
 import shutil
@@ -30,7 +32,7 @@ def old_store(name: str, tmp_path: Path, fmu: Path) -> Path:
     rebuild differs from the recorded one only in its archive's timestamps)."""
     run_dir = tmp_path / name
     shutil.copytree(GOLDEN / "stores" / name, run_dir)
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         db.executemany("UPDATE meta SET value = ? WHERE key = ?",
                        [(json.dumps(str(fmu)), "fmu"), (json.dumps(sha256_of(fmu)), "fmu_sha256")])
     return run_dir
@@ -63,5 +65,5 @@ def test_a_killed_run_of_the_old_code_resumes_to_the_golden_front(halfcar_fmu, t
     run_dir = old_store("killed", tmp_path, halfcar_fmu)
     assert cli.main(["resume", str(run_dir), "--workers", "0"]) == 0
     assert (run_dir / "pareto.csv").read_text() == (GOLDEN / "run" / "pareto.csv").read_text()
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         assert db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0] == 64  # none simulated twice

@@ -3,6 +3,8 @@ written, paths that mean the same from any folder, and no traceback for a user's
 or an environment problem."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import json
 import os
 import resource
@@ -31,7 +33,7 @@ def cosim_opt(*args: str, **kwargs) -> subprocess.CompletedProcess:
 
 
 def count(run_dir: Path, sql: str):
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         return db.execute(sql).fetchone()[0]
 
 
@@ -125,7 +127,7 @@ def test_a_second_command_on_a_running_run_is_refused_and_two_resumes_never_both
 
 
 def test_a_pid_left_in_the_store_does_not_keep_a_run_from_resuming(copy):
-    with sqlite3.connect(copy / "run.sqlite") as db:  # "running", by a process that exists (this one)
+    with closing(sqlite3.connect(copy / "run.sqlite")) as db, db:  # "running", by a process that exists (this one)
         db.execute("""UPDATE meta SET value = '"running"' WHERE key = 'state'""")
         db.execute("INSERT OR REPLACE INTO meta VALUES ('pid', ?)", (json.dumps(os.getpid()),))
     assert main(["resume", str(copy)]) == 0

@@ -1,6 +1,8 @@
 """Load cases, objectives aggregated over them, constraints: from one study file, for any FMU."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import csv
 import dataclasses
 import json
@@ -114,7 +116,7 @@ def test_a_constrained_run_shows_feasible_designs_only_with_their_constraints(ri
     for r in rows:
         assert float(r["rattle_front"]) <= 0.075 and float(r["rattle_rear"]) <= 0.075
         assert float(r["contact_front"]) >= 600.0 and float(r["contact_rear"]) >= 600.0
-    with sqlite3.connect(ride_run / "run.sqlite") as db:
+    with closing(sqlite3.connect(ride_run / "run.sqlite")) as db, db:
         stored = db.execute("SELECT x, c, g, cases FROM evaluations WHERE status = 'ok'").fetchall()
     infeasible = [1 for _, _, g, _ in stored if max(json.loads(g)) > 0]
     assert infeasible, "the constraints never bit: the test shows nothing"

@@ -3,6 +3,8 @@ fmi2Fatal, infinite outputs, a crash that kills two workers; and input derivativ
 reach the FMU with the right values."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import json
 import sqlite3
 from pathlib import Path
@@ -51,7 +53,7 @@ def test_a_run_over_the_native_fmu_stores_every_failure_and_finishes(native_fmu,
     out = tmp_path / "run"
     assert main(["run", "--fmu", str(native_fmu), "--study", str(STUDY), "--out", str(out),
                  "--pop-size", "24", "--generations", "2", "--seed", "3", "--workers", "2"]) == 0
-    with sqlite3.connect(out / "run.sqlite") as db:
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         rows = db.execute("SELECT x, status, error FROM evaluations").fetchall()
     regions = {}
     for x, status, error in rows:
@@ -60,7 +62,7 @@ def test_a_run_over_the_native_fmu_stores_every_failure_and_finishes(native_fmu,
     assert {s for s, _ in regions[4]} == {"ok"}
     for region in range(4):
         assert {s for s, _ in regions.get(region, {("failed", "")})} == {"failed"}
-    with sqlite3.connect(out / "run.sqlite") as db:  # the failure's facts in columns, not in its text
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:  # the failure's facts in columns, not in its text
         fmi = db.execute("SELECT x, fmi_function, fmi_status, fmi_time, fmi_log FROM evaluations "
                          "WHERE status = 'failed'").fetchall()
     by_region = {min(int(json.loads(x)[0] / 0.2), 4): (f, st, t, json.loads(log or "[]")) for x, f, st, t, log in fmi}

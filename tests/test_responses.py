@@ -2,6 +2,8 @@
 simulation to the bit; a second report simulates nothing; a store it cannot write stays as it was."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import json
 import shutil
 import sqlite3
@@ -84,7 +86,7 @@ def assert_equal_to_new_simulations(explorer: dict, X: np.ndarray) -> None:
 
 
 def stored_keys(run_dir: Path) -> set[str]:
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         return {key for (key,) in db.execute("SELECT x_key FROM responses")}
 
 
@@ -147,7 +149,7 @@ def test_a_damaged_or_foreign_stored_response_counts_as_missing(tmp_path):
 def test_an_older_store_reads_without_responses_and_migrates_when_opened_to_write(tmp_path):
     run_dir = tmp_path / "old"
     shutil.copytree(GOLDEN_STORES / "finished", run_dir)
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         assert int(db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()[0]) < SCHEMA_VERSION
     before = (run_dir / "run.sqlite").read_bytes()
     reader = RunStore(run_dir)
@@ -155,7 +157,7 @@ def test_an_older_store_reads_without_responses_and_migrates_when_opened_to_writ
     reader.close()
     assert (run_dir / "run.sqlite").read_bytes() == before
     RunStore(run_dir, write=True).close()
-    with sqlite3.connect(run_dir / "run.sqlite") as db:
+    with closing(sqlite3.connect(run_dir / "run.sqlite")) as db, db:
         assert db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == (str(SCHEMA_VERSION),)
         assert db.execute("SELECT COUNT(*) FROM responses").fetchone() == (0,)
 
@@ -167,7 +169,7 @@ def test_a_runs_workers_store_the_half_cars_responses_and_report_and_resume_simu
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(out), "--pop-size", "12", "--generations", "2",
                  "--seed", "3", "--workers", "2"]) == 0
     store = RunStore(out)
-    with sqlite3.connect(out / "run.sqlite") as db:
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         front = np.array([np.frombuffer(bytes.fromhex(key), dtype="<f8") for (key,) in
                           db.execute("SELECT DISTINCT x_key FROM responses")])
     with Evaluator(paper_study(), halfcar_fmu) as evaluator:

@@ -2,6 +2,8 @@
 the Dask runner survives the death of any worker, whenever and however it joined."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import dataclasses
 import os
 import signal
@@ -59,7 +61,7 @@ def test_a_surrogate_run_on_dask_batches_for_the_cluster_and_gives_the_serial_an
     surrogate = ["--algorithm", "surrogate", "--max-evaluations", "44", "--seed", "2"]
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "d"), *surrogate,
                  "--dask", cluster.scheduler_address]) == 0
-    with sqlite3.connect(tmp_path / "d" / "run.sqlite") as db:
+    with closing(sqlite3.connect(tmp_path / "d" / "run.sqlite")) as db, db:
         settings = json.loads(db.execute("SELECT value FROM meta WHERE key = 'settings'").fetchone()[0])
     assert settings["batch_size"] == 4  # two designs per cluster worker, at least 4
     assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "s"), *surrogate, "--workers", "0",
@@ -77,7 +79,7 @@ def stored(store) -> int:
     if not store.exists():
         return 0
     try:
-        with sqlite3.connect(store) as db:
+        with closing(sqlite3.connect(store)) as db, db:
             return db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
     except sqlite3.OperationalError:
         return 0
@@ -104,7 +106,7 @@ def test_the_only_dask_worker_killed_mid_run_is_restarted_and_costs_nothing_but_
     killer.join()
     assert pid not in worker_pids(address).values()  # the nanny really started a new one
     assert (tmp_path / "k" / "pareto.csv").read_bytes() == serial_front
-    with sqlite3.connect(tmp_path / "k" / "run.sqlite") as db:
+    with closing(sqlite3.connect(tmp_path / "k" / "run.sqlite")) as db, db:
         assert db.execute("SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations").fetchone() == (96, 96)
 
 

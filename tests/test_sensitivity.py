@@ -3,6 +3,8 @@ half car's indices stable between seeds, Morris, designs of experiments, failure
 with a warning, and an analysis that resumes after a kill."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import csv
 import math
 import sqlite3
@@ -48,7 +50,7 @@ def test_the_ishigami_functions_indices_are_found_within_their_confidence_interv
     assert "Global sensitivity analysis" in (out / "report.html").read_text()
     err = capsys.readouterr().err
     assert "sensitivity sobol:   5120/5120 samples" in err and "ev/s" in err  # the progress line
-    with sqlite3.connect(out / "run.sqlite") as db:  # every evaluation stored
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:  # every evaluation stored
         assert db.execute("SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations").fetchone() == (5120, 5120)
 
 
@@ -90,7 +92,7 @@ def test_failed_samples_are_left_out_with_their_blocks_and_a_warning(faulty_fmu,
     assert main(["sensitivity", "--fmu", str(faulty_fmu), "--study", str(tmp_path / "s.toml"), "--method", "sobol",
                  "--samples", "64", "--workers", "0", "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    with sqlite3.connect(out / "run.sqlite") as db:
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         failed = db.execute("SELECT COUNT(*) FROM evaluations WHERE status != 'ok'").fetchone()[0]
     assert failed > 0 and f"warning: {failed} samples failed;" in err and "left out of the analysis" in err
     assert len(read(out / "sensitivity.csv")) == 4  # f1, f2 x p1, p2: still analysed
@@ -101,11 +103,11 @@ def test_a_killed_analysis_resumes_to_the_same_indices_without_simulating_twice(
     assert main([*args, "--out", str(tmp_path / "whole")]) == 0
     out = tmp_path / "killed"
     kill_when([*args, "--out", str(out)], out, "SELECT COUNT(*) FROM evaluations", 600)
-    with sqlite3.connect(out / "run.sqlite") as db:
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         before = db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
     assert 600 <= before < 2048 and not (out / "sensitivity.csv").exists()
     assert main(["resume", str(out)]) == 0
-    with sqlite3.connect(out / "run.sqlite") as db:
+    with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         assert db.execute("SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations").fetchone() == (2048, 2048)
     assert (out / "sensitivity.csv").read_bytes() == (tmp_path / "whole" / "sensitivity.csv").read_bytes()
     (out / "sensitivity.csv").unlink()

@@ -1,6 +1,8 @@
 """Nothing lost: the run store, resume after SIGKILL, refusals, the runs listing, report."""
 from __future__ import annotations
 
+from contextlib import closing
+
 import os
 import shutil
 import sqlite3
@@ -61,13 +63,13 @@ def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulat
 
 
 def test_runs_lists_state_generation_evaluations_and_best(uninterrupted, capsys):
-    with sqlite3.connect(uninterrupted / "run.sqlite") as db:  # a run whose process is gone
+    with closing(sqlite3.connect(uninterrupted / "run.sqlite")) as db, db:  # a run whose process is gone
         db.execute("""UPDATE meta SET value = '"running"' WHERE key = 'state'""")
         db.execute("UPDATE meta SET value = '999999999' WHERE key = 'pid'")
     assert cli("runs", str(uninterrupted.parent)) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if str(uninterrupted) in x)
     assert "interrupted" in line and " 6 " in line and "180" in line and "J1" in line
-    with sqlite3.connect(uninterrupted / "run.sqlite") as db:
+    with closing(sqlite3.connect(uninterrupted / "run.sqlite")) as db, db:
         db.execute("""UPDATE meta SET value = '"finished"' WHERE key = 'state'""")
 
 
@@ -100,7 +102,10 @@ def test_report_rebuilds_the_outputs_from_the_store(uninterrupted, tmp_path):
 def test_a_run_on_a_read_only_file_system_is_listed_reported_elsewhere_and_exported(
         uninterrupted, tmp_path, monkeypatch, capsys):
     run_dir = tmp_path / "runs" / "read-only"
-    shutil.copytree(uninterrupted, run_dir)
+    # a finished run as a read-only medium holds it: its journal folded in, no -wal or -shm beside it
+    with closing(sqlite3.connect(uninterrupted / "run.sqlite")) as db:
+        db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    shutil.copytree(uninterrupted, run_dir, ignore=shutil.ignore_patterns("*-wal", "*-shm"))
     (run_dir / "run.sqlite").chmod(0o444)
     before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
     real = os.access  # root may write anywhere: the read-only file system is what os.access says
