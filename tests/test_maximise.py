@@ -197,6 +197,8 @@ def test_table_2_and_the_explorer_show_the_own_values_and_rank_the_maximised_bes
     reference = Evaluation(front.X[0], front.F[0], "ok", None, 0.0)
     rows = report.summary_rows(MAXIMISED, front, front.X[0], reference)
     assert [r["meaning"] for r in rows] == ["min f0", "max f1", "trade-off", "the FMU's start values"]
+    of_a_system = report.summary_rows(dataclasses.replace(MAXIMISED, fmu="car.ssp"), front, front.X[0], reference)
+    assert of_a_system[-1]["meaning"] == "the system's bound values"  # an SSP system's reference design
     assert rows[1]["f1"] == front.F[:, 1].max()
     assert rows[-1][report.NORM] == pytest.approx(float(front.picks.norm[0]))  # the norm of a design, own values in
     pareto_text = report.write_pareto_csv(tmp_path / "pareto.csv", MAXIMISED, front)

@@ -19,6 +19,7 @@ from cosim_opt.optimisers.pareto import Picks, normalise, pick
 from cosim_opt.outputs import page
 from cosim_opt.outputs.drawing import Plot, draw_all
 from cosim_opt.problem.records import Evaluation, Generation
+from cosim_opt.fmi.system import is_system
 from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
@@ -121,7 +122,8 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference:
                      **dict(zip(constraints, front.C[i].tolist())),
                      **{d.parameter: _value(d, v) for d, v in zip(study.design_variables, front.X[i])}})
     rows.append({"design": "reference",
-                 "meaning": "the FMU's start values" + ("" if reference.feasible else " (violates a constraint)"),
+                 "meaning": ("the system's bound values" if is_system(study.fmu or "") else "the FMU's start values")
+                 + ("" if reference.feasible else " (violates a constraint)"),
                  **dict(zip(names, reference.f.tolist())), NORM: front.norm_of(reference.f),
                  **dict(zip(constraints, reference.c.tolist())),
                  **{d.parameter: _value(d, v) for d, v in zip(study.design_variables, reference_x)}})
