@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from cosim_opt.errors import FmuError
 from cosim_opt.fmi.model import Variable, describe_fmu, read_variables
 from cosim_opt.fmi.runner import FmuRunner, loop_info_of
 from cosim_opt.fmi.system import is_system, read_system
-from cosim_opt.fmi.system_runner import MASTERS, SystemRunner
+from cosim_opt.fmi.system_runner import MASTERS, SystemRunner, system_loop_info
 
 ModelRunner = FmuRunner | SystemRunner
 
@@ -40,12 +39,6 @@ def loop_info_for(path: str | Path, master: str | None = None) -> dict[str, Any]
         return loop_info_of(describe_fmu(path))
     system = read_system(path)
     try:
-        infos = [loop_info_of(c.model_description) for c in system.components.values()]
-        if not infos:
-            raise FmuError(f"{path}: the system has no components")
-        orders = [i["input_derivatives"] for i in infos if i["input_derivatives"]]
-        return {**infos[0], "fmi_version": " and ".join(sorted({i["fmi_version"] for i in infos})),
-                "input_derivatives": min(orders) if orders else 0, "master": master or MASTERS[0],
-                "components": system.order()}
+        return system_loop_info(system, master)
     finally:
         system.close()

@@ -20,6 +20,7 @@ import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -60,9 +61,10 @@ class Component:
     def is_pythonfmu(self) -> bool:
         return "pythonfmu" in (self.model_description.generationTool or "").lower()
 
+    @cached_property
     def feedthrough(self) -> dict[str, set[str]]:
         """Output name -> the inputs it depends on directly (a model structure that lists no
-        dependencies means, as FMI says, all of them)."""
+        dependencies means, as FMI says, all of them); read once per component."""
         inputs = {n for n, v in self.variables.items() if v.causality == "input"}
         out: dict[str, set[str]] = {}
         for unknown in self.model_description.outputs:
@@ -120,7 +122,7 @@ class System:
         for start, end in ((c.start, c.end) for c in self.connections):
             producer, output = split_name(start)
             consumer = split_name(end)[0]
-            if producer != consumer and self.components[producer].feedthrough().get(output):
+            if producer != consumer and self.components[producer].feedthrough.get(output):
                 after[consumer].add(producer)
         order: list[str] = []
         while len(order) < len(names):
@@ -134,7 +136,7 @@ class System:
         for c in self.connections:
             edges.setdefault(c.start, []).append(c.end)
         for comp in self.components.values():
-            for output, inputs in comp.feedthrough().items():
+            for output, inputs in comp.feedthrough.items():
                 for i in sorted(inputs):
                     edges.setdefault(f"{comp.name}.{i}", []).append(f"{comp.name}.{output}")
         state: dict[str, int] = {}  # 1 on the current path, 2 done

@@ -87,9 +87,11 @@ class Wiring:
 
 
 def plan_system(grid: Grid, wiring: Sequence[Wiring], external: dict[str, np.ndarray],
-                rates: dict[str, tuple[np.ndarray, ...]], *, second_order: bool) -> SystemPlan:
+                rates: dict[str, tuple[np.ndarray, ...]]) -> SystemPlan:
     """external: signal name -> its value at every communication point; rates: signal name ->
-    (ramp slopes, initial slopes, curvatures) as signals.fmu_inputs gives them."""
+    (ramp slopes, initial slopes, curvatures) as signals.fmu_inputs gives them. An external
+    signal feeds one input: its derivatives are those its component takes (the initial slope
+    and curvature at interpolation 2, the ramp's slope at 1)."""
     names = list(external)
     for w in wiring:
         names += [s for _, s, _ in w.inputs if s not in names]
@@ -100,10 +102,12 @@ def plan_system(grid: Grid, wiring: Sequence[Wiring], external: dict[str, np.nda
     D1, D2 = np.zeros_like(S), np.zeros_like(S)
     for name, values in external.items():
         S[:, column[name]] = values
-        if name in rates:
-            ramp, initial, curvature = rates[name]
-            D1[:, column[name]] = initial if second_order else ramp
-            D2[:, column[name]] = curvature if second_order else 0.0
+    for w in wiring:
+        for _, name, kind in w.inputs:
+            if kind == EXTERNAL and name in rates:
+                ramp, initial, curvature = rates[name]
+                D1[:, column[name]] = initial if w.interpolation == 2 else ramp
+                D2[:, column[name]] = curvature if w.interpolation == 2 else 0.0
     plans = tuple(ComponentPlan(
         w.name, grid, w.version, w.interpolation,
         np.array([vr for vr, _, _ in w.inputs], dtype=np.uint32),

@@ -30,6 +30,21 @@ from cosim_opt.fmi.system_loop import (EXTERNAL, FRESH, PAST, ComponentFailed, S
 MASTERS = ("gauss-seidel", "jacobi")
 
 
+def system_loop_info(system: System, master: str | None = None, *, compiled: bool = True,
+                     second_order: dict[str, bool] | None = None, fmu_logging: bool | None = None) -> dict[str, Any]:
+    """As fmi.runner.loop_info_of, for a system: the loop, its FMI versions, the lowest input
+    derivative order a component gets (second_order: per component, False where refused), and
+    the master with the stepping order."""
+    library, why_not = compiled_loop() if compiled else (None, "asked for")
+    orders = [2 if (second_order or {}).get(c.name, True) else 1 for c in system.components.values()
+              if c.interpolates_inputs]
+    return {"loop": "compiled" if library is not None else "python", "reason": None if library is not None else why_not,
+            "fmi_version": " and ".join(sorted({c.model_description.fmiVersion for c in system.components.values()})),
+            "input_derivatives": min(orders) if orders else 0,
+            "fmu_logging": fmu_logging_requested() if fmu_logging is None else fmu_logging,
+            "master": master or MASTERS[0], "components": system.order()}
+
+
 class SystemRunner:
     """A system of FMUs, opened once per process and reset per simulation."""
 
@@ -59,6 +74,7 @@ class SystemRunner:
         self.second_order = {name: True for name in self.order}  # until a component refuses them
         self._python_reason: str | None = None
         self._at = ""
+        self._wirings: dict[tuple[Any, ...], tuple[list[Wiring], list[str]]] = {}
 
     # -- what it is ----------------------------------------------------------------
     @property
@@ -71,13 +87,11 @@ class SystemRunner:
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        library, why_not = compiled_loop() if self.use_compiled_loop else (None, "asked for")
-        orders = [2 if self.second_order[n] else 1 for n in self.order if self.components[n].interpolates_inputs]
-        versions = sorted({c.model_description.fmiVersion for c in self.components.values()})
-        return {"loop": "compiled" if library is not None and self._python_reason is None else "python",
-                "reason": self._python_reason or (None if library is not None else why_not),
-                "fmi_version": " and ".join(versions), "input_derivatives": min(orders) if orders else 0,
-                "fmu_logging": self.debug_logging, "master": self.master, "components": list(self.order)}
+        info = system_loop_info(self.system, self.master, compiled=self.use_compiled_loop,
+                                second_order=self.second_order, fmu_logging=self.debug_logging)
+        if self._python_reason is not None:
+            info.update(loop="python", reason=self._python_reason)
+        return info
 
     def step_problems(self, step_s: float) -> list[str]:
         """A step that is no whole multiple of a component's fixed step, per component."""
@@ -120,7 +134,7 @@ class SystemRunner:
                     ins.append((v.value_reference, source, FRESH if fresh else PAST))
             wanted = [s for s in dict.fromkeys([*self.sources.values(), *read_as]) if split_name(s)[0] == name]
             outs = tuple((runner.variables[split_name(s)[1]].value_reference, s) for s in wanted if s not in inputs)
-            feedthrough = component.feedthrough()
+            feedthrough = component.feedthrough
             refresh = tuple((vr, s) for vr, s in outs if feedthrough.get(split_name(s)[1]))
             wiring.append(Wiring(name, component.version, interpolation, tuple(ins), outs, refresh))
         return wiring, read_as
@@ -132,11 +146,12 @@ class SystemRunner:
         if fed_twice:
             raise FmuError(f"{', '.join(fed_twice)}: connected in {self.path.name} and fed by the study; "
                            "an input takes one source")
-        wiring, read_as = self.wiring(list(inputs), outputs)
+        key = (tuple(inputs), tuple(outputs), tuple(self.second_order.values()))
+        if key not in self._wirings:  # the same names design after design: wired once
+            self._wirings[key] = self.wiring(list(inputs), outputs)
+        wiring, read_as = self._wirings[key]
         rates = {k: v for k, v in (input_rates or {}).items() if k in inputs}
-        plan = plan_system(grid, wiring, {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates,
-                           second_order=True)
-        plan = self._with_first_order_where_refused(plan, rates)
+        plan = plan_system(grid, wiring, {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates)
         self._at = ""  # the component whose call is under way, for the failure's message
         try:
             fmus = []
@@ -164,19 +179,6 @@ class SystemRunner:
             raise SimulationError(f"simulation of {self.path.name} produced non-finite values in {', '.join(bad)}",
                                   self._log())
         return Y
-
-    def _with_first_order_where_refused(self, plan: SystemPlan, rates: dict[str, tuple[np.ndarray, ...]]
-                                        ) -> SystemPlan:
-        """Components that refused second derivatives get the ramp's slope for external inputs."""
-        refused = {c.name for c in plan.components if c.interpolation == 1}
-        if not refused:
-            return plan
-        for c in plan.components:
-            if c.name in refused:
-                for s, kind in zip(c.in_signal.tolist(), c.in_kind.tolist()):
-                    if kind == EXTERNAL and plan.signals[s] in rates:
-                        plan.D1[:, s], plan.D2[:, s] = rates[plan.signals[s]][0], 0.0
-        return plan
 
     def _initialise(self, fmus: list[Any], plan: SystemPlan, grid: Grid, parameters: dict[str, float]) -> None:
         """Bound and designed values set, every component through initialisation mode, the
