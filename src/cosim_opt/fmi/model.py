@@ -81,6 +81,13 @@ def variable_lines(variables: Mapping[str, Variable]) -> list[str]:
     return lines
 
 
+def unsafe_members(names: list[str]) -> list[str]:
+    """The members of an archive (an FMU, an SSP) that would land outside its folder when
+    extracted: absolute paths, '..', drive letters."""
+    return [n for n in names if n.startswith(("/", "\\")) or ".." in n.replace("\\", "/").split("/")
+            or (len(n) > 1 and n[1] == ":")]
+
+
 def check_archive(path: Path) -> None:
     """Refuse, before anything is extracted, an FMU that is no zip archive or holds paths
     that would land outside its folder (absolute paths, '..', drive letters)."""
@@ -89,11 +96,7 @@ def check_archive(path: Path) -> None:
             names = archive.namelist()
     except (zipfile.BadZipFile, OSError) as e:
         raise FmuError(f"{path} is not a readable FMU (an FMU is a zip archive): {e}") from None
-    unsafe = []
-    for name in names:
-        parts = name.replace("\\", "/").split("/")
-        if name.startswith(("/", "\\")) or ".." in parts or (len(name) > 1 and name[1] == ":"):
-            unsafe.append(name)
+    unsafe = unsafe_members(names)
     if unsafe:
         raise FmuError(f"{path} holds paths that escape its folder, refused before extraction: "
                        + ", ".join(repr(n) for n in unsafe[:5]))

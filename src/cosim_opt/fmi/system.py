@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from cosim_opt.errors import FmuError
-from cosim_opt.fmi.model import ModelDescription, Variable, describe_fmu, is_model_exchange, read_variables
+from cosim_opt.fmi.model import (ModelDescription, Variable, describe_fmu, is_model_exchange, read_variables,
+                                 unsafe_members)
 from cosim_opt.fmi.scratch import discard, process_folder
 
 SYSTEM_SUFFIXES = (".ssp", ".ssd")
@@ -218,7 +219,7 @@ def _unpack_ssp(path: Path, workdir: Path | None) -> Path:
     try:
         with zipfile.ZipFile(path) as archive:
             names = archive.namelist()
-            unsafe = [n for n in names if n.startswith(("/", "\\")) or ".." in n.replace("\\", "/").split("/")]
+            unsafe = unsafe_members(names)
             if unsafe:
                 raise FmuError(f"{path} holds paths that escape its folder, refused: {', '.join(unsafe[:5])}")
             if SSD_NAME not in names:
