@@ -99,6 +99,7 @@ class FmuRunner:
         if problems:
             raise FmuError("; ".join(problems))
         self.variables = read_variables(self.model_description)
+        self.sources: dict[str, str] = {}  # connected input -> its source: a system's (SystemRunner); none here
         self.version = int(self.model_description.fmiVersion.split(".")[0])
         self.fmi3 = self.version == 3
         self.model_exchange = is_model_exchange(self.model_description)

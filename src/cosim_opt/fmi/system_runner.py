@@ -142,12 +142,12 @@ class SystemRunner:
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
                  outputs: list[str], input_rates: dict[str, tuple[np.ndarray, ...]] | None = None) -> np.ndarray:
         """As FmuRunner.simulate, every name `component.variable`."""
-        fed_twice = sorted(set(inputs) & set(self.sources))
-        if fed_twice:
-            raise FmuError(f"{', '.join(fed_twice)}: connected in {self.path.name} and fed by the study; "
-                           "an input takes one source")
         key = (tuple(inputs), tuple(outputs), tuple(self.second_order.values()))
-        if key not in self._wirings:  # the same names design after design: wired once
+        if key not in self._wirings:  # the same names design after design: checked and wired once
+            fed_twice = sorted(set(inputs) & set(self.sources))
+            if fed_twice:
+                raise FmuError(f"{', '.join(fed_twice)}: connected in {self.path.name} and fed by the study; "
+                               "an input takes one source")
             self._wirings[key] = self.wiring(list(inputs), outputs)
         wiring, read_as = self._wirings[key]
         rates = {k: v for k, v in (input_rates or {}).items() if k in inputs}

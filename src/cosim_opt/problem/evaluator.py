@@ -92,7 +92,7 @@ class Evaluator:
             for case in study.cases():
                 where = "" if not study.load_cases else f"load case {case.name!r}: "
                 problems += [where + p for p in self.runner.step_problems(case.simulation.step_s)]
-            connected = getattr(self.runner, "sources", {})
+            connected = self.runner.sources
             problems += [f"input {name} is connected in {Path(path).name} (from {connected[name]}): no signal "
                          "of the study may feed it; remove it from the study's inputs or from the system's connections"
                          for name in sorted({n for case in study.cases() for inp in case.signals() for n in inp.fed()})
