@@ -17,7 +17,7 @@ import numpy as np
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
-from cosim_opt.execution.local import Terminated, handle_signals
+from cosim_opt.execution.termination import Terminated, handle_signals
 from cosim_opt.fmi.model import variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables

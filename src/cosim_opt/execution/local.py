@@ -34,26 +34,9 @@ from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.execution.termination import deferred, raise_if_terminated
 from cosim_opt.execution.protocol import Job, OnResponses, OnResult, design_responses, lost_result, run_job
 from cosim_opt.problem.study import Study
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM in the main process, raised where it is: the run ends as on Ctrl-C (what was
-    stored is kept, the run is marked interrupted and can be resumed)."""
-
-
-def _terminate(signum: int, frame: object) -> None:
-    raise Terminated("terminated (SIGTERM)")
-
-
-def handle_signals() -> None:
-    """For a run's main process: SIGTERM raises Terminated; SIGXFSZ (a file-size limit) is
-    ignored, so that a write fails with an OSError to report instead of a silent death."""
-    if threading.current_thread() is threading.main_thread():  # Python sets handlers only there
-        if hasattr(signal, "SIGXFSZ"):
-            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, _terminate)
-
 
 class SerialRunner:
     """Evaluates in this process, with the run's own evaluator when given one (it stays open)."""
@@ -75,10 +58,12 @@ class SerialRunner:
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         for i, x in enumerate(X):
+            raise_if_terminated()
             on_result(i, self.evaluator.evaluate(x, "main"))
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         for i, x in enumerate(X):
+            raise_if_terminated()
             on_result(i, design_responses(self.evaluator, x))
 
     def close(self) -> None:
@@ -146,8 +131,9 @@ class ProcessRunner:
         parent, child = self._context.Pipe()
         process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu),
                                         daemon=True)
-        process.start()
-        child.close()
+        with deferred():  # a start cut short leaves a child that prints a traceback as it dies
+            process.start()
+            child.close()
         return _Worker(process, parent)
 
     @property
@@ -184,6 +170,7 @@ class ProcessRunner:
         crashes: dict[int, int] = {}
         remaining = len(X)
         while remaining:
+            raise_if_terminated()
             for w in self._workers:
                 if w.ready and not w.batch and pending:
                     w.batch = pending.pop(0)
