@@ -137,7 +137,12 @@ def start_run(native_fmu: Path, tmp_path: Path) -> tuple[subprocess.Popen, Path]
 def test_sigterm_ends_a_run_as_an_interrupt_resumable_quiet_and_clean(native_fmu, tmp_path):
     process, out = start_run(native_fmu, tmp_path)
     process.send_signal(signal.SIGTERM)
-    _, err = process.communicate(timeout=60)
+    try:
+        _, err = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        process.kill()  # a run that ignored SIGTERM must not outlive its test
+        process.communicate()
+        raise
     assert process.returncode == 143, err
     assert "cosim-opt: terminated (SIGTERM)" in err and "Traceback" not in err and "BrokenPipe" not in err
     assert rows(out, "SELECT value FROM meta WHERE key = 'state'") == [('"interrupted"',)]  # JSON
