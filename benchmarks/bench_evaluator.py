@@ -38,7 +38,7 @@ def main() -> None:
         floor = build_floor_fmu(Path(tmp) / "floor.fmu")
         with Evaluator(study, halfcar) as evaluator, Evaluator(study, floor) as nothing, \
                 Evaluator(iso, halfcar) as evaluator_iso, Evaluator(iso, floor) as nothing_iso:
-            inputs, _ = evaluator.road_inputs(evaluator.parameters(design))
+            inputs, _ = evaluator.input_series(evaluator.parameters(design))
             t = evaluator.grid.times
             signals = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in inputs])
             signals["time"] = t

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import cProfile
-import pstats
 import resource
 import statistics
 import subprocess
@@ -33,24 +32,11 @@ from pathlib import Path
 from typing import Any
 
 from bench_native import build, study as native_study
-from common import ratio_spread, spread
+from common import profile_by_layer, ratio_spread, spread
 
 from cosim_opt.campaigns.optimisation import start
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.study import Study
-
-LAYERS = (  # (label, substring of the profiled function's file or name), first match wins
-    ("FMI calls through fmpy (reset, setup, init)", "/fmpy/"),
-    ("fmi/ runner around the loop", "/cosim_opt/fmi/"),
-    ("evaluator (parameters, inputs, metrics)", "/cosim_opt/problem/"),
-    ("store commit / lookups (sqlite, json)", "/cosim_opt/campaigns/"),
-    ("sqlite3 itself", "sqlite3"),
-    ("runner / evaluate_missing", "/cosim_opt/execution/"),
-    ("optimiser ask/tell (cosim_opt)", "/cosim_opt/optimisers/"),
-    ("optimiser ask/tell (pymoo)", "/pymoo/"),
-    ("numpy", "numpy"),
-)
-
 
 BOUNDS = {"kf1": (3e3, 1e4), "kr1": (3e3, 1e4), "bf": (300, 2000), "br": (300, 2000),
           "kf2": (5e4, 2e5), "kr2": (5e4, 2e5)}  # around bench_native's designs: every one is stable
@@ -83,13 +69,6 @@ def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile 
 
     outcome = start(study(), fmu, settings, out, workers=0, on_start=on_start, on_generation=on_generation)
     return outcome.result.seconds, cpu[-1] - cpu[0], outcome.result.simulated
-
-
-def layer_of(filename: str, name: str) -> str:
-    if filename.endswith("compiled.py") and name == "run_compiled_loop":
-        # the ctypes call into master.c (which calls the FMU) shows as this function's own time
-        return "compiled loop call (FMU + master.c)"
-    return next((label for label, key in LAYERS if key in f"{filename}:{name}"), "other Python")
 
 
 def main() -> None:
@@ -132,13 +111,7 @@ def main() -> None:
     print(f"  (b) serial optimisation, CPU from first ask to last commit {spread(run_cpu)}")
     print(f"  (b)/(a) CPU  = {ratio_spread(run_cpu, c_cpu)} (the load-proof figure on a busy machine)")
 
-    stats = pstats.Stats(profile)
-    by_layer: dict[str, float] = {}
-    by_function: list[tuple[float, str, str]] = []
-    for (filename, line, name), (_, _, tottime, _, _) in stats.stats.items():  # type: ignore[attr-defined]
-        layer = layer_of(filename, name)
-        by_layer[layer] = by_layer.get(layer, 0.0) + tottime
-        by_function.append((tottime, layer, f"{Path(filename).name}:{line}({name})"))
+    by_layer, by_function = profile_by_layer(profile)
     total = sum(by_layer.values())
     generations = args.generations
     print(f"\nprofile of one run's optimisation (cProfile, its own overhead included: {total:.2f} s), own time "

@@ -167,7 +167,9 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     drawing.start()  # the drawing processes' matplotlib is imported meanwhile
     meta = store.meta()
     settings = meta.settings or Settings()
-    members = result_set(study, store, settings.pop_size)
+    # the run's result, as optimise() just found it from the same store (finding it again costs
+    # seconds at the paper's 24,000 evaluations)
+    members = result.front if result is not None else result_set(study, store, settings.pop_size)
     if not members:
         raise CosimOptError(_no_front_message(run_dir, study, store.evaluations()))
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
