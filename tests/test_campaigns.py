@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 
 from cosim_opt.campaigns import meta as meta_module
-from cosim_opt.campaigns import rundir, sensitivity
+from cosim_opt.campaigns import optimisation, rundir, sensitivity
 from cosim_opt.campaigns.meta import Plan, RunMeta
 from cosim_opt.campaigns.store import SCHEMA_VERSION, RunStore
 from cosim_opt.cli import main
 from cosim_opt.errors import CosimOptError, StudyError
-from cosim_opt.optimisers.loop import Settings
+from cosim_opt.optimisers.loop import Settings, result_set
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import paper_study
 
@@ -95,6 +95,27 @@ def test_a_generation_saved_without_a_state_keeps_the_earlier_state(tmp_path):
     for n, state in ((1, b"first"), (2, None), (3, None)):
         store.save_generation(Generation(n, 3 * n, 0, float(n), 3, 0.5, np.ones(4), None), np.ones((3, 6)), state)
     assert store.last_algorithm() == (1, b"first") and store.generation_count() == 3
+
+
+def test_a_finished_runs_result_is_read_back_while_the_store_is_unchanged(tmp_path, monkeypatch):
+    study = paper_study()
+    store = RunStore(synthetic_run(tmp_path / "r", evaluations=40), write=True)
+    found = result_set(study, store, 5)
+    store.set_meta(result={"evaluations": store.evaluations_mark(), "size": 5,
+                           "designs": [e.x.tolist() for e in found]})
+
+    def no_search(*args: object) -> None:
+        raise AssertionError("searched every evaluation again")
+
+    monkeypatch.setattr(optimisation, "result_set", no_search)
+    read = optimisation.run_result(study, store, 5)
+    assert [e.x.tolist() for e in read] == [e.x.tolist() for e in found]
+    assert all(np.array_equal(a.f, b.f) for a, b in zip(read, found))
+    monkeypatch.undo()
+    assert len(optimisation.run_result(study, store, 4)) == 4  # another size: found anew
+    # a design better in every objective arrives (a resume): the recorded result is stale
+    store.add_evaluation(3, Evaluation(np.full(6, 0.5), np.zeros(4), "ok", None, 0.1, "w"))
+    assert optimisation.run_result(study, store, 5)[0].f.tolist() == [0.0] * 4
 
 
 def test_a_generation_is_saved_whole_or_not_at_all(tmp_path):

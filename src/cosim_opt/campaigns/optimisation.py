@@ -97,7 +97,7 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
     with opened_run(run_dir, "resume", fmu, expected=study, write=True) as run:
         settings = run.meta.settings or Settings()
         if run.meta.state == "finished":  # nothing to simulate: just derive the outputs again
-            result = Result(result_set(run.study, run.store, settings.pop_size), run.store.history(),
+            result = Result(run_result(run.study, run.store, settings.pop_size), run.store.history(),
                             run.meta.converged, 0.0, 0.0, 0)
             with Evaluator(run.study, run.fmu) as evaluator:
                 summary = write_outputs(run.run_dir, run.store, run.study, evaluator,
@@ -152,10 +152,25 @@ def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
         if isinstance(error, AllDesignsFailed):
             raise AllDesignsFailed(f"{error}\n" + failure_lines(store.failures())) from None
         raise
-    store.set_meta(converged=result.converged, finished=timestamp())
+    store.set_meta(converged=result.converged, finished=timestamp(),
+                   result={"evaluations": store.evaluations_mark(), "size": settings.pop_size,
+                           "designs": [e.x.tolist() for e in result.front]})
     summary = write_outputs(run_dir, store, study, evaluator, runner, result, state="finished")
     store.set_meta(state="finished")  # only now: a kill while reporting leaves a run to resume
     return RunOutcome(run_dir, result, summary, store.failures())
+
+
+def run_result(study: Study, store: RunStore, size: int) -> list[Evaluation]:
+    """The run's result (optimisers.loop.result_set): the members recorded as it finished while
+    the store holds the same evaluations (a report then reads 120 rows, not every evaluation:
+    seconds at the paper's 24,000), else found anew from them all."""
+    recorded = store.meta().result
+    if recorded and recorded.get("evaluations") == store.evaluations_mark() and recorded.get("size") == size:
+        X = np.array(recorded["designs"], dtype=float).reshape(len(recorded["designs"]), -1)
+        found = store.known(X)
+        if len(found) == len(X):
+            return [found[i] for i in range(len(X))]
+    return result_set(study, store, size)
 
 
 def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, runner: Runner,
@@ -167,9 +182,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     drawing.start()  # the drawing processes' matplotlib is imported meanwhile
     meta = store.meta()
     settings = meta.settings or Settings()
-    # the run's result, as optimise() just found it from the same store (finding it again costs
-    # seconds at the paper's 24,000 evaluations)
-    members = result.front if result is not None else result_set(study, store, settings.pop_size)
+    members = result.front if result is not None else run_result(study, store, settings.pop_size)
     if not members:
         raise CosimOptError(_no_front_message(run_dir, study, store.evaluations()))
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),

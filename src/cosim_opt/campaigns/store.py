@@ -342,6 +342,11 @@ class RunStore:
     def evaluation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM evaluations")[0][0])
 
+    def evaluations_mark(self) -> list[int]:
+        """[count, last id] of the evaluations: changes with any evaluation added or deleted."""
+        count, last = self._read("SELECT COUNT(*), COALESCE(MAX(id), 0) FROM evaluations")[0]
+        return [int(count), int(last)]
+
     def failures(self) -> list[tuple[str, str, int]]:
         """(status, reason, count) of the failed designs, most frequent first."""
         rows = self._read("SELECT status, error, fmi_log FROM evaluations WHERE status != 'ok'")
