@@ -122,3 +122,26 @@ def test_an_invalid_study_file_exits_2_and_writes_nothing(halfcar_fmu, tmp_path,
     study.write_text("name = 'x'\n[road\n")
     assert main(["run", "--fmu", str(halfcar_fmu), "--study", str(study), "--out", str(tmp_path / "o")]) == 2
     assert "not valid TOML" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("guarded", [False, True])
+def test_workers_that_cannot_start_because_the_script_runs_at_import_say_how_to_fix_it(tmp_path, monkeypatch,
+                                                                                     guarded):
+    import sys
+    import types
+    from cosim_opt.execution.local import _workers_cannot_start
+    script = tmp_path / "study_script.py"
+    call = 'main(["run", "--fmu", "car.fmu", "--workers", "2"])'
+    script.write_text("from cosim_opt.cli import main\n" +
+                      (f'if __name__ == "__main__":\n    {call}\n' if guarded else call + "\n"))
+    main_module = types.ModuleType("__main__")
+    main_module.__file__ = str(script)
+    main_module.__spec__ = None  # python study_script.py
+    monkeypatch.setitem(sys.modules, "__main__", main_module)
+    message = _workers_cannot_start(None)
+    if guarded:  # the script is not the cause: no false advice
+        assert message == ("worker processes die as they start (it closed its connection); run the same "
+                           "command in the foreground to see why")
+    else:
+        assert "each imports study_script.py" in message and 'if __name__ == "__main__":' in message
+        assert str(script) in message

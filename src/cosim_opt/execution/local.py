@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -205,9 +206,7 @@ class ProcessRunner:
                     if not w.ready:
                         self._failed_starts += 1
                         if self._failed_starts >= 3:  # not a design's fault: workers cannot start at all
-                            raise CosimOptError(f"worker processes die as they start (exit code "
-                                                f"{w.process.exitcode}); run the same command in the "
-                                                "foreground to see why")
+                            raise CosimOptError(_workers_cannot_start(w.process.exitcode))
                     remaining -= self._recover(job, w, pending, crashes, on_result)
             now = time.monotonic()
             for w in list(self._workers):
@@ -255,4 +254,17 @@ class ProcessRunner:
                 w.process.join(5)
             w.conn.close()
         remove_stale_folders()  # the unpacked FMUs of workers that were killed
+
+
+def _workers_cannot_start(exitcode: int | None) -> str:
+    """Why no worker starts, as far as the parent can tell. A spawned worker imports the main
+    script again: one that runs cosim-opt at its top level (no `if __name__ == "__main__":`)
+    starts it again in every worker, where multiprocessing refuses it."""
+    main = sys.modules.get("__main__")
+    script = getattr(main, "__file__", None) if getattr(main, "__spec__", None) is None else None
+    if script and Path(script).is_file() and "__main__" not in Path(script).read_text(errors="replace"):
+        return (f"worker processes cannot start: each imports {Path(script).name}, which runs cosim-opt again at "
+                f"its top level; put those calls under `if __name__ == \"__main__\":` in {script} (or use --workers 0)")
+    how = "it closed its connection" if exitcode is None else f"exit code {exitcode}"
+    return f"worker processes die as they start ({how}); run the same command in the foreground to see why"
 
