@@ -75,3 +75,10 @@ def test_a_deferred_block_runs_to_its_end_and_then_ends_the_run():
                 pass
             finished.append(True)
     assert finished == [True]
+
+
+@pytest.mark.usefixtures("sigterm_handled")
+def test_the_next_command_in_the_same_process_starts_without_the_earlier_sigterm():
+    sigterm_inside_a_finalizer()
+    handle_signals()  # what every command does as it starts
+    termination.raise_if_terminated()  # nothing pending

@@ -63,6 +63,7 @@ def handle_signals() -> None:
     """For a run's main process: SIGTERM raises Terminated; SIGXFSZ (a file-size limit) is
     ignored, so that a write fails with an OSError to report instead of a silent death."""
     if threading.current_thread() is threading.main_thread():  # Python sets handlers only there
+        _State.terminated.clear()  # a command run in the same process after an earlier one ended on SIGTERM
         if hasattr(signal, "SIGXFSZ"):
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, _terminate)
