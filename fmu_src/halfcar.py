@@ -177,6 +177,7 @@ class HalfCar(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._units = register_interface(self, on_parameter=self._set_parameter)
+        self._output_position = {vr: OUTPUT_NAMES.index(v.name) for vr, v in self.vars.items() if v.name in OUTPUTS}
         self._problems: dict[str, str] = {}  # parameter name -> why its value is refused
         self._integrator = None  # built at initialisation, rebuilt when a parameter changes
 
@@ -184,6 +185,15 @@ class HalfCar(Fmi2Slave):
         root = super().to_xml(model_options)
         add_units_and_structure(root, self._units)
         return root
+
+    def get_real(self, vrs):
+        # the host reads the outputs after every step: straight from the list the step published
+        # (the same floats as the registered getters give); anything else the usual way
+        try:
+            outputs, position = self.outputs, self._output_position
+            return [outputs[position[vr]] for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
 
     def _error(self, message: str) -> None:
         self.log(message, Fmi2Status.error)

@@ -104,7 +104,8 @@ class HalfCarIntegrator:
                               g * (p["M"] * p["a"] / (p["a"] + p["b"]) + p["mr"]))
         self.max_step_s = max_step_s
         self.A, self.W = linear_matrices(p)
-        self._matrices: dict[float, np.ndarray] = {}
+        self._exact: dict[float, np.ndarray] = {}  # step length -> step_matrix
+        self._matrices: dict[tuple[float, float | None], np.ndarray] = {}
         self.x = [0.0] * N_STATE
         self.outputs = [0.0] * len(OUTPUT_NAMES)  # at the current time
         self.g = [0.0] * 4  # nonlinear remainder at the current time
@@ -147,7 +148,10 @@ class HalfCarIntegrator:
         key = (h, h_prev)
         m = self._matrices.get(key)
         if m is None:
-            m = step_matrix(self.A, self.W, h)
+            exact = self._exact.get(h)
+            if exact is None:  # the first step and the others share it: one matrix exponential
+                exact = self._exact[h] = step_matrix(self.A, self.W, h)
+            m = exact.copy()
             g0, g1 = slice(10, 14), slice(16, 20)
             if h_prev is None:
                 m[:, g1] = 0.0

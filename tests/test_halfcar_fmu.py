@@ -145,6 +145,30 @@ def test_interface_names_units_and_start_values(halfcar_fmu):
     assert md.coSimulation is not None and md.modelExchange is None
 
 
+def test_outputs_read_together_or_with_other_variables_are_the_same_values(halfcar_fmu, tmp_path):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(str(halfcar_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(halfcar_fmu), str(tmp_path / "x")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="car")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.setReal([vr["z01"], vr["dz01"]], [0.01, 0.5])
+    for k in range(20):
+        fmu.doStep(currentCommunicationPoint=k * 0.01, communicationStepSize=0.01)
+    outputs = ["acc_front", "defl_rear", "tyre_load_front", "z1_dot"]
+    together = fmu.getReal([vr[n] for n in outputs])
+    one_by_one = [fmu.getReal([vr[n]])[0] for n in outputs]
+    mixed = fmu.getReal([vr["kf1"], vr[outputs[0]], vr["z01"], vr[outputs[1]]])
+    fmu.terminate()
+    fmu.freeInstance()
+    assert together == one_by_one and all(v != 0.0 for v in together)
+    assert mixed == [10000.0, together[0], 0.01, together[1]]
+
+
 # -- accuracy ----------------------------------------------------------------------------
 DESIGNS = {"reference": {}, "all-low": corner("LLLLLL"), "all-high": corner("HHHHHH"),
            "soft-body-stiff-tyre": corner("LLHHHH"), "mixed": corner("HLLHLH")}
