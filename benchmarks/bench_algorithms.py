@@ -1,6 +1,8 @@
 """Hypervolume against the number of simulations, for every algorithm, on the paper's study.
 
     python benchmarks/bench_algorithms.py [--seeds 1 2 3] [--workers 2] [--out bench-algorithms]
+        [--only nsga2 surrogate] [--long-batches]   (a short check: those rows only, no long runs;
+                                                    NSGA-II is needed for the targets)
 
 Every run goes through cosim_opt.campaigns.optimisation.start (the product's path) on local workers. Fronts are
 normalised one way for all: by the true single-objective minima (RESULTS.md, from
@@ -112,7 +114,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--surrogate-budget", type=int, default=400)
     parser.add_argument("--long-budget", type=int, default=2600, help="surrogate runs this long (model time)")
-    parser.add_argument("--long-batches", type=int, nargs="+", default=[0, 8],
+    parser.add_argument("--only", nargs="+", help="run only these rows (labels; nsga2 is always run: the targets)")
+    parser.add_argument("--long-batches", type=int, nargs="*", default=[0, 8],
                         help="batch sizes of the long runs (0: the default for --workers)")
     parser.add_argument("--batches", type=int, nargs="+", default=[8, 16], help="other surrogate batch sizes")
     parser.add_argument("--out", type=Path, default=Path("bench-algorithms"))
@@ -127,6 +130,8 @@ def main() -> None:
                  ("surrogate", Settings(algorithm="surrogate", max_evaluations=args.surrogate_budget))]
         plans += [(f"surrogate q={q}", Settings(algorithm="surrogate", max_evaluations=args.surrogate_budget,
                                                 batch_size=q)) for q in args.batches]
+        if args.only:
+            plans = [(label, s) for label, s in plans if label in args.only or label == "nsga2"]
         for label, settings in plans:
             for seed in args.seeds:
                 s = Settings(**{**settings.__dict__, "seed": seed})
@@ -184,7 +189,7 @@ def main() -> None:
               f"({long_summary[label]['own_seconds_at_400']} s at 400); median seconds a round by evaluations so far: "
               + ", ".join(f"{k}: {v}" for k, v in per_round.items()))
     long_points = curve_points(long_runs[args.long_batches[0]], ideal, nadir,
-                               {n for n, _ in long_runs[args.long_batches[0]]["curve"]})
+                               {n for n, _ in long_runs[args.long_batches[0]]["curve"]}) if long_runs else []
 
     print("\n| algorithm | seed | simulations | final HV | to 99 % of NSGA-II final pop. | to 99 % of NSGA-II best 120 "
           "| own time [s] |")
@@ -236,8 +241,9 @@ def _figure(curves, long_points, final_population, best_120, path: Path) -> None
             n, value, _ = zip(*points)
             ax.plot(n, np.array(value) / final_population, color=colours[label], lw=1.2, alpha=0.85,
                     label=label if i == 0 else None)
-    n, value, _ = zip(*long_points)
-    ax.plot(n, np.array(value) / final_population, color="k", lw=0.8, ls=":", label="surrogate, long run")
+    if long_points:
+        n, value, _ = zip(*long_points)
+        ax.plot(n, np.array(value) / final_population, color="k", lw=0.8, ls=":", label="surrogate, long run")
     ax.axhline(0.99, color="grey", lw=0.8, ls="--")
     ax.axhline(0.99 * best_120 / final_population, color="grey", lw=0.8, ls="-.")
     ax.text(0.99, 0.99, "99 % of NSGA-II's final population", va="top", ha="right", fontsize=8,

@@ -45,3 +45,31 @@ class FakeStore:
 
     def set_hv_scale(self, scale: np.ndarray) -> None:
         self.scale = scale
+
+
+class FakeProposalStore(FakeStore):
+    """FakeStore with the asynchronous surrogate's proposals (protocol.ProposalStore)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.recorded: list = []  # protocol.Proposal, in order
+        self.proposal_state: tuple[int, bytes] | None = None
+        self.responses: dict[bytes, dict] = {}  # design -> its time responses
+
+    def add_proposal(self, proposal, state: bytes | None) -> None:
+        self.recorded = [p for p in self.recorded if p.number != proposal.number] + [proposal]
+        if state is not None:
+            self.proposal_state = (proposal.number, state)
+
+    def proposals(self) -> list:
+        return list(self.recorded)
+
+    def last_proposal_state(self) -> tuple[int, bytes] | None:
+        return self.proposal_state
+
+    def add_responses(self, x: np.ndarray, responses: dict, outputs: dict) -> None:
+        self.responses[np.asarray(x, float).tobytes()] = responses
+
+    def keep_responses(self, X: np.ndarray) -> None:
+        keep = {np.asarray(x, float).tobytes() for x in X}
+        self.responses = {k: v for k, v in self.responses.items() if k in keep}

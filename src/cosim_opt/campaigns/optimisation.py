@@ -19,6 +19,7 @@ from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
+from cosim_opt.optimisers import asynchronous
 from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
@@ -143,7 +144,8 @@ def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
     try:
         if on_start is not None:
             on_start(run_dir, runner)
-        result = optimise(study, runner, settings, store, on_generation=on_generation)
+        run = asynchronous.optimise if asynchronous.applies(settings, store) else optimise
+        result = run(study, runner, settings, store, on_generation=on_generation)
     except BaseException as error:
         try:
             store.set_meta(state="interrupted")

@@ -12,7 +12,9 @@ A run directory holds `run.sqlite` with
   few seconds: optimisers.loop), only for resuming (pareto.csv and the figures come from the
   evaluations' plain rows, never from a pickle);
 - responses: the report's time responses of the last front's designs and of the reference
-  design, per load case (zlib of float64 samples), so that a report simulates nothing again.
+  design, per load case (zlib of float64 samples), so that a report simulates nothing again;
+- proposals: what each proposal of the asynchronous surrogate saw, so a resume replays it
+  (campaigns.proposals).
 
 Schema versions (SCHEMA_VERSION is the newest; MIGRATIONS lead an older store to it):
 1. meta, evaluations (one constraint value g), generations with every generation's pickle;
@@ -20,7 +22,8 @@ Schema versions (SCHEMA_VERSION is the newest; MIGRATIONS lead an older store to
    when a store was resumed, so a version-2 store may lack it);
 3. the pickle of the last generation only, in `optimiser` (older ones dropped): a run of
    200 generations of 120 carried 21.7 MB of them;
-4. + responses.
+4. + responses;
+5. + proposals.
 
 A store opened to read (report, runs, export) is never written: an old version is read
 through a migrated copy in memory; it is migrated in place when a run is resumed.
@@ -40,11 +43,12 @@ import numpy as np
 
 from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
 from cosim_opt.errors import CosimOptError
+from cosim_opt.campaigns.proposals import ProposalRecords
 from cosim_opt.problem.records import Evaluation, FmiFailure, Generation
 
 DATABASE = "run.sqlite"
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS evaluations (
@@ -92,6 +96,13 @@ CREATE TABLE IF NOT EXISTS responses (
     samples BLOB NOT NULL,
     PRIMARY KEY (x_key, load_case)
 );
+CREATE TABLE IF NOT EXISTS proposals (
+    number INTEGER PRIMARY KEY,
+    told INTEGER NOT NULL,
+    pending TEXT NOT NULL,
+    designs TEXT NOT NULL,
+    state BLOB
+);
 """
 # responses: outputs is the JSON list of the FMU variables; samples the zlib of their float64
 # samples ('<f8'), one row of the time grid per output, in that order
@@ -126,8 +137,13 @@ def _to_4(db: sqlite3.Connection) -> None:
                "outputs TEXT NOT NULL, samples BLOB NOT NULL, PRIMARY KEY (x_key, load_case))")
 
 
+def _to_5(db: sqlite3.Connection) -> None:
+    db.execute("CREATE TABLE IF NOT EXISTS proposals (number INTEGER PRIMARY KEY, told INTEGER NOT NULL, "
+               "pending TEXT NOT NULL, designs TEXT NOT NULL, state BLOB)")
+
+
 # from version -> to the next
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3, 3: _to_4}
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3, 3: _to_4, 4: _to_5}
 
 
 def migrate(db: sqlite3.Connection, version: int) -> None:
@@ -177,7 +193,7 @@ def _why_not_written() -> str:
     return "is the disk full?"
 
 
-class RunStore:
+class RunStore(ProposalRecords):
     """One run's database. Writes commit at once: a killed process loses nothing finished.
 
     RunStore(run_dir) reads (never writing, a read-only directory too); write=True opens it for

@@ -35,8 +35,12 @@ from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.termination import deferred, raise_if_terminated
-from cosim_opt.execution.protocol import Job, OnResponses, OnResult, design_responses, lost_result, run_job
+from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, design_responses, lost_result, \
+    run_job
 from cosim_opt.problem.study import Study
+
+STREAM_DEPTH = 2  # designs a streaming worker holds: the one it simulates and its next
+
 
 class SerialRunner:
     """Evaluates in this process, with the run's own evaluator when given one (it stays open)."""
@@ -162,20 +166,45 @@ class ProcessRunner:
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         self._run("responses", X, on_result)
 
-    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None]) -> None:
+    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+        """protocol.Streaming: each worker holds STREAM_DEPTH designs, the one it simulates and
+        its next, so it goes on at once when one finishes while propose works out another."""
+        given = [0]
+
+        def more(room: int) -> list[tuple[int, np.ndarray]]:
+            X = np.asarray(propose(room), dtype=float)
+            start, given[0] = given[0], given[0] + len(X)
+            return [(start + i, x) for i, x in enumerate(X)]
+
+        self._run("evaluate_responses" if keep_responses else "evaluate", np.empty((0, 0)), on_result, more,
+                  STREAM_DEPTH)
+
+    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None],
+             more: Callable[[int], list[tuple[int, np.ndarray]]] | None = None, depth: int = 1) -> None:
+        """X's designs over the workers, at most `depth` queued on each; with `more`, asked for
+        more (up to the room left) whenever none is waiting, until it gives none and none is in flight."""
         X = np.asarray(X, dtype=float)
         # small batches: a worker that finishes early soon gets more, so none idles long
         size = self.batch_size or max(1, -(-len(X) // (6 * self.n_workers)))
         pending = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
         crashes: dict[int, int] = {}
         remaining = len(X)
-        while remaining:
+        while remaining or more is not None:
             raise_if_terminated()
+            if more is not None and not pending:
+                room = sum(depth - len(w.batch) for w in self._workers if w.ready)  # 0 until one is ready
+                new = more(room) if room > 0 else []
+                if room > 0 and not new and not remaining:
+                    break  # nothing more to give and nothing in flight
+                pending += [[item] for item in new]
+                remaining += len(new)
             for w in self._workers:
-                if w.ready and not w.batch and pending:
-                    w.batch = pending.pop(0)
-                    w.started = time.monotonic()
-                    w.conn.send((job, w.batch))
+                if w.ready and len(w.batch) < depth and pending:
+                    batch = pending.pop(0)
+                    if not w.batch:
+                        w.started = time.monotonic()
+                    w.batch = w.batch + batch  # the worker takes its messages in order
+                    w.conn.send((job, batch))
             busy = [w for w in self._workers if w.batch]
             deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
             handles: dict[Any, _Worker] = {w.conn: w for w in self._workers} | \

@@ -5,6 +5,11 @@ A `Runner` turns a batch of design vectors into Evaluations, reporting each one 
 stored at once. An `EvaluationJournal` is what remembers evaluations (the run store);
 `evaluate_missing` serves a batch from it, simulating only what it does not hold.
 `Runner.responses` simulates designs again for the report's time responses (`design_responses`).
+
+`stream(runner, propose, on_result)` keeps workers busy without rounds: the runner asks
+`propose(room)` for more designs whenever it has room for them (a worker free, or about to
+be), so a model-based optimiser proposes while the workers simulate. A runner that streams
+(local processes) says so with a `stream` method; the others are driven in batches.
 """
 from __future__ import annotations
 
@@ -21,7 +26,10 @@ OnResult = Callable[[int, Evaluation], None]
 # one row per output, float64 as simulated
 DesignResponses = dict[str, np.ndarray]
 OnResponses = Callable[[int, "DesignResponses | None"], None]
-Job = Literal["evaluate", "responses"]  # what a worker does with a design: Runner.evaluate or .responses
+# room -> the designs to start now (rows; none: nothing now, and the stream ends once nothing is in flight)
+Propose = Callable[[int], np.ndarray]
+# what a worker does with a design: Runner.evaluate, .responses, or evaluate keeping the responses (stream)
+Job = Literal["evaluate", "responses", "evaluate_responses"]
 
 
 class Runner(Protocol):
@@ -50,6 +58,33 @@ class Runner(Protocol):
 
     def close(self) -> None:
         ...
+
+
+class Streaming(Protocol):
+    """A runner that takes designs as they are proposed (execution.local.ProcessRunner)."""
+
+    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+        """Ask propose(room) whenever it has room, start what it returns at once, and call
+        on_result(n, evaluation) for the n-th design it was given (counting from 0, over the
+        whole stream) as each finishes; return when propose gives none and none is in flight.
+        keep_responses: each Evaluation with its outputs' samples (Evaluation.responses)."""
+        ...
+
+
+def stream(runner: Runner, propose: Propose, on_result: OnResult, batch: int, keep_responses: bool = False) -> None:
+    """Evaluate what `propose` gives until it gives nothing with nothing in flight: through the
+    runner's own `stream` when it has one (keep_responses passed on); else in blocking batches of
+    `propose(batch)` (the serial and Dask runners: each proposal sees every design before it
+    evaluated; no responses kept, the report simulates them)."""
+    own = getattr(runner, "stream", None)
+    if own is not None:
+        own(propose, on_result, keep_responses)
+        return
+    given = 0
+    while len(X := np.asarray(propose(batch), dtype=float)):
+        start = given
+        given += len(X)
+        runner.evaluate(X, lambda i, e: on_result(start + i, e))
 
 
 class EvaluationJournal(Protocol):
@@ -113,10 +148,12 @@ def lost(study: Study, x: np.ndarray, status: str, error: str, seconds: float, w
 
 def run_job(job: Job, evaluator: Evaluator, x: np.ndarray, worker: str) -> Evaluation | DesignResponses | None:
     """A worker's answer for design x: its Evaluation, or its time responses."""
-    return evaluator.evaluate(x, worker) if job == "evaluate" else design_responses(evaluator, x)
+    if job == "responses":
+        return design_responses(evaluator, x)
+    return evaluator.evaluate(x, worker, keep_responses=job == "evaluate_responses")
 
 
 def lost_result(job: Job, study: Study, x: np.ndarray, status: str, error: str, seconds: float,
                 worker: str) -> Evaluation | None:
     """The answer for a design whose simulation never reported back (no responses: None)."""
-    return lost(study, x, status, error, seconds, worker) if job == "evaluate" else None
+    return lost(study, x, status, error, seconds, worker) if job != "responses" else None

@@ -5,6 +5,7 @@ through it, is saved every few seconds and resumed from its state.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Protocol
 
 import numpy as np
@@ -76,4 +77,36 @@ class Store(Protocol):
         ...
 
     def set_hv_scale(self, scale: np.ndarray) -> None:
+        ...
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """What one proposal of the asynchronous surrogate saw and gave (optimisers.asynchronous)."""
+
+    number: int  # from 1
+    told: int  # evaluations it had been told: the store's first, in the order they arrived
+    pending: np.ndarray  # the designs in flight then (rows)
+    designs: np.ndarray  # what it proposed (rows)
+
+
+class ProposalStore(Store, Protocol):
+    """The run store as the asynchronous driver needs it: the loop's, and the proposals."""
+
+    def add_proposal(self, proposal: Proposal, state: bytes | None) -> None:
+        """The proposal, and the optimiser's state after it unless None (the only one kept)."""
+        ...
+
+    def proposals(self) -> list[Proposal]:
+        ...
+
+    def last_proposal_state(self) -> tuple[int, bytes] | None:
+        ...
+
+    def add_responses(self, x: np.ndarray, responses: dict[str, np.ndarray], outputs: dict[str, list[str]]) -> None:
+        """Design x's time responses (the report's): load case -> a row of samples per output."""
+        ...
+
+    def keep_responses(self, X: np.ndarray) -> None:
+        """Drop the time responses of every design but X's."""
         ...

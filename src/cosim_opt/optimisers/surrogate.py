@@ -9,6 +9,13 @@ design, failed or not, keeps proposals at least `min_distance` (in the unit box)
 
 A round is a pure function of the seed, the round number and the evaluations told so far,
 so a run resumed from its last saved state proposes what the uninterrupted run would.
+
+`propose` is the asynchronous form (optimisers.asynchronous): a few designs at a time while
+others are still simulating. The pending designs are believed (kriging believer): the models
+condition on them at their predicted mean, their predicted values join the front the batch
+must improve, and no proposal comes near one. A proposal is a pure function of the seed, its
+number, the evaluations told and the designs pending (and of the state the proposals before
+it left: the fitted hyperparameters, the inner search's last population).
 The cost of a round does not grow with the number of evaluations: the models condition on
 at most `max_conditioning` designs (the best Pareto ranks first), and their hyperparameters
 are fitted only when the number of evaluations has doubled, on at most `max_fitting`
@@ -67,6 +74,7 @@ class Surrogate:
     inner_population: np.ndarray | None = None
     model_error: float | None = None  # of the last batch told: median |simulated - predicted| / |simulated|
     pending: _Pending | None = None
+    started: int = 0  # of the Sobol start, the designs `propose` has handed out
 
     def __getstate__(self) -> dict[str, Any]:
         # what it saves between rounds: the evaluations are the store's, handed back on resume
@@ -107,6 +115,25 @@ class Surrogate:
         self.pending = None
         self.round += 1
 
+    def propose(self, q: int, pending: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Asynchronous: the next (at most) q designs, in the variables' own units, while the
+        rows of `pending` are simulating, learning from self.evaluations (all told so far); and
+        their predicted objectives (None for the start's). The Sobol start is handed out first,
+        in order, whatever is pending; then each proposal is a round of its own."""
+        number, self.round = self.round, self.round + 1
+        n_start = self.settings.initial_designs
+        if self.started < n_start:
+            U = self._initial(n_start, np.random.default_rng([self.seed, 0]))[self.started:self.started + q]
+            self.started += len(U)
+            return self.xl + U * (self.xu - self.xl), None
+        # the inner search's work per design proposed stays the rounds' (30 generations a batch):
+        # it goes on from the last proposal's population, which one more evaluation hardly moves
+        generations = max(2, -(-self.settings.inner_generations * q // self.settings.batch_size))
+        proposal = self._propose(q, np.random.default_rng([self.seed, number]),
+                                 self._unit(np.asarray(pending, dtype=float).reshape(-1, len(self.xl))),
+                                 min(generations, self.settings.inner_generations))
+        return self.xl + proposal.U * (self.xu - self.xl), proposal.predicted
+
     @property
     def population(self) -> list[Evaluation]:
         """What the optimiser holds: the evaluated feasible non-dominated designs."""
@@ -127,10 +154,15 @@ class Surrogate:
     def _unit(self, X: np.ndarray) -> np.ndarray:
         return (X - self.xl) / (self.xu - self.xl)
 
-    def _propose(self, q: int, rng: np.random.Generator) -> _Pending:
+    def _propose(self, q: int, rng: np.random.Generator, pending: np.ndarray | None = None,
+                 generations: int | None = None) -> _Pending:
+        """A batch of q (in the unit box); `pending`: designs in flight (unit box), believed;
+        `generations` of the inner search (None: the settings')."""
+        d = len(self.xl)
+        pending = np.empty((0, d)) if pending is None else pending
         evaluated = _canonical(self.evaluations)  # the order they were stored in is the workers'
         ok = [e for e in evaluated if succeeded(e)]
-        U_all = self._unit(np.array([e.x for e in evaluated]))
+        U_all = np.vstack([self._unit(np.array([e.x for e in evaluated]).reshape(-1, d)), pending])
         if len(ok) < 2:  # nothing to learn from yet: space-filling points away from the failures
             return _Pending(np.array(_spread(rng.random((256, len(self.xl))), U_all, q, self.settings.min_distance)),
                             None)
@@ -139,11 +171,16 @@ class Surrogate:
         Y = np.column_stack([F, np.array([e.g for e in ok]).reshape(len(ok), -1)]) if self.n_constraints else F
         front = feasible_front(ok)
         model = self._model(U, Y, rng)
-        candidates = self._inner_search(model, U[front], rng)
+        believed = np.empty((0, self.n_objectives))
+        if len(pending):  # as if evaluated at their predicted values
+            predicted = model.predict(pending)[0]
+            model = model.believing(pending, predicted)
+            believed = predicted[np.all(predicted[:, self.n_objectives:] <= 0, axis=1), :self.n_objectives]
+        candidates = self._inner_search(model, U[front], rng, generations or self.settings.inner_generations)
         mean, _ = model.predict(candidates)
         feasible = np.all(mean[:, self.n_objectives:] <= 0, axis=1)
         chosen = _select(candidates[feasible], mean[feasible, :self.n_objectives], U_all, F[front],
-                         q, self.settings.min_distance)
+                         q, self.settings.min_distance, believed)
         if len(chosen) < q:  # the prediction has no more to offer: spread the rest
             rest = _spread(rng.random((256, len(self.xl))), np.vstack([U_all, *chosen]) if chosen else U_all,
                            q - len(chosen), self.settings.min_distance)
@@ -161,7 +198,8 @@ class Surrogate:
         conditioning = _best_ranked(Y[:, :self.n_objectives], s.max_conditioning, rng)
         return _Models(U[conditioning], Y[conditioning], kernels)
 
-    def _inner_search(self, model: "_Models", front: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def _inner_search(self, model: "_Models", front: np.ndarray, rng: np.random.Generator,
+                      generations: int) -> np.ndarray:
         """NSGA-II on the prediction, started from the evaluated front and the last round's population."""
         from pymoo.algorithms.moo.nsga2 import NSGA2
         from pymoo.core.problem import Problem
@@ -188,7 +226,7 @@ class Surrogate:
         d = len(self.xl)
         problem = Predicted(n_var=d, n_obj=n_obj, n_ieq_constr=n_constr, xl=np.zeros(d), xu=np.ones(d))
         result = minimize(problem, NSGA2(pop_size=s.inner_pop_size, sampling=start),
-                          ("n_gen", s.inner_generations), seed=int(rng.integers(2 ** 31)), verbose=False)
+                          ("n_gen", generations), seed=int(rng.integers(2 ** 31)), verbose=False)
         self.inner_population = result.pop.get("X")
         return self.inner_population
 
@@ -202,7 +240,7 @@ class _Models:
 
     def __init__(self, U: np.ndarray, Y: np.ndarray, kernels: list):
         from scipy.linalg import cho_factor, cho_solve
-        self.U, self.kernels = U, kernels
+        self.U, self.Y, self.kernels = U, Y, kernels
         self.offset = Y.mean(axis=0)
         std = Y.std(axis=0)
         self.scale = np.where(std > 0, std, 1.0)
@@ -214,6 +252,10 @@ class _Models:
             factor = cho_factor(K, lower=True, check_finite=False)
             self.factors.append(factor)
             self.alphas.append(cho_solve(factor, Z[:, j], check_finite=False))
+
+    def believing(self, U: np.ndarray, Y: np.ndarray) -> "_Models":
+        """These models conditioned on U too, as if evaluated at Y (their predicted values)."""
+        return _Models(np.vstack([self.U, U]), np.vstack([self.Y, Y]), self.kernels)
 
     def predict(self, U: np.ndarray, with_std: bool = False) -> tuple[np.ndarray, np.ndarray]:
         from scipy.linalg import solve_triangular
@@ -250,6 +292,8 @@ def _fit_kernels(U: np.ndarray, Y: np.ndarray, previous: list | None, seed: int)
 
 
 def _canonical(evaluations: list[Evaluation]) -> list[Evaluation]:
+    if not evaluations:  # the start all in flight: nothing told yet
+        return []
     X = np.array([e.x for e in evaluations])
     return [evaluations[i] for i in np.lexsort(X.T[::-1])]
 
@@ -264,9 +308,10 @@ def _best_ranked(F: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarr
 
 
 def _select(U: np.ndarray, F: np.ndarray, evaluated: np.ndarray, front: np.ndarray, q: int,
-            min_distance: float) -> list[np.ndarray]:
-    """Greedy hypervolume improvement of the predicted F over the evaluated front, each pick
-    added to the front before the next; candidates near an evaluated or picked design dropped.
+            min_distance: float, believed: np.ndarray | None = None) -> list[np.ndarray]:
+    """Greedy hypervolume improvement of the predicted F over the evaluated front and the
+    `believed` values of the designs pending, each pick added to the front before the next;
+    candidates near an evaluated, pending (in `evaluated`) or picked design dropped.
 
     A candidate's gain can only shrink as picks join the front, so a stale gain bounds the
     fresh one (lazy greedy): few gains are computed again after the first pass."""
@@ -279,6 +324,8 @@ def _select(U: np.ndarray, F: np.ndarray, evaluated: np.ndarray, front: np.ndarr
     span = np.where(nadir > ideal, nadir - ideal, 1.0)
     ref = np.full(F.shape[1], 1.1)
     R = (front - ideal) / span
+    if believed is not None and len(believed):
+        R = np.vstack([R, (believed - ideal) / span])
     C = (F - ideal) / span
     alive = _far_from(U, evaluated, min_distance)
     heap = [(-gain, i) for i in np.flatnonzero(alive) if (gain := _gain(C[i], R, ref)) > 0]

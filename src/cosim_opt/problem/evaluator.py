@@ -27,6 +27,15 @@ def grid_of(case: LoadCase | Study) -> Grid:
     return Grid(sim.stop_time_s, sim.step_s, int(round(sim.output_interval_s / sim.step_s)))
 
 
+def case_outputs(study: Study) -> dict[str, list[str]]:
+    """Load case -> the FMU outputs its measured objectives and constraints read, each once, in
+    the study's order (what a simulation of the case records, and the report's responses)."""
+    return {case.name: list(dict.fromkeys(item.output for item in [*study.objectives, *study.constraints]
+                                          if item.output is not None and item.metric is not None
+                                          and (not item.load_cases or case.name in item.load_cases)))
+            for case in study.cases()}
+
+
 def combine(study: Study, cases: dict[str, dict[str, float]], design: Mapping[str, float] | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(f, c, g) from the per-case values of the measured objectives and constraints: each
@@ -126,8 +135,7 @@ class Evaluator:
                                    if item.output is not None and item.metric is not None
                                    and (not item.load_cases or case.name in item.load_cases)]
                        for case in self.cases}
-        self._outputs = {name: list(dict.fromkeys(output for _, output, _, _ in needs))
-                         for name, needs in self._needs.items()}
+        self._outputs = case_outputs(study)
         self._grids = {case.name: grid_of(case) for case in self.cases}
         self._derived = any(item.derived for item in [*study.objectives, *study.constraints])
 
@@ -199,14 +207,18 @@ class Evaluator:
         return self.runner.simulate(grid=self._grids[case.name], parameters=params, inputs=inputs, outputs=outputs,
                                     input_rates=rates)
 
-    def case_values(self, x: np.ndarray | None, fixed: dict[str, float] | None = None) -> dict[str, dict[str, float]]:
-        """Load case -> {objective or constraint name: its metric in that case}; raises on failure."""
+    def case_values(self, x: np.ndarray | None, fixed: dict[str, float] | None = None,
+                    keep: dict[str, np.ndarray] | None = None) -> dict[str, dict[str, float]]:
+        """Load case -> {objective or constraint name: its metric in that case}; raises on failure.
+        keep: filled with each case's samples, a row per output of case_outputs (the report's responses)."""
         params = self.parameters(x, fixed)
         values = {}
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow fails the design in combine()
             for case in self.cases:
                 outputs = self._outputs[case.name]
                 samples = self._simulate(params, outputs, case)
+                if keep is not None:
+                    keep[case.name] = np.array(samples.T, dtype=float)
                 column = {output: i for i, output in enumerate(outputs)}
                 dt = case.simulation.output_interval_s
                 values[case.name] = {name: metric_over(metric, samples[:, column[output]], dt, window)
@@ -222,14 +234,18 @@ class Evaluator:
                            zip(self.study.design_variables, self.reference_design, strict=True)})
         return values
 
-    def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None) -> Evaluation:
+    def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None, *,
+                 keep_responses: bool = False) -> Evaluation:
         """Simulate one design in every load case (`fixed`: parameters set over the study's fixed
-        ones); any failure becomes a failed Evaluation with its reason."""
+        ones); any failure becomes a failed Evaluation with its reason. keep_responses: with the
+        outputs' samples too (Evaluation.responses), which the report would otherwise simulate again."""
         t0 = time.perf_counter()
         try:
-            cases = self.case_values(x, fixed)
+            kept: dict[str, np.ndarray] | None = {} if keep_responses else None
+            cases = self.case_values(x, fixed, kept)
             f, c, g = combine(self.study, cases, self.design_values(x, fixed) if self._derived else None)
-            return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases)
+            return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases,
+                              responses=kept)
         except SimulationError as e:
             error, fmi = str(e), FmiFailure(e.function, e.status, e.time_s, tuple(e.log))
         except CosimOptError as e:

@@ -43,6 +43,9 @@ class Evaluation:
     c: np.ndarray = field(default_factory=lambda: np.empty(0))
     cases: dict[str, dict[str, float]] = field(default_factory=dict)
     fmi: FmiFailure | None = None
+    # load case -> the samples of the outputs it read (a row each, evaluator.case_outputs' order),
+    # when the evaluation was asked to keep them (Evaluator.evaluate); never stored with it
+    responses: dict[str, np.ndarray] | None = None
 
     @property
     def ok(self) -> bool:
