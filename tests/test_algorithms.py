@@ -164,11 +164,16 @@ def surrogate_run(halfcar_fmu, tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
-def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(surrogate_run, capsys):
+def test_a_surrogate_run_spends_its_budget_with_a_record_every_batch_and_stores_the_model_error(surrogate_run,
+                                                                                               capsys):
     assert rows(surrogate_run, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
     generations = rows(surrogate_run, "SELECT number, evaluations, model_error FROM generations ORDER BY number")
-    assert [n for _, n, _ in generations] == list(range(32, 73, 8))  # the Sobol start, then batches of 8
-    assert generations[0][2] is None and all(0 <= e < 0.1 for *_, e in generations[1:])
+    # asynchronous on worker processes: a generation record every 8 evaluations told
+    assert [n for _, n, _ in generations] == list(range(8, 73, 8))
+    errors = [e for *_, e in generations]
+    # the first 24 to arrive are of the Sobol start (at most 4 designs are in flight): nothing predicted them
+    assert errors[:3] == [None] * 3 and all(e is not None for e in errors[-4:])
+    assert all(0 <= e < 0.1 for e in errors if e is not None)
     front = np.genfromtxt(surrogate_run / "pareto.csv", delimiter=",", names=True)
     assert 0 < len(front) <= 72
     assert (surrogate_run / "report.html").stat().st_size > 0
@@ -178,19 +183,20 @@ def test_a_surrogate_run_spends_its_budget_in_rounds_and_stores_the_model_error(
 
 
 @pytest.mark.slow
-def test_a_killed_surrogate_run_resumes_to_the_same_result_without_simulating_twice(
-        halfcar_fmu, surrogate_run, tmp_path):
+def test_a_killed_surrogate_run_resumes_replaying_what_it_proposed_without_simulating_twice(halfcar_fmu, tmp_path):
     out = tmp_path / "killed"
-    # kill it in the middle of a batch
+    # kill it in the middle of a batch, designs in flight
     kill_when(["run", "--fmu", str(halfcar_fmu), "--out", str(out), *SURROGATE], out,
-              "SELECT COUNT(*) FROM evaluations WHERE generation = 4", 3)
-    before = rows(out, "SELECT COUNT(*) FROM evaluations")[0][0]
-    assert 40 < before < 72, "the kill came too late to test anything"
+              "SELECT COUNT(*) FROM evaluations WHERE generation = 6", 3)
+    stored = rows(out, "SELECT x_key FROM evaluations ORDER BY id")
+    proposed = rows(out, "SELECT number, told, pending, designs FROM proposals ORDER BY number")
+    assert 40 < len(stored) < 72, "the kill came too late to test anything"
     assert main(["resume", str(out), "--workers", "1"]) == 0
     assert rows(out, "SELECT COUNT(*), COUNT(DISTINCT x_key) FROM evaluations") == [(72, 72)]
-    same = "SELECT x_key FROM evaluations ORDER BY x_key"
-    assert rows(out, same) == rows(surrogate_run, same)  # the same proposals, round after round
-    assert (out / "pareto.csv").read_bytes() == (surrogate_run / "pareto.csv").read_bytes()
+    assert rows(out, "SELECT x_key FROM evaluations ORDER BY id")[:len(stored)] == stored  # none simulated twice
+    # the proposals made before the kill replayed as recorded (each checked against its record), then more
+    after = rows(out, "SELECT number, told, pending, designs FROM proposals ORDER BY number")
+    assert after[:len(proposed)] == proposed and len(after) > len(proposed)
 
 
 @pytest.mark.slow

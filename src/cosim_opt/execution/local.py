@@ -4,7 +4,8 @@
 - `ProcessRunner`: N spawned local worker processes, each opening the FMU once. A worker
   that exceeds the per-design timeout is killed and replaced (the design is stored as a
   timeout); a worker that dies costs only its designs in flight, which go to another
-  worker (a design that has killed two workers is stored as failed).
+  worker (a design that has killed two workers is stored as failed). It also streams
+  (protocol.Streaming): each worker holds two designs, the one it simulates and its next.
 - `cluster.DaskRunner`: an existing dask.distributed cluster (its own module: distributed
   is an optional dependency).
 
@@ -191,7 +192,8 @@ class ProcessRunner:
         remaining = len(X)
         while remaining or more is not None:
             raise_if_terminated()
-            if more is not None and not pending:
+            # results already waiting are read first: a proposal sees every design that has finished
+            if more is not None and not pending and not wait([w.conn for w in self._workers if w.batch], 0):
                 room = sum(depth - len(w.batch) for w in self._workers if w.ready)  # 0 until one is ready
                 new = more(room) if room > 0 else []
                 if room > 0 and not new and not remaining:

@@ -16,7 +16,9 @@ class Settings:
     every offspring goes through polynomial mutation, each of its variables with 10 %.
     Every genetic algorithm uses the same population and operators. pop_size is also the
     most designs a run's result holds, for every algorithm. batch_size is the surrogate's
-    designs per round (None: twice the workers, at least 4), initial_designs its Sobol start,
+    designs per round (None: twice the workers, at least 4; on worker processes, where it
+    proposes a design whenever one frees (optimisers.asynchronous), the evaluations of one
+    generation record and the unit of its inner search's work), initial_designs its Sobol start,
     confidence > 0 makes it minimise the lower bound mean - confidence x std (rough FMUs).
     """
 
