@@ -191,6 +191,17 @@ def test_a_run_killed_mid_way_and_resumed_proposes_what_the_uninterrupted_run_di
         [(p.number, p.told, p.designs.tolist()) for p in whole.recorded]
 
 
+def test_a_run_stopped_between_an_evaluation_and_its_generation_record_gets_the_record_on_resume(uninterrupted):
+    whole, _, _ = uninterrupted
+    store, killed = FakeProposalStore(), ScriptedRunner(kill_after=12)
+    with pytest.raises(Killed):
+        asynchronous.optimise(STUDY, killed, SETTINGS, store)
+    store.records.pop()  # the record of evaluations 9-12 never written
+    asynchronous.optimise(STUDY, ScriptedRunner(going_on=killed), SETTINGS, store)
+    assert [g.evaluations for g in store.records] == [g.evaluations for g in whole.records]
+    assert designs(store) == designs(whole)
+
+
 def test_a_saved_state_that_cannot_be_read_is_replayed_from_the_seed(uninterrupted):
     whole, _, _ = uninterrupted
     store, killed = FakeProposalStore(), ScriptedRunner(kill_after=13)
@@ -294,7 +305,7 @@ def test_a_version_4_store_opens_to_read_untouched_and_gains_the_proposals_on_re
 
 # -- on a real FMU ---------------------------------------------------------------------------
 @pytest.mark.slow
-def test_a_surrogate_run_on_worker_processes_streams_its_designs_and_its_report_simulates_only_the_reference(
+def test_a_surrogate_run_on_worker_processes_streams_its_designs_and_its_report_simulates_nothing_again(
         halfcar_native_fmu, tmp_path, monkeypatch):
     from cosim_opt.campaigns import optimisation
     from cosim_opt.campaigns.store import RunStore
@@ -318,5 +329,6 @@ def test_a_surrogate_run_on_worker_processes_streams_its_designs_and_its_report_
     X = np.array([e.x for e in store.evaluations()])
     assert len(X) == 16 and len(np.unique(X, axis=0)) == 16 and outcome.result.simulated == 16
     assert sum(len(p.designs) for p in store.proposals()) == 16
-    assert simulated_again == [1]  # the reference design: the front's responses came with the evaluations
+    # the front's responses came with the evaluations, the reference design's with its evaluation for the report
+    assert simulated_again == []
     assert len(outcome.result.front) > 0

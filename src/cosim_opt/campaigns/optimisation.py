@@ -177,9 +177,12 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
                             np.array([e.g for e in members]).reshape(len(members), -1),
                             minimisation_view=study.minimisation_view)
     reference_x = evaluator.reference_design
-    reference = evaluator.evaluate(reference_x)
+    reference = evaluator.evaluate(reference_x, keep_responses=True)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
+    if store.writable and reference.responses is not None:  # simulated here: not once more on a worker
+        store.add_responses(reference_x, reference.responses,
+                            {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases})
     # every front design's time responses, stored once (the explorer shows them all, the figures E's)
     explorer_responses = front_responses(store, runner, evaluator, np.vstack([front.X, reference_x]))
     responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],

@@ -93,6 +93,8 @@ class _Driver:
         self.predicted: dict[bytes, np.ndarray] = {}
         self.outputs = case_outputs(study)
         self.surrogate, self.resend = self._resumed()
+        while len(self.told) - self.recorded >= self.q:  # stopped between an evaluation and its record
+            self.record(self.recorded + self.q)
 
     # -- resume ------------------------------------------------------------------------
     def _new(self) -> Surrogate:
@@ -187,30 +189,32 @@ class _Driver:
             self.own += time.perf_counter() - t0
 
     # -- generation records --------------------------------------------------------------
-    def record(self) -> None:
-        """A generation record of the evaluations told since the last (the loop's, for rounds)."""
-        batch = self.told[self.recorded:]
+    def record(self, upto: int | None = None) -> None:
+        """A generation record of the evaluations told since the last, up to `upto` (the loop's, for rounds)."""
+        told = self.told[:upto]
+        batch = told[self.recorded:]
         if not batch:
             return
         n_objectives = len(self.study.objectives)
-        front_F = np.array([self.told[i].f for i in feasible_front(self.told)]).reshape(-1, n_objectives)
+        front = feasible_front(told)
+        front_F = np.array([told[i].f for i in front]).reshape(-1, n_objectives)
         if self.scale is None and len(front_F):
             self.scale = hypervolume_scale(front_F)  # from the first front's worst values: fixed for the run
             self.store.set_hv_scale(self.scale)
-        record = Generation(len(self.history) + 1, len(self.told), sum(not succeeded(e) for e in batch),
+        record = Generation(len(self.history) + 1, len(told), sum(not succeeded(e) for e in batch),
                             self.elapsed_before + time.perf_counter() - self.start, len(front_F),
                             hypervolume(front_F, self.scale) if self.scale is not None else 0.0,
                             self.study.minimisation_view(front_F.min(axis=0)) if len(front_F)
                             else np.full(n_objectives, np.nan), self._model_error(batch))
-        self.recorded = len(self.told)
-        front_X = np.array([self.told[i].x for i in feasible_front(self.told)])
+        self.recorded = len(told)
+        front_X = np.array([told[i].x for i in front])
         self.store.keep_responses(front_X.reshape(-1, len(self.study.design_variables)))  # the front's only
         self.history.append(record)
         self.store.save_generation(record, np.empty((0, len(self.study.design_variables))), None)
         if self.on_generation is not None:
             self.on_generation(record, self.settings)
-        if not any(succeeded(e) for e in self.told) and len(self.told) >= self.settings.initial_designs:
-            raise AllDesignsFailed(f"every one of the {len(self.told)} designs simulated so far failed, so the "
+        if not any(succeeded(e) for e in told) and len(told) >= self.settings.initial_designs:
+            raise AllDesignsFailed(f"every one of the {len(told)} designs simulated so far failed, so the "
                                    "optimiser has nothing to work with; the reasons:")
 
     def _model_error(self, batch: list[Evaluation]) -> float | None:
