@@ -19,6 +19,7 @@ from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
+from cosim_opt.optimisers import asynchronous
 from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
@@ -143,7 +144,8 @@ def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
     try:
         if on_start is not None:
             on_start(run_dir, runner)
-        result = optimise(study, runner, settings, store, on_generation=on_generation)
+        run = asynchronous.optimise if asynchronous.applies(settings, store) else optimise
+        result = run(study, runner, settings, store, on_generation=on_generation)
     except BaseException as error:
         try:
             store.set_meta(state="interrupted")
@@ -190,9 +192,12 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
                             np.array([e.g for e in members]).reshape(len(members), -1),
                             minimisation_view=study.minimisation_view)
     reference_x = evaluator.reference_design
-    reference = evaluator.evaluate(reference_x)
+    reference = evaluator.evaluate(reference_x, keep_responses=True)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
+    if store.writable and reference.responses is not None:  # simulated here: not once more on a worker
+        store.add_responses(reference_x, reference.responses,
+                            {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases})
     # every front design's time responses, stored once (the explorer shows them all, the figures E's)
     explorer_responses = front_responses(store, runner, evaluator, np.vstack([front.X, reference_x]))
     responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],
