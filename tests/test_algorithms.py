@@ -283,7 +283,8 @@ def test_the_default_batch_is_two_designs_per_worker_and_is_recorded(halfcar_fmu
                  "--max-evaluations", "44", "--workers", "3"]) == 0
     settings = json.loads(dict(rows(out, "SELECT key, value FROM meta"))["settings"])
     assert settings["batch_size"] == 6
-    assert [n for (n,) in rows(out, "SELECT evaluations FROM generations ORDER BY number")] == [32, 38, 44]
+    # asynchronous on local workers: a generation record every batch of evaluations, the last at the budget
+    assert [n for (n,) in rows(out, "SELECT evaluations FROM generations ORDER BY number")] == [*range(6, 44, 6), 44]
 
 
 @pytest.mark.slow
