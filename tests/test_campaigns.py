@@ -113,6 +113,10 @@ def test_a_finished_runs_result_is_read_back_while_the_store_is_unchanged(tmp_pa
     assert all(np.array_equal(a.f, b.f) for a, b in zip(read, found))
     monkeypatch.undo()
     assert len(optimisation.run_result(study, store, 4)) == 4  # another size: found anew
+    # a member's objectives edited in place (by hand): the recorded result is stale
+    with closing(sqlite3.connect(tmp_path / "r" / "run.sqlite")) as db, db:
+        db.execute("UPDATE evaluations SET f = '[9.0, 9.0, 9.0, 9.0]' WHERE x = ?", (json.dumps(found[0].x.tolist()),))
+    assert found[0].x.tolist() not in [e.x.tolist() for e in optimisation.run_result(study, store, 5)]
     # a design better in every objective arrives (a resume): the recorded result is stale
     store.add_evaluation(3, Evaluation(np.full(6, 0.5), np.zeros(4), "ok", None, 0.1, "w"))
     assert optimisation.run_result(study, store, 5)[0].f.tolist() == [0.0] * 4

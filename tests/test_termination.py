@@ -17,12 +17,13 @@ from cosim_opt.execution.termination import Terminated, deferred, handle_signals
 
 @pytest.fixture
 def sigterm_handled(monkeypatch):
-    monkeypatch.setattr(termination._State, "terminated", threading.Event())
+    monkeypatch.setattr(termination._State, "pending", None)
     monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)
-    previous = signal.getsignal(signal.SIGTERM)
+    previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     handle_signals()
     yield
-    signal.signal(signal.SIGTERM, previous)
+    signal.signal(signal.SIGTERM, previous[0])
+    signal.signal(signal.SIGINT, previous[1])
 
 
 class Thing:
@@ -81,4 +82,45 @@ def test_a_deferred_block_runs_to_its_end_and_then_ends_the_run():
 def test_the_next_command_in_the_same_process_starts_without_the_earlier_sigterm():
     sigterm_inside_a_finalizer()
     handle_signals()  # what every command does as it starts
-    termination.raise_if_terminated()  # nothing pending
+    termination.raise_if_interrupted()  # nothing pending
+
+
+class EvaluatorCutShort:
+    """An FMU whose Python code takes the signal in its step: the step fails (PythonFMU makes
+    fmi2Fatal of the exception), and the design comes back as failed."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+
+    def evaluate(self, x: np.ndarray, worker: str) -> str:
+        try:
+            os.kill(os.getpid(), self.signum)
+            for _ in range(1000):  # the handler runs here, between bytecodes
+                pass
+        except KeyboardInterrupt:
+            pass  # what PythonFMU's C layer does with it
+        return "failed: fmi2DoStep returned fmi2Fatal"
+
+
+@pytest.mark.usefixtures("sigterm_handled")
+@pytest.mark.parametrize("signum, raised", [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, Terminated)])
+def test_a_design_cut_short_by_a_signal_is_not_stored_as_failed_and_the_run_ends(signum, raised):
+    stored = []
+    runner = SerialRunner(study=None, fmu="unused", evaluator=EvaluatorCutShort(signum))  # type: ignore[arg-type]
+    with pytest.raises(raised):
+        runner.evaluate(np.zeros((3, 2)), lambda i, e: stored.append(e))
+    assert stored == []
+
+
+@pytest.mark.usefixtures("sigterm_handled")
+def test_an_fmu_failure_that_a_sigterm_caused_ends_the_command_as_terminated(monkeypatch, capsys):
+    from cosim_opt import cli
+    from cosim_opt.errors import CosimOptError
+
+    def instantiate_cut_short(args: object) -> int:
+        EvaluatorCutShort(signal.SIGTERM).evaluate(np.zeros(2), "main")  # the signal lands in the FMU's code
+        raise CosimOptError("cannot instantiate car.fmu: Failed to instantiate model")
+
+    monkeypatch.setattr(cli, "_runs", instantiate_cut_short)
+    assert cli.main(["runs"]) == 143
+    assert capsys.readouterr().err == "cosim-opt: terminated (SIGTERM)\n"

@@ -17,7 +17,7 @@ import numpy as np
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
-from cosim_opt.execution.termination import Terminated, handle_signals
+from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables
@@ -466,7 +466,11 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "fmu_logging", False):
         os.environ[FMU_LOGGING] = "1"  # for this process and the workers, which inherit it
     try:
-        return args.func(args)
+        try:
+            return args.func(args)
+        except (CosimOptError, OSError):
+            raise_if_interrupted()  # an FMU's failure that the signal caused (it landed in the FMU's code)
+            raise
     except StudyError as e:
         print("cosim-opt: the study cannot run:\n  " + "\n  ".join(e.problems), file=sys.stderr)
         return 2
@@ -474,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cosim-opt: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (Terminated): the run is left resumable
-        print(f"cosim-opt: {e or 'interrupted'}", file=sys.stderr)
+        print(f"cosim-opt: {str(e) or 'interrupted'}", file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
     except BrokenPipeError:  # the reader went away (`cosim-opt runs | head`): nothing left to say
         devnull = os.open(os.devnull, os.O_WRONLY)

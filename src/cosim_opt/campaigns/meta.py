@@ -53,8 +53,9 @@ class RunMeta:
     heartbeat: float | None = None
     hv_scale: list[float] | None = None  # the hypervolume's fixed normalisation, once set
     loop: dict[str, Any] | None = None  # the co-simulation loop of the last session (fmi.runner.loop_info_of)
-    # the run's result as it finished (campaigns.optimisation.run_result): the store's evaluation
-    # count and last id then, the population size, and the members' design vectors in order
+    # the run's result as it finished (campaigns.optimisation.run_result): the digest of the
+    # store's evaluations then (RunStore.evaluations_mark), the population size, and the
+    # members' design vectors in order
     result: dict[str, Any] | None = None
 
 

@@ -164,8 +164,8 @@ def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
 
 def run_result(study: Study, store: RunStore, size: int) -> list[Evaluation]:
     """The run's result (optimisers.loop.result_set): the members recorded as it finished while
-    the store holds the same evaluations (a report then reads 120 rows, not every evaluation:
-    seconds at the paper's 24,000), else found anew from them all."""
+    the store holds the same evaluations, none added, deleted or edited (a report then reads 120
+    rows, not every evaluation: seconds at the paper's 24,000), else found anew from them all."""
     recorded = store.meta().result
     if recorded and recorded.get("evaluations") == store.evaluations_mark() and recorded.get("size") == size:
         X = np.array(recorded["designs"], dtype=float).reshape(len(recorded["designs"]), -1)

@@ -30,6 +30,7 @@ through a migrated copy in memory; it is migrated in place when a run is resumed
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -358,10 +359,10 @@ class RunStore(ProposalRecords):
     def evaluation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM evaluations")[0][0])
 
-    def evaluations_mark(self) -> list[int]:
-        """[count, last id] of the evaluations: changes with any evaluation added or deleted."""
-        count, last = self._read("SELECT COUNT(*), COALESCE(MAX(id), 0) FROM evaluations")[0]
-        return [int(count), int(last)]
+    def evaluations_mark(self) -> str:
+        """A digest of every evaluation's id, status, x, f and g: what a run's result depends on."""
+        rows = self._read("SELECT id, status, x, f, g FROM evaluations ORDER BY id")
+        return hashlib.sha256(repr(rows).encode()).hexdigest()
 
     def failures(self) -> list[tuple[str, str, int]]:
         """(status, reason, count) of the failed designs, most frequent first."""

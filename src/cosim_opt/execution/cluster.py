@@ -20,7 +20,7 @@ from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
-from cosim_opt.execution.termination import raise_if_terminated
+from cosim_opt.execution.termination import raise_if_interrupted
 from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, lost_result, run_job
 from cosim_opt.problem.study import Study
 
@@ -149,7 +149,7 @@ class DaskRunner:
         pending = {self._submit(job, b): b for b in batches}
         without_workers_since = None
         while pending:
-            raise_if_terminated()
+            raise_if_interrupted()
             try:
                 done, _ = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
             except (DaskTimeout, TimeoutError):

@@ -36,7 +36,7 @@ from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.execution.termination import deferred, raise_if_terminated
+from cosim_opt.execution.termination import deferred, raise_if_interrupted
 from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, design_responses, lost_result, \
     run_job
 from cosim_opt.problem.study import Study
@@ -64,13 +64,17 @@ class SerialRunner:
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         for i, x in enumerate(X):
-            raise_if_terminated()
-            on_result(i, self.evaluator.evaluate(x, "main"))
+            raise_if_interrupted()
+            evaluation = self.evaluator.evaluate(x, "main")
+            raise_if_interrupted()  # a signal during the simulation: no failure of the design's to store
+            on_result(i, evaluation)
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         for i, x in enumerate(X):
-            raise_if_terminated()
-            on_result(i, design_responses(self.evaluator, x))
+            raise_if_interrupted()
+            responses = design_responses(self.evaluator, x)
+            raise_if_interrupted()
+            on_result(i, responses)
 
     def close(self) -> None:
         if self._owned:
@@ -192,7 +196,7 @@ class ProcessRunner:
         crashes: dict[int, int] = {}
         remaining = len(X)
         while remaining or more is not None:
-            raise_if_terminated()
+            raise_if_interrupted()
             # results already waiting are read first: a proposal sees every design that has finished
             if more is not None and not pending and not wait([w.conn for w in self._workers if w.batch], 0):
                 room = sum(depth - len(w.batch) for w in self._workers if w.ready)  # 0 until one is ready

@@ -1,5 +1,11 @@
-"""How a run's main process ends on SIGTERM: as on Ctrl-C (what was stored is kept, the run
-is marked interrupted and can be resumed)."""
+"""How a run's main process ends on Ctrl-C (SIGINT) or SIGTERM: what was stored is kept, the run
+is marked interrupted and can be resumed, and no design is stored as failed for it.
+
+The handlers raise where the signal lands, and also remember it: where Python swallows the
+exception (a finalizer, a weakref callback) or an FMU's Python code turns it into a failed
+step (PythonFMU reports any exception as fmi2Fatal), the runners ask again between designs
+(`raise_if_interrupted`) and drop the design that the signal cut short.
+"""
 from __future__ import annotations
 
 import signal
@@ -11,24 +17,34 @@ from typing import Any, Callable, Iterator
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM in the main process, raised where it is: the run ends as on Ctrl-C (what was
-    stored is kept, the run is marked interrupted and can be resumed)."""
+    """SIGTERM in the main process: the run ends as on Ctrl-C."""
 
 
 class _State:
-    terminated = threading.Event()  # set by SIGTERM, for as long as the process lives
+    pending: int | None = None  # the signal that came, for as long as the process lives
     deferring = 0  # inside how many `deferred()` blocks the main thread is
 
 
-def _terminate(signum: int, frame: object) -> None:
-    _State.terminated.set()
+def _interruption(signum: int) -> KeyboardInterrupt:
+    return Terminated("terminated (SIGTERM)") if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    _State.pending = signum
     if not _State.deferring:
-        raise Terminated("terminated (SIGTERM)")
+        raise _interruption(signum)
+
+
+def raise_if_interrupted() -> None:
+    """Raise what a SIGINT or SIGTERM that came raised where it landed (KeyboardInterrupt,
+    Terminated), in case that was swallowed."""
+    if _State.pending is not None:
+        raise _interruption(_State.pending)
 
 
 @contextmanager
 def deferred() -> Iterator[None]:
-    """A block that SIGTERM does not cut in two (e.g. starting a worker process, whose start-up
+    """A block that a signal does not cut in two (e.g. starting a worker process, whose start-up
     data a cut would leave half-written): the signal takes effect at its end."""
     _State.deferring += 1
     try:
@@ -36,36 +52,31 @@ def deferred() -> Iterator[None]:
     finally:
         _State.deferring -= 1
     if not _State.deferring:
-        raise_if_terminated()
-
-
-def raise_if_terminated() -> None:
-    """Raise Terminated if SIGTERM came. The handler raises where the signal lands; when that is
-    a finalizer or a weakref callback, Python swallows the exception, so the runners' loops
-    ask again here, and the run still ends."""
-    if _State.terminated.is_set():
-        raise Terminated("terminated (SIGTERM)")
+        raise_if_interrupted()
 
 
 @dataclass(frozen=True)
-class _QuietAboutTermination:
-    """sys.unraisablehook: a swallowed Terminated is no error to print (raise_if_terminated
+class _QuietAboutInterrupts:
+    """sys.unraisablehook: a swallowed interrupt is no error to print (raise_if_interrupted
     raises it again); anything else goes to the hook that was there before."""
 
     previous: Callable[[Any], object]
 
     def __call__(self, unraisable: Any) -> None:
-        if not isinstance(unraisable.exc_value, Terminated):
+        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
             self.previous(unraisable)
 
 
 def handle_signals() -> None:
-    """For a run's main process: SIGTERM raises Terminated; SIGXFSZ (a file-size limit) is
-    ignored, so that a write fails with an OSError to report instead of a silent death."""
+    """For a run's main process: SIGINT and SIGTERM raise (and are remembered); SIGXFSZ (a
+    file-size limit) is ignored, so that a write fails with an OSError to report instead of a
+    silent death."""
     if threading.current_thread() is threading.main_thread():  # Python sets handlers only there
-        _State.terminated.clear()  # a command run in the same process after an earlier one ended on SIGTERM
+        _State.pending = None  # a command run in the same process after an earlier one was interrupted
         if hasattr(signal, "SIGXFSZ"):
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, _terminate)
-        if not isinstance(sys.unraisablehook, _QuietAboutTermination):
-            sys.unraisablehook = _QuietAboutTermination(sys.unraisablehook)
+        signal.signal(signal.SIGTERM, _interrupt)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where it is ignored
+            signal.signal(signal.SIGINT, _interrupt)
+        if not isinstance(sys.unraisablehook, _QuietAboutInterrupts):
+            sys.unraisablehook = _QuietAboutInterrupts(sys.unraisablehook)

@@ -9,7 +9,10 @@ import hashlib
 import json
 import multiprocessing
 import multiprocessing.forkserver
+import os
 import pickle
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -17,6 +20,7 @@ from importlib import metadata, util
 from pathlib import Path
 from typing import Any
 
+from cosim_opt.execution.termination import deferred
 from cosim_opt.files import write_atomic
 
 KEYS = ".figures.json"  # {file: {"key": what it shows, "sha256": the file drawn}}
@@ -61,7 +65,9 @@ def _in_processes(folder: Path, plots: list[Plot], workers: int) -> bool:
     """The plots drawn on `workers` processes, or False if processes cannot be had here or one
     died (the caller then draws them). A figure's own error (a file that cannot be written) is
     raised as if it were drawn here."""
-    with ProcessPoolExecutor(min(workers, len(plots)), mp_context=_context()) as pool:
+    # a signal waits for the figures (a few seconds): cut short, the pool's processes die with tracebacks
+    with deferred(), ProcessPoolExecutor(min(workers, len(plots)), mp_context=_context(),
+                                         initializer=_exit_with, initargs=(os.getpid(),)) as pool:
         try:
             futures = [pool.submit(draw, folder, plot) for plot in plots]  # each submit may start a process
         except OSError:  # a process limit, no memory
@@ -72,6 +78,20 @@ def _in_processes(folder: Path, plots: list[Plot], workers: int) -> bool:
         except BrokenProcessPool:
             return False
     return True
+
+
+def _exit_with(parent: int) -> None:
+    """A drawing process ends when the process it draws for is gone (killed): nothing else
+    would end it, and while it lives the server it was forked from lives on too."""
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            try:
+                os.kill(parent, 0)
+            except OSError:  # gone (or its number another user's process now)
+                os._exit(0)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def start() -> None:
