@@ -64,3 +64,11 @@ def test_an_iso8608_road_study_runs(halfcar_fmu, tmp_path, capsys):
                  "--out", str(tmp_path / "o")]) == 0
     values = json.loads(capsys.readouterr().out)
     assert all(np.isfinite(values[k]) and values[k] > 0 for k in ("J1", "J2", "J3", "J4"))
+
+
+@pytest.mark.parametrize("value", ["1e3", "2.5", "abc", "0"])
+def test_a_count_that_is_not_a_whole_number_of_at_least_one_is_named(value, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--fmu", "car.fmu", "--max-evaluations", value])
+    assert e.value.code == 2
+    assert f"argument --max-evaluations: must be an integer >= 1, got {value}" in capsys.readouterr().err
