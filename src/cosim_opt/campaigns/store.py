@@ -354,7 +354,7 @@ class RunStore(ProposalRecords):
         except (TypeError, ValueError) as e:
             raise Damaged(f"{self.path} is damaged: evaluation {row_id} ({e}); the other evaluations are intact: "
                           f"delete that row (sqlite3 {self.path} \"DELETE FROM evaluations WHERE id = {row_id}\") "
-                          f"and cosim-opt resume {self.run_dir} simulates it again") from None
+                          f"and cosim-opt resume {self.run_dir} simulates it again (a finished run, which simulates nothing more, is reported without it)") from None
 
     def evaluation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM evaluations")[0][0])
