@@ -338,10 +338,10 @@ def _inspect(args: argparse.Namespace) -> int:
 def _int_at_least(low: int) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
-            value = int(text)
-        except ValueError:
-            value = low - 1  # not a whole number (1e3, 2.5, abc): the same message
-        if value < low:
+            value: int | None = int(text)
+        except ValueError:  # 1e3, 2.5, abc
+            value = None
+        if value is None or value < low:
             raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text}")
         return value
     return parse

@@ -24,7 +24,7 @@ from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, 
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.outputs import drawing, report
-from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.problem.evaluator import Evaluator, case_outputs, grid_of
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.study import Study, write_study
@@ -196,8 +196,7 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
     if store.writable and reference.responses is not None:  # simulated here: not once more on a worker
-        store.add_responses(reference_x, reference.responses,
-                            {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases})
+        store.add_responses(reference_x, reference.responses, case_outputs(study))
     # every front design's time responses, stored once (the explorer shows them all, the figures E's)
     explorer_responses = front_responses(store, runner, evaluator, np.vstack([front.X, reference_x]))
     responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],
@@ -238,7 +237,7 @@ def front_responses(store: RunStore, runner: Runner, evaluator: Evaluator, X: np
     design (the last), per load case, for the explorer: those the store holds, the others
     simulated on the runner's workers, each stored as it arrives (a writable store then drops
     those of designs no longer on the front: it holds one front's)."""
-    outputs = {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases}
+    outputs = case_outputs(evaluator.study)
     found: dict[int, DesignResponses] = store.responses(X, outputs)
     missing = [i for i in range(len(X)) if i not in found]
 

@@ -37,11 +37,11 @@ from cosim_opt.errors import AllDesignsFailed, CosimOptError
 from cosim_opt.execution.protocol import Runner, stream
 from cosim_opt.optimisers import stopping
 from cosim_opt.optimisers.algorithms import new_algorithm, proposes_generations
-from cosim_opt.optimisers.loop import STATE_EVERY_S, Result, result_set
-from cosim_opt.optimisers.pareto import feasible_front, hypervolume, hypervolume_scale, minimised, succeeded
+from cosim_opt.optimisers.loop import STATE_EVERY_S, Result, generation_record, result_set
+from cosim_opt.optimisers.pareto import feasible_front, minimised, succeeded
 from cosim_opt.optimisers.protocol import Proposal, ProposalStore
 from cosim_opt.optimisers.settings import Settings, batch_size_for
-from cosim_opt.optimisers.surrogate import Surrogate
+from cosim_opt.optimisers.surrogate import Surrogate, model_error
 from cosim_opt.problem.evaluator import case_outputs
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import Study
@@ -195,17 +195,12 @@ class _Driver:
         batch = told[self.recorded:]
         if not batch:
             return
-        n_objectives = len(self.study.objectives)
         front = feasible_front(told)
-        front_F = np.array([told[i].f for i in front]).reshape(-1, n_objectives)
-        if self.scale is None and len(front_F):
-            self.scale = hypervolume_scale(front_F)  # from the first front's worst values: fixed for the run
-            self.store.set_hv_scale(self.scale)
-        record = Generation(len(self.history) + 1, len(told), sum(not succeeded(e) for e in batch),
-                            self.elapsed_before + time.perf_counter() - self.start, len(front_F),
-                            hypervolume(front_F, self.scale) if self.scale is not None else 0.0,
-                            self.study.minimisation_view(front_F.min(axis=0)) if len(front_F)
-                            else np.full(n_objectives, np.nan), self._model_error(batch))
+        front_F = np.array([told[i].f for i in front]).reshape(-1, len(self.study.objectives))
+        record, self.scale = generation_record(self.study, self.store, self.scale, len(self.history) + 1, len(told),
+                                               sum(not succeeded(e) for e in batch),
+                                               self.elapsed_before + time.perf_counter() - self.start, front_F,
+                                               self._model_error(batch))
         self.recorded = len(told)
         front_X = np.array([told[i].x for i in front])
         self.store.keep_responses(front_X.reshape(-1, len(self.study.design_variables)))  # the front's only
@@ -218,12 +213,11 @@ class _Driver:
                                    "optimiser has nothing to work with; the reasons:")
 
     def _model_error(self, batch: list[Evaluation]) -> float | None:
-        """Median |simulated - predicted| / |simulated| over the batch's objectives (the loop's)."""
+        """surrogate.model_error over the batch's designs that were predicted."""
         pairs = [(e.f, self.predicted[_key(e.x)]) for e in batch if succeeded(e) and _key(e.x) in self.predicted]
         if not pairs:
             return None
-        F, P = np.array([f for f, _ in pairs]), np.array([p for _, p in pairs])
-        return float(np.median(np.abs(F - P) / np.maximum(np.abs(F), 1e-12)))
+        return model_error(np.array([f for f, _ in pairs]), np.array([p for _, p in pairs]))
 
 
 def optimise(study: Study, runner: Runner, settings: Settings, store: ProposalStore, *,

@@ -84,15 +84,10 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
         members = algorithm.members(lambda X: _known(recent, study, store, X))
         recent = {_key(e.x): e for e in members}
         front_F = np.array([members[i].f for i in feasible_front(members)]).reshape(-1, n_objectives)
-        if scale is None and len(front_F):
-            scale = hypervolume_scale(front_F)  # from the first front's worst values: fixed for the run
-            store.set_hv_scale(scale)
-        record = Generation(generation, (history[-1].evaluations if history else 0) + len(X), failed,
-                            elapsed_before + time.perf_counter() - start, len(front_F),
-                            hypervolume(front_F, scale) if scale is not None else 0.0,
-                            study.minimisation_view(front_F.min(axis=0)) if len(front_F)
-                            else np.full(n_objectives, np.nan),
-                            algorithm.model_error)
+        record, scale = generation_record(study, store, scale, generation,
+                                          (history[-1].evaluations if history else 0) + len(X), failed,
+                                          elapsed_before + time.perf_counter() - start, front_F,
+                                          algorithm.model_error)
         history.append(record)
         kept = np.array([e.x for e in members]) if algorithm.keeps_population else np.empty((0, X.shape[1]))
         state = None
@@ -106,6 +101,19 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
                                    "so the optimiser has nothing to work with; the reasons:")
     return Result(result_set(study, store, settings.pop_size), history, rule.converged(history),
                   time.perf_counter() - start, waited, simulated)
+
+
+def generation_record(study: Study, store: Store, scale: np.ndarray | None, number: int, evaluations: int,
+                      failed: int, seconds: float, front_F: np.ndarray, model_error: float | None
+                      ) -> tuple[Generation, np.ndarray | None]:
+    """A generation's record from its front (minimised values), and the run's hypervolume scale:
+    the first front's worst values, fixed (and stored) when the first front is there."""
+    if scale is None and len(front_F):
+        scale = hypervolume_scale(front_F)
+        store.set_hv_scale(scale)
+    best = study.minimisation_view(front_F.min(axis=0)) if len(front_F) else np.full(len(study.objectives), np.nan)
+    return Generation(number, evaluations, failed, seconds, len(front_F),
+                      hypervolume(front_F, scale) if scale is not None else 0.0, best, model_error), scale
 
 
 def _key(x: np.ndarray) -> bytes:

@@ -108,9 +108,7 @@ class Surrogate:
         if self.pending is not None and self.pending.predicted is not None:
             ok = [i for i, e in enumerate(evaluations) if succeeded(e)]
             if ok:
-                F = np.array([evaluations[i].f for i in ok])
-                scale = np.maximum(np.abs(F), 1e-12)
-                self.model_error = float(np.median(np.abs(F - self.pending.predicted[ok]) / scale))
+                self.model_error = model_error(np.array([evaluations[i].f for i in ok]), self.pending.predicted[ok])
         self.evaluations.extend(evaluations)
         self.pending = None
         self.round += 1
@@ -289,6 +287,11 @@ def _fit_kernels(U: np.ndarray, Y: np.ndarray, previous: list | None, seed: int)
             warnings.simplefilter("ignore", ConvergenceWarning)
             kernels.append(gp.fit(U, Y[:, j]).kernel_)
     return kernels
+
+
+def model_error(F: np.ndarray, predicted: np.ndarray) -> float:
+    """How far the models were off: median |simulated - predicted| / |simulated| over F's values."""
+    return float(np.median(np.abs(F - predicted) / np.maximum(np.abs(F), 1e-12)))
 
 
 def _canonical(evaluations: list[Evaluation]) -> list[Evaluation]:

@@ -27,12 +27,17 @@ def grid_of(case: LoadCase | Study) -> Grid:
     return Grid(sim.stop_time_s, sim.step_s, int(round(sim.output_interval_s / sim.step_s)))
 
 
+def measured(study: Study, case: str) -> list[tuple[str, str, str, tuple[float, float] | None]]:
+    """(name, output, metric, window) of the objectives and constraints measured in a load case;
+    the derived ones are computed from those in combine()."""
+    return [(item.name, item.output, item.metric, item.window_s) for item in [*study.objectives, *study.constraints]
+            if item.output is not None and item.metric is not None and (not item.load_cases or case in item.load_cases)]
+
+
 def case_outputs(study: Study) -> dict[str, list[str]]:
     """Load case -> the FMU outputs its measured objectives and constraints read, each once, in
     the study's order (what a simulation of the case records, and the report's responses)."""
-    return {case.name: list(dict.fromkeys(item.output for item in [*study.objectives, *study.constraints]
-                                          if item.output is not None and item.metric is not None
-                                          and (not item.load_cases or case.name in item.load_cases)))
+    return {case.name: list(dict.fromkeys(output for _, output, _, _ in measured(study, case.name)))
             for case in study.cases()}
 
 
@@ -128,13 +133,7 @@ class Evaluator:
         self._signals = {case.name: case.signals() for case in self.cases}  # built once, not per design
         self.grid = grid_of(self.cases[0])
         self._input_cache: dict[tuple[str, tuple[float, ...]], tuple[dict, dict]] = {}
-        # what each load case must deliver: (name, output, metric, window) of the measured
-        # objectives and constraints; the derived ones are computed from those in combine()
-        self._needs = {case.name: [(item.name, item.output, item.metric, item.window_s)
-                                   for item in [*study.objectives, *study.constraints]
-                                   if item.output is not None and item.metric is not None
-                                   and (not item.load_cases or case.name in item.load_cases)]
-                       for case in self.cases}
+        self._needs = {case.name: measured(study, case.name) for case in self.cases}  # what each case delivers
         self._outputs = case_outputs(study)
         self._grids = {case.name: grid_of(case) for case in self.cases}
         self._derived = any(item.derived for item in [*study.objectives, *study.constraints])
