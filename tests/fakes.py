@@ -1,7 +1,9 @@
-"""In-memory fakes of the seams, for the fast tests: the run store's part the ask/tell loop uses."""
+"""In-memory fakes of the seams, for the fast tests: the run store's part the ask/tell loop uses,
+and a runner that evaluates a pymoo test problem instead of simulating."""
 from __future__ import annotations
 
 import numpy as np
+from pymoo.core.problem import Problem
 
 from cosim_opt.problem.records import Evaluation, Generation
 
@@ -73,3 +75,26 @@ class FakeProposalStore(FakeStore):
     def keep_responses(self, X: np.ndarray) -> None:
         keep = {np.asarray(x, float).tobytes() for x in X}
         self.responses = {k: v for k, v in self.responses.items() if k in keep}
+
+
+class FakeRunner:
+    """Evaluates a pymoo test problem; `broken(x)` marks designs that come back with inf objectives."""
+
+    name = "fake"
+    live_workers = 1
+
+    def __init__(self, problem: Problem, broken=None, constraint=None) -> None:
+        self.problem, self.broken, self.constraint = problem, broken, constraint
+        self.simulated: list[np.ndarray] = []
+
+    def evaluate(self, X: np.ndarray, on_result) -> None:
+        F = self.problem.evaluate(X, return_values_of=["F"])
+        for i, (x, f) in enumerate(zip(X, F)):
+            self.simulated.append(x)
+            if self.broken is not None and self.broken(x):
+                f = np.full(len(f), np.inf)
+            g = np.array([self.constraint(f)]) if self.constraint is not None else np.zeros(0)
+            on_result(i, Evaluation(x, f, "ok", None, 0.0, "fake", g, g))
+
+    def close(self) -> None:
+        pass

@@ -22,36 +22,13 @@ from cosim_opt.optimisers.algorithms import ALGORITHMS, problems_with
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
-from fakes import FakeStore
+from fakes import FakeRunner, FakeStore
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import Constraint, DesignVariable, Objective, Study, paper_study
 
 # AGE-MOEA's numba kernels take half a minute to compile in a fresh process: its cases are slow
 GENETIC_NAMES = [name for name, info in ALGORITHMS.items() if info.build is not None]
 GENETIC = [pytest.param(name, marks=pytest.mark.slow) if name == "agemoea" else name for name in GENETIC_NAMES]
-
-
-class FakeRunner:
-    """Evaluates a pymoo test problem; `broken(x)` marks designs that come back with inf objectives."""
-
-    name = "fake"
-    live_workers = 1
-
-    def __init__(self, problem: Problem, broken=None, constraint=None) -> None:
-        self.problem, self.broken, self.constraint = problem, broken, constraint
-        self.simulated: list[np.ndarray] = []
-
-    def evaluate(self, X: np.ndarray, on_result) -> None:
-        F = self.problem.evaluate(X, return_values_of=["F"])
-        for i, (x, f) in enumerate(zip(X, F)):
-            self.simulated.append(x)
-            if self.broken is not None and self.broken(x):
-                f = np.full(len(f), np.inf)
-            g = np.array([self.constraint(f)]) if self.constraint is not None else np.zeros(0)
-            on_result(i, Evaluation(x, f, "ok", None, 0.0, "fake", g, g))
-
-    def close(self) -> None:
-        pass
 
 
 def study_of(problem: Problem) -> Study:

@@ -222,6 +222,29 @@ def test_a_replay_that_proposes_other_designs_than_recorded_says_it_cannot_conti
         asynchronous.optimise(STUDY, ScriptedRunner(), SETTINGS, store)
 
 
+def test_a_run_recorded_on_another_cpu_resumes_where_the_replay_proposes_designs_an_ulp_off(uninterrupted,
+                                                                                           monkeypatch):
+    whole, _, _ = uninterrupted
+    store, killed = FakeProposalStore(), ScriptedRunner(kill_after=13)
+    with pytest.raises(Killed):
+        asynchronous.optimise(STUDY, killed, SETTINGS, store, state_every_s=0.0)
+    store.proposal_state = (store.proposal_state[0], b"written by another scikit-learn")  # replayed from the seed
+    propose = Surrogate.propose  # here, each proposal comes out an ulp off what was computed and recorded there
+
+    def an_ulp_off(self, q, pending):
+        X, predicted = propose(self, q, pending)
+        return np.nextafter(X, np.inf), predicted
+    monkeypatch.setattr(Surrogate, "propose", an_ulp_off)
+    proposed_there = sum(len(p.designs) for p in store.recorded)
+    runner = ScriptedRunner(going_on=killed)
+    asynchronous.optimise(STUDY, runner, SETTINGS, store)
+    assert runner.done == 22 - 13  # nothing stored simulated again, the designs in flight sent once
+    # what was proposed there is what was simulated, its bytes (the later proposals see this CPU's
+    # designs, and a model fitted to other last bits may well propose elsewhere)
+    assert sorted(designs(store)[:proposed_there]) == sorted(designs(whole)[:proposed_there])
+    assert len(store.rows) == len(whole.rows)
+
+
 class RoundsRunner:
     """A runner that does not stream (as the serial and Dask runners): blocking batches."""
 

@@ -142,10 +142,9 @@ def asynchronous_uninterrupted():
     # between two rounds, the next one proposed and recorded, none of it simulated:
     (8, 0.0),  # the state saved with that proposal: nothing to replay, its four designs sent again
     (12, math.inf),  # the state of the first proposal only: the three since replayed
-    # two of a round's four stored: the other two must be simulated before the next proposal,
-    # which the driver instead makes at once with them pending (asynchronous._Driver.propose)
-    pytest.param(14, 0.0, marks=pytest.mark.xfail(
-        strict=True, reason="a resumed round proposes beside the designs it sends again (issue 29's report)")),
+    # two of a round's four stored: the other two are simulated before the next proposal, which
+    # sees the whole round told (asynchronous._Driver.propose sends them alone)
+    (14, 0.0),
 ])
 def test_a_surrogate_run_on_a_runner_that_does_not_stream_resumed_is_the_run_never_stopped(
         asynchronous_uninterrupted, kill_after, every_s):

@@ -38,6 +38,7 @@ from cosim_opt.optimisers import stopping
 from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, pymoo_problem
 from cosim_opt.optimisers.pareto import minimised
 from cosim_opt.optimisers.protocol import Algorithm, Store
+from cosim_opt.optimisers.recorded import Recorded
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 from cosim_opt.problem.study import Study
@@ -224,14 +225,16 @@ def replay(study: Study, settings: Settings, store: Store, why: str) -> Algorith
 def replayed(algorithm: Algorithm, after: int, study: Study, settings: Settings, store: Store,
              replaying: str) -> Algorithm:
     """The algorithm as it was after generation `after`, asked and told the stored generations
-    since: what it asks is deterministic, so every design is in the store and none is
-    simulated again (`replaying`: how it came to be, for the message when one is missing)."""
+    since: what it asks is deterministic, so every design is in the store (to within a few
+    ulps on another CPU: recorded.py) and none is simulated again (`replaying`: how it came to
+    be, for the message when one is missing)."""
     history = store.history()
     rule = stopping.rule_for(settings)
+    recorded = Recorded(store)  # another CPU asks for designs a few ulps off the stored ones
     for g in range(after, len(history)):
         allowance = rule.allowance(history[:g])
         X = algorithm.ask(None if np.isinf(allowance) else int(allowance))
-        found = store.known(X)
+        found = recorded.known(X)
         if len(X) == 0 or len(found) < len(X):
             raise CosimOptError(
                 f"{replaying} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "

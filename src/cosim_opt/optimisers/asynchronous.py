@@ -40,6 +40,7 @@ from cosim_opt.optimisers.algorithms import new_algorithm, proposes_generations
 from cosim_opt.optimisers.loop import STATE_EVERY_S, Result, generation_record, result_set
 from cosim_opt.optimisers.pareto import feasible_front, minimised, succeeded
 from cosim_opt.optimisers.protocol import Proposal, ProposalStore
+from cosim_opt.optimisers.recorded import same_designs
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.optimisers.surrogate import Surrogate, model_error
 from cosim_opt.problem.evaluator import case_outputs
@@ -72,8 +73,10 @@ class _Driver:
     """One session of an asynchronous run: what is told, what is in flight, the records."""
 
     def __init__(self, study: Study, settings: Settings, store: ProposalStore,
-                 on_generation: Callable[[Generation, Settings], None] | None, state_every_s: float) -> None:
+                 on_generation: Callable[[Generation, Settings], None] | None, state_every_s: float,
+                 rounds: bool) -> None:
         self.study, self.settings, self.store = study, settings, store
+        self.rounds = rounds  # the runner does not stream: blocking batches of q
         self.on_generation, self.state_every_s = on_generation, state_every_s
         self.q = settings.batch_size or batch_size_for(1)
         self.rule = stopping.rule_for(settings)
@@ -121,12 +124,13 @@ class _Driver:
                 continue
             surrogate.evaluations = self.told[:p.told]
             X, predicted = surrogate.propose(len(p.designs), p.pending)
-            if X.shape != p.designs.shape or not np.array_equal(X, p.designs):
+            if not same_designs(X, p.designs):  # to within a few ulps: recorded there, replayed here
                 raise CosimOptError(
-                    f"replaying the surrogate {how} proposes other designs than proposal {p.number} recorded, so "
-                    "the run cannot continue as it began: resume it with the cosim-opt, scikit-learn and pymoo "
-                    "versions it was started with, or start a new run")
-            self._remember(X, predicted)
+                    f"replaying the surrogate {how} proposes other designs than proposal {p.number} recorded "
+                    "(further off than the last bits another CPU changes: its models fit otherwise here), so the "
+                    "run cannot continue as it began: resume it on the machine and with the cosim-opt, "
+                    "scikit-learn and pymoo versions it was started with, or start a new run")
+            self._remember(p.designs, predicted)
         surrogate.evaluations = self.told
         stored = {_key(e.x) for e in self.told}
         resend = [x for p in proposals for x in p.designs if _key(x) not in stored]
@@ -144,6 +148,8 @@ class _Driver:
             d = len(self.study.design_variables)
             again, self.resend = self.resend[:room], self.resend[room:]
             self._send(again)
+            if again and self.rounds:  # the stopped round finished first: the next proposal sees it all told
+                return np.array(again).reshape(-1, d)
             X = self._designs(room - len(again)) if room > len(again) else np.empty((0, d))
             self._send(list(X))
             return np.array([*again, *X]).reshape(-1, d)
@@ -226,7 +232,8 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: ProposalSt
     """Run (or continue) the asynchronous surrogate on the study (loop.optimise's contract)."""
     t0 = time.perf_counter()
     with one_blas_thread():
-        driver = _Driver(study, settings, store, on_generation, state_every_s)
+        driver = _Driver(study, settings, store, on_generation, state_every_s,
+                         rounds=getattr(runner, "stream", None) is None)
         stream(runner, driver.propose, driver.on_result, driver.q, keep_responses=True)
         driver.record()  # what arrived after the last full generation
     seconds = time.perf_counter() - t0

@@ -91,6 +91,9 @@ class PymooAlgorithm:
             static = StaticProblem(self.algorithm.problem, F=F, G=G)
         else:
             static = StaticProblem(self.algorithm.problem, F=np.where(np.isnan(F), FAILED_OBJECTIVE, F))
+        stored = np.array([e.x for e in evaluations], dtype=float).reshape(len(evaluations), -1)
+        if not np.array_equal(stored, self._asked.get("X")):  # a replay on another CPU (recorded.py)
+            self._asked.set("X", stored)
         PymooEvaluator().eval(static, self._asked)
         self.algorithm.tell(infills=self._asked)
         self._asked = None

@@ -7,8 +7,8 @@ learns from it as if it were a value (algorithms.py says how each sees it). Ever
 first generation, then at most every STATE_EVERY_S seconds (pickling it costs more than a
 fast FMU's simulations) and after the last. A run killed at any moment resumes from its last
 saved state, replaying the generations stored since (algorithms.continued) and re-using every
-evaluation already stored: the same seed gives the same designs, hence the same front as an
-uninterrupted run. A
+evaluation already stored: the same seed gives the same designs (to within a few ulps on
+another CPU: recorded.py), hence the same front as an uninterrupted run. A
 run's result is the non-dominated feasible set of every evaluation, reduced to the
 population size by hypervolume.
 
@@ -32,6 +32,7 @@ from cosim_opt.optimisers.algorithms import continued
 from cosim_opt.optimisers.pareto import feasible, feasible_front, hypervolume, hypervolume_scale, \
     hypervolume_subset, minimised, non_dominated, succeeded
 from cosim_opt.optimisers.protocol import Store
+from cosim_opt.optimisers.recorded import Recorded
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.study import Study
@@ -68,13 +69,17 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
     elapsed_before = history[-1].seconds if history else 0.0
     n_objectives = len(study.objectives)
     recent: dict[bytes, Evaluation] = {}  # the last members and this generation's evaluations, by design
+    # the generation a killed session left unfinished holds designs asked for there: found to
+    # within a few ulps, as a replay finds them (recorded.py); every later one by exact bytes
+    unfinished: Recorded | None = Recorded(store)
     while (allowance := rule.allowance(history)) > 0:
         X = algorithm.ask(None if math.isinf(allowance) else int(allowance))
         if len(X) == 0:
             break  # its next generation would pass the budget
         generation = len(history) + 1
         t0 = time.perf_counter()
-        done, simulated_now = evaluate_missing(store, runner, X, generation)
+        done, simulated_now = evaluate_missing(unfinished or store, runner, X, generation)
+        unfinished = None
         waited += time.perf_counter() - t0
         simulated += simulated_now
         told = minimised(study, done)
