@@ -75,7 +75,7 @@ def test_a_killed_run_of_the_old_code_resumes_to_the_golden_front(halfcar_fmu, t
 # matrix product inside the FMU (its matrix exponential) rounds otherwise: the objectives move in
 # their 13th to 16th digits. numpy's own SIMD kernels are left as they are: holding them back
 # (NPY_DISABLE_CPU_FEATURES=X86_V3) also swaps its sort, whose order of equal crowding distances
-# in pymoo's survival then differs, and with it the run (docs/running.md: across machines).
+# in pymoo's survival then differs, and with it the run (docs/store.md: across machines).
 OTHER_KERNELS = {"OPENBLAS_CORETYPE": "Sandybridge"}
 
 
