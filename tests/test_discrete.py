@@ -415,7 +415,7 @@ def test_simulate_sets_integers_booleans_enumerations_and_a_drop_height(discrete
     assert (result["J1"], result["J2"]) == (3 * 2 * 3, 6 / 3)
     from cosim_opt.cli import main
     assert main(["simulate", *base, "--set", "n=2.5"]) != 0
-    assert "n is Integer in discrete.fmu: 2.5 is not a whole number" in capsys.readouterr().err
+    assert "--set n = 2.5: it is Integer in discrete.fmu, which takes whole numbers" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -21,7 +21,7 @@ from cosim_opt.execution.termination import Terminated, handle_signals, raise_if
 from cosim_opt.fmi.model import variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables
-from cosim_opt.problem.checks import unfed_inputs_note
+from cosim_opt.problem.checks import override_problems, signal_warnings, unfed_inputs_note
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
 from cosim_opt.execution.protocol import Runner
@@ -41,11 +41,11 @@ def _study(args: argparse.Namespace) -> Study:
 
 
 def _fmu_path(args: argparse.Namespace, study: Study) -> str:
-    """The study's FMU; says once, before a command runs, which FMU inputs no signal feeds."""
+    """The study's FMU; says once, before a command runs, what no signal feeds or a signal loses."""
     path = args.fmu or study.fmu
     if path is None:
         raise StudyError(["no FMU given: pass --fmu (or --system) or set 'fmu' (or 'system') in the study file"])
-    for note in unfed_inputs_note(study, path):
+    for note in unfed_inputs_note(study, path) + signal_warnings(study):
         print(note, file=sys.stderr)
     return path
 
@@ -227,6 +227,7 @@ def _simulate(args: argparse.Namespace) -> int:
         parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
         unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{suggest(n, parameters)}"
                    for n in overrides if n not in parameters and n not in names]  # a start value may be one
+        unknown += override_problems(overrides, assignments, evaluator.runner.variables, Path(fmu).name)
         if unknown:
             raise StudyError(unknown)
         reference = evaluator.reference_design

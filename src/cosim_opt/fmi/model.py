@@ -34,6 +34,28 @@ class Variable:
     items: tuple[int, ...] = ()  # an Enumeration's declared item values
 
 
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+# the values an FMI type holds: FMI 1 and 2 Integer is a C int (32 bits), FMI 3 has each width;
+# a value beyond them would wrap (or overflow to inf) in the ctypes array it is passed in
+VALUE_RANGES: dict[str, tuple[float, float]] = {
+    "Integer": (-2**31, 2**31 - 1), "Float32": (-FLOAT32_MAX, FLOAT32_MAX),
+    **{f"Int{n}": (-2**(n - 1), 2**(n - 1) - 1) for n in (8, 16, 32, 64)},
+    **{f"UInt{n}": (0, 2**n - 1) for n in (8, 16, 32, 64)}}
+
+
+def range_problem(fmi_type: str, value: float, fmu_name: str) -> str | None:
+    """Why a value does not fit an FMI type, e.g. 4294967299 an Integer (None: it does; a
+    study's Enumeration is checked by its items, which fit its type)."""
+    if fmi_type not in VALUE_RANGES:
+        return None
+    low, high = VALUE_RANGES[fmi_type]
+    if low <= value <= high:  # Python compares a float with an int exactly (2.0**63 > 2**63 - 1)
+        return None
+    kind = "Integer (32 bits)" if fmi_type == "Integer" else fmi_type
+    holds = f"±{high:.6g}" if fmi_type == "Float32" else f"{int(low)}..{int(high)}"
+    return f"it is {kind} in {fmu_name}, which holds {holds}"
+
+
 @dataclass(frozen=True)
 class Grid:
     """Communication points t_k = k * step_s, k = 0..n_steps; outputs every `output_every` steps."""

@@ -29,7 +29,7 @@ import numpy as np
 from cosim_opt.errors import FmuError, SimulationError
 from cosim_opt.fmi.compiled import compiled_loop, covers, run_compiled_loop
 from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnable, describe_fmu, is_model_exchange,
-                                 read_variables, step_problem)
+                                 range_problem, read_variables, step_problem)
 from cosim_opt.fmi.model_exchange import SOLVER, simulate_model_exchange
 from cosim_opt.fmi.plan import CallFailed, Terminated, plan_steps, status_label
 from cosim_opt.fmi.preflight import check_first_load
@@ -280,7 +280,8 @@ class FmuRunner:
     def set_start_values(self, fmu: Any, parameters: dict[str, float]) -> None:
         """Set values by name, each through the setter of its declared type (setReal, setInteger,
         setBoolean; FMI 3 setFloat64, setInt32, ...): a whole number for an integer or an
-        enumeration, 0 or 1 for a boolean, else refused before any is set."""
+        enumeration, 0 or 1 for a boolean, within the range of its type (a wider one would wrap in
+        the setter's ctypes array), else refused before any is set."""
         by_setter: dict[str, tuple[list[int], list[Any]]] = {}
         for name, value in parameters.items():
             v = self.variables[name]
@@ -291,6 +292,9 @@ class FmuRunner:
                     allowed = "0 or 1" if kind == "Boolean" else "a whole number"
                     raise FmuError(f"{name} is {v.type} in {self.path.name}: {value!r} is not {allowed}")
                 typed = bool(typed) if kind == "Boolean" else int(typed)
+            problem = range_problem(kind, typed, self.path.name)
+            if problem:
+                raise FmuError(f"{name} = {value!r}: {problem}")
             refs, values = by_setter.setdefault(f"set{kind}", ([], []))
             refs.append(v.value_reference)
             values.append(typed)

@@ -6,11 +6,13 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 
+import numpy as np
+
 from cosim_opt.errors import CosimOptError
-from cosim_opt.fmi.model import Variable
+from cosim_opt.fmi.model import Grid, Variable, range_problem
 from cosim_opt.fmi.models import variables_of
 from cosim_opt.fmi.system_runner import MASTERS
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
@@ -32,7 +34,11 @@ def consistency_problems(study: Study) -> list[str]:
     p += file_name_problems(study)
     for case in study.cases():
         where = "" if not study.load_cases else f"load case {case.name!r}: "
-        p += [where + problem for problem in _simulation_problems(case.simulation, study)]
+        grid = _simulation_problems(case.simulation, study)
+        p += [where + problem for problem in grid]
+        if not grid:
+            sim = case.simulation
+            p += [where + problem for problem in signals.grid_problems(case.signals(), sim.stop_time_s, sim.step_s)]
         if case.road is not None:
             p += [where + problem for problem in _road_problems(case.road)]
         own = [inp for inp in case.inputs if inp not in study.inputs or not study.load_cases]
@@ -85,6 +91,9 @@ def _road_problems(road: Road) -> list[str]:
                      f"{', '.join(ISO_CLASSES)}")
         if road.length_m is not None and not (math.isfinite(road.length_m) and road.length_m > 0):
             p.append(f"road.length_m = {road.length_m!r} must be a positive number of metres")
+        if road.seed < 0:
+            p.append(f"road.seed = {road.seed} must be a whole number >= 0 (numpy's random generator takes no "
+                     "negative seed)")
     if road.kind == "double_bump" and not (math.isfinite(road.amplitude_m) and road.amplitude_m > 0):
         p.append(f"road.amplitude_m = {road.amplitude_m!r} must be a positive number of metres")
     if road.kind == "csv":
@@ -212,22 +221,17 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
                      f"{SETTABLE_ROLE} (its initial is {v.initial!r})")
         p += [f"design variable {dv.parameter}: {problem}" for problem in _type_problems(dv, v, fmu_name)]
         for bound, value in (("low", dv.low), ("high", dv.high)):
+            beyond = range_problem(v.type, value, fmu_name) if math.isfinite(value) else None
+            if beyond:
+                p.append(f"design variable {dv.parameter}: {bound} = {value}: {beyond}")
             if v.min is not None and value < float(v.min):
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
             if v.max is not None and value > float(v.max):
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is above its declared max {v.max}")
     for name, value in study.fixed_parameters.items():
         v = lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
-        if v is None or not math.isfinite(value):
-            continue
-        if DESIGN_TYPE_OF.get(v.type, "real") != "real" and (value != round(value) or
-                                                             (v.type == "Boolean" and value not in (0, 1))):
-            p.append(f"fixed parameter {name} = {value!r}: it is {v.type} in {fmu_name}, which takes "
-                     + ("0 (false) or 1 (true)" if v.type == "Boolean" else "whole numbers"))
-        if v.min is not None and value < float(v.min):
-            p.append(f"fixed parameter {name} = {value!r} is below its declared min {v.min}")
-        if v.max is not None and value > float(v.max):
-            p.append(f"fixed parameter {name} = {value!r} is above its declared max {v.max}")
+        if v is not None and math.isfinite(value):  # a non-finite one: consistency_problems
+            p += value_problems(f"fixed parameter {name} = {value!r}", value, v, fmu_name)
     def signal_input(name: str, what: str) -> None:
         v = lookup(name, what, ("input",), "an input")
         if v is not None and v.type not in SIGNAL_TYPES:
@@ -243,6 +247,7 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
             name = getattr(road, key)
             if name is not None:
                 signal_input(name, f"road.{key}")
+    p += _analytic_series_problems(study, variables)
     for inp in dict.fromkeys(inp for c in study.cases() for inp in c.inputs):
         for key, fed in (("", inp.input), (" rate_input", inp.rate_input), (" curvature_input", inp.curvature_input)):
             if fed is not None:
@@ -257,6 +262,75 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
                     p.append(f"{kind} {item.name}: '{item.output}' is of type {v.type} in {fmu_name}; a metric "
                              f"measures only {', '.join(MEASURED_TYPES)} outputs or locals")
     return list(dict.fromkeys(p))
+
+
+def value_problems(what: str, value: float, v: Variable, fmu_name: str) -> list[str]:
+    """What is wrong with setting an FMU variable to a value (a fixed parameter's, `simulate
+    --set`'s), each a line starting with `what`: an integer, boolean or enumeration takes whole
+    numbers (a boolean 0 or 1, an enumeration its items), every type only values within its
+    range (an Int8's -128..127) and the variable's declared min and max."""
+    if not math.isfinite(value):
+        return [f"{what} must be a finite number"]
+    p: list[str] = []
+    if DESIGN_TYPE_OF.get(v.type, "real") != "real" and (value != round(value) or
+                                                         (v.type == "Boolean" and value not in (0, 1))):
+        p.append(f"{what}: it is {v.type} in {fmu_name}, which takes "
+                 + ("0 (false) or 1 (true)" if v.type == "Boolean" else "whole numbers"))
+    elif v.type == "Enumeration" and v.items and int(value) not in v.items:
+        p.append(f"{what}: it is no item of its enumeration in {fmu_name} (its items: "
+                 f"{', '.join(map(str, sorted(v.items)))})")
+    elif beyond := range_problem(v.type, value, fmu_name):
+        p.append(f"{what}: {beyond}")
+    if v.min is not None and value < float(v.min):
+        p.append(f"{what} is below its declared min {v.min}")
+    if v.max is not None and value > float(v.max):
+        p.append(f"{what} is above its declared max {v.max}")
+    return p
+
+
+def override_problems(values: Mapping[str, float], assigned: Collection[str], variables: Mapping[str, Variable],
+                      fmu_name: str) -> list[str]:
+    """What `simulate` may not set (`values`: --parameters' and --set's, `assigned` those of
+    --set), checked as fixed parameters are (value_problems); an unknown name is the caller's."""
+    return [problem for name, value in values.items() if name in variables
+            for problem in value_problems(f"{'--set' if name in assigned else '--parameters'} {name} = {value!r}",
+                                          value, variables[name], fmu_name)]
+
+
+ANALYTIC = ("constant", "step", "sine", "chirp")  # signals that are functions of time alone
+
+
+def _analytic_series_problems(study: Study, variables: Mapping[str, Variable]) -> list[str]:
+    """The constant, step, sine and chirp signals, computed over each load case's grid as the run
+    feeds them, that overflow or exceed a Float32 input (signals.series_problems); the road and
+    csv signals are checked when a design first computes them (their wheels' positions may be
+    parameters)."""
+    p: list[str] = []
+    for case in study.cases():
+        fed = [inp for inp in case.inputs if inp.signal in ANALYTIC and not signals.problems(inp)]
+        if not fed or _simulation_problems(case.simulation, study):
+            continue
+        sim = case.simulation
+        t = Grid(sim.stop_time_s, sim.step_s).times
+        with np.errstate(over="ignore", invalid="ignore"):  # what overflows is the finding
+            values, rates = signals.fmu_inputs(fed, [0.0] * len(fed), sim.stop_time_s, sim.step_s, t)
+        narrow = [n for n in values if n in variables and variables[n].type == "Float32"]
+        where = "" if not study.load_cases else f"load case {case.name!r}: "
+        p += [where + problem for problem in signals.series_problems(fed, values, rates, t, narrow)]
+    return p
+
+
+def signal_warnings(study: Study) -> list[str]:
+    """What the signals of each load case lose on its time grid (signals.grid_warnings), each
+    once, as a line 'warning: ...' that the command line prints before it runs."""
+    w: list[str] = []
+    for case in study.cases():
+        sim = case.simulation
+        if all(math.isfinite(x) and x > 0 for x in (sim.stop_time_s, sim.step_s)):
+            where = "" if not study.load_cases else f"load case {case.name!r}: "
+            w += [f"warning: {where}{line}"
+                  for line in signals.grid_warnings(case.signals(), sim.stop_time_s, sim.step_s)]
+    return list(dict.fromkeys(w))
 
 
 # what a design variable may be in an FMU: a parameter, or a state's start value (initial="exact")

@@ -176,7 +176,8 @@ class Evaluator:
     def input_series(self, params: dict[str, float], case: str | None = None
                      ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, ...]]]:
         """(inputs, input derivatives) of a load case at every communication point, as
-        signals.fmu_inputs gives them; cached by the wheels' positions (which parameters may set)."""
+        signals.fmu_inputs gives them; cached by the wheels' positions (which parameters may set).
+        Raises StudyError naming a signal that the FMU cannot be fed (signals.series_problems)."""
         load_case = self.case(case)
         fed = self._signals[load_case.name]
 
@@ -186,8 +187,14 @@ class Evaluator:
         positions = tuple(signals.position(inp, parameter) for inp in fed)
         cached = self._input_cache.get((load_case.name, positions))
         if cached is None:
-            sim = load_case.simulation
-            cached = signals.fmu_inputs(fed, positions, sim.stop_time_s, sim.step_s, self._grids[load_case.name].times)
+            sim, t = load_case.simulation, self._grids[load_case.name].times
+            with np.errstate(over="ignore", invalid="ignore"):  # checked: the signal is named, not the FMU
+                cached = signals.fmu_inputs(fed, positions, sim.stop_time_s, sim.step_s, t)
+            narrow = [n for n, v in self.runner.variables.items() if v.type == "Float32" and n in cached[0]]
+            problems = signals.series_problems(fed, *cached, t, narrow)
+            if problems:
+                where = "" if not self.study.load_cases else f"load case {load_case.name!r}: "
+                raise StudyError([where + p for p in problems])
             self._input_cache[(load_case.name, positions)] = cached
         return cached
 

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from cosim_opt.errors import StudyError
+from cosim_opt.fmi.model import FLOAT32_MAX
 from cosim_opt.problem import roads
 from cosim_opt.problem.names import suggest
 
@@ -197,6 +198,8 @@ def _value_problems(inp: Input) -> list[str]:
             p.append(f"csv_by = {inp.csv_by!r} must be 'time' or 'distance'")
     if inp.iso_class is not None and (len(inp.iso_class) != 1 or inp.iso_class not in ISO_CLASSES):
         p.append(f"iso_class = {inp.iso_class!r} must be one of the ISO 8608 classes {', '.join(ISO_CLASSES)}")
+    if inp.seed is not None and inp.seed < 0:
+        p.append(f"seed = {inp.seed} must be a whole number >= 0 (numpy's random generator takes no negative seed)")
     if inp.track is not None and inp.track not in TRACKS:
         p.append(f"track = {inp.track!r} must be one of {', '.join(TRACKS)}")
     if inp.curvature_input is not None and inp.rate_input is None:
@@ -210,6 +213,94 @@ def fed_twice(inputs: Sequence[Input]) -> list[str]:
     names = [name for inp in inputs for name in inp.fed()]
     return [f"input {name!r} is fed more than once (by [road] and [[inputs]] together, or named twice)"
             for name in sorted({n for n in names if names.count(n) > 1})]
+
+
+def grid_problems(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
+    """The ISO 8608 roads of a load case (its signals) that have no harmonic to draw on this time
+    grid (their heights would be NaN): the band's wavelengths, those the road's length holds and
+    those the communication step resolves at its speed, do not overlap."""
+    p: list[str] = []
+    for inp in inputs:
+        if inp.signal != "iso8608" or problems(inp):
+            continue
+        assert inp.speed_m_s is not None
+        v, where = inp.speed_m_s, f"input {inp.input!r} (iso8608)"
+        finest = 1.0 / (2.0 * v * step_s)  # cycles/m: the Nyquist frequency of the step at this speed
+        if finest <= roads.ISO8608_BAND[0]:
+            p.append(f"{where}: at speed_m_s = {v:g} the communication step (step_s = {step_s:g}) resolves no "
+                     f"wavelength shorter than {1 / finest:.3g} m, longer than the ISO 8608 band's longest "
+                     f"({1 / roads.ISO8608_BAND[0]:.3g} m): lower speed_m_s or step_s")
+            continue
+        track = [o for o in inputs if o.signal == "iso8608" and _track(o) == _track(inp)]
+        if inp.length_m is None and any(o.position_parameters for o in track):
+            continue  # its length depends on parameters: the run checks the heights (series_problems)
+        length = inp.length_m or v * stop_time_s + max(o.position_m or 0.0 for o in track)
+        shortest = 1.0 / min(roads.ISO8608_BAND[1], finest)
+        if length <= shortest:
+            given = "length_m" if inp.length_m else f"speed_m_s × stop_time_s = {v:g} × {stop_time_s:g}"
+            p.append(f"{where}: the road is only {length:.3g} m long ({given}), not longer than the shortest "
+                     f"wavelength it can be drawn with ({shortest:.3g} m, the ISO 8608 band and step_s): "
+                     "no harmonic fits on it; raise speed_m_s or give a longer length_m")
+    return p
+
+
+def grid_warnings(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
+    """What a load case's signals lose on its time grid, each a line naming the input: a sine or
+    chirp at or above the Nyquist frequency of the communication step (aliased: at a multiple
+    of 1 / step_s a constant), a step after the stop time, an ISO 8608 road shorter than the
+    distance travelled."""
+    nyquist = 1.0 / (2.0 * step_s)
+    w: list[str] = []
+    for inp in inputs:
+        if problems(inp):
+            continue
+        where = f"input {inp.input!r} ({inp.signal})"
+        highest = None
+        if inp.signal == "sine":
+            highest = inp.frequency_hz
+        elif inp.signal == "chirp":
+            assert inp.f0_hz is not None and inp.f1_hz is not None
+            duration = inp.duration_s or stop_time_s
+            highest = max(inp.f0_hz, inp.f0_hz + (inp.f1_hz - inp.f0_hz) * min(1.0, stop_time_s / duration))
+        if highest is not None and highest >= nyquist:
+            w.append(f"{where}: it reaches {highest:g} Hz, at or above the Nyquist frequency of the communication "
+                     f"step, 1 / (2 step_s) = {nyquist:g} Hz: the FMU sees it aliased to a lower frequency (at a "
+                     f"multiple of {2 * nyquist:g} Hz, as a constant); shorten step_s below {1 / (2 * highest):g} s")
+        if inp.signal == "step" and inp.time_s is not None and inp.time_s > stop_time_s:
+            w.append(f"{where}: time_s = {inp.time_s:g} is after stop_time_s = {stop_time_s:g}: the FMU only "
+                     f"ever sees before = {inp.before:g}")
+        if inp.signal == "iso8608" and inp.length_m is not None and inp.speed_m_s is not None \
+                and inp.length_m < inp.speed_m_s * stop_time_s:
+            travelled = inp.speed_m_s * stop_time_s
+            w.append(f"{where}: length_m = {inp.length_m:g} is shorter than the distance travelled, speed_m_s × "
+                     f"stop_time_s = {travelled:g} m: the wheels run past the end of the road it describes; "
+                     f"leave length_m out or give at least {travelled:g}")
+    return w
+
+
+def series_problems(inputs: Sequence[Input], values: dict[str, np.ndarray],
+                    rates: dict[str, tuple[np.ndarray, ...]], t: np.ndarray, narrow: Collection[str]) -> list[str]:
+    """The signals (fmu_inputs' values and rates at the times t) that the FMU cannot be fed: a
+    value or derivative that is no finite number, a value beyond Float32 for an input in `narrow`
+    (its Float32 inputs); a line per FMU input, naming the signal and the first such time."""
+    p: list[str] = []
+    for inp in inputs:
+        where = f"input {inp.input!r} ({inp.signal})"
+        for name in (n for n in inp.fed() if n in values):
+            value = values[name]
+            derivatives = np.array(rates.get(name, ()), dtype=float).reshape(-1, len(value))  # sent with it
+            bad = np.flatnonzero(~(np.isfinite(value) & np.isfinite(derivatives).all(axis=0)))
+            wide = np.flatnonzero(np.abs(value) > FLOAT32_MAX) if name in narrow else np.array([], dtype=int)
+            if bad.size:
+                k = bad[0]
+                at_k = np.append(value[k], derivatives[:, k])
+                what = "its value" if not np.isfinite(value[k]) else "its derivative (sent with its value)"
+                p.append(f"{where}: {what} for '{name}' is {at_k[~np.isfinite(at_k)][0]} at t = {t[k]:g} s, no finite "
+                         "number: check its settings")
+            elif wide.size:
+                p.append(f"{where}: its value for '{name}' reaches {value[wide[0]]:g} at t = {t[wide[0]]:g} s, "
+                         f"beyond the ±{FLOAT32_MAX:.6g} of that Float32 input")
+    return p
 
 
 def file_problems(inp: Input, stop_time_s: float) -> list[str]:
