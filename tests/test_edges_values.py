@@ -152,8 +152,14 @@ def test_an_iso8608_road_with_no_harmonic_on_the_grid_is_refused_before_it_runs(
     t = np.arange(451) * 0.01
     with np.errstate(invalid="ignore"):  # what the check spares the FMU: NaN heights
         assert np.isnan(fmu_inputs([road], [0.0], 4.5, 0.01, t)[0]["w"]).all()
-    longer = dataclasses.replace(road, length_m=100.0)  # at a crawl on a road of its own length: heights
-    assert consistency_problems(study_with(inputs=(longer,))) == [] or speed > 1
+
+
+def test_a_crawl_over_a_road_of_given_length_has_heights_to_feed():
+    from cosim_opt.problem.signals import fmu_inputs
+    crawl = Input("w", "iso8608", iso_class="C", speed_m_s=1e-9, length_m=100.0)
+    assert consistency_problems(study_with(inputs=(crawl,))) == []
+    values, rates = fmu_inputs([crawl], [0.0], 4.5, 0.01, np.arange(451) * 0.01)
+    assert np.isfinite(values["w"]).all() and all(np.isfinite(r).all() for r in rates["w"])
 
 
 def test_a_sine_too_wide_for_a_float32_input_is_named_at_load():

@@ -416,7 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate = sub.add_parser("simulate", help="simulate one design and print its objectives")
     _study_options(simulate)
     simulate.add_argument("--set", action="append", metavar="NAME=VALUE",
-                          help="set a parameter (repeatable); the rest stay at the FMU's start values")
+                          help="set a parameter (repeatable; checked as [fixed_parameters] are: its type's range, "
+                               "declared min and max, enumeration items); the rest stay at the FMU's start values")
     simulate.add_argument("--parameters", action="append", metavar="FILE.ssv",
                           help="apply an SSP parameter set (repeatable, before --set), e.g. from cosim-opt export")
     simulate.add_argument("--json", action="store_true",
