@@ -25,7 +25,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Tests on a built FMU are slow whether or not they say so: `pytest -m "not slow"` is the
     fast layer of fakes and analytic problems."""
     for item in items:
-        if FMU_FIXTURES & set(getattr(item, "fixturenames", ())):
+        params = getattr(getattr(item, "callspec", None), "params", {})  # a fixture named by a parameter, too
+        named = {value for value in params.values() if isinstance(value, str)}
+        if FMU_FIXTURES & (set(getattr(item, "fixturenames", ())) | named):
             item.add_marker(pytest.mark.slow)
 
 
