@@ -3,6 +3,7 @@
 CosimOptError            base of everything below
 ├── StudyError(ValueError)       a study does not fit the FMU or is malformed (exit 2)
 ├── FmuError(RuntimeError)       an FMU cannot be opened or instantiated
+│   └── SystemDescriptionError   a system's SSD is malformed or cannot be co-simulated (a StudyError too: exit 2)
 ├── SimulationError(RuntimeError) one simulation failed (an FMI call returned a non-OK status)
 └── AllDesignsFailed             every design of a generation failed: the run stops
 """
@@ -22,6 +23,12 @@ class StudyError(CosimOptError, ValueError):
 
 class FmuError(CosimOptError, RuntimeError):
     """The FMU file cannot be opened, read or instantiated."""
+
+
+class SystemDescriptionError(StudyError, FmuError):
+    """A system (.ssp, .ssd) that cannot be co-simulated as its SSD describes it: bad input, like
+    a study that does not fit its FMU, with every problem at once (what the SSD names, not an FMU
+    that cannot be read)."""
 
 
 class SimulationError(CosimOptError, RuntimeError):

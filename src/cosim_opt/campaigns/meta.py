@@ -33,14 +33,15 @@ class Plan:
 
 @dataclass(frozen=True)
 class RunMeta:
-    """A campaign's record: what it ran on (the resolved study, the FMU's and road file's
-    hashes), how (the optimiser's settings or the analysis' plan), and how far it got."""
+    """A campaign's record: what it ran on (the resolved study, the FMU's, a system's components'
+    and the road file's hashes), how (the optimiser's settings or the analysis' plan), and how far it got."""
 
     kind: str = "run"  # one of KINDS
     study: dict[str, Any] | None = None  # the resolved study (Study.to_dict()); None: killed while starting
     fmu: str | None = None
     fmu_sha256: str | None = None
     road_sha256: str | None = None
+    components_sha256: dict[str, str] | None = None  # a system's: each component's FMU (None: one FMU, or older)
     fmu_guid: str | None = None
     versions: dict[str, Any] = field(default_factory=dict)
     seed: int | None = None

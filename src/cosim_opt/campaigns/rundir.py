@@ -27,6 +27,7 @@ from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.protocol import Runner
 from cosim_opt.files import remove_stale_partials, sha256_of
+from cosim_opt.fmi.system import component_sha256, is_system
 from cosim_opt.outputs import report
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.study import Study, study_from_dict, write_study
@@ -204,6 +205,7 @@ def new_run(study: Study, fmu: Path, evaluator: Evaluator, out: str | Path | Non
             store = RunStore(run_dir, create=True)
             try:
                 store.set_meta(kind=kind, study=resolved.to_dict(), fmu=str(fmu), fmu_sha256=sha256_of(fmu),
+                               components_sha256=component_sha256(fmu) if is_system(fmu) else None,
                                road_sha256=inputs_sha256(input_files(study)),
                                fmu_guid=evaluator.runner.guid,
                                versions=report.package_versions(), started=timestamp(), **meta)
@@ -272,7 +274,8 @@ def _recorded(run_dir: Path, store: RunStore) -> tuple[RunMeta, Study]:
 
 
 def _checked_inputs(meta: RunMeta, study: Study, fmu: str | Path | None) -> Path:
-    """The run's FMU (or `fmu`, if it has the recorded hash), its road file unchanged."""
+    """The run's FMU (or `fmu`, if it has the recorded hash), a system's components and its road
+    file unchanged."""
     if fmu is None and meta.fmu is None:
         raise CosimOptError("the store does not name its FMU: pass --fmu with the run's FMU")
     path = Path(fmu or meta.fmu or "").absolute()
@@ -282,6 +285,13 @@ def _checked_inputs(meta: RunMeta, study: Study, fmu: str | Path | None) -> Path
     if sha != meta.fmu_sha256:
         raise CosimOptError(f"{path} is not the FMU this run used (sha256 {sha[:12]}... != recorded "
                             f"{(meta.fmu_sha256 or '?')[:12]}...): pass --fmu with the original FMU")
+    if meta.components_sha256 is not None:  # an .ssd's FMUs lie beside it, outside its own hash
+        now = component_sha256(path)
+        for name, recorded in meta.components_sha256.items():
+            if now.get(name) != recorded:
+                raise CosimOptError(f"the FMU of component {name} of {path.name} is not the one this run used "
+                                    f"(sha256 {(now.get(name) or 'none')[:12]}... != recorded {recorded[:12]}...): "
+                                    "restore the component's FMU, or start a new run")
     files = input_files(study)
     for file in files:
         if not file.is_file():

@@ -57,7 +57,8 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
                    _array("in_vr", np.uint32), _array("in_sig", np.int32), _array("in_kind", np.int32),
                    _array("out_start", np.int32), _array("out_vr", np.uint32), _array("out_sig", np.int32),
                    _array("ref_start", np.int32), _array("ref_vr", np.uint32), _array("ref_sig", np.int32),
-                   _array("S", np.float64), _array("D1", np.float64), _array("D2", np.float64), Arg("n_sig", _INT),
+                   _array("in_gain", np.float64), _array("in_offset", np.float64), _array("S", np.float64),
+                   _array("D1", np.float64), _array("D2", np.float64), Arg("n_sig", _INT),
                    Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE), _array("who", np.int32),
                    _array("where", np.int32), _array("which", np.int32), _array("stopped_at", np.float64)),
 }
@@ -228,7 +229,9 @@ def run_compiled_system_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: Sy
         in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32),
         out_start=starts([c.out_vr.size for c in comps]), out_vr=joined("out_vr", np.uint32),
         out_sig=joined("out_signal", np.int32), ref_start=starts([c.refresh_vr.size for c in comps]),
-        ref_vr=joined("refresh_vr", np.uint32), ref_sig=joined("refresh_signal", np.int32), S=plan.S, D1=plan.D1, D2=plan.D2, n_sig=len(plan.signals),
+        ref_vr=joined("refresh_vr", np.uint32), ref_sig=joined("refresh_signal", np.int32),
+        in_gain=joined("in_gain", np.float64), in_offset=joined("in_offset", np.float64),
+        S=plan.S, D1=plan.D1, D2=plan.D2, n_sig=len(plan.signals),
         n_steps=n, t=plan.times, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
     status = library.run_system(*c_arguments("run_system", values))
     if status == 0:

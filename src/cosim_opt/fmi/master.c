@@ -80,7 +80,8 @@ int run_fmi3(void *c, set_float64_t set_float64, do_step3_t do_step, get_float64
 /* A system of components stepped together (fmi/system_loop.py is the reference and describes
  * the plan): per step, each component in turn gets its inputs from the signal table S (external
  * values and derivatives, or a connection's past or fresh values, interpolated or extrapolated as
- * input_values does), steps, and writes its outputs into S's next row. Returns 0, or the failing
+ * input_values does; a connection between two units as in_gain * value + in_offset, its
+ * derivatives times in_gain), steps, and writes its outputs into S's next row. Returns 0, or the failing
  * status with *who the component's index in the plan, *where and *which as run_fmi2's. */
 #include <stdint.h>
 #include <stdlib.h>
@@ -116,8 +117,9 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
                const uintptr_t *set_derivatives, const uintptr_t *do_step, const uintptr_t *get_real,
                const int *interp, const int *in_start, const unsigned int *in_vr, const int *in_sig,
                const int *in_kind, const int *out_start, const unsigned int *out_vr, const int *out_sig,
-               const int *ref_start, const unsigned int *ref_vr, const int *ref_sig, double *S, const double *D1, const double *D2, int n_sig, int n_steps, const double *t,
-               double h, int *who, int *where, int *which, double *stopped_at)
+               const int *ref_start, const unsigned int *ref_vr, const int *ref_sig, const double *in_gain,
+               const double *in_offset, double *S, const double *D1, const double *D2, int n_sig, int n_steps,
+               const double *t, double h, int *who, int *where, int *which, double *stopped_at)
 {
     int max_in = 1, max_out = 1, s = 0;
     for (size_t j = 0; j < n_comp; j++) {
@@ -142,6 +144,10 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
             if (n) {
                 if (last) for (int i = 0; i < n; i++) v[i] = S[(size_t)k * n_sig + in_sig[a + i]];
                 else input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_sig, h, v, der, der + max_in);
+                for (int i = 0; i < n; i++) {  /* units converted; an input of one unit keeps its value bit for bit */
+                    double g = in_gain[a + i], o = in_offset[a + i];
+                    if (g != 1.0 || o != 0.0) { v[i] = g * v[i] + o; der[i] *= g; der[max_in + i] *= g; }
+                }
                 s = fmi3 ? ((set_float64_t)set_real[j])(c, in_vr + a, (size_t)n, v, (size_t)n)
                          : ((set_real_t)set_real[j])(c, in_vr + a, (size_t)n, v);
                 if (s > 1) SYSFAIL(j, k, 0);

@@ -11,27 +11,33 @@ is followed, so that its consumer gets the value of the current step, interpolat
 state output is extrapolated from its past values, which a smooth signal allows. A cycle
 of direct feed-through is an algebraic loop, which a fixed-step master cannot solve: it is
 refused with its path.
+
+Every FMU of a system is in it (fmi/system_files.py), and what the SSD declares of its
+connectors (types, units) is checked against the FMUs (fmi/system_connectors.py). What the
+SSD says that cannot be co-simulated is a SystemDescriptionError: bad input, as a study that
+does not fit its FMU is (the CLI exits 2).
 """
 from __future__ import annotations
 
 import difflib
-import io
+import math
 import shutil
-import tempfile
-import zipfile
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from cosim_opt.errors import FmuError
-from cosim_opt.fmi.model import (ModelDescription, Variable, describe_fmu, is_model_exchange, read_variables,
-                                 unsafe_members)
-from cosim_opt.fmi.scratch import discard, process_folder
+from cosim_opt.errors import FmuError, SystemDescriptionError
+from cosim_opt.files import sha256_of
+from cosim_opt.fmi.model import ModelDescription, Variable, describe_fmu, is_model_exchange, read_variables
+from cosim_opt.fmi.scratch import discard
+from cosim_opt.fmi.system_files import SSD_NAME, component_source, ssd_archive, unpack_ssp
+from cosim_opt.fmi.system_connectors import (IDENTITY, Connector, Declarations, connection_conversion,
+                                             connector_problems, end_unit, read_declarations)
+from cosim_opt.fmi.units import Unit, fmu_units
 
 SYSTEM_SUFFIXES = (".ssp", ".ssd")
 REAL_TYPES = ("Real", "Float64")  # what a connection of this master carries (FMI 2 Real = FMI 3 Float64)
-SSD_NAME = "SystemStructure.ssd"
 
 
 def is_system(path: str | Path) -> bool:
@@ -48,6 +54,7 @@ class Component:
     model_description: ModelDescription
     variables: dict[str, Variable]
     bindings: dict[str, float]  # the SSD's parameter values for this component, by variable name
+    connectors: dict[str, Connector] = field(default_factory=dict)  # as the SSD declares them, by name
 
     @property
     def version(self) -> int:
@@ -57,6 +64,11 @@ class Component:
     def interpolates_inputs(self) -> bool:
         """FMI 2 canInterpolateInputs: it takes input derivatives across a step."""
         return self.version == 2 and bool(self.model_description.coSimulation.canInterpolateInputs)
+
+    @cached_property
+    def units(self) -> dict[str, Unit]:
+        """The FMU's UnitDefinitions by name."""
+        return fmu_units(self.model_description)
 
     @property
     def is_pythonfmu(self) -> bool:
@@ -81,6 +93,7 @@ class Component:
 class Connection:
     start: str  # component.variable of an output
     end: str  # component.variable of an input
+    suppress_unit_conversion: bool = False  # the SSD's word: its ends' values pass as they are
 
 
 @dataclass
@@ -93,6 +106,8 @@ class System:
     connections: tuple[Connection, ...]
     folder: Path | None = None  # where an .ssp was unpacked
     problems: list[str] = field(default_factory=list)  # found while reading (unknown bound names, ...)
+    units: dict[str, Unit] = field(default_factory=dict)  # the SSD's own unit definitions (ssd:Units)
+    skipped: frozenset[str] = frozenset()  # elements refused while reading (nested systems): not reported again
 
     def close(self) -> None:
         if self.folder is not None:
@@ -113,6 +128,27 @@ class System:
     def sources(self) -> dict[str, str]:
         """Each connected input -> the output that feeds it."""
         return {c.end: c.start for c in self.connections}
+
+    def conversion(self, connection: Connection) -> tuple[float, float] | str:
+        """(gain, offset) the connection's consumer gets its source's value through (its ends'
+        units converted), or why they do not convert; both ends must exist."""
+        ends = []
+        for full in (connection.start, connection.end):
+            component, variable = split_name(full)
+            c = self.components[component]
+            ends.append((full, end_unit(c.connectors.get(variable), c.variables[variable]), c.units))
+        return connection_conversion(f"connection {connection.start} -> {connection.end}", (ends[0], ends[1]),
+                                     self.units, connection.suppress_unit_conversion)
+
+    def conversions(self) -> dict[str, tuple[float, float]]:
+        """Each connected input whose source's value is converted (another unit) -> (gain, offset);
+        for a system without problems (system_problems)."""
+        out = {}
+        for c in self.connections:
+            converted = self.conversion(c)
+            if isinstance(converted, tuple) and converted != IDENTITY:
+                out[c.end] = converted
+        return out
 
     def order(self) -> list[str]:
         """The Gauss-Seidel order: a component after those whose direct-feed-through outputs
@@ -199,79 +235,70 @@ def _number(parameter: Any) -> float:
     return float(value)
 
 
-def _ssd_archive(path: Path) -> Any:
-    """What fmpy's read_ssd opens: the .ssp itself, or an in-memory archive of a bare .ssd
-    with the parameter files beside it (bindings name them relative to the SSD)."""
-    if path.suffix.lower() == ".ssp":
-        return str(path)
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as z:
-        z.write(path, SSD_NAME)
-        for extra in path.parent.rglob("*"):
-            if extra.suffix.lower() in (".ssv", ".ssm") and extra.is_file():
-                z.write(extra, extra.relative_to(path.parent).as_posix())
-    buffer.seek(0)
-    return buffer
-
-
-def _unpack_ssp(path: Path, workdir: Path | None) -> Path:
-    """Extract an .ssp archive (refusing members that would land outside its folder)."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            names = archive.namelist()
-            unsafe = unsafe_members(names)
-            if unsafe:
-                raise FmuError(f"{path} holds paths that escape its folder, refused: {', '.join(unsafe[:5])}")
-            if SSD_NAME not in names:
-                raise FmuError(f"{path} is no SSP archive: it has no {SSD_NAME} at its root")
-            folder = Path(tempfile.mkdtemp(prefix=f"{path.stem}-", dir=workdir or process_folder()))
-            archive.extractall(folder)
-    except (zipfile.BadZipFile, OSError) as e:
-        raise FmuError(f"{path} is not a readable SSP archive (a zip file): {e}") from None
-    return folder
-
-
 def read_system(path: str | Path, workdir: str | Path | None = None) -> System:
     """Read and unpack a system; its own problems (see system_problems) are not raised here."""
-    from fmpy.ssp.ssd import Component as SspComponent, read_ssd
+    from fmpy.ssp.ssd import Component as SspComponent, System as SspSystem, read_ssd
 
     path = Path(path)
     if not path.is_file():
         raise FmuError(f"system file not found: {path}")
     if not is_system(path):
         raise FmuError(f"{path} is no system: give an .ssp archive or an .ssd file")
-    folder = _unpack_ssp(path, None if workdir is None else Path(workdir)) if path.suffix.lower() == ".ssp" else None
+    folder = unpack_ssp(path, None if workdir is None else Path(workdir)) if path.suffix.lower() == ".ssp" else None
     try:
         try:
-            ssd = read_ssd(_ssd_archive(path), validate=True)
+            ssd = read_ssd(ssd_archive(path), validate=True)
         except Exception as e:  # lxml's schema errors name the line and element
-            raise FmuError(f"{path}: its System Structure Description is not valid SSP 1.0: {e}") from None
+            raise SystemDescriptionError([f"{path}: its System Structure Description is not valid SSP 1.0: "
+                                          f"{e}"]) from None
         root = folder if folder is not None else path.parent
+        declared = read_declarations((root / SSD_NAME if folder is not None else path).read_bytes())
         problems: list[str] = []
         system_bindings = _bindings(ssd.system, problems, f"{path.name}: system {ssd.system.name}")
         components: dict[str, Component] = {}
+        skipped: set[str] = set()
         for element in ssd.system.elements:
-            if not isinstance(element, SspComponent):
-                problems.append(f"{element.name}: nested systems are not supported; flatten the SSD into one system")
-                continue
-            components[element.name] = _component(element, root, path, system_bindings, problems)
+            refused = _element_problem(element, isinstance(element, SspComponent), isinstance(element, SspSystem))
+            if element.name in components or element.name in skipped:
+                problems.append(f"{path.name}: two components named {element.name!r}: a component's name must be "
+                                "unique in its system (connections and bindings address it by name); rename one")
+            elif refused is not None:
+                problems.append(f"{path.name}: {refused}")
+                skipped.add(element.name)
+            else:
+                components[element.name] = _component(element, root, path, system_bindings, declared, problems)
         for name in system_bindings:
-            if split_name(name)[0] not in components:
+            if split_name(name)[0] not in components and split_name(name)[0] not in skipped:
                 problems.append(f"{path.name}: the system binds {name}, but it has no component "
                                 f"{split_name(name)[0]!r}")
         connections = []
-        for c in ssd.system.connections:
+        for c, declaration in zip(ssd.system.connections, declared.connections):
+            label = f"connection {c.startElement or ''}.{c.startConnector} -> {c.endElement or ''}.{c.endConnector}"
             if c.startElement is None or c.endElement is None:
-                problems.append(f"connection {c.startElement or ''}.{c.startConnector} -> {c.endElement or ''}."
-                                f"{c.endConnector}: connectors of the system itself are not supported; "
+                problems.append(f"{label}: connectors of the system itself are not supported; "
                                 "connect components to components and feed open inputs from the study")
                 continue
-            connections.append(Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}"))
-        return System(path, ssd.system.name or path.stem, components, tuple(connections), folder, problems)
+            if declaration.transformation is not None:
+                problems.append(f"{label}: its ssc:{declaration.transformation} is not supported (the master passes "
+                                "values as they are, converting units only); compute the transformed value in an FMU")
+            connections.append(Connection(f"{c.startElement}.{c.startConnector}", f"{c.endElement}.{c.endConnector}",
+                                          declaration.suppress_unit_conversion))
+        return System(path, ssd.system.name or path.stem, components, tuple(connections), folder, problems,
+                      declared.units, frozenset(skipped))
     except BaseException:
         if folder is not None:
             shutil.rmtree(folder, ignore_errors=True)
         raise
+
+
+def component_sha256(path: str | Path) -> dict[str, str]:
+    """Each component's name -> the sha256 of its FMU file, as a run records them (an .ssd's
+    FMUs lie beside it, outside what the .ssd's own hash covers)."""
+    system = read_system(path)
+    try:
+        return {c.name: sha256_of(c.fmu) for c in system.components.values()}
+    finally:
+        system.close()
 
 
 def _bindings(element: Any, problems: list[str], where: str) -> dict[str, float]:
@@ -286,34 +313,76 @@ def _bindings(element: Any, problems: list[str], where: str) -> dict[str, float]
                 if not p.name.startswith(prefix):
                     continue
                 try:
-                    out[p.name[len(prefix):]] = _number(p)
+                    value = _number(p)
                 except (TypeError, ValueError):
                     problems.append(f"{where}: parameter {p.name} = {p.value!r} ({p.type}) is not a number")
+                    continue
+                if not math.isfinite(value):
+                    problems.append(f"{where}: parameter {p.name} = {p.value!r} is not a finite number; "
+                                    "bind a finite value")
+                    continue
+                out[p.name[len(prefix):]] = value
     return out
 
 
-def _component(element: Any, root: Path, path: Path, system_bindings: dict[str, float],
+SYSTEM_TYPES = ("application/x-ssp-definition", "application/x-ssp-package")  # SSP's MIME types of a system
+
+
+def _element_problem(element: Any, is_component: bool, is_system_: bool) -> str | None:
+    """Why an element of the SSD cannot be a component of this master (None: it can)."""
+    nested = "nested systems are not supported: flatten the SSD into one system of FMUs"
+    if is_system_:
+        return f"{element.name} is a system inside the system; {nested}"
+    if not is_component:
+        return f"{element.name}: signal dictionaries are not supported; connect components to components"
+    if is_system(element.source or "") or element.type in SYSTEM_TYPES:
+        return f"component {element.name}'s source {element.source!r} is a system; {nested}"
+    return None
+
+
+def _component(element: Any, root: Path, path: Path, system_bindings: dict[str, float], declared: Declarations,
                problems: list[str]) -> Component:
-    source = root / (element.source or "")
-    if not element.source or not source.is_file():
-        raise FmuError(f"{path.name}: component {element.name}'s FMU {element.source!r} is not in the "
-                       f"{'archive' if path.suffix.lower() == '.ssp' else 'folder of the SSD'}")
+    source = component_source(element, root, path)
     model_description = describe_fmu(source)
     variables = read_variables(model_description)
     bindings = _bindings(element, problems, f"{path.name}: component {element.name}")
     bindings.update({split_name(n)[1]: v for n, v in system_bindings.items() if split_name(n)[0] == element.name})
-    for name in bindings:
+    for name, value in bindings.items():
         if name not in variables:
             problems.append(f"{path.name}: component {element.name} binds {name}, which {source.name} does not have")
-    return Component(element.name, source, model_description, variables, bindings)
+        elif (why := _binding_problem(value, variables[name])) is not None:
+            problems.append(f"{path.name}: component {element.name} binds {name} = {value!r}, but {source.name} "
+                            f"{why}; remove the binding or bind a parameter")
+    return Component(element.name, source, model_description, variables, bindings,
+                     declared.connectors.get(element.name, {}))
+
+
+def _binding_problem(value: float, v: Variable) -> str | None:
+    """Why a bound value cannot be set before initialisation (fmi2SetReal and its kin would
+    refuse it at every design): a variable the FMU computes or fixes, a value its type lacks."""
+    if v.variability == "constant":
+        return f"declares {v.name} a constant"
+    if v.causality not in ("parameter", "input") and v.initial != "exact":
+        return (f"declares {v.name} a{'n' if v.causality[0] in 'aeiou' else ''} {v.causality} that the FMU computes "
+                f"(initial {v.initial or 'calculated'!r}), not a parameter, so no value can be set for it")
+    if v.type == "Boolean" and value not in (0.0, 1.0):
+        return f"declares {v.name} Boolean, which takes 0 (false) or 1 (true)"
+    if v.type in ("String", "Binary", "Clock"):
+        return f"declares {v.name} {v.type}, which takes no number"
+    if v.type not in (*REAL_TYPES, "Float32", "Boolean") and not value.is_integer():
+        return f"declares {v.name} {v.type}, which takes whole numbers"
+    return None
 
 
 def system_problems(system: System) -> list[str]:
     """Why the system cannot be co-simulated as it is: each connection's ends exist with fitting
-    causalities and types, no input fed twice, every component a co-simulation FMU of FMI 2 or
-    3, at most one PythonFMU component, and no algebraic loop."""
-    problems = list(system.problems) + ([] if system.components else ["the system has no components"])
+    causalities, types and units, no input fed twice, every connector's type its variable's,
+    every component a co-simulation FMU of FMI 2 or 3, at most one PythonFMU component, and no
+    algebraic loop."""
+    problems = list(system.problems) + ([] if system.components or system.skipped else
+                                        ["the system has no components"])
     for c in system.components.values():
+        problems += connector_problems(c.name, c.connectors, c.variables, c.fmu.name)
         if is_model_exchange(c.model_description):
             problems.append(f"component {c.name} ({c.fmu.name}) has no co-simulation interface; the system master "
                             "co-simulates: export it for co-simulation")
@@ -329,7 +398,7 @@ def system_problems(system: System) -> list[str]:
         label = f"connection {connection.start} -> {connection.end}"
         ends = [_end_problem(system, connection.start, "output", label),
                 _end_problem(system, connection.end, "input", label)]
-        if any(ends):
+        if any(ends) or any(split_name(n)[0] in system.skipped for n in (connection.start, connection.end)):
             problems += [p for p in ends if p]
             continue
         if connection.end in fed:
@@ -340,6 +409,8 @@ def system_problems(system: System) -> list[str]:
         if not all(t in REAL_TYPES for t in types):
             problems.append(f"{label}: it connects {types[0]} to {types[1]}; connections carry real signals "
                             f"({' or '.join(REAL_TYPES)}) only")
+        elif isinstance(converted := system.conversion(connection), str):
+            problems.append(converted)
     if not problems:
         loop = system.algebraic_loop()
         if loop is not None:
@@ -350,6 +421,8 @@ def system_problems(system: System) -> list[str]:
 
 def _end_problem(system: System, full: str, causality: str, label: str) -> str | None:
     component, variable = split_name(full)
+    if component in system.skipped:  # refused, with its reason, while reading
+        return None
     if component not in system.components:
         return (f"{label}: no component {component!r} (the system has "
                 f"{', '.join(system.components) or 'none'})")

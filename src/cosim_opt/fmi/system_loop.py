@@ -16,6 +16,9 @@ a component's input gets, by the kind of its source:
   with the derivatives of the quadratic through t_k-2, t_k-1 and t_k (extrapolated; the line
   through t_k-1 and t_k at the second step, none at the first).
 
+A connection between two units hands on gain * value + offset (system.Connection's
+conversion), its derivatives times gain; an input the study feeds, or of one unit, as it is.
+
 Derivatives go only to FMI 2 components that can interpolate inputs (order 2, or 1 where a
 component refuses the second). Once its inputs at t_k are set, a component's outputs that
 depend on them directly (direct feed-through) are read again into S's row k: the value a
@@ -53,6 +56,8 @@ class ComponentPlan:
     out_signal: np.ndarray  # int32: the column of S each output is written to
     refresh_vr: np.ndarray  # uint32: the outputs with direct feed-through, read again once inputs are set
     refresh_signal: np.ndarray  # int32
+    in_gain: np.ndarray  # float64: each input gets in_gain * its signal + in_offset (units converted)
+    in_offset: np.ndarray  # float64
 
     @property
     def second_order(self) -> bool:  # what plan.CallFailed asks of a call site
@@ -84,6 +89,7 @@ class Wiring:
     inputs: tuple[tuple[int, str, int], ...]
     outputs: tuple[tuple[int, str], ...]
     refresh: tuple[tuple[int, str], ...] = ()  # those of the outputs with direct feed-through
+    conversions: tuple[tuple[float, float], ...] = ()  # per input, (gain, offset); none: all as they are
 
 
 def plan_system(grid: Grid, wiring: Sequence[Wiring], external: dict[str, np.ndarray],
@@ -116,7 +122,9 @@ def plan_system(grid: Grid, wiring: Sequence[Wiring], external: dict[str, np.nda
         np.array([vr for vr, _ in w.outputs], dtype=np.uint32),
         np.array([column[s] for _, s in w.outputs], dtype=np.int32),
         np.array([vr for vr, _ in w.refresh], dtype=np.uint32),
-        np.array([column[s] for _, s in w.refresh], dtype=np.int32)) for w in wiring)
+        np.array([column[s] for _, s in w.refresh], dtype=np.int32),
+        np.array([g for g, _ in w.conversions or [(1.0, 0.0)] * len(w.inputs)], dtype=np.float64),
+        np.array([o for _, o in w.conversions or [(1.0, 0.0)] * len(w.inputs)], dtype=np.float64)) for w in wiring)
     return SystemPlan(grid, plans, tuple(names), S, D1, D2)
 
 
@@ -146,7 +154,16 @@ def input_values(plan: SystemPlan, c: ComponentPlan, k: int) -> tuple[list[float
         values.append(v)
         d1.append(a)
         d2.append(b)
+    for i, (gain, offset) in enumerate(zip(c.in_gain.tolist(), c.in_offset.tolist())):
+        if gain != 1.0 or offset != 0.0:  # as master.c: an input of one unit keeps its value bit for bit
+            values[i], d1[i], d2[i] = gain * values[i] + offset, d1[i] * gain, d2[i] * gain
     return values, d1, d2
+
+
+def converted(c: ComponentPlan, values: list[float]) -> list[float]:
+    """A component's inputs' values from their signals' (units converted), as input_values does."""
+    return [v if gain == 1.0 and offset == 0.0 else gain * v + offset
+            for v, gain, offset in zip(values, c.in_gain.tolist(), c.in_offset.tolist())]
 
 
 class ComponentFailed(Exception):
@@ -183,7 +200,8 @@ def _step(fmu: Any, c: ComponentPlan, plan: SystemPlan, k: int, t: float, h: flo
     """Step k of one component; at k = n_steps only its inputs at the end and its feed-through."""
     last = k == plan.grid.n_steps
     if c.in_vr.size:
-        values, d1, d2 = input_values(plan, c, k) if not last else (plan.S[k, c.in_signal].tolist(), [], [])
+        values, d1, d2 = input_values(plan, c, k) if not last else (converted(c, plan.S[k, c.in_signal].tolist()),
+                                                                    [], [])
         vr = c.in_vr.tolist()
         _call(fmu, c, SET_INPUTS, k, fmu.setFloat64 if c.version == 3 else fmu.setReal, vr, values)
         if c.refresh_vr.size:

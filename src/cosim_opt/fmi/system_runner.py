@@ -8,7 +8,8 @@ initialises them all (connected inputs from their sources' values, in the steppi
 then steps them together at the study's step: in the compiled loop (master.c's run_system),
 or the Python reference loop (fmi/system_loop.py) where none can be built. Gauss-Seidel in
 the order of System.order by default; Jacobi (every connection extrapolated from the past
-step) with `master="jacobi"`.
+step) with `master="jacobi"`. A connection between two units hands on its source's value
+converted (System.conversions), to the component and to the study that reads the input.
 """
 from __future__ import annotations
 
@@ -18,14 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from cosim_opt.errors import FmuError, SimulationError
+from cosim_opt.errors import FmuError, SimulationError, SystemDescriptionError
 from cosim_opt.fmi.compiled import compiled_loop, run_compiled_system_loop
 from cosim_opt.fmi.model import Grid, Variable, step_problem
 from cosim_opt.fmi.plan import CallFailed, Terminated, status_label
 from cosim_opt.fmi.runner import FmuRunner, fmu_logging_requested
 from cosim_opt.fmi.system import Component, System, read_system, split_name, system_problems
-from cosim_opt.fmi.system_loop import (EXTERNAL, FRESH, PAST, ComponentFailed, SystemPlan, Wiring, plan_system,
-                                       run_python_system_loop)
+from cosim_opt.fmi.system_loop import (EXTERNAL, FRESH, PAST, ComponentFailed, SystemPlan, Wiring, converted,
+                                       plan_system, run_python_system_loop)
 
 MASTERS = ("gauss-seidel", "jacobi")
 
@@ -59,7 +60,9 @@ class SystemRunner:
         try:
             problems = system_problems(self.system)
             if problems:
-                raise FmuError(f"{self.path.name}: " + "; ".join(problems))
+                raise SystemDescriptionError([p if p.startswith(f"{self.path.name}: ") else f"{self.path.name}: {p}"
+                                              for p in problems])
+            self.conversions: dict[str, tuple[float, float]] = self.system.conversions()
             self.debug_logging = fmu_logging_requested() if debug_logging is None else debug_logging
             self.order = self.system.order()
             for name in self.order:
@@ -122,21 +125,25 @@ class SystemRunner:
             component, runner = self.components[name], self.runners[name]
             interpolation = (2 if self.second_order[name] else 1) if component.interpolates_inputs else 0
             ins: list[tuple[int, str, int]] = []
+            conversions: list[tuple[float, float]] = []
             for var, v in component.variables.items():
                 full = f"{name}.{var}"
                 if v.causality != "input":
                     continue
                 if full in inputs:
                     ins.append((v.value_reference, full, EXTERNAL))
+                    conversions.append((1.0, 0.0))
                 elif full in self.sources:
                     source = self.sources[full]
                     fresh = self.master == "gauss-seidel" and position[split_name(source)[0]] < position[name]
                     ins.append((v.value_reference, source, FRESH if fresh else PAST))
+                    conversions.append(self.conversions.get(full, (1.0, 0.0)))
             wanted = [s for s in dict.fromkeys([*self.sources.values(), *read_as]) if split_name(s)[0] == name]
             outs = tuple((runner.variables[split_name(s)[1]].value_reference, s) for s in wanted if s not in inputs)
             feedthrough = component.feedthrough
             refresh = tuple((vr, s) for vr, s in outs if feedthrough.get(split_name(s)[1]))
-            wiring.append(Wiring(name, component.version, interpolation, tuple(ins), outs, refresh))
+            wiring.append(Wiring(name, component.version, interpolation, tuple(ins), outs, refresh,
+                                 tuple(conversions)))
         return wiring, read_as
 
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
@@ -174,6 +181,10 @@ class SystemRunner:
                                 input_rates=input_rates)
         columns = [plan.signals.index(s) for s in read_as]
         Y = np.ascontiguousarray(plan.S[:: grid.output_every][:, columns])
+        for j, name in enumerate(outputs):  # a connected input read by the study: its value in its own unit
+            if name not in inputs and name in self.conversions:
+                gain, offset = self.conversions[name]
+                Y[:, j] = gain * Y[:, j] + offset
         if not np.all(np.isfinite(Y)):
             bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
             raise SimulationError(f"simulation of {self.path.name} produced non-finite values in {', '.join(bad)}",
@@ -202,7 +213,7 @@ class SystemRunner:
                 if c.in_kind[j] != EXTERNAL:
                     source = self._index(plan, s)
                     plan.S[0, s] = _get(fmus[source[0]], plan.components[source[0]].version, [source[1]])[0]
-            _set(fmu, c.version, c.in_vr.tolist(), plan.S[0, c.in_signal].tolist())
+            _set(fmu, c.version, c.in_vr.tolist(), converted(c, plan.S[0, c.in_signal].tolist()))
         for name, fmu in zip(self.order, fmus):
             self._at = name
             fmu.exitInitializationMode()
@@ -210,7 +221,7 @@ class SystemRunner:
             for fmu, c in zip(fmus, plan.components):
                 self._at = c.name
                 if c.in_vr.size:
-                    _set(fmu, c.version, c.in_vr.tolist(), plan.S[0, c.in_signal].tolist())
+                    _set(fmu, c.version, c.in_vr.tolist(), converted(c, plan.S[0, c.in_signal].tolist()))
                 if c.out_vr.size:
                     plan.S[0, c.out_signal] = _get(fmu, c.version, c.out_vr.tolist())
 

@@ -1,10 +1,8 @@
 """SSP 1.0 parameter sets (.ssv) read for `simulate --parameters`: every Real value with its
 unit (Integer and Boolean ones as numbers, a boolean 0 or 1), converted to the unit the FMU declares for the parameter, or refused with the reason.
 
-A unit is what SSP (ssc:Unit) and FMI (UnitDefinitions) both say of it: the exponents of
-the SI base units and value_in_SI = factor * value + offset. Two units convert into each
-other when their exponents agree; their definitions come from the parameter set's own
-Units, else the FMU's UnitDefinitions.
+A unit is what SSP (ssc:Unit) and FMI (UnitDefinitions) both say of it (fmi/units.py); the
+definitions come from the parameter set's own Units, else the FMU's UnitDefinitions.
 """
 from __future__ import annotations
 
@@ -16,20 +14,12 @@ from typing import Any
 
 from cosim_opt.errors import StudyError
 from cosim_opt.fmi.runner import Variable
+from cosim_opt.fmi.units import SSC, Unit, fmu_units, unit_of
+
+__all__ = ["ParameterSet", "ParameterValue", "Unit", "fmu_units", "in_fmu_units", "read_parameter_set"]
 
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
-SSC = "{http://ssp-standard.org/SSP1/SystemStructureCommon}"
-BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 VALUE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
-
-
-@dataclass(frozen=True)
-class Unit:
-    """A unit by its SI base-unit exponents (in BASE_UNITS' order): SI = factor * value + offset."""
-
-    exponents: tuple[int, ...]
-    factor: float = 1.0
-    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -46,18 +36,6 @@ class ParameterSet:
     path: str
     values: dict[str, ParameterValue]
     units: dict[str, Unit] = field(default_factory=dict)
-
-
-def unit_of(element: Any, name: str) -> Unit:
-    """The Unit of an ssc:Unit or FMI Unit element (its BaseUnit child; none: dimensionless)."""
-    base = next((child for child in element if child.tag in (f"{SSC}BaseUnit", "BaseUnit")), None)
-    attributes = {} if base is None else base.attrib
-    try:
-        return Unit(tuple(int(attributes.get(b, 0)) for b in BASE_UNITS),
-                    float(attributes.get("factor", 1.0)), float(attributes.get("offset", 0.0)))
-    except ValueError:
-        raise StudyError([f"unit {name!r}: its BaseUnit holds a value that is not a number: "
-                          f"{dict(attributes)}"]) from None
 
 
 def read_parameter_set(path: str | Path) -> ParameterSet:
@@ -116,16 +94,6 @@ def _is_toml(path: Path, text: bytes) -> bool:
         return bool(tomllib.loads(text.decode("utf-8")))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False
-
-
-def fmu_units(model_description: Any) -> dict[str, Unit]:
-    """The FMU's UnitDefinitions (fmpy's model description) by unit name; a unit without a
-    BaseUnit says nothing of its relation to SI, so it is left out (None, a system: none)."""
-    if model_description is None:
-        return {}
-    return {unit.name: Unit(tuple(int(getattr(unit.baseUnit, b)) for b in BASE_UNITS),
-                            float(unit.baseUnit.factor), float(unit.baseUnit.offset))
-            for unit in model_description.unitDefinitions or [] if unit.baseUnit is not None}
 
 
 def in_fmu_units(parameter_set: ParameterSet, variables: Mapping[str, Variable],
