@@ -289,7 +289,7 @@ def test_suppress_unit_conversion_passes_values_as_they_are(tmp_path: Path) -> N
 
 
 @pytest.mark.parametrize("units, end_unit, said", [
-    (UNITS, "s", "A.y is in 'm' and B.u in 's', which measure different quantities"),
+    (UNITS, "s", "A.y is in 'm' and B.u in 's', and 'm' and 's' measure different quantities"),
     ("", "mm", "the unit 'm' is defined neither in the SSD's Units nor in its FMU's UnitDefinitions"),
 ])
 def test_a_connection_whose_units_do_not_convert_is_refused(tmp_path: Path, units: str, end_unit: str,
@@ -301,6 +301,34 @@ def test_a_connection_whose_units_do_not_convert_is_refused(tmp_path: Path, unit
         [("A.y", "B.u")], files={"a.fmu": a}, units=units)
     problems = problems_of(path)
     assert len(problems) == 1 and problems[0].startswith("connection A.y -> B.u: ") and said in problems[0]
+
+
+@pytest.mark.parametrize("unit, bound", [("m", 2000.0), ("mm", 2.0)])
+def test_a_value_bound_in_another_unit_is_converted_to_the_fmus(tmp_path: Path, unit: str, bound: float) -> None:
+    """As a parameter set's value is (simulate --parameters): before, 2 m was bound as 2 mm."""
+    fmu = described(tmp_path / "mm.fmu", units={"u": "mm"})
+    path = system_file(tmp_path / "car.ssp", [component("A", "mm.fmu", binding=(
+        f'<ssv:Parameter name="u"><ssv:Real value="2.0" unit="{unit}"/></ssv:Parameter>'))],
+        files={"mm.fmu": fmu}, units=UNITS)
+    system = read_system(path)
+    try:
+        assert system_problems(system) == []
+        assert float(system.variables["A.u"].start or "nan") == pytest.approx(bound, rel=1e-12)
+    finally:
+        system.close()
+
+
+def test_a_value_bound_in_a_unit_that_does_not_convert_is_refused(tmp_path: Path) -> None:
+    fmu = described(tmp_path / "mm.fmu", units={"u": "mm"})
+    path = system_file(tmp_path / "car.ssp", [component("A", "mm.fmu", binding=(
+        '<ssv:Parameter name="u"><ssv:Real value="2.0" unit="s"/></ssv:Parameter>'
+        '<ssv:Parameter name="k"><ssv:Real value="2.0" unit="m"/></ssv:Parameter>'))], files={"mm.fmu": fmu},
+        units=UNITS)
+    assert problems_of(path) == [
+        "car.ssp: component A binds u = 2.0 in 's', but 's' and 'mm' measure different quantities (their SI base "
+        "units differ), so it cannot be converted to mm.fmu's 'mm': bind it in 'mm'",
+        "car.ssp: component A binds k = 2.0 in 'm', but mm.fmu declares no unit for k: bind it in the FMU's own "
+        "terms, without a unit"]
 
 
 def test_a_connector_unit_that_contradicts_its_fmu_and_a_transformation_are_refused(tmp_path: Path) -> None:

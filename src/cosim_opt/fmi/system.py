@@ -33,7 +33,7 @@ from cosim_opt.fmi.model import ModelDescription, Variable, describe_fmu, is_mod
 from cosim_opt.fmi.scratch import discard
 from cosim_opt.fmi.system_files import SSD_NAME, component_source, ssd_archive, unpack_ssp
 from cosim_opt.fmi.system_connectors import (IDENTITY, Connector, Declarations, connection_conversion,
-                                             connector_problems, end_unit, read_declarations)
+                                             connector_problems, end_unit, read_declarations, unit_conversion)
 from cosim_opt.fmi.units import Unit, fmu_units
 
 SYSTEM_SUFFIXES = (".ssp", ".ssd")
@@ -237,7 +237,7 @@ def _number(parameter: Any) -> float:
 
 def read_system(path: str | Path, workdir: str | Path | None = None) -> System:
     """Read and unpack a system; its own problems (see system_problems) are not raised here."""
-    from fmpy.ssp.ssd import Component as SspComponent, System as SspSystem, read_ssd
+    from fmpy.ssp.ssd import read_ssd
 
     path = Path(path)
     if not path.is_file():
@@ -258,7 +258,7 @@ def read_system(path: str | Path, workdir: str | Path | None = None) -> System:
         components: dict[str, Component] = {}
         skipped: set[str] = set()
         for element in ssd.system.elements:
-            refused = _element_problem(element, isinstance(element, SspComponent), isinstance(element, SspSystem))
+            refused = _element_problem(element)
             if element.name in components or element.name in skipped:
                 problems.append(f"{path.name}: two components named {element.name!r}: a component's name must be "
                                 "unique in its system (connections and bindings address it by name); rename one")
@@ -301,9 +301,12 @@ def component_sha256(path: str | Path) -> dict[str, str]:
         system.close()
 
 
-def _bindings(element: Any, problems: list[str], where: str) -> dict[str, float]:
+Bound = tuple[float, str | None]  # a bound value and the unit it is given in
+
+
+def _bindings(element: Any, problems: list[str], where: str) -> dict[str, Bound]:
     """The inline or referenced (.ssv) parameter values of an SSD element, by name."""
-    out: dict[str, float] = {}
+    out: dict[str, Bound] = {}
     for binding in element.parameterBindings:
         if any(m.mappingEntries for m in binding.parameterMapping):
             problems.append(f"{where}: parameter mappings (.ssm) are not supported; bind the values directly")
@@ -321,38 +324,55 @@ def _bindings(element: Any, problems: list[str], where: str) -> dict[str, float]
                     problems.append(f"{where}: parameter {p.name} = {p.value!r} is not a finite number; "
                                     "bind a finite value")
                     continue
-                out[p.name[len(prefix):]] = value
+                out[p.name[len(prefix):]] = value, getattr(p, "unit", None)
     return out
 
 
 SYSTEM_TYPES = ("application/x-ssp-definition", "application/x-ssp-package")  # SSP's MIME types of a system
 
 
-def _element_problem(element: Any, is_component: bool, is_system_: bool) -> str | None:
+def _element_problem(element: Any) -> str | None:
     """Why an element of the SSD cannot be a component of this master (None: it can)."""
+    from fmpy.ssp.ssd import Component as SspComponent, System as SspSystem
+
     nested = "nested systems are not supported: flatten the SSD into one system of FMUs"
-    if is_system_:
+    if isinstance(element, SspSystem):
         return f"{element.name} is a system inside the system; {nested}"
-    if not is_component:
+    if not isinstance(element, SspComponent):
         return f"{element.name}: signal dictionaries are not supported; connect components to components"
     if is_system(element.source or "") or element.type in SYSTEM_TYPES:
         return f"component {element.name}'s source {element.source!r} is a system; {nested}"
     return None
 
 
-def _component(element: Any, root: Path, path: Path, system_bindings: dict[str, float], declared: Declarations,
+def _component(element: Any, root: Path, path: Path, system_bindings: dict[str, Bound], declared: Declarations,
                problems: list[str]) -> Component:
     source = component_source(element, root, path)
     model_description = describe_fmu(source)
     variables = read_variables(model_description)
-    bindings = _bindings(element, problems, f"{path.name}: component {element.name}")
-    bindings.update({split_name(n)[1]: v for n, v in system_bindings.items() if split_name(n)[0] == element.name})
-    for name, value in bindings.items():
+    given = _bindings(element, problems, f"{path.name}: component {element.name}")
+    given.update({split_name(n)[1]: v for n, v in system_bindings.items() if split_name(n)[0] == element.name})
+    bindings: dict[str, float] = {}
+    for name, (value, unit) in given.items():
+        where = f"{path.name}: component {element.name} binds {name} = {value!r}"
         if name not in variables:
             problems.append(f"{path.name}: component {element.name} binds {name}, which {source.name} does not have")
         elif (why := _binding_problem(value, variables[name])) is not None:
-            problems.append(f"{path.name}: component {element.name} binds {name} = {value!r}, but {source.name} "
-                            f"{why}; remove the binding or bind a parameter")
+            problems.append(f"{where}, but {source.name} {why}; remove the binding or bind a parameter")
+        elif unit and unit != variables[name].unit:  # converted as a parameter set's value is (--parameters)
+            target, units = variables[name].unit, fmu_units(model_description)
+            if not target:
+                problems.append(f"{where} in {unit!r}, but {source.name} declares no unit for {name}: bind it in "
+                                "the FMU's own terms, without a unit")
+                continue
+            converted = unit_conversion(unit, target, declared.units, units, units)
+            if isinstance(converted, str):
+                problems.append(f"{where} in {unit!r}, but {converted}, so it cannot be converted to "
+                                f"{source.name}'s {target!r}: bind it in {target!r}")
+            else:
+                bindings[name] = converted[0] * value + converted[1]
+        else:
+            bindings[name] = value
     return Component(element.name, source, model_description, variables, bindings,
                      declared.connectors.get(element.name, {}))
 

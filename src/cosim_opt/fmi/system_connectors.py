@@ -107,6 +107,21 @@ def end_unit(connector: Connector | None, variable: Variable) -> str | None:
     return variable.unit or (connector.unit if connector is not None else None) or None
 
 
+def unit_conversion(given: str, target: str, ssd_units: dict[str, Unit], given_fmu_units: dict[str, Unit],
+                    target_fmu_units: dict[str, Unit]) -> tuple[float, float] | str:
+    """(gain, offset) with value_in_target = gain * value_in_given + offset, each unit defined
+    in the SSD's Units, else its FMU's UnitDefinitions; or why the two do not convert."""
+    source = ssd_units.get(given) or given_fmu_units.get(given)
+    goal = ssd_units.get(target) or target_fmu_units.get(target)
+    missing = [u for u, d in ((given, source), (target, goal)) if d is None]
+    if missing:
+        return f"the unit {missing[0]!r} is defined neither in the SSD's Units nor in its FMU's UnitDefinitions"
+    assert source is not None and goal is not None
+    if source.exponents != goal.exponents:
+        return f"{given!r} and {target!r} measure different quantities (their SI base units differ)"
+    return conversion(source, goal)
+
+
 End = tuple[str, str | None, dict[str, Unit]]  # component.variable, its unit, its FMU's unit definitions
 
 
@@ -117,17 +132,9 @@ def connection_conversion(label: str, ends: tuple[End, End], ssd_units: dict[str
     (start, start_unit, start_fmu_units), (end, end_unit_, end_fmu_units) = ends
     if suppress_unit_conversion or start_unit is None or end_unit_ is None or start_unit == end_unit_:
         return IDENTITY
-    source, target = ssd_units.get(start_unit) or start_fmu_units.get(start_unit), \
-        ssd_units.get(end_unit_) or end_fmu_units.get(end_unit_)
-    missing = [u for u, d in ((start_unit, source), (end_unit_, target)) if d is None]
-    if missing:
-        return (f"{label}: {start} is in {start_unit!r} and {end} in {end_unit_!r}, and the unit {missing[0]!r} "
-                "is defined neither in the SSD's Units nor in its FMU's UnitDefinitions, so the values cannot be "
-                f"converted: define it in ssd:Units (its ssc:BaseUnit), or set suppressUnitConversion=\"true\" "
-                "on the connection to pass them as they are")
-    assert source is not None and target is not None
-    if source.exponents != target.exponents:
-        return (f"{label}: {start} is in {start_unit!r} and {end} in {end_unit_!r}, which measure different "
-                "quantities (their SI base units differ): connect an output to an input of the same quantity")
-    return conversion(source, target)
-
+    converted = unit_conversion(start_unit, end_unit_, ssd_units, start_fmu_units, end_fmu_units)
+    if isinstance(converted, str):
+        return (f"{label}: {start} is in {start_unit!r} and {end} in {end_unit_!r}, and {converted}: define the "
+                "units in ssd:Units (their ssc:BaseUnit) and connect an output to an input of the same quantity, "
+                "or set suppressUnitConversion=\"true\" on the connection to pass the values as they are")
+    return converted
