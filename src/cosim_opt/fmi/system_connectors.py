@@ -71,8 +71,8 @@ def read_declarations(ssd: bytes) -> Declarations:
                                                    None if kind is None else kind.get("unit"))
             connectors.setdefault(component.get("name", ""), own)
         for c in system.iterfind(f"{SSD}Connections/{SSD}Connection"):
-            transformation = next((child.tag[len(SSC):] for child in c if child.tag[len(SSC):] in TRANSFORMATIONS
-                                   and child.tag.startswith(SSC)), None)
+            common = [child.tag[len(SSC):] for child in c if child.tag.startswith(SSC)]
+            transformation = next((t for t in common if t in TRANSFORMATIONS), None)
             connections.append(ConnectionDeclaration(c.get("suppressUnitConversion") in ("true", "1"),
                                                      transformation))
     return Declarations(units, connectors, connections)
