@@ -264,6 +264,8 @@ def _simulate(args: argparse.Namespace) -> int:
     for case in cases:
         suffix = f"_{case}" if study.load_cases else ""
         _write_series(out / f"timeseries{suffix}.csv", designs[case], fed[case])
+        if not designs[case].outputs:  # the objectives and constraints are all derived: no response to draw
+            continue
         where = f", load case {case}" if study.load_cases else ""
         fig = plots.time_responses(designs[case].times, {f"design ({label})": designs[case].outputs,
                                                          "reference design": references[case].outputs},

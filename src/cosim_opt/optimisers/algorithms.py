@@ -36,7 +36,7 @@ import numpy as np
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers import stopping
 from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, pymoo_problem
-from cosim_opt.optimisers.pareto import minimised
+from cosim_opt.optimisers.pareto import MAX_OBJECTIVES, minimised
 from cosim_opt.optimisers.protocol import Algorithm, Store
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
@@ -135,6 +135,12 @@ def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
         problems.append(f"algorithm = {settings.algorithm!r} models a continuous design box and the study's "
                         f"{', '.join(discrete)} take whole numbers only: choose nsga2 (or another genetic "
                         "algorithm), which keeps every design on their grid")
+    if study is not None and len(study.objectives) > MAX_OBJECTIVES:
+        problems.append(f"the study has {len(study.objectives)} objectives; an optimisation takes at most "
+                        f"{MAX_OBJECTIVES}: its report names each objective's best design by a letter (A-Y, the "
+                        "trade-off Z), and the hypervolume that stops a run and cuts its front grows steeply "
+                        "costlier with each objective. Combine some into derived objectives or make them "
+                        "constraints (cosim-opt doe and sensitivity take any number)")
     if study is not None and len(study.objectives) < info.min_objectives:
         problems.append(f"algorithm = {settings.algorithm!r} needs at least {info.min_objectives} objectives "
                         f"and the study has {len(study.objectives)}: choose nsga2")

@@ -95,6 +95,12 @@ def normalise(F: np.ndarray, lower: np.ndarray | None = None, upper: np.ndarray 
     return np.where(span > 0, (F - lower) / safe, 0.0)
 
 
+# the most objectives an optimisation takes: the picks name each objective's best design by a
+# letter, A-Y, and the trade-off Z; the hypervolume (moocore: at most 31 columns) that records,
+# stops and cuts a run costs steeply more with each objective
+MAX_OBJECTIVES = len(string.ascii_uppercase) - 1
+
+
 @dataclass(frozen=True)
 class Picks:
     """The designs of a front chosen by Level Diagrams.

@@ -343,6 +343,7 @@
     box.appendChild(a);
     const R = D.responses;
     for (const c of R.cases) {
+      if (!R.outputs[c].length) continue;  // a load case whose objectives are all derived
       const head = document.createElement("h4");
       head.textContent = `load case ${c}: this design (solid) against the reference design (dashed)`;
       box.appendChild(head);

@@ -222,7 +222,9 @@ def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[G
             np.array([g.n_front for g in history]), f"{study.name}: convergence")),
     ]
     trade_off = list(labels)[-1]
-    for case, r in responses.items():  # one figure per load case
+    for case, r in responses.items():  # one figure per load case that measures an output
+        if not r["reference"]:  # its objectives and constraints are all derived: no response to draw
+            continue
         name = "responses_trade_off_vs_reference" + (f"_{case}" if study.load_cases else "") + ".png"
         where = f", load case {case}" if study.load_cases else ""
         plots.append(Plot(name, "time_responses", (

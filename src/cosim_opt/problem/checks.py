@@ -16,7 +16,7 @@ from cosim_opt.fmi.system_runner import MASTERS
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem import signals
 from cosim_opt.problem.names import suggest
-from cosim_opt.problem.objectives import item_problems
+from cosim_opt.problem.objectives import column_problems, item_problems
 from cosim_opt.problem.study import (ISO_CLASSES, ROAD_KINDS, DesignVariable, Road, Simulation, Study,
                                     design_variable_problems, file_name_problems)
 
@@ -45,6 +45,8 @@ def consistency_problems(study: Study) -> list[str]:
     p += item_problems([*study.objectives, *study.constraints],
                        cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in study.cases()},
                        parameters=[*(d.parameter for d in study.design_variables), *study.fixed_parameters])
+    p += [problem for _, _, problem in column_problems([d.parameter for d in study.design_variables],
+                                                       [*study.objectives, *study.constraints])]
     return p
 
 
@@ -130,9 +132,6 @@ def _load_case_problems(study: Study) -> list[str]:
                 p.append(f"constraint {c.name}: limit {bound!r} must be a finite number")
         if c.upper is not None and c.lower is not None and c.lower > c.upper:
             p.append(f"constraint {c.name}: lower = {c.lower} is above upper = {c.upper}")
-    names = [o.name for o in study.objectives] + [c.name for c in study.constraints]
-    for name in sorted({n for n in names if names.count(n) > 1}):
-        p.append(f"the name {name!r} is used by more than one objective or constraint")
     return p
 
 
@@ -149,10 +148,6 @@ def _execution_and_design_problems(study: Study) -> list[str]:
         p.append("the study has no [[objectives]]")
     p += [f"design variable {dv.parameter}: {problem}" for dv in study.design_variables
           for problem in design_variable_problems(dv)]
-    for kind, names in (("design variable", [d.parameter for d in study.design_variables]),
-                        ("objective", [o.name for o in study.objectives])):
-        for name in sorted({n for n in names if names.count(n) > 1}):
-            p.append(f"{kind} {name!r} appears more than once")
     for name, value in study.fixed_parameters.items():
         if not math.isfinite(value):
             p.append(f"fixed parameter {name} = {value!r} must be a finite number")
@@ -216,9 +211,14 @@ def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: s
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
             if v.max is not None and value > float(v.max):
                 p.append(f"design variable {dv.parameter}: {bound} = {value} is above its declared max {v.max}")
-    for name, value in study.fixed_parameters.items():
-        v = lookup(name, f"fixed parameter {name}", ("parameter",), "a parameter")
+    for name, value in study.fixed_parameters.items():  # what a design variable may be, fixed (export writes it)
+        v = lookup(name, f"fixed parameter {name}", SETTABLE, SETTABLE_ROLE)
         if v is None or not math.isfinite(value):
+            continue
+        if v.variability == "constant" or (v.causality != "parameter" and v.initial != "exact"):
+            p.append(f"fixed parameter {name}: '{name}' is {v.causality!r} in {fmu_name}" +
+                     (" and a constant" if v.variability == "constant" else f" (its initial is {v.initial!r})") +
+                     f", not {SETTABLE_ROLE}")
             continue
         if DESIGN_TYPE_OF.get(v.type, "real") != "real" and (value != round(value) or
                                                              (v.type == "Boolean" and value not in (0, 1))):

@@ -16,6 +16,8 @@ import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from cosim_opt.errors import CosimOptError
 from cosim_opt.problem.names import suggest
 
@@ -56,18 +58,49 @@ class Expression:
         return result
 
 
+# operations and calls nested in one another, at most: checking and computing a tree recurse
+# once per level, and Python's parser itself gives up near 3,000 (a sum of n terms nests n - 1)
+MAX_DEPTH = 200
+_TOO_DEEP = (f"at most {MAX_DEPTH} (a sum or product of n terms nests n - 1 deep): write a longer formula as "
+             "a function = 'module:function'")
+
+
 @functools.lru_cache(maxsize=256)
 def parse(text: str) -> Expression:
     """The expression of a text; ValueError naming what is not allowed (and what is)."""
     try:
         tree = ast.parse(text.strip(), mode="eval").body
     except SyntaxError as e:
+        if "too many nested parentheses" in e.msg:
+            raise ValueError("the expression nests more than 200 parentheses in one another, Python's limit: write "
+                             "a longer formula as a function = 'module:function'") from None
         raise ValueError(f"{text!r} is not a valid expression ({e.msg}); it may hold {ALLOWED}") from None
-    except (ValueError, RecursionError, MemoryError):
+    except (RecursionError, MemoryError):  # Python's parser, on thousands of nested operations
+        raise ValueError(f"the expression nests too deep for Python to parse ({text[:40]!r}..., {len(text)} "
+                         f"characters); {_TOO_DEEP}") from None
+    except ValueError:  # a null character
         raise ValueError(f"{text!r} is not a valid expression; it may hold {ALLOWED}") from None
+    depth = _depth(tree)
+    if depth > MAX_DEPTH:
+        raise ValueError(f"the expression nests {depth} operations deep ({text[:40]!r}...); {_TOO_DEEP}")
     names: set[str] = set()
     _check(tree, names)
     return Expression(text, frozenset(names), tree)
+
+
+def _depth(tree: ast.expr) -> int:
+    """How many operations and calls nest in one another (a name or number: 0), found without
+    recursion: the tree may be deeper than Python's recursion limit."""
+    deepest, stack = 0, [(tree, 0)]
+    while stack:
+        node, depth = stack.pop()
+        children = [child for child in ast.iter_child_nodes(node) if isinstance(child, ast.expr)]
+        if isinstance(node, ast.Call):
+            children.remove(node.func)  # the function's name is no level
+        if children:
+            stack += [(child, depth + 1) for child in children]
+        deepest = max(deepest, depth)
+    return deepest
 
 
 def _check(node: ast.expr, names: set[str]) -> None:
@@ -147,11 +180,15 @@ def load_function(spec: str) -> DerivedFunction:
 def function_value(spec: str, design: dict[str, float], metrics: dict[str, float]) -> float:
     """What the function returns for this design and these metrics, as a finite float;
     CosimOptError otherwise (the design fails, with this reason)."""
-    result = load_function(spec)(dict(design), dict(metrics))
     try:
-        value = float(result)
-    except (TypeError, ValueError):
-        raise CosimOptError(f"function {spec} returned {result!r}, not a number") from None
+        result = load_function(spec)(dict(design), dict(metrics))
+    except SystemExit as e:  # sys.exit() in the user's code ends their function, not the run
+        raise CosimOptError(f"function {spec} exited (SystemExit: {e.code}) instead of returning a number"
+                            ) from None
+    # a number only: float("12.5") and float(True) would take a string or a boolean for one
+    if isinstance(result, (bool, np.bool_)) or not isinstance(result, (int, float, np.integer, np.floating)):
+        raise CosimOptError(f"function {spec} returned {result!r}, not a number")
+    value = float(result)
     if not math.isfinite(value):
         raise CosimOptError(f"function {spec} returned {value}")
     return value

@@ -147,6 +147,44 @@ def item_problems(items: Sequence[Item], *, cases: Mapping[str, tuple[float, flo
     return p
 
 
+# the columns that pareto.csv, doe.csv and table2.csv write besides the study's names
+# (outputs.report, campaigns.doe), by file
+OWN_COLUMNS = {"label": "pareto.csv", "norm_Jbar": "pareto.csv", "status": "doe.csv", "error": "doe.csv",
+               "design": "table2.csv", "meaning": "table2.csv"}
+_NAMED_COLUMNS = ("pareto.csv", "doe.csv", "table2.csv")  # a design variable's, objective's, constraint's
+
+
+def column_problems(design_variables: Sequence[str], items: Sequence[Item]) -> list[tuple[str, str, str]]:
+    """(key, value, problem) of each name that would be a second column of pareto.csv, doe.csv
+    or table2.csv (a design variable's, an objective's or constraint's, an objective's
+    `<name>_norm`, the files' own); `key = value` is where the study file says it (to name its
+    line). The one named second is the one to rename: an objective or constraint rather than
+    an FMU variable."""
+    p: list[tuple[str, str, str]] = []
+    objectives = [i for i in items if isinstance(i, Objective)]
+    # (column, who claims it, in which files, key = value: where the study file says it)
+    claims: list[tuple[str, str, tuple[str, ...], str, str]] = [
+        (column, f"{file}'s own column", (file,), "", "") for column, file in OWN_COLUMNS.items()]
+    claims += [(name, f"design variable {name!r}", _NAMED_COLUMNS, "parameter", name) for name in design_variables]
+    claims += [(f"{name}_norm", f"objective {name}'s normalised value", ("pareto.csv",), "name", name)
+               for name in dict.fromkeys(o.name for o in objectives)]
+    claims += [(i.name, f"{i.KIND} {i.name!r}", _NAMED_COLUMNS, "name", i.name) for i in items]
+    owners: dict[str, tuple[str, tuple[str, ...]]] = {}
+    for column, who, files, key, value in claims:
+        if column not in owners:
+            owners[column] = who, files
+            continue
+        first, first_files = owners[column]
+        shared = [f for f in files if f in first_files]
+        fix = f"no design variable can be called {column!r}" if key == "parameter" else f"rename the {who.split()[0]}"
+        if who == first:
+            p.append((key, value, f"{who} appears more than once"))
+        elif shared:
+            p.append((key, value, f"{who} and {first} would both be the column {column!r} of "
+                                  f"{', '.join(shared)}: {fix}"))
+    return p
+
+
 def _source_problems(item: Item, cases: Mapping[str, tuple[float, float]]) -> list[tuple[str, str]]:
     """(key, problem) of where the item's value comes from."""
     if item.expression is not None and item.function is not None:

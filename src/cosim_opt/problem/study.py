@@ -26,7 +26,7 @@ from cosim_opt.files import write_atomic
 from cosim_opt.fmi.system import is_system
 from cosim_opt.problem.names import file_name_problem, suggest
 # Objective and Constraint live with their checks; they are imported from here as before
-from cosim_opt.problem.objectives import Constraint, Objective, item_problems
+from cosim_opt.problem.objectives import Constraint, Objective, column_problems, item_problems
 from cosim_opt.problem.signals import (ISO_CLASSES, ROAD_KINDS, SETTINGS, Input, Road, allowed, not_a_setting,
                                       road_signals)
 from cosim_opt.problem.signals import problems as input_problems
@@ -365,6 +365,8 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
         [i for i in [*objectives, *constraints] if i], parameters=[*(d.parameter for d in dvs if d), *fixed],
         cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or default,
         where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: {item.KIND} {item.name}")
+    problems += [f"{source}{_line_of(text, key, value)}: {problem}" for key, value, problem in column_problems(
+        [d.parameter for d in dvs if d], [i for i in [*objectives, *constraints] if i])]
     if problems:
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
@@ -410,6 +412,9 @@ def _case_inputs(overrides: Any, raw: list[Any], inputs: tuple[Input, ...], wher
         return inputs
     by_name = {inp.input: inp for inp in inputs}
     study_raw = {e["input"]: e for e in raw if isinstance(e, dict) and isinstance(e.get("input"), str)}
+    named = [o["input"] for o in overrides]
+    problems += [f"{where}: inputs: input {name!r} is named twice: one signal feeds one input"
+                 for name in dict.fromkeys(n for n in named if named.count(n) > 1)]
     for override in overrides:
         base = study_raw.get(override["input"], {})
         if "signal" in override and override["signal"] != base.get("signal"):
