@@ -18,7 +18,7 @@ from pymoo.problems import get_problem
 
 from fakes import FakeStore as Store
 
-from cosim_opt.cli import Progress
+from cosim_opt.outputs.progress import Progress
 from cosim_opt.optimisers import algorithms
 from cosim_opt.optimisers.loop import optimise, result_set
 from cosim_opt.optimisers.pareto import hypervolume, hypervolume_scale

@@ -10,7 +10,7 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, TextIO
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
-from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, loop_line, read_variables
+from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
 from cosim_opt.problem.checks import override_problems, signal_warnings, unfed_inputs_note
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
@@ -28,7 +28,7 @@ from cosim_opt.execution.protocol import Runner
 from cosim_opt.problem.skeleton import study_skeleton
 from cosim_opt.optimisers.algorithms import ALGORITHMS
 from cosim_opt.optimisers.settings import Settings
-from cosim_opt.problem.records import Generation
+from cosim_opt.outputs.progress import Progress, duration
 from cosim_opt.problem.study import Study, load_study, paper_study
 
 if TYPE_CHECKING:  # the campaigns are imported when a command needs them (a fast --help)
@@ -66,46 +66,6 @@ def parse_assignments(items: list[str]) -> dict[str, float]:
     return values
 
 
-class Progress:
-    """One line per generation: evaluations, speed, front size, best objectives, time left,
-    the runner and its live workers."""
-
-    def __init__(self, study: Study, stream: TextIO | None = None) -> None:
-        self.study = study
-        self.labels = [f"{o.name} (max)" if o.sense == "max" else o.name for o in study.objectives]
-        self.runner: Runner | None = None
-        self.stream = stream
-
-    def attach(self, run_dir: Path, runner: Runner) -> None:
-        """Called once the study is checked and the runner is up."""
-        self.runner = runner
-        loop = f"; {loop_line(runner.loop_info)}" if runner.loop_info else ""
-        print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
-              f"{len(self.study.objectives)} objectives; writing {run_dir}/; runner: {runner.name}, "
-              f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
-
-    def __call__(self, g: Generation, settings: Settings) -> None:
-        total = settings.generations or settings.max_generations
-        left = g.seconds / g.number * (total - g.number)
-        if settings.max_evaluations:  # the budget may end the run first
-            left = min(left, g.seconds / g.evaluations * (settings.max_evaluations - g.evaluations))
-        bound = "" if settings.generations and not settings.max_evaluations else "<= "
-        best = " ".join(f"{n} {v:.4g}" for n, v in zip(self.labels, g.best))  # own values (a maximised one's max)
-        failed = f"  failed {g.failed}" if g.failed else ""
-        model = f"  model error {100 * g.model_error:.2g} %" if g.model_error is not None else ""
-        runner = f"  [{self.runner.name}, {self.runner.live_workers} live]" if self.runner is not None else ""
-        evals = f"{g.evaluations:>6}" + (f"/{settings.max_evaluations}" if settings.max_evaluations else "")
-        label = "round" if settings.algorithm == "surrogate" else "gen"
-        print(f"{label} {g.number:>4}/{total}  evals {evals}  {g.evaluations / g.seconds:6.1f} ev/s  "
-              f"front {g.n_front:>4}  best {best}  HV {g.hypervolume:.5g}{model}{failed}{runner}  "
-              f"left {bound}{_duration(left)}", file=self.stream or sys.stderr, flush=True)
-
-
-def _duration(seconds: float) -> str:
-    m, s = divmod(int(round(seconds)), 60)
-    return f"{m}m{s:02d}s" if m else f"{s}s"
-
-
 def _settings(args: argparse.Namespace, study: Study) -> Settings:
     extra = {"max_generations": args.max_generations} if args.max_generations else {}
     return Settings(pop_size=args.pop_size, generations=args.generations, seed=args.seed,
@@ -118,7 +78,7 @@ def _report_outcome(outcome: "RunOutcome", study_name: str) -> int:
     r = outcome.result
     print(f"\n{study_name}: {len(r.front)} non-dominated designs after {len(r.history)} generations "
           f"({'converged' if r.converged else 'limit reached'}); {r.history[-1].evaluations} designs, "
-          f"{r.simulated} simulated in this session, {_duration(r.seconds)}")
+          f"{r.simulated} simulated in this session, {duration(r.seconds)}")
     if outcome.failures:
         from cosim_opt.campaigns.store import failure_lines
         total = sum(n for _, _, n in outcome.failures)
@@ -146,7 +106,7 @@ def _analysis_progress(label: str) -> "OnProgress":
         rate = simulated / seconds if seconds > 0 else 0.0
         left = (total - done) / rate if rate > 0 else 0.0
         print(f"{label}: {done:>6}/{total} samples  {rate:6.1f} ev/s  failed {failed}  "
-              f"[{runner.name}, {runner.live_workers} live]  left {_duration(left)}", file=sys.stderr, flush=True)
+              f"[{runner.name}, {runner.live_workers} live]  left {duration(left)}", file=sys.stderr, flush=True)
     return show
 
 
