@@ -19,6 +19,7 @@ from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
+from cosim_opt.execution.termination import resumable
 from cosim_opt.optimisers import asynchronous
 from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
 from cosim_opt.optimisers.loop import Result, optimise, result_set
@@ -82,7 +83,7 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     # before anything is written; it then serves a serial run and the report
     with Evaluator(study, fmu) as evaluator, \
             new_run(study, fmu, evaluator, out, "run", n_workers, dask, seed=settings.seed,
-                    settings=settings) as (run_dir, store, resolved, runner):
+                    settings=settings) as (run_dir, store, resolved, runner), resumable(run_dir):
         if not proposes_generations(settings.algorithm) and settings.batch_size is None:
             # two designs per worker the runner has (a Dask cluster's too); recorded, so a resume
             # elsewhere proposes the same batches
@@ -95,7 +96,7 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
            workers: int | None = None, dask: str | None = None,
            on_start: OnStart | None = None, on_generation: OnGeneration | None = None) -> RunOutcome:
     """Continue a run from its store; refuses another FMU, another road file or another study."""
-    with opened_run(run_dir, "resume", fmu, expected=study, write=True) as run:
+    with opened_run(run_dir, "resume", fmu, expected=study, write=True) as run, resumable(run.run_dir):
         settings = run.meta.settings or Settings()
         if run.meta.state == "finished":  # nothing to simulate: just derive the outputs again
             result = Result(run_result(run.study, run.store, settings.pop_size), run.store.history(),

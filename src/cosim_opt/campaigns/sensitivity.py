@@ -28,6 +28,7 @@ from cosim_opt.campaigns.store import RunStore
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.protocol import Runner, evaluate_missing
+from cosim_opt.execution.termination import resumable
 from cosim_opt.files import write_atomic
 from cosim_opt.outputs import page
 from cosim_opt.problem.evaluator import Evaluator
@@ -173,7 +174,7 @@ def start(kind: str, study: Study, fmu: str | Path, plan: Plan, out: str | Path 
     with Evaluator(study, fmu) as evaluator:
         X = sample(study, plan)
         with new_run(study, fmu, evaluator, out, kind, n_workers, dask, kind=kind, plan=plan,
-                     seed=plan.seed) as (run_dir, store, resolved, runner):
+                     seed=plan.seed) as (run_dir, store, resolved, runner), resumable(run_dir):
             return _execute(run_dir, store, resolved, plan, X, runner, on_progress)
 
 
@@ -189,7 +190,7 @@ def is_analysis(run_dir: str | Path) -> bool:
 def resume(run_dir: str | Path, *, fmu: str | Path | None = None, workers: int | None = None,
            dask: str | None = None, on_progress: OnProgress | None = None) -> Outcome:
     """Continue an analysis from its store, simulating only what it lacks."""
-    with opened_run(run_dir, "resume", fmu, write=True) as run:
+    with opened_run(run_dir, "resume", fmu, write=True) as run, resumable(run.run_dir):
         plan = _plan(run.run_dir, run.meta.plan)
         X = sample(run.study, plan)
         with Evaluator(run.study, run.fmu) as evaluator:

@@ -1,5 +1,6 @@
 """How a run's main process ends on Ctrl-C (SIGINT) or SIGTERM: what was stored is kept, the run
-is marked interrupted and can be resumed, and no design is stored as failed for it.
+is marked interrupted and can be resumed (the message says how: `resumable`), and no design is
+stored as failed for it.
 
 The handlers raise where the signal lands, and also remember it: where Python swallows the
 exception (a finalizer, a weakref callback) or an FMU's Python code turns it into a failed
@@ -8,12 +9,16 @@ step (PythonFMU reports any exception as fmi2Fatal), the runners ask again betwe
 """
 from __future__ import annotations
 
+import shlex
 import signal
 import sys
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Iterator
+
+from cosim_opt.errors import CosimOptError
 
 
 class Terminated(KeyboardInterrupt):
@@ -53,6 +58,26 @@ def deferred() -> Iterator[None]:
         _State.deferring -= 1
     if not _State.deferring:
         raise_if_interrupted()
+
+
+@contextmanager
+def resumable(run_dir: Path) -> Iterator[None]:
+    """A block that, cut short by Ctrl-C or SIGTERM, leaves the run in run_dir for `cosim-opt
+    resume`: the interrupt carries that command as a note (an FMU's or a file's failure that the
+    signal caused becomes the interrupt, as in raise_if_interrupted)."""
+    note = f"the run can go on: cosim-opt resume {shlex.quote(str(run_dir))}"
+    try:
+        yield
+    except KeyboardInterrupt as interrupt:
+        if note not in getattr(interrupt, "__notes__", ()):
+            interrupt.add_note(note)
+        raise
+    except (CosimOptError, OSError):
+        if _State.pending is None:
+            raise
+        cause = _interruption(_State.pending)
+        cause.add_note(note)
+        raise cause from None
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 import re
 import warnings
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,17 +51,37 @@ def fmu_logging_requested() -> bool:
     return os.environ.get(FMU_LOGGING, "") not in ("", "0")
 
 
-def loop_line(info: dict[str, Any]) -> str:
-    """FmuRunner.loop_info in words, e.g. 'compiled loop, FMI 2.0, inputs through derivatives 1, 2'."""
+def loop_line(info: dict[str, Any], feeds: Mapping[str, Sequence[str]] | None = None) -> str:
+    """FmuRunner.loop_info in words, e.g. 'compiled loop, FMI 2.0, inputs as quadratics (derivatives 1, 2)'.
+
+    feeds: each FMU input a study feeds -> the FMU inputs that take its slope (and curvature),
+    none where the FMU gets the input alone; the line then says what each input gets (None: the
+    inputs, unnamed, as the FMU takes them)."""
     loop = {"compiled": "compiled loop", "python": f"Python loop ({info['reason']})"}.get(info["loop"], info["loop"])
     order = info["input_derivatives"]
-    inputs = {0: "inputs held across each step", 1: "inputs as ramps (derivative 1)",
-              2: "inputs as quadratics (derivatives 1, 2)"}[order]
+    alone = {0: "held across each step", 1: "as ramps (derivative 1)", 2: "as quadratics (derivatives 1, 2)"}[order]
     if (info.get("reason") or "").startswith(MODEL_EXCHANGE_REASON):
-        inputs = "inputs interpolated by FMPy"
+        alone = "interpolated by FMPy"
+    inputs = f"inputs {alone}" if feeds is None else _fed_inputs(feeds, alone)
     logging = ", FMU debug logging on" if info["fmu_logging"] else ""
     system = f"system of {', '.join(info['components'])} ({info['master']}), " if info.get("components") else ""
     return f"{system}{loop}, FMI {info['fmi_version']}, {inputs}{logging}"
+
+
+def _fed_inputs(feeds: Mapping[str, Sequence[str]], alone: str) -> str:
+    """What each fed input gets, grouped: through its slope and curvature inputs, through its
+    slope input, or by itself (`alone`: held, or as the loop sends its derivatives)."""
+    groups = [(2, "as quadratics across each step through {} slope and curvature input"),
+              (1, "as ramps across each step through {} slope input"), (0, alone)]
+    parts = []
+    for count, how in groups:
+        names = [name for name, carriers in feeds.items() if len(carriers) == count]
+        carriers = [c for name in names for c in feeds[name]]
+        if names:
+            whose = "their" if len(names) > 1 else "its"
+            which = f"{'s' if len(carriers) > 1 else ''} {', '.join(carriers)}" if carriers else ""
+            parts.append(f"{', '.join(names)} {how.format(whose)}{which}")
+    return "; ".join(parts) or "no inputs"
 
 
 def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, second_order: bool = True,

@@ -132,10 +132,22 @@ def summary_rows(study: Study, front: Front, reference_x: np.ndarray, reference:
 
 def is_paper_study(study: Study) -> bool:
     """The paper's question, whatever the model calls its variables (halfcar.fmu, or the split
-    half car's components): J1..J4 over the paper's six design variables, by their bounds."""
-    paper = paper_study()
-    return [o.name for o in study.objectives] == [o.name for o in paper.objectives] and \
-        [(d.low, d.high) for d in study.design_variables] == [(d.low, d.high) for d in paper.design_variables]
+    half car's components): compared with paper_study() in all but the names of FMU variables."""
+    return _question(study) == _question(paper_study())
+
+
+def _question(study: Study) -> tuple[Any, ...]:
+    """What a study asks, without the FMU's names: its road (kind, height, speed, one wheel or
+    two), the time grid its metrics sample, each objective and design variable bar the variable
+    it names, and anything else that changes the answer (inputs, constraints, load cases, fixed
+    parameters). How the road reaches the FMU (rate inputs, the step) does not change the question."""
+    road = study.road
+    return ((road.kind, road.amplitude_m, road.speed_m_s, road.rear_input is not None) if road else None,
+            study.simulation.stop_time_s, study.simulation.output_interval_s,
+            [(o.name, o.metric or o.DEFAULT_METRIC, o.sense, o.aggregate, o.load_cases, o.window_s, o.expression,
+              o.function, o.output is None) for o in study.objectives],
+            [(d.low, d.high, d.type) for d in study.design_variables],
+            study.inputs, study.constraints, study.load_cases, study.fixed_parameters)
 
 
 def write_summary(run_dir: Path, study: Study, rows: list[dict[str, Any]]) -> str:

@@ -69,7 +69,7 @@ def _simulation_problems(sim: Simulation, study: Study) -> list[str]:
             p.append(f"simulation.stop_time_s = {sim.stop_time_s} must be a whole multiple of "
                      f"simulation.step_s = {sim.step_s}")
     if not p:
-        p += _grid_problems(sim, study)
+        p += grid_problems(sim, study)
     return p
 
 
@@ -168,19 +168,21 @@ def _execution_and_design_problems(study: Study) -> list[str]:
 
 
 
-def _grid_problems(sim: Simulation, study: Study) -> list[str]:
-    """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory."""
+def grid_problems(sim: Simulation, study: Study, *, row_bytes: float = 0.0, kept_by: str = "") -> list[str]:
+    """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory; row_bytes:
+    what the simulator keeps besides, per output row (`kept_by` says who, for the message)."""
     steps = sim.stop_time_s / sim.step_s
     inputs = max(len(case.signals()) for case in study.cases())
     columns = 4 * inputs + len(study.objectives) + len(study.constraints) + 1
-    needed = (steps + 1) * 8.0 * columns
+    rows = steps / max(1, round(sim.output_interval_s / sim.step_s)) + 1
+    needed = (steps + 1) * 8.0 * columns + rows * row_bytes
     try:
         memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         memory = 8 << 30
     if needed > MEMORY_FRACTION * memory:
         return [f"simulation: {steps:.3g} communication steps (stop_time_s / step_s) need about "
-                f"{needed / 2**30:.3g} GiB of arrays, more than {MEMORY_FRACTION:.0%} of this machine's "
+                f"{needed / 2**30:.3g} GiB of arrays{kept_by}, more than {MEMORY_FRACTION:.0%} of this machine's "
                 f"{memory / 2**30:.3g} GiB: shorten stop_time_s or lengthen step_s"]
     return []
 

@@ -12,11 +12,12 @@ import numpy as np
 from cosim_opt.problem import signals
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.model import Grid
+from cosim_opt.fmi.model_exchange import recorded_bytes_per_row
 from cosim_opt.fmi.models import open_runner
 from cosim_opt.problem.metrics import AGGREGATES, metric_over
 from cosim_opt.problem.objectives import Item, derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
-from cosim_opt.problem.checks import consistency_problems, fmu_problems
+from cosim_opt.problem.checks import consistency_problems, fmu_problems, grid_problems
 from cosim_opt.problem.study import LoadCase, Study
 
 __all__ = ["Evaluator", "Response", "combine", "grid_of"]
@@ -106,6 +107,7 @@ class Evaluator:
             for case in study.cases():
                 where = "" if not study.load_cases else f"load case {case.name!r}: "
                 problems += [where + p for p in self.runner.step_problems(case.simulation.step_s)]
+                problems += [where + p for p in self._recording_problems(study, case)]
             connected = self.runner.sources
             problems += [f"input {name} is connected in {Path(path).name} (from {connected[name]}): no signal "
                          "of the study may feed it; remove it from the study's inputs or from the system's connections"
@@ -121,6 +123,16 @@ class Evaluator:
             self.runner.close()
             raise
         self.study = study
+
+    def _recording_problems(self, study: Study, case: LoadCase) -> list[str]:
+        """The memory check of the grid (checks.grid_problems) with what a model-exchange FMU's
+        simulation keeps besides: FMPy's record of every output row."""
+        if not getattr(self.runner, "model_exchange", False) or grid_problems(case.simulation, study):
+            return []  # co-simulation, or a grid the study's own check refuses already
+        outputs = case_outputs(study)[case.name]
+        return grid_problems(case.simulation, study, row_bytes=recorded_bytes_per_row(len(outputs)),
+                             kept_by=" (with FMPy's record of the model-exchange FMU's outputs, "
+                                     f"{recorded_bytes_per_row(len(outputs))} bytes per output row)")
 
     @property
     def study(self) -> Study:
