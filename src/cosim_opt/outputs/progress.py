@@ -25,7 +25,8 @@ class Progress:
     def attach(self, run_dir: Path, runner: Runner) -> None:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
-        loop = f"; {loop_line(runner.loop_info)}" if runner.loop_info else ""
+        feeds = {inp.input: inp.fed()[1:] for case in self.study.cases() for inp in case.signals()}
+        loop = f"; {loop_line(runner.loop_info, feeds)}" if runner.loop_info else ""
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
               f"{len(self.study.objectives)} objectives; writing {run_dir}/; runner: {runner.name}, "
               f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
