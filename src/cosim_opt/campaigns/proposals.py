@@ -1,5 +1,5 @@
 """The run store's record of the asynchronous surrogate's proposals (optimisers.asynchronous),
-table `proposals` of campaigns.store's schema: per proposal, how many evaluations it had been
+table `proposals` of campaigns.schema: per proposal, how many evaluations it had been
 told (the first of the evaluations table, by id: the order they arrived in), the designs
 pending then, the designs it proposed, and the optimiser's state after the last proposal it
 was saved at (the only state kept). A resume replays the proposals made since that state
@@ -16,30 +16,30 @@ import numpy as np
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers.protocol import Proposal
 
+# the store's own reading and writing (campaigns.store.RunStore: one transaction per write, one
+# message for a damaged or unwritable store), which it hands to the records below
 Statements = Callable[[], list[tuple[str, Sequence[Any]]]]
+Read = Callable[[str, Sequence[Any]], list[Any]]
+Write = Callable[[Statements], None]
 
 
-class ProposalRecords:
-    """The proposals part of campaigns.store.RunStore (which reads and writes for it)."""
+class Proposals:
+    """The proposals table of one run store, read and written through the store's read and write."""
 
-    path: Path
+    def __init__(self, read: Read, write: Write, path: Path) -> None:
+        self.read, self.write, self.path = read, write, path
 
-    def _read(self, sql: str, args: Sequence[Any] = ()) -> list[Any]:
-        raise NotImplementedError
-
-    def _write(self, statements: Statements) -> None:
-        raise NotImplementedError
-
-    def add_proposal(self, proposal: Proposal, state: bytes | None) -> None:
+    def add(self, proposal: Proposal, state: bytes | None) -> None:
         """One proposal as it was made, and the optimiser's state after it unless None."""
         rows = [json.dumps(np.asarray(X, dtype=float).tolist()) for X in (proposal.pending, proposal.designs)]
-        clear = [("UPDATE proposals SET state = NULL WHERE state IS NOT NULL", ())] if state is not None else []
-        self._write(lambda: [*clear, ("INSERT OR REPLACE INTO proposals VALUES (?, ?, ?, ?, ?)",
-                                      (proposal.number, proposal.told, *rows, state))])
+        # one state is kept: a new one clears the one before
+        clear = [] if state is None else [("UPDATE proposals SET state = NULL WHERE state IS NOT NULL", ())]
+        self.write(lambda: [*clear, ("INSERT OR REPLACE INTO proposals VALUES (?, ?, ?, ?, ?)",
+                                     (proposal.number, proposal.told, *rows, state))])
 
-    def proposals(self) -> list[Proposal]:
+    def all(self) -> list[Proposal]:
         """Every proposal stored, in order."""
-        rows = self._read("SELECT number, told, pending, designs FROM proposals ORDER BY number")
+        rows = self.read("SELECT number, told, pending, designs FROM proposals ORDER BY number", ())
         try:
             return [Proposal(int(number), int(told), _matrix(pending), _matrix(designs))
                     for number, told, pending, designs in rows]
@@ -48,9 +48,10 @@ class ProposalRecords:
                                 "cannot be replayed, so the run cannot be resumed (cosim-opt report still "
                                 "reads its evaluations)") from None
 
-    def last_proposal_state(self) -> tuple[int, bytes] | None:
+    def last_state(self) -> tuple[int, bytes] | None:
         """(proposal number, the optimiser's state after it) of the last state saved."""
-        rows = self._read("SELECT number, state FROM proposals WHERE state IS NOT NULL ORDER BY number DESC LIMIT 1")
+        rows = self.read("SELECT number, state FROM proposals WHERE state IS NOT NULL "
+                         "ORDER BY number DESC LIMIT 1", ())
         return (int(rows[0][0]), bytes(rows[0][1])) if rows else None
 
 

@@ -1,29 +1,10 @@
 """The run store: every evaluation saved the moment it completes, in SQLite (WAL).
 
-A run directory holds `run.sqlite` with
-- meta: one row per field of campaigns.meta.RunMeta (the resolved study, the FMU's and road
-  file's sha256, the seed, the settings or plan, the state), and `schema`, its version;
-- evaluations: design vector, objectives, constraints (worst values and normalised
-  violations), each load case's values, status (ok, failed, timeout), error, wall time,
-  worker, generation — one row per design evaluated;
-- generations: the convergence record (hypervolume, front size, best objectives);
-- population: each generation's population as rows (design keys; none for the surrogate);
-- optimiser: the optimiser's pickled state after the last generation it was saved at (every
-  few seconds: optimisers.loop), only for resuming (pareto.csv and the figures come from the
-  evaluations' plain rows, never from a pickle);
-- responses: the report's time responses of the last front's designs and of the reference
-  design, per load case (zlib of float64 samples), so that a report simulates nothing again;
-- proposals: what each proposal of the asynchronous surrogate saw, so a resume replays it
-  (campaigns.proposals).
-
-Schema versions (SCHEMA_VERSION is the newest; MIGRATIONS lead an older store to it):
-1. meta, evaluations (one constraint value g), generations with every generation's pickle;
-2. + evaluations c, cases, fmi_*; + population; generations' model_error (added by an ALTER
-   when a store was resumed, so a version-2 store may lack it);
-3. the pickle of the last generation only, in `optimiser` (older ones dropped): a run of
-   200 generations of 120 carried 21.7 MB of them;
-4. + responses;
-5. + proposals.
+A run directory holds `run.sqlite`, whose tables, versions and migrations campaigns.schema
+defines. The store writes there, and reads back, the run's RunMeta (campaigns.meta), each
+evaluation, each generation's record and population and the optimiser's state (every few
+seconds: optimisers.loop), the report's time responses, so that a report simulates nothing
+again, and the asynchronous surrogate's proposals (campaigns.proposals).
 
 A store opened to read (report, runs, export) is never written: an old version is read
 through a migrated copy in memory; it is migrated in place when a run is resumed.
@@ -38,126 +19,18 @@ import sqlite3
 import time
 import zlib
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
+from cosim_opt.campaigns.proposals import Proposals, Statements
+from cosim_opt.campaigns.schema import SCHEMA_VERSION, create_tables, migrate
 from cosim_opt.errors import CosimOptError
-from cosim_opt.campaigns.proposals import ProposalRecords
+from cosim_opt.optimisers.protocol import Proposal
 from cosim_opt.problem.records import Evaluation, FmiFailure, Generation
 
 DATABASE = "run.sqlite"
-
-SCHEMA_VERSION = 5
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS evaluations (
-    id INTEGER PRIMARY KEY,
-    generation INTEGER NOT NULL,
-    x_key TEXT NOT NULL,
-    x TEXT NOT NULL,
-    f TEXT,
-    g TEXT,
-    c TEXT,
-    cases TEXT,
-    fmi_function TEXT,
-    fmi_status TEXT,
-    fmi_time REAL,
-    fmi_log TEXT,
-    status TEXT NOT NULL CHECK (status IN ('ok', 'failed', 'timeout')),
-    error TEXT,
-    seconds REAL NOT NULL,
-    worker TEXT,
-    finished_at REAL NOT NULL
-);
-CREATE INDEX IF NOT EXISTS evaluations_by_design ON evaluations (x_key);
-CREATE TABLE IF NOT EXISTS generations (
-    number INTEGER PRIMARY KEY,
-    evaluations INTEGER NOT NULL,
-    failed INTEGER NOT NULL,
-    seconds REAL NOT NULL,
-    n_front INTEGER NOT NULL,
-    hypervolume REAL NOT NULL,
-    best TEXT NOT NULL,
-    finished_at REAL NOT NULL,
-    model_error REAL
-);
-CREATE TABLE IF NOT EXISTS population (
-    generation INTEGER NOT NULL,
-    position INTEGER NOT NULL,
-    x_key TEXT NOT NULL,
-    PRIMARY KEY (generation, position)
-);
-CREATE TABLE IF NOT EXISTS optimiser (generation INTEGER PRIMARY KEY, state BLOB NOT NULL);
-CREATE TABLE IF NOT EXISTS responses (
-    x_key TEXT NOT NULL,
-    load_case TEXT NOT NULL,
-    outputs TEXT NOT NULL,
-    samples BLOB NOT NULL,
-    PRIMARY KEY (x_key, load_case)
-);
-CREATE TABLE IF NOT EXISTS proposals (
-    number INTEGER PRIMARY KEY,
-    told INTEGER NOT NULL,
-    pending TEXT NOT NULL,
-    designs TEXT NOT NULL,
-    state BLOB
-);
-"""
-# responses: outputs is the JSON list of the FMU variables; samples the zlib of their float64
-# samples ('<f8'), one row of the time grid per output, in that order
-
-
-def _columns(db: sqlite3.Connection, table: str) -> set[str]:
-    return {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
-
-
-def _to_2(db: sqlite3.Connection) -> None:
-    have = _columns(db, "evaluations")
-    for column, kind in (("c", "TEXT"), ("cases", "TEXT"), ("fmi_function", "TEXT"), ("fmi_status", "TEXT"),
-                         ("fmi_time", "REAL"), ("fmi_log", "TEXT")):
-        if column not in have:
-            db.execute(f"ALTER TABLE evaluations ADD COLUMN {column} {kind}")
-    # version 1 kept one constraint value per design; later versions a list of them
-    db.execute("UPDATE evaluations SET g = json_array(g) WHERE typeof(g) IN ('real', 'integer')")
-    db.execute("CREATE TABLE IF NOT EXISTS population (generation INTEGER NOT NULL, position INTEGER NOT NULL, "
-               "x_key TEXT NOT NULL, PRIMARY KEY (generation, position))")
-
-
-def _to_3(db: sqlite3.Connection) -> None:
-    if "model_error" not in _columns(db, "generations"):
-        db.execute("ALTER TABLE generations ADD COLUMN model_error REAL")
-    db.execute("CREATE TABLE IF NOT EXISTS optimiser (generation INTEGER PRIMARY KEY, state BLOB NOT NULL)")
-    db.execute("INSERT INTO optimiser SELECT number, algorithm FROM generations ORDER BY number DESC LIMIT 1")
-    db.execute("ALTER TABLE generations DROP COLUMN algorithm")
-
-
-def _to_4(db: sqlite3.Connection) -> None:
-    db.execute("CREATE TABLE IF NOT EXISTS responses (x_key TEXT NOT NULL, load_case TEXT NOT NULL, "
-               "outputs TEXT NOT NULL, samples BLOB NOT NULL, PRIMARY KEY (x_key, load_case))")
-
-
-def _to_5(db: sqlite3.Connection) -> None:
-    db.execute("CREATE TABLE IF NOT EXISTS proposals (number INTEGER PRIMARY KEY, told INTEGER NOT NULL, "
-               "pending TEXT NOT NULL, designs TEXT NOT NULL, state BLOB)")
-
-
-# from version -> to the next
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3, 3: _to_4, 4: _to_5}
-
-
-def migrate(db: sqlite3.Connection, version: int) -> None:
-    """Lead a store of `version` to SCHEMA_VERSION, in one transaction."""
-    db.execute("BEGIN")
-    try:
-        for step in range(version, SCHEMA_VERSION):
-            MIGRATIONS[step](db)
-        db.execute("INSERT OR REPLACE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
-        db.execute("COMMIT")
-    except BaseException:
-        db.execute("ROLLBACK")
-        raise
 
 
 def design_key(x: np.ndarray) -> str:
@@ -194,7 +67,7 @@ def _why_not_written() -> str:
     return "is the disk full?"
 
 
-class RunStore(ProposalRecords):
+class RunStore:
     """One run's database. Writes commit at once: a killed process loses nothing finished.
 
     RunStore(run_dir) reads (never writing, a read-only directory too); write=True opens it for
@@ -206,6 +79,7 @@ class RunStore(ProposalRecords):
         if not create and not path.is_file():
             raise CosimOptError(f"{self.run_dir} is not a cosim-opt run directory (no {DATABASE})")
         self.writable = create or write
+        self.proposal_records = Proposals(self._read, self._write, path)
         try:
             self.db = self._connect()
         except sqlite3.Error as e:
@@ -213,8 +87,7 @@ class RunStore(ProposalRecords):
         try:
             if create:
                 self.db.execute("PRAGMA journal_mode=WAL")  # kept in the file from then on
-                self.db.executescript(SCHEMA)
-                self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+                create_tables(self.db)
             else:
                 version = self._version()
                 if version < SCHEMA_VERSION:
@@ -228,9 +101,10 @@ class RunStore(ProposalRecords):
                         self.db = copy
                         migrate(self.db, version)
             if self.writable:
-                self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit safe against a killed process, unsynced
-                # only checkpoints sync: one every 10,000 pages of journal (40 MB at most, removed on closing)
-                # rather than SQLite's 1,000 makes a fast FMU's commit of each evaluation a third cheaper
+                # WAL: a commit is safe against a killed process unsynced; only checkpoints sync. One
+                # every 10,000 pages of journal (40 MB at most, removed on closing) rather than
+                # SQLite's 1,000 makes a fast FMU's commit of each evaluation a third cheaper
+                self.db.execute("PRAGMA synchronous=NORMAL")
                 self.db.execute("PRAGMA wal_autocheckpoint=10000")
         except sqlite3.DatabaseError as e:
             self.db.close()
@@ -257,7 +131,7 @@ class RunStore(ProposalRecords):
         return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None)
 
     def _version(self) -> int:
-        tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        tables = {name for (name,) in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         if not {"meta", "evaluations", "generations"} <= tables:
             raise sqlite3.DatabaseError("it holds no run (empty, or not written by cosim-opt)")
         row = self.db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
@@ -266,8 +140,9 @@ class RunStore(ProposalRecords):
         except ValueError:
             raise Damaged(f"{self.path} is damaged: its schema version {row[0]!r} is no number") from None
         if version > SCHEMA_VERSION:
-            raise CosimOptError(f"{self.path} was written by a newer cosim-opt (store schema {version}, this "
-                                f"version reads up to {SCHEMA_VERSION}): report or resume it with that version")
+            raise CosimOptError(f"{self.path} was written by a newer cosim-opt (store schema {version}, "
+                                f"this version reads up to {SCHEMA_VERSION}): report or resume it with "
+                                "that version")
         return version
 
     def close(self) -> None:
@@ -279,10 +154,11 @@ class RunStore(ProposalRecords):
         except sqlite3.DatabaseError as e:
             raise Damaged(f"{self.path} is damaged: {e}; it cannot be resumed or reported") from None
 
-    def _write(self, statements: Callable[[], list[tuple[str, Sequence[Any]]]]) -> None:
-        """The statements in one transaction; a failure (a full disk) one message that keeps what was stored."""
-        if not self.writable:
-            raise CosimOptError(f"{self.path} was opened to read only")  # a programming error, said plainly
+    def _write(self, statements: Statements) -> None:
+        """The statements in one transaction; a failure (a full disk) one message that keeps
+        what was stored."""
+        if not self.writable:  # a programming error, said plainly
+            raise CosimOptError(f"{self.path} was opened to read only")
         try:
             with self.db:  # commits, or rolls back on an error
                 rows = statements()
@@ -291,8 +167,9 @@ class RunStore(ProposalRecords):
                 for sql, args in rows:
                     self.db.execute(sql, args)
         except sqlite3.Error as error:
-            raise CosimOptError(f"cannot write to the run store {self.path}: {error} ({_why_not_written()}); "
-                                f"what was stored is kept: free space, then cosim-opt resume {self.run_dir}") from None
+            raise CosimOptError(f"cannot write to the run store {self.path}: {error} "
+                                f"({_why_not_written()}); what was stored is kept: free space, then "
+                                f"cosim-opt resume {self.run_dir}") from None
 
     # -- meta ------------------------------------------------------------------------
     def set_meta(self, **values: Any) -> None:
@@ -317,8 +194,9 @@ class RunStore(ProposalRecords):
     # -- evaluations -------------------------------------------------------------------
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
         self._write(lambda: [(
-            "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, fmi_time, "
-            "fmi_log, status, error, seconds, worker, finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, "
+            "fmi_time, fmi_log, status, error, seconds, worker, finished_at) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
              json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
              e.seconds, e.worker, time.time()))])
@@ -341,7 +219,8 @@ class RunStore(ProposalRecords):
     def evaluations(self, before_generation: int | None = None) -> list[Evaluation]:
         """Every stored evaluation (of the generations before `before_generation`), in the order stored."""
         where = "" if before_generation is None else f" WHERE generation < {int(before_generation)}"
-        return [self._evaluation(row) for row in self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")]
+        rows = self._read(f"SELECT {_EVALUATION} FROM evaluations{where} ORDER BY id")
+        return [self._evaluation(row) for row in rows]
 
     def _evaluation(self, row: Sequence[Any]) -> Evaluation:
         row_id, x, f, g, c, cases, status, error, seconds, worker, *fmi = row
@@ -352,9 +231,11 @@ class RunStore(ProposalRecords):
             return Evaluation(values["x"], values["f"], status, error, seconds, worker or "", values["g"],
                               values["c"], json.loads(cases) if cases else {}, _fmi_of(*fmi))
         except (TypeError, ValueError) as e:
-            raise Damaged(f"{self.path} is damaged: evaluation {row_id} ({e}); the other evaluations are intact: "
-                          f"delete that row (sqlite3 {self.path} \"DELETE FROM evaluations WHERE id = {row_id}\") "
-                          f"and cosim-opt resume {self.run_dir} simulates it again (a finished run, which simulates nothing more, is reported without it)") from None
+            delete = f'sqlite3 {self.path} "DELETE FROM evaluations WHERE id = {row_id}"'
+            raise Damaged(f"{self.path} is damaged: evaluation {row_id} ({e}); the other evaluations are "
+                          f"intact: delete that row ({delete}) and cosim-opt resume {self.run_dir} "
+                          "simulates it again (a finished run, which simulates nothing more, is reported "
+                          "without it)") from None
 
     def evaluation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM evaluations")[0][0])
@@ -378,17 +259,19 @@ class RunStore(ProposalRecords):
         """The generation's record, its population (design vectors, as rows) and, unless None,
         the optimiser's state after it, in one transaction; the optimiser's earlier states are
         dropped (a resume needs the last one only)."""
-        state = [("DELETE FROM optimiser", ()), ("INSERT INTO optimiser VALUES (?, ?)", (record.number, algorithm))]
+        state = [("DELETE FROM optimiser", ()),
+                 ("INSERT INTO optimiser VALUES (?, ?)", (record.number, algorithm))]
+        heartbeat = encode({"heartbeat": time.time()})
         self._write(lambda: [
-            ("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, hypervolume, "
-             "best, finished_at, model_error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            ("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, "
+             "hypervolume, best, finished_at, model_error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
              (record.number, record.evaluations, record.failed, record.seconds, record.n_front,
               record.hypervolume, _floats(record.best), time.time(), record.model_error)),
             ("DELETE FROM population WHERE generation = ?", (record.number,)),
             *[("INSERT INTO population VALUES (?, ?, ?)", (record.number, i, design_key(x)))
               for i, x in enumerate(population)],
             *(state if algorithm is not None else []),
-            *[("INSERT OR REPLACE INTO meta VALUES (?, ?)", row) for row in encode({"heartbeat": time.time()})]])
+            *[("INSERT OR REPLACE INTO meta VALUES (?, ?)", row) for row in heartbeat]])
 
     def last_algorithm(self) -> tuple[int, bytes] | None:
         """(generation, the optimiser's state after it) of the last state saved."""
@@ -396,25 +279,27 @@ class RunStore(ProposalRecords):
         return (int(rows[0][0]), rows[0][1]) if rows else None
 
     def history(self) -> list[Generation]:
-        rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best, model_error "
-                          "FROM generations ORDER BY number")
+        rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best, "
+                          "model_error FROM generations ORDER BY number")
         try:
             return [Generation(n, e, f, s, nf, hv, _array(best), me) for n, e, f, s, nf, hv, best, me in rows]
         except (TypeError, ValueError) as e:
-            raise Damaged(f"{self.path} is damaged: a generation record ({e}); its evaluations are intact: "
-                          f"delete the generations (sqlite3 {self.path} \"DELETE FROM generations\") and "
-                          f"cosim-opt resume {self.run_dir} re-runs the optimiser over them without simulating") from None
+            raise Damaged(f"{self.path} is damaged: a generation record ({e}); its evaluations are "
+                          f'intact: delete the generations (sqlite3 {self.path} "DELETE FROM generations") '
+                          f"and cosim-opt resume {self.run_dir} re-runs the optimiser over them without "
+                          "simulating") from None
 
     def generation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM generations")[0][0])
 
     # -- time responses ----------------------------------------------------------------
-    def add_responses(self, x: np.ndarray, responses: dict[str, np.ndarray], outputs: dict[str, list[str]]) -> None:
+    def add_responses(self, x: np.ndarray, responses: dict[str, np.ndarray],
+                      outputs: dict[str, list[str]]) -> None:
         """Design x's time responses: load case -> one row of samples per name in outputs[case]."""
         key = design_key(x)
         self._write(lambda: [
             ("INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?)",
-             (key, case, json.dumps(outputs[case]), zlib.compress(np.asarray(rows, dtype="<f8").tobytes(), 6)))
+             (key, case, json.dumps(outputs[case]), zlib.compress(np.asarray(rows, "<f8").tobytes(), 6)))
             for case, rows in responses.items()])
 
     def responses(self, X: np.ndarray, outputs: dict[str, list[str]]) -> dict[int, dict[str, np.ndarray]]:
@@ -445,10 +330,22 @@ class RunStore(ProposalRecords):
         """Drop the time responses of every design but X's (the front has moved on): the table
         holds one front's."""
         keys = [design_key(x) for x in X]
-        self._write(lambda: [(f"DELETE FROM responses WHERE x_key NOT IN ({','.join('?' * len(keys))})", keys)])
+        self._write(lambda: [(f"DELETE FROM responses WHERE x_key NOT IN ({','.join('?' * len(keys))})",
+                              keys)])
+
+    # -- the asynchronous surrogate's proposals ---------------------------------------------
+    def add_proposal(self, proposal: Proposal, state: bytes | None) -> None:
+        self.proposal_records.add(proposal, state)
+
+    def proposals(self) -> list[Proposal]:
+        return self.proposal_records.all()
+
+    def last_proposal_state(self) -> tuple[int, bytes] | None:
+        return self.proposal_records.last_state()
 
 
-_EVALUATION = "id, x, f, g, c, cases, status, error, seconds, worker, fmi_function, fmi_status, fmi_time, fmi_log"
+_EVALUATION = ("id, x, f, g, c, cases, status, error, seconds, worker, "
+               "fmi_function, fmi_status, fmi_time, fmi_log")
 
 
 def _samples(row: tuple[str, bytes] | None, names: list[str]) -> np.ndarray | None:
@@ -494,7 +391,8 @@ def _fmi_columns(fmi: FmiFailure | None) -> tuple[str | None, str | None, float 
     return fmi.function, fmi.status, fmi.time_s, json.dumps(list(fmi.log))
 
 
-def _fmi_of(function: str | None, status: str | None, time_s: float | None, log: str | None) -> FmiFailure | None:
+def _fmi_of(function: str | None, status: str | None, time_s: float | None,
+            log: str | None) -> FmiFailure | None:
     if function is None and status is None and log is None:
         return None
     return FmiFailure(function, status, time_s, tuple(json.loads(log)) if log else ())
