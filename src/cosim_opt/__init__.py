@@ -1,14 +1,16 @@
 """cosim-opt: multi-objective design optimisation of vehicles through FMI co-simulation.
 
 The public API, for scripts and notebooks (imported on first use, so that a worker
-process that needs only the evaluator does not pay for the optimiser and the plots):
+process that needs only the evaluator does not pay for the optimiser and the plots);
+docs/python-api.md describes every name, what it returns and what it raises:
 
-    from cosim_opt import load_study, Evaluator, start, resume, RunStore, Settings
+    from cosim_opt import load_study, Evaluator, start, resume, front_rows, RunStore, Settings
     study = load_study("my_study.toml")
     with Evaluator(study, "my_car.fmu") as problem:   # the problem: objectives, constraints, load cases
         evaluation = problem.evaluate(problem.reference_design)   # an Evaluation: f, g, c, status, cases
     outcome = start(study, "my_car.fmu", Settings(pop_size=40, generations=10), "runs/mine")
     outcome = start(study, "my_car.fmu", Settings(algorithm="surrogate", max_evaluations=300))
+    rows = front_rows(outcome.run_dir)   # its pareto.csv: a dict per front design
 
 The surrogate also serves any Python function through its ask/tell (Surrogate.ask, .tell).
 """
@@ -20,13 +22,14 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    **dict.fromkeys(("Study", "LoadCase", "Objective", "Constraint", "DesignVariable", "Optimiser", "load_study",
-                     "paper_study", "write_study"), "problem.study"),
+    **dict.fromkeys(("Study", "Simulation", "LoadCase", "Objective", "Constraint", "DesignVariable", "Optimiser",
+                     "Execution", "load_study", "paper_study", "write_study"), "problem.study"),
+    **dict.fromkeys(("Road", "Input"), "problem.signals"),
     **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
     "Evaluator": "problem.evaluator",
     "Settings": "optimisers.settings",
     **dict.fromkeys(("Surrogate", "SurrogateSettings"), "optimisers.surrogate"),
-    **dict.fromkeys(("start", "resume", "rebuild", "RunOutcome"), "campaigns.optimisation"),
+    **dict.fromkeys(("start", "resume", "rebuild", "front_rows", "RunOutcome"), "campaigns.optimisation"),
     "RunStore": "campaigns.store",
     **dict.fromkeys(("CosimOptError", "StudyError", "FmuError", "SimulationError", "AllDesignsFailed"), "errors"),
 }
@@ -37,10 +40,11 @@ if TYPE_CHECKING:
     from cosim_opt.problem.evaluator import Evaluator
     from cosim_opt.optimisers.settings import Settings
     from cosim_opt.problem.records import Evaluation, FmiFailure, Generation, Response
-    from cosim_opt.campaigns.optimisation import RunOutcome, rebuild, resume, start
+    from cosim_opt.campaigns.optimisation import RunOutcome, front_rows, rebuild, resume, start
     from cosim_opt.campaigns.store import RunStore
-    from cosim_opt.problem.study import (Constraint, DesignVariable, LoadCase, Objective, Optimiser, Study, load_study, paper_study,
-                        write_study)
+    from cosim_opt.problem.signals import Input, Road
+    from cosim_opt.problem.study import (Constraint, DesignVariable, Execution, LoadCase, Objective, Optimiser,
+                                         Simulation, Study, load_study, paper_study, write_study)
     from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 
 

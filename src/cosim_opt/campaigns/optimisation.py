@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cosim_opt.campaigns.rundir import new_run, opened_run, timestamp, worker_count
+from cosim_opt.campaigns.rundir import new_run, opened_run, recorded_study, timestamp, worker_count
 from cosim_opt.campaigns.store import DATABASE, RunStore, failure_lines
 from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
@@ -23,7 +23,7 @@ from cosim_opt.optimisers import asynchronous
 from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
-from cosim_opt.outputs import drawing, report
+from cosim_opt.outputs import drawing, export, report
 from cosim_opt.problem.evaluator import Evaluator, case_outputs, grid_of
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.names import suggest
@@ -135,6 +135,24 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path 
             write_study(run.study, target / "study.toml")  # the outputs say what they are of
         with Evaluator(run.study, run.fmu) as evaluator:
             return write_outputs(target, run.store, run.study, evaluator, SerialRunner(run.study, run.fmu, evaluator))
+
+
+def front_rows(run_dir: str | Path) -> list[dict[str, str | float]]:
+    """The run's front as its pareto.csv holds it, one dict per design, best trade-off first:
+    "label" (the design's picks: "A", "C;E", or "" for none), then each design variable,
+    objective, normalised objective ("J1_norm"), "norm_Jbar" and constraint, as numbers.
+    Raises CosimOptError for a directory that is no run, or a pareto.csv missing or damaged."""
+    run_dir = Path(run_dir).absolute()
+    study = recorded_study(run_dir)
+    path, rebuild_with = run_dir / "pareto.csv", f"cosim_opt.rebuild({str(run_dir)!r}) or cosim-opt report {run_dir}"
+    rows: list[dict[str, str | float]] = []
+    for number, row in enumerate(export.pareto_rows(path, study, rebuild_with)):
+        try:
+            rows.append({column: text if column == "label" else float(text) for column, text in row.items()})
+        except ValueError:
+            raise CosimOptError(f"{path} is damaged: row {number} (line {number + 2}) holds a cell that is not a "
+                                f"number; rebuild it with {rebuild_with}") from None
+    return rows
 
 
 def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator, settings: Settings,

@@ -249,7 +249,8 @@ def opened_run(run_dir: str | Path, command: str, fmu: str | Path | None = None,
         store = RunStore(run_dir, write=write)
         try:
             meta, recorded = _recorded(run_dir, store)
-            if expected is not None and expected.problem() != recorded.problem():
+            # as plain data: a study built in Python with lists where the recorded one has tuples is the same study
+            if expected is not None and expected.problem().to_dict() != recorded.problem().to_dict():
                 raise StudyError([f"the study differs from the one {run_dir} was run with "
                                   f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
             if check is not None:

@@ -291,14 +291,24 @@ class ProcessRunner:
         remove_stale_folders()  # the unpacked FMUs of workers that were killed
 
 
-def _workers_cannot_start(exitcode: int | None) -> str:
-    """Why no worker starts, as far as the parent can tell. A spawned worker imports the main
-    script again: one that runs cosim-opt at its top level (no `if __name__ == "__main__":`)
-    starts it again in every worker, where multiprocessing refuses it."""
+def unguarded_main_script() -> Path | None:
+    """The main script, if it has no `if __name__ == "__main__":`: a process started by spawn or
+    forkserver runs such a script's top level again (multiprocessing imports it), so one that
+    runs cosim-opt there would start it again in every such process."""
     main = sys.modules.get("__main__")
     script = getattr(main, "__file__", None) if getattr(main, "__spec__", None) is None else None
     if script and Path(script).is_file() and "__main__" not in Path(script).read_text(errors="replace"):
-        return (f"worker processes cannot start: each imports {Path(script).name}, which runs cosim-opt again at "
+        return Path(script)
+    return None
+
+
+def _workers_cannot_start(exitcode: int | None) -> str:
+    """Why no worker starts, as far as the parent can tell. A spawned worker imports the main
+    script again: one that runs cosim-opt at its top level starts it again in every worker,
+    where multiprocessing refuses it."""
+    script = unguarded_main_script()
+    if script is not None:
+        return (f"worker processes cannot start: each imports {script.name}, which runs cosim-opt again at "
                 f"its top level; put those calls under `if __name__ == \"__main__\":` in {script} (or use --workers 0)")
     how = "it closed its connection" if exitcode is None else f"exit code {exitcode}"
     return f"worker processes die as they start ({how}); run the same command in the foreground to see why"

@@ -20,6 +20,7 @@ from importlib import metadata, util
 from pathlib import Path
 from typing import Any
 
+from cosim_opt.execution.local import unguarded_main_script
 from cosim_opt.execution.termination import deferred
 from cosim_opt.files import write_atomic
 
@@ -46,7 +47,9 @@ def draw_all(folder: Path, plots: list[Plot], workers: int = WORKERS) -> list[st
     drawn = _read_keys(folder)
     stale = [plot for plot in plots if drawn.get(plot.file) != {"key": keys[plot.file],
                                                                   "sha256": _file_sha256(folder / plot.file)}]
-    if min(workers, len(stale)) < 2 or not _in_processes(folder, stale, workers):
+    # a script without `if __name__ == "__main__":` would run again, whole, in each drawing process
+    if min(workers, len(stale)) < 2 or unguarded_main_script() is not None or \
+            not _in_processes(folder, stale, workers):
         for plot in stale:
             draw(folder, plot)
     if stale:
@@ -96,7 +99,9 @@ def _exit_with(parent: int) -> None:
 
 def start() -> None:
     """Start the server the drawing processes are forked from, if not yet: it imports matplotlib
-    while this process gets the figures' data ready."""
+    while this process gets the figures' data ready (none for a script that draw_all draws here)."""
+    if unguarded_main_script() is not None:
+        return
     _context()
     try:
         multiprocessing.forkserver.ensure_running()
