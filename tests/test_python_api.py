@@ -24,6 +24,7 @@ def python_blocks(page: Path) -> list[str]:
     return re.findall(r"(?ms)^```python\n(.*?)^```", page.read_text(encoding="utf-8"))
 
 
+@pytest.mark.slow  # it builds the half car (as its fixture makes every test that uses it)
 def test_the_pages_examples_run_in_order_on_the_half_car(halfcar_fmu, tmp_path, monkeypatch):
     blocks = python_blocks(PAGE)
     assert len(blocks) >= 8  # a study, a file, its errors, one design, a run, a resume, the rows, the store ...
