@@ -122,3 +122,37 @@ def test_no_import_circle_between_modules():
 def test_no_module_is_over_500_lines():
     long = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 500}
     assert not long, long
+
+
+def test_fmpy_is_imported_only_in_fmi():
+    """FMPy is the FMI layer's library: the layers above reach FMUs only through fmi/."""
+    outside = []
+    for module, path in modules().items():
+        if module == "cosim_opt" or layer_of(module) == "fmi":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            outside += [f"{module}:{node.lineno} imports {n}" for n in names if n.split(".")[0] == "fmpy"]
+    assert not outside, "\n".join(outside)
+
+
+def documented_modules() -> dict[str, set[str]]:
+    """docs/ARCHITECTURE.md's layer table: sub-package -> the modules its last column names."""
+    import re
+    table = (PACKAGE.parents[1] / "docs" / "ARCHITECTURE.md").read_text()
+    rows = {}
+    for line in table.splitlines():
+        if match := re.match(r"\| `([a-z_]+)/` \|.*\|(.*)\|\s*$", line):
+            rows[match.group(1)] = set(re.findall(r"`([a-z_]+(?:\.js)?)`", match.group(2)))
+    return rows
+
+
+def test_the_architecture_page_lists_every_module_of_every_layer_and_no_other():
+    documented = documented_modules()
+    assert set(documented) == {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
+    for package, names in documented.items():
+        folder = PACKAGE / package
+        present = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"} | {p.name for p in folder.glob("*.js")}
+        assert names == present, f"docs/ARCHITECTURE.md, {package}/: missing {sorted(present - names)}, " \
+                                 f"no such module {sorted(names - present)}"

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim_opt.errors import StudyError
+from cosim_opt.fmi import ssp_schema
 from cosim_opt.fmi.runner import Variable
 from cosim_opt.fmi.units import SSC, Unit, fmu_units, unit_of
 
@@ -42,7 +43,6 @@ def read_parameter_set(path: str | Path) -> ParameterSet:
     """An SSV file validated against the SSP schema that FMPy ships, its Real parameters and
     units; a parameter given twice, a value that is no finite number, a type other than Real,
     or a TOML file instead of an SSV is refused, every problem at once."""
-    from fmpy.ssp.ssd import validate_tree
     from lxml import etree  # type: ignore[import-untyped]  # fmpy's XML library, without stubs
 
     where = f"--parameters {path}"
@@ -55,7 +55,7 @@ def read_parameter_set(path: str | Path) -> ParameterSet:
                           "in the study's [fixed_parameters], or give them as --set name=value"])
     try:
         root = etree.fromstring(text)
-        validate_tree(root, "SystemStructureParameterValues.xsd")
+        ssp_schema.validate(root, "SystemStructureParameterValues.xsd")
     except Exception as e:  # the XML parser's or the schema's own complaint
         raise StudyError([f"{where}: not a valid SSP parameter set: {' '.join(str(e).split())}"]) from None
     problems: list[str] = []
