@@ -72,3 +72,12 @@ def test_every_relative_link_leads_to_an_existing_file_and_heading():
                 if anchor not in {slug(h) for h in headings}:
                     broken.append(f"{page.relative_to(ROOT)}: {target} (no such heading)")
     assert not broken, "\n".join(broken)
+
+
+def test_the_command_lines_docstring_names_every_command():
+    import argparse
+
+    from cosim_opt import cli
+    commands = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
+    first_line = cli.__doc__.splitlines()[0]
+    assert set(re.findall(r"[a-z]+", first_line.split("cosim-opt ", 1)[1])) == set(commands)

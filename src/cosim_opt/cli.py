@@ -1,4 +1,5 @@
-"""Command line: `cosim-opt run|simulate|inspect`. A thin shell over the library.
+"""Command line: `cosim-opt run|resume|report|runs|simulate|sensitivity|doe|export|inspect`.
+A thin shell over the library (docs/cli.md: every option of every command).
 
 Errors of the user's making (a study that does not fit, a missing file) print one
 message and exit 2 (study) or 1 (anything else); never a traceback.
