@@ -180,15 +180,25 @@ def load_function(spec: str) -> DerivedFunction:
 def function_value(spec: str, design: dict[str, float], metrics: dict[str, float]) -> float:
     """What the function returns for this design and these metrics, as a finite float;
     CosimOptError otherwise (the design fails, with this reason)."""
+    function = load_function(spec)
     try:
-        result = load_function(spec)(dict(design), dict(metrics))
+        result = function(dict(design), dict(metrics))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it ran: the run's, not the design's
+        raise
     except SystemExit as e:  # sys.exit() in the user's code ends their function, not the run
         raise CosimOptError(f"function {spec} exited (SystemExit: {e.code}) instead of returning a number"
                             ) from None
+    except BaseException as e:  # anything else it raises (GeneratorExit, RecursionError, ...) fails the design
+        raise CosimOptError(f"function {spec} raised {type(e).__name__}: {e}" if str(e) else
+                            f"function {spec} raised {type(e).__name__}") from None
     # a number only: float("12.5") and float(True) would take a string or a boolean for one
     if isinstance(result, (bool, np.bool_)) or not isinstance(result, (int, float, np.integer, np.floating)):
         raise CosimOptError(f"function {spec} returned {result!r}, not a number")
-    value = float(result)
+    try:
+        value = float(result)
+    except OverflowError:  # an int beyond float64 (10**400)
+        raise CosimOptError(f"function {spec} returned an integer of {len(str(abs(result)))} digits, beyond "
+                            "the largest float (about 1.8e308)") from None
     if not math.isfinite(value):
         raise CosimOptError(f"function {spec} returned {value}")
     return value
