@@ -20,7 +20,8 @@ import numpy as np
 from common import build_fmu, interleaved_times, ratio_spread, spread
 
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import Constraint, LoadCase, paper_study
+from cosim_opt.problem.objectives import Constraint
+from cosim_opt.problem.study import LoadCase, paper_study
 
 
 def main() -> None:

@@ -23,7 +23,7 @@ import numpy as np
 from common import interleaved_times, ratio_spread, spread
 
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import study_from_dict
+from cosim_opt.problem.study_file import study_from_dict
 
 HERE = Path(__file__).resolve().parent
 TESTS = HERE.parent / "tests"

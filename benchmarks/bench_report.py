@@ -63,7 +63,7 @@ def responses_step(run_dir: Path, fmu: Path, workers: int, repeats: int) -> dict
     from cosim_opt.execution.local import ProcessRunner, SerialRunner
     from cosim_opt.optimisers.loop import result_set
     from cosim_opt.problem.evaluator import Evaluator
-    from cosim_opt.problem.study import study_from_dict
+    from cosim_opt.problem.study_file import study_from_dict
 
     stored, empty = RunStore(run_dir), run_dir.parent / "without-responses"
     empty.mkdir()

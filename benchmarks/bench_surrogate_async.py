@@ -35,7 +35,8 @@ from cosim_opt.campaigns.store import RunStore  # noqa: E402
 from cosim_opt.optimisers import asynchronous  # noqa: E402
 from cosim_opt.optimisers.settings import Settings  # noqa: E402
 from cosim_opt.problem.evaluator import Evaluator  # noqa: E402
-from cosim_opt.problem.study import Study, study_from_dict  # noqa: E402
+from cosim_opt.problem.study import Study  # noqa: E402
+from cosim_opt.problem.study_file import study_from_dict  # noqa: E402
 
 STEP_S = 20e-6
 

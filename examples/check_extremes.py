@@ -20,7 +20,7 @@ import itertools
 from scipy.optimize import differential_evolution, minimize
 
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import load_study
+from cosim_opt.problem.study_file import load_study
 
 
 def main() -> None:

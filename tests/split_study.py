@@ -8,7 +8,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from cosim_opt.problem.study import Study, study_from_dict
+from cosim_opt.problem.study import Study
+from cosim_opt.problem.study_file import study_from_dict
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "paper.toml"
 # monolithic name -> the split system's

@@ -24,7 +24,8 @@ from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
 from fakes import FakeRunner, FakeStore
 from cosim_opt.problem.records import Evaluation, Generation
-from cosim_opt.problem.study import Constraint, DesignVariable, Objective, Study, paper_study
+from cosim_opt.problem.objectives import Constraint, Objective
+from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
 # AGE-MOEA's numba kernels take half a minute to compile in a fresh process: its cases are slow
 GENETIC_NAMES = [name for name, info in ALGORITHMS.items() if info.build is not None]

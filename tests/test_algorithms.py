@@ -202,7 +202,7 @@ def test_a_killed_surrogate_run_resumes_replaying_what_it_proposed_without_simul
 @pytest.mark.slow
 def test_the_study_chooses_the_algorithm_and_the_command_line_overrides_it(halfcar_fmu, tmp_path, capsys):
     study = tmp_path / "s.toml"
-    from cosim_opt.problem.study import write_study
+    from cosim_opt.problem.study_file import write_study
     import dataclasses
     from cosim_opt.problem.study import Optimiser
     write_study(dataclasses.replace(paper_study(), optimiser=Optimiser("smsemoa", 250)), study)

@@ -18,7 +18,8 @@ from cosim_opt.optimisers import asynchronous
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 from cosim_opt.problem.records import Evaluation
-from cosim_opt.problem.study import DesignVariable, Objective, paper_study
+from cosim_opt.problem.objectives import Objective
+from cosim_opt.problem.study import DesignVariable, paper_study
 from fakes import FakeProposalStore
 
 PROBLEM = get_problem("zdt1", n_var=3)
@@ -333,7 +334,7 @@ def test_a_surrogate_run_on_worker_processes_streams_its_designs_and_its_report_
     from cosim_opt.campaigns import optimisation
     from cosim_opt.campaigns.store import RunStore
     from cosim_opt.execution.local import ProcessRunner
-    from cosim_opt.problem.study import study_from_dict
+    from cosim_opt.problem.study_file import study_from_dict
     from native_fmus import OUTPUTS
     study = study_from_dict({
         "name": "native", "simulation": {"stop_time_s": 4.5, "step_s": 1e-4, "output_interval_s": 0.01},

@@ -10,7 +10,8 @@ import pytest
 
 from cosim_opt.fmi import compiled as compiled_module
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import load_study, paper_study
+from cosim_opt.problem.study import paper_study
+from cosim_opt.problem.study_file import load_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 

@@ -13,7 +13,9 @@ from cosim_opt.fmi.runner import Grid, Variable
 from cosim_opt.problem.checks import consistency_problems
 from cosim_opt.problem.evaluator import Evaluator, combine
 from cosim_opt.problem.expressions import load_function
-from cosim_opt.problem.study import Objective, load_study, paper_study, study_from_dict, write_study
+from cosim_opt.problem.objectives import Objective
+from cosim_opt.problem.study import paper_study
+from cosim_opt.problem.study_file import load_study, study_from_dict, write_study
 
 HEAD = """name = "derived"
 

@@ -23,8 +23,11 @@ from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.outputs import export
-from cosim_opt.problem.checks import consistency_problems, fmu_problems
-from cosim_opt.problem.study import DesignVariable, Objective, Study, paper_study, study_from_dict
+from cosim_opt.problem.checks import consistency_problems
+from cosim_opt.problem.fmu_checks import fmu_problems
+from cosim_opt.problem.objectives import Objective
+from cosim_opt.problem.study import DesignVariable, Study, paper_study
+from cosim_opt.problem.study_file import study_from_dict
 from test_algorithm_seam import FakeRunner, FakeStore
 
 FMUS = Path(__file__).parent / "fmus"
@@ -156,7 +159,7 @@ def test_a_discrete_variable_with_bounds_it_cannot_take_is_refused_naming_its_li
 
 def test_whole_bounds_written_as_floats_are_fine_and_the_study_round_trips(tmp_path):
     import tomllib
-    from cosim_opt.problem.study import load_study, write_study
+    from cosim_opt.problem.study_file import load_study, write_study
     text = study_text('parameter = "n"\ntype = "integer"\nlow = 1.0\nhigh = 4')
     study = study_from_dict(tomllib.loads(text), source="d.toml", text=text)
     assert study.design_variables[1] == DesignVariable("n", 1.0, 4.0, type="integer")

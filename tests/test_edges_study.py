@@ -26,7 +26,9 @@ from cosim_opt.optimisers.pareto import MAX_OBJECTIVES, hypervolume, pick
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.checks import consistency_problems
 from cosim_opt.problem.expressions import MAX_DEPTH, function_value, load_function, parse
-from cosim_opt.problem.study import Constraint, Objective, load_study, paper_study
+from cosim_opt.problem.objectives import Constraint, Objective
+from cosim_opt.problem.study import paper_study
+from cosim_opt.problem.study_file import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -118,7 +120,7 @@ def test_a_python_built_study_with_a_column_clash_is_refused_by_the_checks():
 def test_the_columns_a_clash_check_guards_are_the_ones_the_outputs_write(tmp_path):
     from cosim_opt.campaigns import doe
     from cosim_opt.outputs import report
-    from cosim_opt.problem.objectives import OWN_COLUMNS
+    from cosim_opt.problem.objective_checks import OWN_COLUMNS
     study = dataclasses.replace(paper_study(), constraints=(Constraint("c", "theta", upper=1.0),))
     F = np.array([[1.0, 2.0, 3.0, 4.0], [2.0, 1.0, 3.0, 4.0]])
     front = report.Front.of(np.zeros((2, 6)), F, np.zeros((2, 1)), np.zeros((2, 1)))

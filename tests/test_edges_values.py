@@ -14,10 +14,13 @@ import pytest
 from cosim_opt.cli import main
 from cosim_opt.errors import FmuError, StudyError
 from cosim_opt.fmi.model import Variable
-from cosim_opt.problem.checks import consistency_problems, fmu_problems
+from cosim_opt.problem.checks import consistency_problems
+from cosim_opt.problem.fmu_checks import fmu_problems
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.signals import Input
-from cosim_opt.problem.study import DesignVariable, Objective, Road, Simulation, Study, paper_study, study_from_dict
+from cosim_opt.problem.objectives import Objective
+from cosim_opt.problem.signals import Input, Road
+from cosim_opt.problem.study import DesignVariable, Simulation, Study, paper_study
+from cosim_opt.problem.study_file import study_from_dict
 
 FMUS = Path(__file__).parent / "fmus"
 

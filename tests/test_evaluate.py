@@ -13,7 +13,8 @@ from scipy.integrate import solve_ivp
 from cosim_opt.errors import FmuError, SimulationError, StudyError
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.roads import double_bump
-from cosim_opt.problem.study import load_study, paper_study
+from cosim_opt.problem.study import paper_study
+from cosim_opt.problem.study_file import load_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 QUARTER = dict(sprung_mass=300.0, unsprung_mass=40.0, spring_rate=20000.0, damper_rate=1500.0,

@@ -254,7 +254,7 @@ def chain_run(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> Cha
     area = p q / 2 and height = p q at t = 1), A bound p = 2, q = 1.5 in the SSD."""
     from cosim_opt.campaigns import optimisation
     from cosim_opt.optimisers.settings import Settings
-    from cosim_opt.problem.study import load_study
+    from cosim_opt.problem.study_file import load_study
 
     folder = tmp_path_factory.mktemp("chain-run")
     ssp = write_ssp(folder / "chain.ssp", {"A": native_fmu, "B": native_fmu}, [("A.y", "B.u")],

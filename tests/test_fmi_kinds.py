@@ -14,10 +14,10 @@ from scipy.integrate import solve_ivp
 from cosim_opt.errors import SimulationError, StudyError
 from cosim_opt.fmi.model import step_problem
 from cosim_opt.fmi.runner import FmuRunner, Grid, read_variables
-from cosim_opt.problem.checks import fmu_problems
+from cosim_opt.problem.fmu_checks import fmu_problems
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.names import suggest
-from cosim_opt.problem.study import study_from_dict
+from cosim_opt.problem.study_file import study_from_dict
 from native_fmus import FMI1_XML, build_native_fmu, oscillator_xml, stop2_xml, stop3_xml
 
 FMUS = Path(__file__).parent / "fmus"

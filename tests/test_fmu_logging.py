@@ -10,7 +10,7 @@ import pytest
 from cosim_opt.errors import SimulationError
 from cosim_opt.fmi.runner import FMU_LOGGING, FmuRunner
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import load_study
+from cosim_opt.problem.study_file import load_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 

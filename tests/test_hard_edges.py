@@ -374,7 +374,7 @@ def test_an_atomic_write_leaves_the_old_file_when_it_fails(tmp_path):
 def test_killed_and_timed_out_workers_leave_no_fmu_copy_behind(faulty_fmu, tmp_path, monkeypatch):
     import tempfile
     from cosim_opt.execution.local import ProcessRunner
-    from cosim_opt.problem.study import load_study
+    from cosim_opt.problem.study_file import load_study
     monkeypatch.setenv("TMPDIR", str(tmp_path))  # the spawned workers' temporary folder too
     monkeypatch.setattr(tempfile, "tempdir", None)
     runner = ProcessRunner(load_study(ROOT / "tests" / "fmus" / "faulty.toml"), faulty_fmu, 2, timeout_s=1.0)
@@ -393,5 +393,5 @@ def test_the_skeleton_names_its_fmu_by_an_absolute_path(halfcar_fmu, tmp_path, m
     assert main(["inspect", "--fmu", "car.fmu", "--skeleton"]) == 0
     (tmp_path / "studies").mkdir()
     path = with_study(tmp_path / "studies", capsys.readouterr().out, "car.toml")
-    from cosim_opt.problem.study import load_study
+    from cosim_opt.problem.study_file import load_study
     assert Path(load_study(path).fmu) == tmp_path / "car.fmu"

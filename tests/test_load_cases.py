@@ -16,7 +16,7 @@ from cosim_opt.cli import main
 from cosim_opt.errors import StudyError
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.metrics import iso2631_wk_rms
-from cosim_opt.problem.study import load_study
+from cosim_opt.problem.study_file import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 RIDE = ROOT / "examples" / "ride_and_handling.toml"

@@ -25,7 +25,8 @@ from cosim_opt.optimisers.pareto import hypervolume, hypervolume_scale
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.outputs import report
 from cosim_opt.problem.records import Evaluation, Generation
-from cosim_opt.problem.study import DesignVariable, Objective, Study, paper_study
+from cosim_opt.problem.objectives import Objective
+from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
 ZDT1 = get_problem("zdt1", n_var=6)
 SHIFT = 11.0  # ZDT1's f2 lies in [0, 10]: J = f2 - 11 is negative, K = -J = 11 - f2 positive

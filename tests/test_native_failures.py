@@ -15,7 +15,7 @@ import pytest
 from cosim_opt.cli import main
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.local import ProcessRunner
-from cosim_opt.problem.study import load_study
+from cosim_opt.problem.study_file import load_study
 
 FMUS = Path(__file__).resolve().parent / "fmus"
 STUDY = FMUS / "native.toml"

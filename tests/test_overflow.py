@@ -14,7 +14,8 @@ from cosim_opt.errors import SimulationError
 from cosim_opt.fmi.runner import Grid, Variable
 from cosim_opt.problem.evaluator import Evaluator, combine
 from cosim_opt.problem.metrics import METRICS
-from cosim_opt.problem.study import Constraint, LoadCase, paper_study
+from cosim_opt.problem.objectives import Constraint
+from cosim_opt.problem.study import LoadCase, paper_study
 
 ROOT = Path(__file__).resolve().parents[1]
 FINITE = {"J1": 26.0, "J2": 20.0, "J3": 0.1, "J4": 0.1}

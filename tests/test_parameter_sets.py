@@ -9,7 +9,8 @@ import pytest
 from cosim_opt.cli import main
 from cosim_opt.errors import StudyError
 from cosim_opt.fmi.runner import Variable
-from cosim_opt.problem.parameter_sets import Unit, in_fmu_units, read_parameter_set
+from cosim_opt.fmi.units import Unit
+from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
 
 HEAD = ('<?xml version="1.0" encoding="UTF-8"?>\n'
         '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '

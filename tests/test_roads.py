@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cosim_opt.problem.roads import ISO8608_GD0, double_bump, iso8608_profile, secant_rates
-from cosim_opt.problem.signals import file_problems, fmu_inputs
-from cosim_opt.problem.study import Road, road_signals
+from cosim_opt.problem.fmu_checks import file_problems
+from cosim_opt.problem.signals import Road, fmu_inputs, road_signals
 
 ROAD = Road(front_input="zf", rear_input="zr", wheelbase_m=2.7)
 

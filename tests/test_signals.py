@@ -17,8 +17,9 @@ from cosim_opt.problem import signals
 from cosim_opt.problem.checks import consistency_problems
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.roads import double_bump, iso8608_profile
-from cosim_opt.problem.signals import Input, analytic, fmu_inputs
-from cosim_opt.problem.study import Road, load_study, road_signals, study_from_dict, write_study
+from cosim_opt.problem.fmu_checks import file_problems
+from cosim_opt.problem.signals import Input, Road, analytic, fmu_inputs, road_signals
+from cosim_opt.problem.study_file import load_study, study_from_dict, write_study
 
 ROOT = Path(__file__).resolve().parents[1]
 QUARTER = (ROOT / "tests" / "fmus" / "quartercar.toml").read_text()
@@ -301,7 +302,7 @@ name = "plain"
 
 def test_a_road_without_the_fmu_input_or_of_a_wrong_type_is_refused():
     from cosim_opt.fmi.runner import Variable
-    from cosim_opt.problem.checks import fmu_problems
+    from cosim_opt.problem.fmu_checks import fmu_problems
     variables = {"u": Variable("u", 1, "input", "continuous", "Integer", None, "0", None, None, None),
                  "y": Variable("y", 2, "output", "continuous", "Real", None, None, None, None, None)}
     data = {"simulation": {}, "inputs": [{"input": "u", "signal": "constant", "value": 1.0},
@@ -317,13 +318,13 @@ def test_a_road_without_the_fmu_input_or_of_a_wrong_type_is_refused():
 def test_a_csv_signal_interpolates_its_column(tmp_path):
     (tmp_path / "f.csv").write_text("time_s,force_N,other\n0,0,5\n1,10,5\n3,-10,5\n")
     inp = Input("f", "csv", csv_path=str(tmp_path / "f.csv"), column="force_N")
-    assert signals.file_problems(inp, 3.0) == []
+    assert file_problems(inp, 3.0) == []
     values, rates = fmu_inputs([inp], [0.0], 3.0, 0.5, np.arange(7) * 0.5)
     np.testing.assert_allclose(values["f"], [0, 5, 10, 5, 0, -5, -10])
     np.testing.assert_allclose(rates["f"][0][:-1], np.diff(values["f"]) / 0.5)
-    assert "covers 0..3 s, the simulation needs 0..4 s" in signals.file_problems(inp, 4.0)[0]
+    assert "covers 0..3 s, the simulation needs 0..4 s" in file_problems(inp, 4.0)[0]
     wrong = dataclasses.replace(inp, column="force")
-    assert "column = 'force' is not a column" in signals.file_problems(wrong, 3.0)[0]
+    assert "column = 'force' is not a column" in file_problems(wrong, 3.0)[0]
 
 
 # -- FMUs ------------------------------------------------------------------------------------

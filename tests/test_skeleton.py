@@ -18,10 +18,11 @@ import pytest
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.runner import Variable, describe_fmu, read_variables
 from cosim_opt.problem import signals
-from cosim_opt.problem.checks import SIGNAL_TYPES, consistency_problems, fmu_problems
+from cosim_opt.problem.checks import consistency_problems, input_problems
+from cosim_opt.problem.fmu_checks import SIGNAL_TYPES, fmu_problems
 from cosim_opt.problem.names import is_file_name
 from cosim_opt.problem.skeleton import study_skeleton
-from cosim_opt.problem.study import study_from_dict
+from cosim_opt.problem.study_file import study_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,7 +97,7 @@ def test_every_signal_hint_is_a_signal_that_loads() -> None:
     assert {h["signal"] for h in hints} == set(signals.SETTINGS) - {"constant"}
     for hint in hints:
         inp = signals.Input(**hint)
-        assert signals.problems(inp) == [], hint
+        assert input_problems(inp) == [], hint
 
 
 def test_an_fmu_without_inputs_gets_none_and_one_without_outputs_is_measured_by_its_locals() -> None:

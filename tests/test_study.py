@@ -12,7 +12,8 @@ from cosim_opt.errors import FmuError, StudyError
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.checks import consistency_problems
 from cosim_opt.problem.names import as_file_name
-from cosim_opt.problem.study import load_study, paper_study, study_from_dict, write_study
+from cosim_opt.problem.study import paper_study
+from cosim_opt.problem.study_file import load_study, study_from_dict, write_study
 
 ROOT = Path(__file__).resolve().parents[1]
 

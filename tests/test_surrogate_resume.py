@@ -19,7 +19,8 @@ from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 from cosim_opt.problem.records import Evaluation, Generation
-from cosim_opt.problem.study import DesignVariable, Objective, paper_study
+from cosim_opt.problem.objectives import Objective
+from cosim_opt.problem.study import DesignVariable, paper_study
 from fakes import FakeProposalStore, FakeStore
 
 PROBLEM = get_problem("zdt1", n_var=3)

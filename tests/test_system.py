@@ -222,7 +222,7 @@ def test_an_input_both_connected_and_fed_is_refused(native: dict[str, Path], tmp
 
 def test_a_study_names_a_system_with_system_and_not_both(tmp_path: Path) -> None:
     from cosim_opt.errors import StudyError
-    from cosim_opt.problem.study import study_from_dict
+    from cosim_opt.problem.study_file import study_from_dict
 
     base = {"simulation": {"stop_time_s": 1.0, "step_s": 0.01, "output_interval_s": 0.01},
             "design_variables": [{"parameter": "A.p", "low": 1.0, "high": 2.0}],
@@ -284,7 +284,7 @@ def test_a_step_off_a_components_fixed_step_is_refused_naming_the_component(tmp_
 
     from cosim_opt.errors import StudyError
     from cosim_opt.problem.evaluator import Evaluator
-    from cosim_opt.problem.study import study_from_dict
+    from cosim_opt.problem.study_file import study_from_dict
 
     fixed = build_native_fmu(FMUS / "stop_fmi2.c", stop2_xml(variable_step=False, step_s=0.01), "stop2",
                              tmp_path / "stop2.fmu")
@@ -303,7 +303,7 @@ def test_a_step_off_a_components_fixed_step_is_refused_naming_the_component(tmp_
 
 def test_the_master_is_chosen_in_the_simulation_table_and_checked() -> None:
     from cosim_opt.problem.checks import consistency_problems
-    from cosim_opt.problem.study import study_from_dict
+    from cosim_opt.problem.study_file import study_from_dict
 
     def study(master: str, case_master: str | None = None) -> object:
         case = {"name": "other", "simulation": {"stop_time_s": 1.0, "step_s": 0.01, "output_interval_s": 0.01,
@@ -324,7 +324,7 @@ def test_the_master_is_chosen_in_the_simulation_table_and_checked() -> None:
 @pytest.mark.slow
 def test_a_study_asking_for_jacobi_gets_it(native: dict[str, Path], tmp_path: Path) -> None:
     from cosim_opt.problem.evaluator import Evaluator
-    from cosim_opt.problem.study import study_from_dict
+    from cosim_opt.problem.study_file import study_from_dict
 
     ssp = chain(native, tmp_path)
     for master, area in (("jacobi", 3.0 / 2 - 3.0 * 0.01 ** 2 / 2), ("gauss-seidel", 3.0 / 2)):
@@ -341,7 +341,8 @@ def test_table2_sets_the_papers_values_beside_the_papers_question_only() -> None
     """The split half car asks the paper's question under other names; the semi-active study
     (other design variables) does not, whatever its objectives are called."""
     from cosim_opt.outputs.report import is_paper_study
-    from cosim_opt.problem.study import load_study, paper_study
+    from cosim_opt.problem.study import paper_study
+    from cosim_opt.problem.study_file import load_study
 
     examples = Path(__file__).parent.parent / "examples"
     assert is_paper_study(paper_study())

@@ -20,8 +20,9 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    **dict.fromkeys(("Study", "LoadCase", "Objective", "Constraint", "DesignVariable", "Optimiser", "load_study",
-                     "paper_study", "write_study"), "problem.study"),
+    **dict.fromkeys(("Study", "LoadCase", "DesignVariable", "Optimiser", "paper_study"), "problem.study"),
+    **dict.fromkeys(("load_study", "write_study"), "problem.study_file"),
+    **dict.fromkeys(("Objective", "Constraint"), "problem.objectives"),
     **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
     "Evaluator": "problem.evaluator",
     "Settings": "optimisers.settings",
@@ -39,8 +40,9 @@ if TYPE_CHECKING:
     from cosim_opt.problem.records import Evaluation, FmiFailure, Generation, Response
     from cosim_opt.campaigns.optimisation import RunOutcome, rebuild, resume, start
     from cosim_opt.campaigns.store import RunStore
-    from cosim_opt.problem.study import (Constraint, DesignVariable, LoadCase, Objective, Optimiser, Study, load_study, paper_study,
-                        write_study)
+    from cosim_opt.problem.objectives import Constraint, Objective
+    from cosim_opt.problem.study import DesignVariable, LoadCase, Optimiser, Study, paper_study
+    from cosim_opt.problem.study_file import load_study, write_study
     from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 
 

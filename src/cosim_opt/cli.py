@@ -16,20 +16,24 @@ import numpy as np
 
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
-from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
+from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.problem.records import Response
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
-from cosim_opt.problem.checks import override_problems, signal_warnings, unfed_inputs_note
+from cosim_opt.problem.checks import signal_warnings
+from cosim_opt.problem.fmu_checks import override_problems, unfed_inputs_note
 from cosim_opt.problem.names import suggest
-from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
+from cosim_opt.fmi.units import fmu_units
+from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
 from cosim_opt.execution.protocol import Runner
 from cosim_opt.problem.skeleton import study_skeleton
 from cosim_opt.optimisers.algorithms import ALGORITHMS
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.outputs.progress import Progress, duration
-from cosim_opt.problem.study import Study, load_study, paper_study
+from cosim_opt.problem.study import Study, paper_study
+from cosim_opt.problem.study_file import load_study
 
 if TYPE_CHECKING:  # the campaigns are imported when a command needs them (a fast --help)
     from cosim_opt.campaigns.optimisation import RunOutcome

@@ -27,7 +27,8 @@ from cosim_opt.outputs import drawing, report
 from cosim_opt.problem.evaluator import Evaluator, case_outputs, grid_of
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.names import suggest
-from cosim_opt.problem.study import Study, write_study
+from cosim_opt.problem.study import Study
+from cosim_opt.problem.study_file import write_study
 
 OnStart = Callable[[Path, Runner], None]
 OnGeneration = Callable[[Generation, Settings], None]

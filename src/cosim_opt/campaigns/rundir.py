@@ -30,7 +30,8 @@ from cosim_opt.files import remove_stale_partials, sha256_of
 from cosim_opt.fmi.system import component_sha256, is_system
 from cosim_opt.outputs import report
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import Study, study_from_dict, write_study
+from cosim_opt.problem.study import Study
+from cosim_opt.problem.study_file import study_from_dict, write_study
 
 LOCK = ".lock"
 RUNS = Path("runs")

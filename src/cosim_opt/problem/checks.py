@@ -1,29 +1,23 @@
-"""A study checked before anything runs: on its own (`consistency_problems`: numbers, names,
-kinds) and against an FMU's variables (`fmu_problems`: every name and bound). Each returns
-every problem as one line; the caller raises them together in a StudyError."""
+"""A study checked on its own, before anything runs (`consistency_problems`): its time grids,
+road, signals, load cases, execution, design variables, and the names that become file names
+or columns; its objectives' and constraints' own checks are problem.objective_checks, those
+against an FMU problem.fmu_checks. The study file's reader calls the checks of one entry (a
+design variable, a signal, a name) with the entry's line. Each returns every problem as one
+line; the caller raises them together in a StudyError."""
 from __future__ import annotations
 
-import itertools
 import math
 import os
-from collections.abc import Collection, Mapping
-from pathlib import Path
+from collections.abc import Sequence
 
-import numpy as np
-
-from cosim_opt.errors import CosimOptError
-from cosim_opt.fmi.model import Grid, Variable, range_problem
-from cosim_opt.fmi.models import variables_of
 from cosim_opt.fmi.system_runner import MASTERS
+from cosim_opt.problem import roads
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
-from cosim_opt.problem import signals
-from cosim_opt.problem.names import suggest
-from cosim_opt.problem.objectives import column_problems, item_problems
-from cosim_opt.problem.study import (ISO_CLASSES, ROAD_KINDS, DesignVariable, Road, Simulation, Study,
-                                    design_variable_problems, file_name_problems)
-
-SIGNAL_TYPES = ("Real", "Float64", "Float32")  # the FMI variable types an input signal can feed
-MEASURED_TYPES = SIGNAL_TYPES  # the FMI variable types an objective or constraint can measure
+from cosim_opt.problem.names import FILE_NAME_RULE, as_file_name, is_file_name, suggest
+from cosim_opt.problem.objective_checks import column_problems, item_problems
+from cosim_opt.problem.signals import (CSV_BY, ISO_CLASSES, PROFILES, ROAD_KINDS, SETTINGS, TRACKS, Input, Road,
+                                       allowed, realisation)
+from cosim_opt.problem.study import DESIGN_TYPES, DesignVariable, Simulation, Study
 
 MEMORY_FRACTION = 0.25  # of the machine's memory, at most, for one simulation's arrays
 
@@ -34,18 +28,18 @@ def consistency_problems(study: Study) -> list[str]:
     p += file_name_problems(study)
     for case in study.cases():
         where = "" if not study.load_cases else f"load case {case.name!r}: "
-        grid = _simulation_problems(case.simulation, study)
+        grid = simulation_problems(case.simulation, study)
         p += [where + problem for problem in grid]
         if not grid:
             sim = case.simulation
-            p += [where + problem for problem in signals.grid_problems(case.signals(), sim.stop_time_s, sim.step_s)]
+            p += [where + problem for problem in _iso8608_grid_problems(case.signals(), sim.stop_time_s, sim.step_s)]
         if case.road is not None:
             p += [where + problem for problem in _road_problems(case.road)]
         own = [inp for inp in case.inputs if inp not in study.inputs or not study.load_cases]
-        p += [where + problem for inp in own for problem in signals.problems(inp)]
-        p += [where + problem for problem in signals.fed_twice(case.signals())]
+        p += [where + problem for inp in own for problem in input_problems(inp)]
+        p += [where + problem for problem in fed_twice(case.signals())]
     if study.load_cases:
-        p += [problem for inp in study.inputs for problem in signals.problems(inp)]
+        p += [problem for inp in study.inputs for problem in input_problems(inp)]
     p += _load_case_problems(study)
     p += _execution_and_design_problems(study)
     p += item_problems([*study.objectives, *study.constraints],
@@ -56,7 +50,8 @@ def consistency_problems(study: Study) -> list[str]:
     return p
 
 
-def _simulation_problems(sim: Simulation, study: Study) -> list[str]:
+def simulation_problems(sim: Simulation, study: Study) -> list[str]:
+    """A load case's simulation: its master, its times, and whether its arrays fit in memory."""
     p: list[str] = []
     if sim.master not in (None, *MASTERS):
         p.append(f"simulation.master = {sim.master!r} must be one of {', '.join(map(repr, MASTERS))}"
@@ -77,7 +72,7 @@ def _simulation_problems(sim: Simulation, study: Study) -> list[str]:
             p.append(f"simulation.stop_time_s = {sim.stop_time_s} must be a whole multiple of "
                      f"simulation.step_s = {sim.step_s}")
     if not p:
-        p += _grid_problems(sim, study)
+        p += _memory_problems(sim, study)
     return p
 
 
@@ -170,9 +165,7 @@ def _execution_and_design_problems(study: Study) -> list[str]:
     return p
 
 
-
-
-def _grid_problems(sim: Simulation, study: Study) -> list[str]:
+def _memory_problems(sim: Simulation, study: Study) -> list[str]:
     """A time grid whose arrays (road inputs, rates, outputs) would not fit in memory."""
     steps = sim.stop_time_s / sim.step_s
     inputs = max(len(case.signals()) for case in study.cases())
@@ -189,140 +182,157 @@ def _grid_problems(sim: Simulation, study: Study) -> list[str]:
     return []
 
 
-def fmu_problems(study: Study, variables: Mapping[str, Variable], *, fmu_name: str = "the FMU") -> list[str]:
-    """Every name, type and bound of the study checked against the FMU's variables (fmu.Variable);
-    the steps against an FMU's fixed step are the runner's (step_problems)."""
-    p: list[str] = []
-
-    def lookup(name: str, what: str, causalities: tuple[str, ...], role: str) -> Variable | None:
-        v = variables.get(name)
-        if v is None:
-            candidates = [n for n, var in variables.items() if var.causality in causalities]
-            p.append(f"{what}: {fmu_name} has no variable '{name}'{suggest(name, candidates)}")
-            return None
-        if v.causality not in causalities:
-            p.append(f"{what}: '{name}' is {v.causality!r} in {fmu_name}, not {role}")
-            return None
-        return v
-
-    for dv in study.design_variables:
-        v = lookup(dv.parameter, f"design variable {dv.parameter}", SETTABLE, SETTABLE_ROLE)
-        if v is None:
-            continue
-        if v.variability == "constant":
-            p.append(f"design variable {dv.parameter}: it is a constant in {fmu_name}")
-        elif v.causality != "parameter" and v.initial != "exact":
-            p.append(f"design variable {dv.parameter}: '{dv.parameter}' is {v.causality!r} in {fmu_name}, not "
-                     f"{SETTABLE_ROLE} (its initial is {v.initial!r})")
-        p += [f"design variable {dv.parameter}: {problem}" for problem in _type_problems(dv, v, fmu_name)]
-        for bound, value in (("low", dv.low), ("high", dv.high)):
-            beyond = range_problem(v.type, value, fmu_name) if math.isfinite(value) else None
-            if beyond:
-                p.append(f"design variable {dv.parameter}: {bound} = {value}: {beyond}")
-            if v.min is not None and value < float(v.min):
-                p.append(f"design variable {dv.parameter}: {bound} = {value} is below its declared min {v.min}")
-            if v.max is not None and value > float(v.max):
-                p.append(f"design variable {dv.parameter}: {bound} = {value} is above its declared max {v.max}")
-    for name, value in study.fixed_parameters.items():  # what a design variable may be, fixed (export writes it)
-        v = lookup(name, f"fixed parameter {name}", SETTABLE, SETTABLE_ROLE)
-        if v is None or not math.isfinite(value):  # a non-finite one: consistency_problems
-            continue
-        if v.variability == "constant" or (v.causality != "parameter" and v.initial != "exact"):
-            p.append(f"fixed parameter {name}: '{name}' is {v.causality!r} in {fmu_name}" +
-                     (" and a constant" if v.variability == "constant" else f" (its initial is {v.initial!r})") +
-                     f", not {SETTABLE_ROLE}")
-            continue
-        p += value_problems(f"fixed parameter {name} = {value!r}", value, v, fmu_name)
-    def signal_input(name: str, what: str) -> None:
-        v = lookup(name, what, ("input",), "an input")
-        if v is not None and v.type not in SIGNAL_TYPES:
-            p.append(f"{what}: '{name}' is of type {v.type} in {fmu_name}; a signal feeds only "
-                     f"{', '.join(SIGNAL_TYPES)} inputs")
-
-    for road in dict.fromkeys(c.road for c in study.cases() if c.road is not None):  # each distinct one once
-        if road.wheelbase_m is None:
-            for name in road.wheelbase_parameters:
-                lookup(name, f"road.wheelbase_parameters {name}", ("parameter",), "a parameter")
-        for key in ("front_input", "rear_input", "front_rate_input", "rear_rate_input",
-                    "front_curvature_input", "rear_curvature_input"):
-            name = getattr(road, key)
-            if name is not None:
-                signal_input(name, f"road.{key}")
-    p += _analytic_series_problems(study, variables)
-    for inp in dict.fromkeys(inp for c in study.cases() for inp in c.inputs):
-        for key, fed in (("", inp.input), (" rate_input", inp.rate_input), (" curvature_input", inp.curvature_input)):
-            if fed is not None:
-                signal_input(fed, f"[[inputs]] {inp.input!r}{key}")
-        for name in inp.position_parameters or ():
-            lookup(name, f"[[inputs]] {inp.input!r} position_parameters {name}", ("parameter",), "a parameter")
-    for kind, items in (("objective", study.objectives), ("constraint", study.constraints)):
-        for item in items:
-            if item.output is not None:
-                v = lookup(item.output, f"{kind} {item.name}", ("output", "local"), "an output or a local variable")
-                if v is not None and v.type not in MEASURED_TYPES:
-                    p.append(f"{kind} {item.name}: '{item.output}' is of type {v.type} in {fmu_name}; a metric "
-                             f"measures only {', '.join(MEASURED_TYPES)} outputs or locals")
-    return list(dict.fromkeys(p))
+def design_variable_problems(dv: DesignVariable) -> list[str]:
+    """What is wrong with a design variable's type and bounds on their own, one line each."""
+    if dv.type not in DESIGN_TYPES:
+        return [f"type = {dv.type!r} is not one of {', '.join(DESIGN_TYPES)}{suggest(dv.type, DESIGN_TYPES)}"]
+    if not (math.isfinite(dv.low) and math.isfinite(dv.high)):
+        return ["bounds must be finite numbers"]
+    if dv.low >= dv.high:
+        return [f"low = {dv.low} must be below high = {dv.high}"]
+    if dv.type == "boolean" and (dv.low, dv.high) != (0, 1):
+        return [f"a boolean takes 0 (false) and 1 (true): low = 0, high = 1, not low = {dv.low:g}, high = {dv.high:g}"]
+    fractional = [f"{key} = {value:g}" for key, value in (("low", dv.low), ("high", dv.high)) if value != round(value)]
+    if dv.discrete and fractional:
+        return [f"an {dv.type} takes whole numbers: {' and '.join(fractional)} is not one "
+                f"(e.g. low = {math.ceil(dv.low)}, high = {math.floor(dv.high)})"]
+    return []
 
 
-def value_problems(what: str, value: float, v: Variable, fmu_name: str) -> list[str]:
-    """What is wrong with setting an FMU variable to a value (a fixed parameter's, `simulate
-    --set`'s), each a line starting with `what`: an integer, boolean or enumeration takes whole
-    numbers (a boolean 0 or 1, an enumeration its items), every type only values within its
-    range (an Int8's -128..127) and the variable's declared min and max."""
-    if not math.isfinite(value):
-        return [f"{what} must be a finite number"]
-    p: list[str] = []
-    if DESIGN_TYPE_OF.get(v.type, "real") != "real" and (value != round(value) or
-                                                         (v.type == "Boolean" and value not in (0, 1))):
-        p.append(f"{what}: it is {v.type} in {fmu_name}, which takes "
-                 + ("0 (false) or 1 (true)" if v.type == "Boolean" else "whole numbers"))
-    elif v.type == "Enumeration" and v.items and int(value) not in v.items:
-        p.append(f"{what}: it is no item of its enumeration in {fmu_name} (its items: "
-                 f"{', '.join(map(str, sorted(v.items)))})")
-    elif beyond := range_problem(v.type, value, fmu_name):
-        p.append(f"{what}: {beyond}")
-    if v.min is not None and value < float(v.min):
-        p.append(f"{what} is below its declared min {v.min}")
-    if v.max is not None and value > float(v.max):
-        p.append(f"{what} is above its declared max {v.max}")
+def input_problems(inp: Input) -> list[str]:
+    """What is wrong with one input's signal and settings, each a line naming the input and what
+    is allowed; [] if nothing."""
+    where = f"input {inp.input!r}"
+    if inp.signal not in SETTINGS:
+        return [f"{where}: signal = {inp.signal!r} is not one of {', '.join(SETTINGS)}{suggest(inp.signal, SETTINGS)}"]
+    required, _ = SETTINGS[inp.signal]
+    where = f"input {inp.input!r} ({inp.signal})"
+    p = [not_a_setting(inp.input, inp.signal, key) for key in inp.settings() if key not in allowed(inp.signal)]
+    p += [f"{where}: missing setting '{key}' (a {inp.signal} needs {', '.join(required)})"
+          for key in required if getattr(inp, key) is None]
+    return p or [f"{where}: {problem}" for problem in _setting_problems(inp)]
+
+
+def not_a_setting(name: str, signal: str, key: str) -> str:
+    return (f"input {name!r} ({signal}): '{key}' is not a setting of {signal}, which takes "
+            f"{', '.join(allowed(signal))}{suggest(key, allowed(signal))}")
+
+
+def _setting_problems(inp: Input) -> list[str]:
+    p = [f"{key} = {value!r} must be a finite number" for key, value in inp.settings().items()
+         if isinstance(value, float) and not math.isfinite(value)]
+    for key in ("frequency_hz", "f0_hz", "f1_hz"):
+        value = getattr(inp, key)
+        if value is not None and value < 0:
+            p.append(f"{key} = {value!r}: a frequency cannot be negative (give phase_rad = pi for the opposite sign)")
+    for key in ("duration_s", "speed_m_s", "length_m"):
+        value = getattr(inp, key)
+        if value is not None and not value > 0:
+            p.append(f"{key} = {value!r} must be a positive number")
+    if inp.position_m is not None and not inp.position_m >= 0:
+        p.append(f"position_m = {inp.position_m!r} must be >= 0 (the distance behind the leading wheel)")
+    if inp.position_m is not None and inp.position_parameters:
+        p.append("give position_m or position_parameters, not both")
+    if inp.signal == "road":
+        profile = inp.profile or "double_bump"
+        if profile not in PROFILES:
+            p.append(f"profile = {profile!r} is not one of {', '.join(PROFILES)}")
+        elif profile == "double_bump":
+            if inp.amplitude is None or not inp.amplitude > 0:
+                p.append("the double bump needs amplitude, a positive number of metres")
+            p += [f"{key} is a setting of a csv profile, not of the double bump"
+                  for key in ("csv_path", "csv_by") if getattr(inp, key) is not None]
+        else:
+            if inp.csv_path is None:
+                p.append("profile = 'csv' needs csv_path")
+            if inp.amplitude is not None:
+                p.append("amplitude is a setting of the double bump, not of a csv profile")
+        if inp.csv_by is not None and inp.csv_by not in CSV_BY:
+            p.append(f"csv_by = {inp.csv_by!r} must be 'time' or 'distance'")
+    if inp.iso_class is not None and (len(inp.iso_class) != 1 or inp.iso_class not in ISO_CLASSES):
+        p.append(f"iso_class = {inp.iso_class!r} must be one of the ISO 8608 classes {', '.join(ISO_CLASSES)}")
+    if inp.seed is not None and inp.seed < 0:
+        p.append(f"seed = {inp.seed} must be a whole number >= 0 (numpy's random generator takes no negative seed)")
+    if inp.track is not None and inp.track not in TRACKS:
+        p.append(f"track = {inp.track!r} must be one of {', '.join(TRACKS)}")
+    if inp.curvature_input is not None and inp.rate_input is None:
+        p.append("curvature_input needs rate_input too: the FMU gets the signal across a step as value, "
+                 "slope and curvature")
     return p
 
 
-def override_problems(values: Mapping[str, float], assigned: Collection[str], variables: Mapping[str, Variable],
-                      fmu_name: str) -> list[str]:
-    """What `simulate` may not set (`values`: --parameters' and --set's, `assigned` those of
-    --set), checked as fixed parameters are (value_problems); an unknown name is the caller's."""
-    return [problem for name, value in values.items() if name in variables
-            for problem in value_problems(f"{'--set' if name in assigned else '--parameters'} {name} = {value!r}",
-                                          value, variables[name], fmu_name)]
+def fed_twice(inputs: Sequence[Input]) -> list[str]:
+    """The FMU inputs that more than one signal (or one twice) would feed."""
+    names = [name for inp in inputs for name in inp.fed()]
+    return [f"input {name!r} is fed more than once (by [road] and [[inputs]] together, or named twice)"
+            for name in sorted({n for n in names if names.count(n) > 1})]
 
 
-ANALYTIC = ("constant", "step", "sine", "chirp")  # signals that are functions of time alone
-
-
-def _analytic_series_problems(study: Study, variables: Mapping[str, Variable]) -> list[str]:
-    """The constant, step, sine and chirp signals, computed over each load case's grid as the run
-    feeds them, that overflow or exceed a Float32 input (signals.series_problems); the road and
-    csv signals are checked when a design first computes them (their wheels' positions may be
-    parameters)."""
+def _iso8608_grid_problems(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
+    """The ISO 8608 roads of a load case (its signals) that have no harmonic to draw on this time
+    grid (their heights would be NaN): the band's wavelengths, those the road's length holds and
+    those the communication step resolves at its speed, do not overlap."""
     p: list[str] = []
-    for case in study.cases():
-        fed = [inp for inp in case.inputs if inp.signal in ANALYTIC and not signals.problems(inp)]
-        if not fed or _simulation_problems(case.simulation, study):
+    for inp in inputs:
+        if inp.signal != "iso8608" or input_problems(inp):
             continue
-        sim = case.simulation
-        t = Grid(sim.stop_time_s, sim.step_s).times
-        with np.errstate(over="ignore", invalid="ignore"):  # what overflows is the finding
-            values, rates = signals.fmu_inputs(fed, [0.0] * len(fed), sim.stop_time_s, sim.step_s, t)
-        narrow = [n for n in values if n in variables and variables[n].type == "Float32"]
-        where = "" if not study.load_cases else f"load case {case.name!r}: "
-        p += [where + problem for problem in signals.series_problems(fed, values, rates, t, narrow)]
+        assert inp.speed_m_s is not None
+        v, where = inp.speed_m_s, f"input {inp.input!r} (iso8608)"
+        finest = 1.0 / (2.0 * v * step_s)  # cycles/m: the Nyquist frequency of the step at this speed
+        if finest <= roads.ISO8608_BAND[0]:
+            p.append(f"{where}: at speed_m_s = {v:g} the communication step (step_s = {step_s:g}) resolves no "
+                     f"wavelength shorter than {1 / finest:.3g} m, longer than the ISO 8608 band's longest "
+                     f"({1 / roads.ISO8608_BAND[0]:.3g} m): lower speed_m_s or step_s")
+            continue
+        track = [o for o in inputs if o.signal == "iso8608" and realisation(o) == realisation(inp)]
+        if inp.length_m is None and any(o.position_parameters for o in track):
+            continue  # its length depends on parameters: the run checks the heights (series_problems)
+        length = inp.length_m or v * stop_time_s + max(o.position_m or 0.0 for o in track)
+        shortest = 1.0 / min(roads.ISO8608_BAND[1], finest)
+        if length <= shortest:
+            given = "length_m" if inp.length_m else f"speed_m_s × stop_time_s = {v:g} × {stop_time_s:g}"
+            p.append(f"{where}: the road is only {length:.3g} m long ({given}), not longer than the shortest "
+                     f"wavelength it can be drawn with ({shortest:.3g} m, the ISO 8608 band and step_s): "
+                     "no harmonic fits on it; raise speed_m_s or give a longer length_m")
     return p
+
+
+def _grid_warnings(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
+    """What a load case's signals lose on its time grid, each a line naming the input: a sine or
+    chirp at or above the Nyquist frequency of the communication step (aliased: at a multiple
+    of 1 / step_s a constant), a step after the stop time, an ISO 8608 road shorter than the
+    distance travelled."""
+    nyquist = 1.0 / (2.0 * step_s)
+    w: list[str] = []
+    for inp in inputs:
+        if input_problems(inp):
+            continue
+        where = f"input {inp.input!r} ({inp.signal})"
+        highest = None
+        if inp.signal == "sine":
+            highest = inp.frequency_hz
+        elif inp.signal == "chirp":
+            assert inp.f0_hz is not None and inp.f1_hz is not None
+            duration = inp.duration_s or stop_time_s
+            highest = max(inp.f0_hz, inp.f0_hz + (inp.f1_hz - inp.f0_hz) * min(1.0, stop_time_s / duration))
+        if highest is not None and highest >= nyquist:
+            w.append(f"{where}: it reaches {highest:g} Hz, at or above the Nyquist frequency of the communication "
+                     f"step, 1 / (2 step_s) = {nyquist:g} Hz: the FMU sees it aliased to a lower frequency (at a "
+                     f"multiple of {2 * nyquist:g} Hz, as a constant); shorten step_s below {1 / (2 * highest):g} s")
+        if inp.signal == "step" and inp.time_s is not None and inp.time_s > stop_time_s:
+            w.append(f"{where}: time_s = {inp.time_s:g} is after stop_time_s = {stop_time_s:g}: the FMU only "
+                     f"ever sees before = {inp.before:g}")
+        if inp.signal == "iso8608" and inp.length_m is not None and inp.speed_m_s is not None \
+                and inp.length_m < inp.speed_m_s * stop_time_s:
+            travelled = inp.speed_m_s * stop_time_s
+            w.append(f"{where}: length_m = {inp.length_m:g} is shorter than the distance travelled, speed_m_s × "
+                     f"stop_time_s = {travelled:g} m: the wheels run past the end of the road it describes; "
+                     f"leave length_m out or give at least {travelled:g}")
+    return w
 
 
 def signal_warnings(study: Study) -> list[str]:
-    """What the signals of each load case lose on its time grid (signals.grid_warnings), each
+    """What the signals of each load case lose on its time grid (_grid_warnings), each
     once, as a line 'warning: ...' that the command line prints before it runs."""
     w: list[str] = []
     for case in study.cases():
@@ -330,51 +340,33 @@ def signal_warnings(study: Study) -> list[str]:
         if all(math.isfinite(x) and x > 0 for x in (sim.stop_time_s, sim.step_s)):
             where = "" if not study.load_cases else f"load case {case.name!r}: "
             w += [f"warning: {where}{line}"
-                  for line in signals.grid_warnings(case.signals(), sim.stop_time_s, sim.step_s)]
+                  for line in _grid_warnings(case.signals(), sim.stop_time_s, sim.step_s)]
     return list(dict.fromkeys(w))
 
 
-# what a design variable may be in an FMU: a parameter, or a state's start value (initial="exact")
-SETTABLE = ("parameter", "local", "output")
-SETTABLE_ROLE = 'a parameter or a start value (initial="exact")'
-# a design variable's type (study.DESIGN_TYPES) by the FMU type it sets (FMI 2 and FMI 3)
-DESIGN_TYPE_OF = {"Real": "real", "Float64": "real", "Float32": "real", "Boolean": "boolean",
-                  "Enumeration": "enumeration", "Integer": "integer",
-                  **{t: "integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")}}
+def run_name_problem(name: str, what: str = "name") -> str | None:
+    """The problem of a study's name, which names its run directory, or None."""
+    return _file_name_problem(name, what, "a study's name names its run directory")
 
 
-def _type_problems(dv: DesignVariable, v: Variable, fmu_name: str) -> list[str]:
-    """A design variable whose type does not fit the FMU variable it sets (an integer may vary a
-    Real in whole numbers); an enumeration's whole values between low and high that are no item."""
-    fmu_type = DESIGN_TYPE_OF.get(v.type)
-    if fmu_type is None:
-        return [f"it is a {v.type} in {fmu_name}: a design variable sets a Real, Integer, Boolean or Enumeration"]
-    if fmu_type != dv.type and not (dv.type == "integer" and fmu_type == "real"):
-        if fmu_type == "real":
-            return [f"type = {dv.type!r} needs a{'n' if dv.type[0] in 'aeiou' else ''} {dv.type.capitalize()} "
-                    f"variable and it is {v.type} in {fmu_name}: leave type out (real), or type = \"integer\" "
-                    "for whole numbers"]
-        return [f"it is {v.type} in {fmu_name}: give type = \"{fmu_type}\" in its [[design_variables]] entry"]
-    if dv.type == "enumeration" and v.items and not design_variable_problems(dv):  # whole, finite bounds
-        # the first few only: scanning stops after at most len(items) + 5 values, whatever the span
-        missing = list(itertools.islice((n for n in range(int(dv.low), int(dv.high) + 1) if n not in v.items), 5))
-        if missing:
-            return [f"{', '.join(map(str, missing))} between low and high {'is' if len(missing) == 1 else 'are'} "
-                    f"no item of its enumeration in {fmu_name} (its items: {', '.join(map(str, sorted(v.items)))})"]
-    return []
+def case_name_problem(name: str, what: str = "name") -> str | None:
+    """The problem of a load case's name, which names its figures and time-series files, or None."""
+    return _file_name_problem(name, what, "a load case's name names its figures and time-series files")
 
 
-def unfed_inputs_note(study: Study, fmu: str) -> list[str]:
-    """[a note naming the FMU's inputs that no signal feeds in some load case], or [] (also for an
-    FMU that cannot be read: the evaluator reports that with the study's other problems)."""
-    try:
-        variables, connected = variables_of(fmu)
-    except CosimOptError:
-        return []
-    fed = [{name for inp in case.signals() for name in inp.fed()} for case in study.cases()]
-    unfed = [name for name, v in variables.items()
-             if v.causality == "input" and name not in connected and any(name not in f for f in fed)]
-    if not unfed:
-        return []
-    return [f"note: no signal feeds {', '.join(unfed)} of {Path(fmu).name}"
-            + (" in some load case" if study.load_cases else "") + ": they keep their start values"]
+def file_name_problems(study: Study) -> list[str]:
+    """The study's names that become file or directory names and cannot be ones."""
+    found = [run_name_problem(study.name)]
+    found += [case_name_problem(case.name, f"load case {case.name!r}: name") for case in study.load_cases]
+    return [p for p in found if p is not None]
+
+
+def _file_name_problem(name: str, what: str, becomes: str) -> str | None:
+    """The problem of a name that becomes a file or directory name, or None if it can.
+
+    Refused rather than mapped to a safe name: two names would map to one file ('a/b', 'a_b'),
+    and the name the user wrote is the name the run's files and report must carry."""
+    if is_file_name(name):
+        return None
+    return (f"{what} = {name!r}: {becomes}, so it must be a plain file name "
+            f"({FILE_NAME_RULE}), e.g. {as_file_name(name)!r}")

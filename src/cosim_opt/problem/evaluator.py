@@ -16,10 +16,10 @@ from cosim_opt.fmi.models import open_runner
 from cosim_opt.problem.metrics import AGGREGATES, metric_over
 from cosim_opt.problem.objectives import Item, derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
-from cosim_opt.problem.checks import consistency_problems, fmu_problems
+from cosim_opt.problem.fmu_checks import model_problems, series_problems
 from cosim_opt.problem.study import LoadCase, Study
 
-__all__ = ["Evaluator", "Response", "combine", "grid_of"]
+__all__ = ["Evaluator", "combine", "grid_of"]
 
 
 def grid_of(case: LoadCase | Study) -> Grid:
@@ -101,22 +101,9 @@ class Evaluator:
             raise StudyError(["no FMU given: pass --fmu (or --system) or set 'fmu' (or 'system') in the study file"])
         self.runner = open_runner(path, workdir=workdir, master=study.simulation.master)
         try:
-            problems = consistency_problems(study) + fmu_problems(study, self.runner.variables,
-                                                                  fmu_name=Path(path).name)
-            for case in study.cases():
-                where = "" if not study.load_cases else f"load case {case.name!r}: "
-                problems += [where + p for p in self.runner.step_problems(case.simulation.step_s)]
-            connected = self.runner.sources
-            problems += [f"input {name} is connected in {Path(path).name} (from {connected[name]}): no signal "
-                         "of the study may feed it; remove it from the study's inputs or from the system's connections"
-                         for name in sorted({n for case in study.cases() for inp in case.signals() for n in inp.fed()})
-                         if name in connected]
-            for case in study.cases():
-                where = "" if not study.load_cases else f"load case {case.name!r}: "
-                problems += [where + p for inp in case.signals()
-                             for p in signals.file_problems(inp, case.simulation.stop_time_s)]
+            problems = model_problems(study, self.runner, Path(path).name)
             if problems:
-                raise StudyError(list(dict.fromkeys(problems)))
+                raise StudyError(problems)
         except BaseException:
             self.runner.close()
             raise
@@ -177,7 +164,7 @@ class Evaluator:
                      ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, ...]]]:
         """(inputs, input derivatives) of a load case at every communication point, as
         signals.fmu_inputs gives them; cached by the wheels' positions (which parameters may set).
-        Raises StudyError naming a signal that the FMU cannot be fed (signals.series_problems)."""
+        Raises StudyError naming a signal that the FMU cannot be fed (fmu_checks.series_problems)."""
         load_case = self.case(case)
         fed = self._signals[load_case.name]
 
@@ -191,7 +178,7 @@ class Evaluator:
             with np.errstate(over="ignore", invalid="ignore"):  # checked: the signal is named, not the FMU
                 cached = signals.fmu_inputs(fed, positions, sim.stop_time_s, sim.step_s, t)
             narrow = [n for n, v in self.runner.variables.items() if v.type == "Float32" and n in cached[0]]
-            problems = signals.series_problems(fed, *cached, t, narrow)
+            problems = series_problems(fed, *cached, t, narrow)
             if problems:
                 where = "" if not self.study.load_cases else f"load case {load_case.name!r}: "
                 raise StudyError([where + p for p in problems])

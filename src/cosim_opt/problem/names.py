@@ -1,5 +1,6 @@
-"""Names the user writes: a close-match suggestion for a misspelt one, and the check on
-names that become file or directory names (a study's run directory, a load case's files)."""
+"""Names the user writes: a close-match suggestion for a misspelt one, and what a name that
+becomes a file or directory name may be (a study's run directory, a load case's files; the
+check of such names is problem.checks)."""
 from __future__ import annotations
 
 import difflib
@@ -31,14 +32,3 @@ def as_file_name(text: str) -> str:
     """The nearest file name to a free text (a model name with spaces): other characters -> '_'."""
     name = re.sub(r"[^A-Za-z0-9._-]", "_", text).lstrip(".")[:100]
     return name or "study"
-
-
-def file_name_problem(name: str, what: str, becomes: str) -> str | None:
-    """The problem of a name that becomes a file or directory name, or None if it can.
-
-    Refused rather than mapped to a safe name: two names would map to one file ('a/b', 'a_b'),
-    and the name the user wrote is the name the run's files and report must carry."""
-    if is_file_name(name):
-        return None
-    return (f"{what} = {name!r}: {becomes}, so it must be a plain file name "
-            f"({FILE_NAME_RULE}), e.g. {as_file_name(name)!r}")

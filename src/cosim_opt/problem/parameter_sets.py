@@ -14,9 +14,9 @@ from typing import Any
 
 from cosim_opt.errors import StudyError
 from cosim_opt.fmi.runner import Variable
-from cosim_opt.fmi.units import SSC, Unit, fmu_units, unit_of
+from cosim_opt.fmi.units import SSC, Unit, unit_of
 
-__all__ = ["ParameterSet", "ParameterValue", "Unit", "fmu_units", "in_fmu_units", "read_parameter_set"]
+__all__ = ["ParameterSet", "ParameterValue", "in_fmu_units", "read_parameter_set"]
 
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 VALUE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")

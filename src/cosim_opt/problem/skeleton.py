@@ -16,7 +16,7 @@ from typing import Any
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.runner import Variable
-from cosim_opt.problem.checks import SIGNAL_TYPES
+from cosim_opt.problem.fmu_checks import SIGNAL_TYPES
 from cosim_opt.problem.metrics import METRICS
 from cosim_opt.problem.names import as_file_name
 

@@ -1,0 +1,299 @@
+"""The study file: TOML read into a Study (`load_study`, `study_from_dict`) and written back
+(`write_study`, which load_study reads back equal).
+
+Every unknown key, missing key and wrong type is reported at once in a `StudyError`, with the
+checks of each entry's values (problem.checks, problem.objective_checks) that can name the
+entry's line; a key's type is its dataclass field's (typing.get_type_hints), so a field is read
+as it is declared. A load case replaces keys of [road] and [simulation], and settings of
+[[inputs]] matched by input name (`inputs = [{input = "u", amplitude = 3.0}]`; naming another
+signal replaces all of that input's settings, naming an input the study does not feed adds it).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from cosim_opt.errors import StudyError
+from cosim_opt.files import write_atomic
+from cosim_opt.fmi.system import is_system
+from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, input_problems, not_a_setting,
+                                      run_name_problem)
+from cosim_opt.problem.names import suggest
+from cosim_opt.problem.objective_checks import column_problems, item_problems
+from cosim_opt.problem.objectives import Constraint, Objective
+from cosim_opt.problem.signals import SETTINGS, Input, Road, allowed
+from cosim_opt.problem.study import DesignVariable, Execution, LoadCase, Optimiser, Simulation, Study
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+_Built = TypeVar("_Built", bound="DataclassInstance")
+
+
+def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Built | None:
+    """cls(**data) with every unknown key, missing key and wrong type reported."""
+    if not isinstance(data, dict):
+        problems.append(f"{where}: expected a table, got {type(data).__name__}")
+        return None
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in fields:
+            problems.append(f"{where}: unknown key '{key}'{suggest(key, fields)}")
+            continue
+        kwargs[key] = value
+    required = [n for n, f in fields.items()
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    for name in required:
+        if name not in kwargs:
+            problems.append(f"{where}: missing key '{name}'")
+    if any(n not in kwargs for n in required):
+        return None
+    wrong = False
+    for name, value in kwargs.items():
+        expected = _schema(cls)[name]
+        if expected is float and isinstance(value, int) and not isinstance(value, bool):
+            kwargs[name] = float(value)
+        elif expected is tuple and isinstance(value, list):
+            kwargs[name] = tuple(value)
+        elif expected is not None and (not isinstance(value, expected) or isinstance(value, bool)):
+            problems.append(f"{where}.{name}: expected {_TYPE_NAMES[expected]}, got {value!r}")
+            wrong = True
+    return None if wrong else cls(**kwargs)
+
+
+# the Python types of the TOML values a field takes (an array read as a tuple), by their names in a problem
+_TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
+
+
+@functools.cache
+def _schema(cls: type) -> dict[str, type | None]:
+    """Field name -> the type of _TYPE_NAMES its TOML value must have, from the field's declared
+    type (`X | None`: X's, `tuple[...]`: tuple); None for a field of another type, left unchecked."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: _value_type(hints[f.name]) for f in dataclasses.fields(cls)}
+
+
+def _value_type(hint: Any) -> type | None:
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        given = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(given) != 1:
+            return None
+        hint = given[0]
+    hint = typing.get_origin(hint) or hint
+    return hint if hint in _TYPE_NAMES else None
+
+
+def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = "") -> Study:
+    """Build a Study from plain data (parsed TOML; `text`, the file's, to name lines in the
+    problems); raises StudyError listing every problem."""
+    problems: list[str] = []
+    known = {f.name for f in dataclasses.fields(Study)} | {"system"}
+    for key in data:
+        if key not in known:
+            problems.append(f"{source}: unknown key '{key}'{suggest(key, known)}")
+    simulation = _build(Simulation, data.get("simulation", {}), f"{source}: [simulation]", problems)
+    road = _build(Road, data["road"], f"{source}: [road]", problems) if "road" in data else None
+    raw_inputs = _list(data, "inputs", source, problems)
+    inputs = _inputs(raw_inputs, source, text, problems)
+    dvs = [_build(DesignVariable, d, f"{source}: [[design_variables]] #{i + 1}", problems)
+           for i, d in enumerate(_list(data, "design_variables", source, problems))]
+    # a discrete one's bounds at load, naming the line (a Real one's with the study's other problems)
+    problems += [f"{source}{_line_of(text, 'parameter', dv.parameter)}: [[design_variables]] {dv.parameter}: {p}"
+                 for dv in dvs if dv and dv.type != "real" for p in design_variable_problems(dv)]
+    objectives = [_build(Objective, d, f"{source}: [[objectives]] #{i + 1}", problems)
+                  for i, d in enumerate(_list(data, "objectives", source, problems))]
+    execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
+    optimiser = _build(Optimiser, data.get("optimiser", {}), f"{source}: [optimiser]", problems)
+    constraints = [_build(Constraint, d, f"{source}: [[constraints]] #{i + 1}", problems)
+                   for i, d in enumerate(_list(data, "constraints", source, problems))]
+    load_cases = []
+    for i, case in enumerate(_list(data, "load_cases", source, problems)):
+        where = f"{source}: [[load_cases]] #{i + 1}"
+        if not isinstance(case, dict) or not isinstance(case.get("name"), str) or not case.get("name"):
+            problems.append(f"{where}: needs a name (a non-empty string)")
+            continue
+        bad_name = case_name_problem(case["name"])
+        if bad_name:
+            problems.append(f"{where}{_line_of(text, 'name', case['name'])}: {bad_name}")
+        where = f"{source}: load case {case['name']!r}"
+        for key in case:
+            if key not in _CASE_KEYS:
+                problems.append(f"{where}: unknown key '{key}'{suggest(key, _CASE_KEYS)}"
+                                " (a load case replaces keys of road, simulation and inputs)")
+        overrides = {k: case.get(k, {}) for k in ("road", "simulation")}
+        if not all(isinstance(v, dict) for v in overrides.values()):
+            problems.append(f"{where}: road and simulation must be tables of keys to replace")
+            continue
+        case_road = None
+        if "road" in data or "road" in case:
+            case_road = _build(Road, {**data.get("road", {}), **overrides["road"]}, f"{where}: road", problems)
+        case_sim = _build(Simulation, {**data.get("simulation", {}), **overrides["simulation"]},
+                          f"{where}: simulation", problems)
+        case_inputs = inputs if "inputs" not in case else \
+            _case_inputs(case["inputs"], raw_inputs, inputs, where, problems)
+        if not (case_road is None and ("road" in data or "road" in case)) and case_sim is not None:
+            load_cases.append(LoadCase(case["name"], case_road, case_sim, case_inputs))
+    fixed = data.get("fixed_parameters", {})
+    if not isinstance(fixed, dict):
+        problems.append(f"{source}: [fixed_parameters] must be a table of parameter names to numbers")
+        fixed = {}
+    for key, value in fixed.items():
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            quoted = isinstance(value, str) and _is_number(value)
+            problems.append(f"{source}: [fixed_parameters] {key} = {value!r} must be a number"
+                            + (f", written without quotes: {key} = {value}" if quoted else ""))
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        problems.append(f"{source}: name must be a non-empty string")
+    else:
+        bad_name = run_name_problem(name, "name" if "name" in data else "name (the file's, none is given)")
+        if bad_name:
+            problems.append(f"{source}{_line_of(text, 'name', name)}: {bad_name}")
+    fmu = data.get("fmu", data.get("system"))  # a system (.ssp, .ssd) takes the FMU's place
+    key = "fmu" if "fmu" in data else "system"
+    if "fmu" in data and "system" in data:
+        problems.append(f"{source}: give 'fmu' (one FMU) or 'system' (an .ssp or .ssd), not both")
+    elif fmu is not None and not isinstance(fmu, str):
+        problems.append(f"{source}: {key} must be a path string")
+    elif key == "system" and fmu is not None and not is_system(fmu):
+        problems.append(f"{source}: system = {fmu!r}: a system is an .ssp archive or an .ssd file; give an FMU "
+                        "as fmu = ...")
+    default = {"default": (simulation.stop_time_s, simulation.output_interval_s)} if simulation else {}
+    problems += item_problems(
+        [i for i in [*objectives, *constraints] if i], parameters=[*(d.parameter for d in dvs if d), *fixed],
+        cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or default,
+        where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: {item.KIND} {item.name}")
+    problems += [f"{source}{_line_of(text, key, value)}: {problem}" for key, value, problem in column_problems(
+        [d.parameter for d in dvs if d], [i for i in [*objectives, *constraints] if i])]
+    if problems:
+        raise StudyError(problems)
+    # a table that did not build was reported above: from here on every one is there
+    assert simulation and execution and optimiser
+    return Study(name=name, fmu=fmu, simulation=simulation, road=road, inputs=inputs,
+                 design_variables=tuple(d for d in dvs if d), fixed_parameters={k: float(v) for k, v in fixed.items()},
+                 objectives=tuple(o for o in objectives if o), execution=execution, load_cases=tuple(load_cases),
+                 constraints=tuple(c for c in constraints if c), optimiser=optimiser)
+
+
+_CASE_KEYS = ("name", "road", "simulation", "inputs")
+
+
+def _inputs(entries: list[Any], source: str, text: str, problems: list[str], table: str = "[[inputs]]"
+            ) -> tuple[Input, ...]:
+    """[[inputs]] entries as Inputs, every problem named with the line of its `input = ...`."""
+    built: list[Input] = []
+    for i, entry in enumerate(entries):
+        name = entry.get("input") if isinstance(entry, dict) else None
+        at = f"{source}{_line_of(text, 'input', name)}: {table}" if isinstance(name, str) else \
+            f"{source}: {table} #{i + 1}"
+        if isinstance(entry, dict) and entry.get("signal") in SETTINGS:  # keys of no signal, named as such
+            known = ("input", "signal", *allowed(entry["signal"]))
+            problems += [f"{at}: {not_a_setting(str(name), entry['signal'], key)}" for key in entry if key not in known]
+            entry = {key: value for key, value in entry.items() if key in known}
+        inp = _build(Input, entry, at, problems)
+        if inp is not None and inp.input in (b.input for b in built):
+            problems.append(f"{at}: input {inp.input!r} is named twice: one signal feeds one input")
+        elif inp is not None:
+            problems += [f"{at}: {p}" for p in input_problems(inp)]
+            built.append(inp)
+    return tuple(built)
+
+
+def _case_inputs(overrides: Any, raw: list[Any], inputs: tuple[Input, ...], where: str,
+                 problems: list[str]) -> tuple[Input, ...]:
+    """A load case's inputs: the study's, each entry of `overrides` replacing settings of the input
+    it names (all of them if it names another signal) or adding one the study does not feed."""
+    if not isinstance(overrides, list) or not all(isinstance(o, dict) and isinstance(o.get("input"), str)
+                                                  for o in overrides):
+        problems.append(f"{where}: inputs: expected an array of tables, each naming its input, e.g. "
+                        "inputs = [{input = \"u\", amplitude = 3.0}]")
+        return inputs
+    by_name = {inp.input: inp for inp in inputs}
+    study_raw = {e["input"]: e for e in raw if isinstance(e, dict) and isinstance(e.get("input"), str)}
+    named = [o["input"] for o in overrides]
+    problems += [f"{where}: inputs: input {name!r} is named twice: one signal feeds one input"
+                 for name in dict.fromkeys(n for n in named if named.count(n) > 1)]
+    for override in overrides:
+        base = study_raw.get(override["input"], {})
+        if "signal" in override and override["signal"] != base.get("signal"):
+            base = {}
+        changed = _inputs([{**base, **override}], where, "", problems, "inputs")
+        if changed:
+            by_name[override["input"]] = changed[0]
+    return tuple(by_name.values())
+
+
+def _line_of(text: str, key: str, value: object) -> str:
+    """' (line N)' of the first line of a TOML text that sets key to value, else ''."""
+    for number, line in enumerate(text.splitlines(), start=1):
+        try:
+            if tomllib.loads(line).get(key) == value:
+                return f" (line {number})"
+        except tomllib.TOMLDecodeError:
+            continue
+    return ""
+
+
+def _line_of_item(text: str, item: Objective | Constraint, key: str) -> str:
+    """' (line N)' of an objective's or constraint's key in the file, else of its name."""
+    value = getattr(item, key, None)
+    found = _line_of(text, key, list(value) if isinstance(value, tuple) else value) if value is not None else ""
+    return found or _line_of(text, "name", item.name)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+def _list(data: dict[str, Any], key: str, source: str, problems: list[str]) -> list[Any]:
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        problems.append(f"{source}: {key} must be an array of tables ([[{key}]])")
+        return []
+    return value
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a TOML study file; relative paths inside it are relative to the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except FileNotFoundError:
+        raise StudyError([f"study file not found: {path}"]) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise StudyError([f"cannot read study file {path}: {e}"]) from None
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError([f"{path}: not valid TOML: {e}"]) from None
+    study = study_from_dict(data, source=str(path), text=text)
+    base = path.parent.absolute()  # the study's paths mean the same from any working directory
+    if study.fmu is not None and not Path(study.fmu).is_absolute():
+        study = dataclasses.replace(study, fmu=str(base / study.fmu))
+    def absolute(path: str | None) -> str | None:
+        return path if path is None or Path(path).is_absolute() else str(base / path)
+
+    def road(road: Road | None) -> Road | None:
+        return road and dataclasses.replace(road, csv_path=absolute(road.csv_path))
+
+    def inputs(inputs: tuple[Input, ...]) -> tuple[Input, ...]:
+        return tuple(dataclasses.replace(i, csv_path=absolute(i.csv_path)) for i in inputs)
+
+    return dataclasses.replace(study, road=road(study.road), inputs=inputs(study.inputs), load_cases=tuple(
+        dataclasses.replace(case, road=road(case.road), inputs=inputs(case.inputs)) for case in study.load_cases))
+
+
+def write_study(study: Study, path: str | Path) -> None:
+    """The study as a TOML file that load_study reads back equal."""
+    import tomli_w
+    write_atomic(path, tomli_w.dumps(study.to_dict()))
+
