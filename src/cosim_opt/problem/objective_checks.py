@@ -94,7 +94,7 @@ def _window_problems(item: Item, cases: Mapping[str, tuple[float, float]]) -> li
         if case not in cases:
             continue  # an unknown load case: checks reports it
         stop, interval = cases[case]
-        if not (stop > 0 and interval > 0):
+        if not (0 < stop < math.inf and interval > 0):
             continue  # a bad simulation: checks reports it
         on = f"load case {case!r}" if len(cases) > 1 or case != "default" else "the simulation"
         if t0 < 0 or t1 > stop * (1 + 1e-12):

@@ -57,37 +57,62 @@ def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Bu
         return None
     wrong = False
     for name, value in kwargs.items():
-        expected = _schema(cls)[name]
-        if expected is float and isinstance(value, int) and not isinstance(value, bool):
-            kwargs[name] = float(value)
-        elif expected is tuple and isinstance(value, list):
-            kwargs[name] = tuple(value)
-        elif expected is not None and (not isinstance(value, expected) or isinstance(value, bool)):
-            problems.append(f"{where}.{name}: expected {_TYPE_NAMES[expected]}, got {value!r}")
+        kind = _schema(cls)[name]
+        kwargs[name] = value if kind is None else _typed(value, *kind)
+        if kwargs[name] is _WRONG:
+            assert kind is not None
+            expected, elements = kind
+            shown = _TYPE_NAMES[expected] + (f" of {_ELEMENT_NAMES[elements]}" if elements and isinstance(value, list)
+                                             else "")
+            problems.append(f"{where}.{name}: expected {shown}, got {value!r}")
             wrong = True
     return None if wrong else cls(**kwargs)
 
 
 # the Python types of the TOML values a field takes (an array read as a tuple), by their names in a problem
 _TYPE_NAMES = {float: "a number", str: "a string", int: "an integer", tuple: "an array"}
+_ELEMENT_NAMES = {float: "numbers", str: "strings", int: "integers"}  # of an array of one type
+_WRONG = object()  # what _typed gives for a value of another type
 
 
 @functools.cache
-def _schema(cls: type) -> dict[str, type | None]:
-    """Field name -> the type of _TYPE_NAMES its TOML value must have, from the field's declared
-    type (`X | None`: X's, `tuple[...]`: tuple); None for a field of another type, left unchecked."""
+def _schema(cls: type) -> dict[str, tuple[type, type | None] | None]:
+    """Field name -> (the type of _TYPE_NAMES its TOML value must have, that of its elements for
+    an array of one type), from the field's declared type; None for one of another type, left unchecked."""
     hints = typing.get_type_hints(cls)
     return {f.name: _value_type(hints[f.name]) for f in dataclasses.fields(cls)}
 
 
-def _value_type(hint: Any) -> type | None:
+def _value_type(hint: Any) -> tuple[type, type | None] | None:
+    """`X | None`: X's; `tuple[str, ...]`: (tuple, str); a tuple of a fixed length (window_s) has
+    its elements checked by its value's own check, which names its shape: (tuple, None)."""
     if typing.get_origin(hint) in (typing.Union, types.UnionType):
         given = [a for a in typing.get_args(hint) if a is not type(None)]
         if len(given) != 1:
             return None
         hint = given[0]
-    hint = typing.get_origin(hint) or hint
-    return hint if hint in _TYPE_NAMES else None
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        one_type = len(args) == 2 and args[1] is Ellipsis and args[0] in _ELEMENT_NAMES
+        return tuple, args[0] if one_type else None
+    return (hint, None) if hint in _TYPE_NAMES else None
+
+
+def _typed(value: Any, expected: type, elements: type | None) -> Any:
+    """The TOML value as a field of the expected type holds it (an integer as a float, an array
+    as a tuple, of elements of the type `elements` if given), or _WRONG."""
+    if isinstance(value, bool):
+        return _WRONG
+    if expected is float and isinstance(value, int):
+        return float(value)
+    if expected is tuple and isinstance(value, list):
+        value = tuple(value)
+    if not isinstance(value, expected):
+        return _WRONG
+    if elements is None or not isinstance(value, tuple):
+        return value
+    items = tuple(_typed(v, elements, None) for v in value)
+    return _WRONG if any(i is _WRONG for i in items) else items
 
 
 def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = "") -> Study:
@@ -131,6 +156,8 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
         if not all(isinstance(v, dict) for v in overrides.values()):
             problems.append(f"{where}: road and simulation must be tables of keys to replace")
             continue
+        if not all(isinstance(data.get(k, {}), dict) for k in ("road", "simulation")):
+            continue  # the study's own [road] or [simulation] is no table: reported above
         case_road = None
         if "road" in data or "road" in case:
             case_road = _build(Road, {**data.get("road", {}), **overrides["road"]}, f"{where}: road", problems)
@@ -193,9 +220,10 @@ def _inputs(entries: list[Any], source: str, text: str, problems: list[str], tab
         name = entry.get("input") if isinstance(entry, dict) else None
         at = f"{source}{_line_of(text, 'input', name)}: {table}" if isinstance(name, str) else \
             f"{source}: {table} #{i + 1}"
-        if isinstance(entry, dict) and entry.get("signal") in SETTINGS:  # keys of no signal, named as such
-            known = ("input", "signal", *allowed(entry["signal"]))
-            problems += [f"{at}: {not_a_setting(str(name), entry['signal'], key)}" for key in entry if key not in known]
+        signal = entry.get("signal") if isinstance(entry, dict) else None
+        if isinstance(signal, str) and signal in SETTINGS:  # keys of no signal, named as such
+            known = ("input", "signal", *allowed(signal))
+            problems += [f"{at}: {not_a_setting(str(name), signal, key)}" for key in entry if key not in known]
             entry = {key: value for key, value in entry.items() if key in known}
         inp = _build(Input, entry, at, problems)
         if inp is not None and inp.input in (b.input for b in built):
