@@ -27,7 +27,8 @@ from cosim_opt.fmi.runner import FmuRunner
 from cosim_opt.outputs import report
 from cosim_opt.problem import checks
 from cosim_opt.problem.evaluator import Evaluator
-from cosim_opt.problem.study import DesignVariable, load_study, paper_study, study_from_dict
+from cosim_opt.problem.study import DesignVariable, paper_study
+from cosim_opt.problem.study_file import load_study, study_from_dict
 from native_fmus import build_native_fmu, oscillator_xml
 
 ROOT = Path(__file__).resolve().parents[1]

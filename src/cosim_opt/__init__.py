@@ -22,8 +22,10 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    **dict.fromkeys(("Study", "Simulation", "LoadCase", "Objective", "Constraint", "DesignVariable", "Optimiser",
-                     "Execution", "load_study", "paper_study", "write_study"), "problem.study"),
+    **dict.fromkeys(("Study", "Simulation", "LoadCase", "DesignVariable", "Optimiser", "Execution", "paper_study"),
+                    "problem.study"),
+    **dict.fromkeys(("load_study", "write_study"), "problem.study_file"),
+    **dict.fromkeys(("Objective", "Constraint"), "problem.objectives"),
     **dict.fromkeys(("Road", "Input"), "problem.signals"),
     **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
     "Evaluator": "problem.evaluator",
@@ -42,9 +44,10 @@ if TYPE_CHECKING:
     from cosim_opt.problem.records import Evaluation, FmiFailure, Generation, Response
     from cosim_opt.campaigns.optimisation import RunOutcome, front_rows, rebuild, resume, start
     from cosim_opt.campaigns.store import RunStore
+    from cosim_opt.problem.objectives import Constraint, Objective
     from cosim_opt.problem.signals import Input, Road
-    from cosim_opt.problem.study import (Constraint, DesignVariable, Execution, LoadCase, Objective, Optimiser,
-                                         Simulation, Study, load_study, paper_study, write_study)
+    from cosim_opt.problem.study import DesignVariable, Execution, LoadCase, Optimiser, Simulation, Study, paper_study
+    from cosim_opt.problem.study_file import load_study, write_study
     from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 
 
