@@ -6,24 +6,21 @@ message and exit 2 (study) or 1 (anything else); never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
-
-import numpy as np
+from typing import TYPE_CHECKING, Callable, Iterator
 
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
-from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import fmu_summary, variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
-from cosim_opt.problem.checks import override_problems, signal_warnings, unfed_inputs_note
-from cosim_opt.problem.names import suggest
-from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set
+from cosim_opt.problem.checks import signal_warnings, unfed_inputs_note
+from cosim_opt.problem.parameter_sets import read_parameter_set
 from cosim_opt.execution.protocol import Runner
 from cosim_opt.problem.skeleton import study_skeleton
 from cosim_opt.optimisers.algorithms import ALGORITHMS
@@ -173,84 +170,52 @@ def _runs(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    study = _study(args)
-    fmu = _fmu_path(args, study)
-    parameter_sets = [read_parameter_set(path) for path in args.parameters or []]
-    assignments = parse_assignments(args.set or [])
-    with Evaluator(study, fmu) as evaluator:
-        overrides: dict[str, float] = {}
-        definitions = fmu_units(getattr(evaluator.runner, "model_description", None))
-        for parameter_set in parameter_sets:  # parameter sets first, in the FMU's units, then --set on top
-            overrides.update(in_fmu_units(parameter_set, evaluator.runner.variables, definitions))
-        overrides.update(assignments)
-        names = [d.parameter for d in study.design_variables]
-        parameters = {n: v for n, v in evaluator.runner.variables.items() if v.causality == "parameter"}
-        unknown = [f"--set/--parameters {n}: {Path(fmu).name} has no parameter '{n}'{suggest(n, parameters)}"
-                   for n in overrides if n not in parameters and n not in names]  # a start value may be one
-        unknown += override_problems(overrides, assignments, evaluator.runner.variables, Path(fmu).name)
-        if unknown:
-            raise StudyError(unknown)
-        reference = evaluator.reference_design
-        x = reference.copy()
-        for name, value in overrides.items():
-            if name in names:
-                x[names.index(name)] = value
-        fixed = {name: value for name, value in overrides.items() if name not in names}
-        evaluation = evaluator.evaluate(x, fixed=fixed)
-        if not evaluation.ok:
-            if args.json:  # what a script reads: every value null, and why
-                print(json.dumps({**{o.name: None for o in study.objectives}, "feasible": False,
-                                  "constraints": {c.name: None for c in study.constraints},
-                                  "error": evaluation.error}, allow_nan=False))
-            raise CosimOptError(f"the design does not simulate: {evaluation.error}")
-        cases = [case.name for case in evaluator.cases]
-        designs = {case: evaluator.response(x, case=case, fixed=fixed) for case in cases}
-        fed = {case.name: {name: values[::grid_of(case).output_every] for name, values in  # at the output times
-                           evaluator.input_series(evaluator.parameters(x, fixed), case.name)[0].items()}
-               for case in evaluator.cases}
-        references = {case: evaluator.response(reference, case=case) for case in cases}
-        units, descriptions = evaluator.describe(list(dict.fromkeys(
-            n for case in cases for n in evaluator.outputs_of(case))))
-    result: dict = {o.name: float(v) for o, v in zip(study.objectives, evaluation.f)}
-    result["constraints"] = {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)}
-    result.update(feasible=evaluation.feasible, load_cases=evaluation.cases)
-    from cosim_opt.campaigns.rundir import default_run_dir
-    out = Path(args.out or default_run_dir("simulate"))
+    from cosim_opt.campaigns import simulation
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise CosimOptError(f"cannot create the output directory {out}: {e.strerror}; choose another --out") from None
-    from cosim_opt.outputs import figures as plots
-    label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
-    for case in cases:
-        suffix = f"_{case}" if study.load_cases else ""
-        _write_series(out / f"timeseries{suffix}.csv", designs[case], fed[case])
-        if not designs[case].outputs:  # the objectives and constraints are all derived: no response to draw
-            continue
-        where = f", load case {case}" if study.load_cases else ""
-        fig = plots.time_responses(designs[case].times, {f"design ({label})": designs[case].outputs,
-                                                         "reference design": references[case].outputs},
-                                   units, f"{study.name}: design against the reference design{where}", descriptions)
-        plots.save(fig, out / f"responses{suffix}.png")
+        with _stdout_to_stderr() if args.json else contextlib.nullcontext():  # stdout: the JSON alone
+            study = _study(args)
+            fmu = _fmu_path(args, study)
+            parameter_sets = [read_parameter_set(path) for path in args.parameters or []]
+            outcome = simulation.simulate(study, fmu, parameter_sets=parameter_sets,
+                                          assignments=parse_assignments(args.set or []), out=args.out)
+    except simulation.DesignFailed as e:
+        if args.json:  # what a script reads: every value null, and why
+            print(json.dumps(e.as_json(), allow_nan=False))
+        raise
     if args.json:
-        print(json.dumps(result, allow_nan=False))  # an ok evaluation is finite: never Infinity or NaN
+        print(json.dumps(outcome.as_json(), allow_nan=False))  # an ok evaluation is finite: never Infinity or NaN
     else:
-        print(f"Objectives of the design ({label}):")
+        print(f"Objectives of the design ({outcome.label}):")
         for o in study.objectives:
-            print(f"  {o.name} = {result[o.name]:.6g} {o.unit}")
-        for c, v in zip(study.constraints, evaluation.c):
+            print(f"  {o.name} = {outcome.objectives[o.name]:.6g} {o.unit}")
+        for c in study.constraints:
+            v = outcome.constraints[c.name]
             limits = " and ".join(f"{w} {lim:g}" for w, lim in (("<=", c.upper), (">=", c.lower)) if lim is not None)
             print(f"  constraint {c.name} = {v:.6g} {c.unit} (must be {limits}: "
                   f"{'met' if c.violation(v) <= 0 else 'VIOLATED'})")
-    print(f"time series and figure in {out}/", file=sys.stderr if args.json else sys.stdout)
+    figures = {0: "", 1: " and figure"}.get(len(outcome.figures), " and figures")  # what was written, no more
+    print(f"time series{figures} in {outcome.out}/", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
-def _write_series(path: Path, response: Response, inputs: dict[str, np.ndarray]) -> None:
-    columns = {"time_s": response.times, **inputs}
-    columns.update(response.outputs)
-    data = np.column_stack(list(columns.values()))
-    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """What anything writes to stdout meanwhile goes to stderr: a user's function's print, an
+    FMU's printf (file descriptor 1 and C's buffer of it too), a child process's output."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        import ctypes
+        try:
+            ctypes.CDLL(None).fflush(None)  # what C code printed, before its descriptor is stdout again
+        except (OSError, AttributeError, TypeError):  # no C library to ask (Windows)
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -377,12 +342,14 @@ def build_parser() -> argparse.ArgumentParser:
     simulate = sub.add_parser("simulate", help="simulate one design and print its objectives")
     _study_options(simulate)
     simulate.add_argument("--set", action="append", metavar="NAME=VALUE",
-                          help="set a parameter (repeatable; checked as [fixed_parameters] are: its type's range, "
-                               "declared min and max, enumeration items); the rest stay at the FMU's start values")
+                          help="set a parameter or a state's start value (initial=\"exact\"): what "
+                               "[fixed_parameters] may set, checked as they are (its type's range, declared min and "
+                               "max, enumeration items); repeatable; the rest stay at the FMU's start values")
     simulate.add_argument("--parameters", action="append", metavar="FILE.ssv",
                           help="apply an SSP parameter set (repeatable, before --set), e.g. from cosim-opt export")
     simulate.add_argument("--json", action="store_true",
-                          help="print one JSON object: objective -> value, constraints, feasible, load_cases")
+                          help="print one JSON object: objective -> value, constraints, feasible, load_cases "
+                               "(alone on stdout: what the FMU or a function objective prints goes to stderr)")
     simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
                                         "(default: runs/<timestamp>-simulate)")
     simulate.add_argument("--fmu-logging", action="store_true", help="FMU debug logging on: a failed design's whole log")

@@ -294,10 +294,28 @@ def value_problems(what: str, value: float, v: Variable, fmu_name: str) -> list[
 def override_problems(values: Mapping[str, float], assigned: Collection[str], variables: Mapping[str, Variable],
                       fmu_name: str) -> list[str]:
     """What `simulate` may not set (`values`: --parameters' and --set's, `assigned` those of
-    --set), checked as fixed parameters are (value_problems); an unknown name is the caller's."""
-    return [problem for name, value in values.items() if name in variables
-            for problem in value_problems(f"{'--set' if name in assigned else '--parameters'} {name} = {value!r}",
-                                          value, variables[name], fmu_name)]
+    --set), checked as fixed parameters are: a name the FMU does not have, a variable that is
+    no parameter or start value (settable), a value that does not fit it (value_problems)."""
+    p: list[str] = []
+    for name, value in values.items():
+        what, v = f"{'--set' if name in assigned else '--parameters'} {name}", variables.get(name)
+        if v is None:
+            candidates = [n for n, var in variables.items() if settable(var)]
+            p.append(f"--set/--parameters {name}: {fmu_name} has no parameter '{name}'{suggest(name, candidates)}")
+        elif not settable(v):
+            why = ("" if v.causality not in SETTABLE else " and a constant" if v.variability == "constant"
+                   else f" (its initial is {v.initial!r})")
+            p.append(f"{what}: '{name}' is {v.causality!r} in {fmu_name}{why}, not {SETTABLE_ROLE}")
+        else:
+            p += value_problems(f"{what} = {value!r}", value, v, fmu_name)
+    return p
+
+
+def settable(v: Variable) -> bool:
+    """Whether a study may set the variable, as a design variable or a fixed parameter: a
+    parameter, or a state's start value (initial="exact"); never a constant."""
+    return v.causality in SETTABLE and v.variability != "constant" and (
+        v.causality == "parameter" or v.initial == "exact")
 
 
 ANALYTIC = ("constant", "step", "sine", "chirp")  # signals that are functions of time alone

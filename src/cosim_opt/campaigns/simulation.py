@@ -1,0 +1,133 @@
+"""One design simulated beside the FMU's reference design (`cosim-opt simulate`): its
+objectives, constraints and time responses, the time series written as CSV and the responses
+drawn against the reference design's, one of each per load case."""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cosim_opt.campaigns.rundir import default_run_dir
+from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.problem.checks import override_problems
+from cosim_opt.problem.evaluator import Evaluator, grid_of
+from cosim_opt.problem.parameter_sets import ParameterSet, fmu_units, in_fmu_units
+from cosim_opt.problem.records import Response
+from cosim_opt.problem.study import Study
+
+
+class DesignFailed(CosimOptError):
+    """The design does not simulate; `reason` is its evaluation's error."""
+
+    def __init__(self, study: Study, reason: str) -> None:
+        self.study, self.reason = study, reason
+        super().__init__(f"the design does not simulate: {reason}")
+
+    def as_json(self) -> dict:
+        """What `simulate --json` prints of it: every value null, and why."""
+        return {**{o.name: None for o in self.study.objectives}, "feasible": False,
+                "constraints": {c.name: None for c in self.study.constraints}, "error": self.reason}
+
+
+@dataclass(frozen=True)
+class Simulated:
+    """A design's values (objectives and each constraint's worst value by name, each load case's
+    measured values), its responses by load case (the outputs its objectives and constraints
+    read) and the files written: a time series per load case, a figure per load case with outputs."""
+
+    label: str  # the values set, 'name=value, ...', or 'reference design'
+    objectives: dict[str, float]
+    constraints: dict[str, float]
+    feasible: bool
+    load_cases: dict[str, dict[str, float]]
+    responses: dict[str, Response]
+    out: Path
+    written: list[Path]
+
+    @property
+    def figures(self) -> list[Path]:
+        return [path for path in self.written if path.suffix == ".png"]
+
+    def as_json(self) -> dict:
+        """What `simulate --json` prints: each objective by name, then constraints, feasible, load_cases."""
+        return {**self.objectives, "constraints": self.constraints, "feasible": self.feasible,
+                "load_cases": self.load_cases}
+
+
+def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] = (),
+             assignments: Mapping[str, float] | None = None, out: str | Path | None = None) -> Simulated:
+    """Simulate the FMU's reference design with the parameter sets applied in order (in the FMU's
+    units), then `assignments` over them, each checked as [fixed_parameters] are (StudyError,
+    before anything runs); write its time series and figures into `out` (default
+    runs/<timestamp>-simulate). A design that does not simulate raises DesignFailed."""
+    assignments = dict(assignments or {})
+    with Evaluator(study, fmu) as evaluator:
+        variables = evaluator.runner.variables
+        definitions = fmu_units(getattr(evaluator.runner, "model_description", None))
+        overrides: dict[str, float] = {}
+        for parameter_set in parameter_sets:
+            overrides.update(in_fmu_units(parameter_set, variables, definitions))
+        overrides.update(assignments)
+        problems = override_problems(overrides, assignments, variables, Path(fmu).name)
+        if problems:
+            raise StudyError(problems)
+        names = [d.parameter for d in study.design_variables]
+        reference = evaluator.reference_design
+        x = reference.copy()
+        for name, value in overrides.items():
+            if name in names:
+                x[names.index(name)] = value
+        fixed = {name: value for name, value in overrides.items() if name not in names}
+        evaluation = evaluator.evaluate(x, fixed=fixed, keep_responses=True)
+        if not evaluation.ok:
+            raise DesignFailed(study, str(evaluation.error))
+        kept = evaluation.responses or {}
+        responses = {case.name: Response(grid_of(case).output_times,
+                                         dict(zip(evaluator.outputs_of(case.name), kept[case.name])))
+                     for case in evaluator.cases}
+        fed = {case.name: {name: values[::grid_of(case).output_every] for name, values in  # at the output times
+                           evaluator.input_series(evaluator.parameters(x, fixed), case.name)[0].items()}
+               for case in evaluator.cases}
+        references = {case: evaluator.response(reference, case=case)  # nothing to draw: not simulated
+                      for case, response in responses.items() if response.outputs}
+        units, descriptions = evaluator.describe(list(dict.fromkeys(
+            name for response in responses.values() for name in response.outputs)))
+    label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
+    folder = Path(out or default_run_dir("simulate"))
+    written = _write(study, folder, label, responses, fed, references, units, descriptions)
+    return Simulated(label, {o.name: float(v) for o, v in zip(study.objectives, evaluation.f)},
+                     {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)},
+                     evaluation.feasible, evaluation.cases, responses, folder, written)
+
+
+def _write(study: Study, out: Path, label: str, responses: dict[str, Response], fed: dict[str, dict[str, np.ndarray]],
+           references: dict[str, Response], units: dict[str, str], descriptions: dict[str, str]) -> list[Path]:
+    """Each load case's time series, and its responses against the reference design's where it has any."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CosimOptError(f"cannot create the output directory {out}: {e.strerror}; choose another --out") from None
+    written = []
+    for case, response in responses.items():
+        suffix = f"_{case}" if study.load_cases else ""
+        written.append(out / f"timeseries{suffix}.csv")
+        _write_series(written[-1], response, fed[case])
+        if case not in references:  # the objectives and constraints are all derived: no response to draw
+            continue
+        from cosim_opt.outputs import figures as plots  # matplotlib, only when there is something to draw
+        where = f", load case {case}" if study.load_cases else ""
+        fig = plots.time_responses(response.times, {f"design ({label})": response.outputs,
+                                                    "reference design": references[case].outputs},
+                                   units, f"{study.name}: design against the reference design{where}", descriptions)
+        written.append(out / f"responses{suffix}.png")
+        plots.save(fig, written[-1])
+    return written
+
+
+def _write_series(path: Path, response: Response, inputs: dict[str, np.ndarray]) -> None:
+    columns = {"time_s": response.times, **inputs}
+    columns.update(response.outputs)
+    data = np.column_stack(list(columns.values()))
+    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
