@@ -122,9 +122,10 @@ def _analysis_outcome(outcome: "Outcome") -> int:
 
 def _analyse(args: argparse.Namespace) -> int:
     from cosim_opt.campaigns import sensitivity
+    from cosim_opt.campaigns.meta import Plan
     study = _study(args)
     fmu = _fmu_path(args, study)
-    plan = sensitivity.Plan(args.command, args.method, args.samples, args.seed)
+    plan = Plan(args.command, args.method, args.samples, args.seed)
     outcome = sensitivity.start(args.command, study, fmu, plan, args.out, workers=args.workers, dask=args.dask,
                                 on_progress=_analysis_progress(f"{args.command} {args.method}"))
     return _analysis_outcome(outcome)
@@ -403,7 +404,8 @@ def main(argv: list[str] | None = None) -> int:
         os.environ[FMU_LOGGING] = "1"  # for this process and the workers, which inherit it
     try:
         try:
-            return args.func(args)
+            code: int = args.func(args)
+            return code
         except (CosimOptError, OSError):
             raise_if_interrupted()  # an FMU's failure that the signal caused (it landed in the FMU's code)
             raise

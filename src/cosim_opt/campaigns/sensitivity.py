@@ -101,7 +101,7 @@ def sample(study: Study, plan: Plan) -> np.ndarray:
         return study.on_grid(sobol.sample(salib_problem(study), plan.samples, calc_second_order=False,
                                           seed=plan.seed))
     from SALib.sample import morris
-    return morris.sample(salib_problem(study), plan.samples, num_levels=MORRIS_LEVELS, seed=plan.seed)
+    return np.asarray(morris.sample(salib_problem(study), plan.samples, num_levels=MORRIS_LEVELS, seed=plan.seed))
 
 
 def block_size(study: Study, plan: Plan) -> int:

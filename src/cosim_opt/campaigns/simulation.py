@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ class DesignFailed(CosimOptError):
         self.study, self.reason = study, reason
         super().__init__(f"the design does not simulate: {reason}")
 
-    def as_json(self) -> dict:
+    def as_json(self) -> dict[str, Any]:
         """What `simulate --json` prints of it: every value null, and why."""
         return {**{o.name: None for o in self.study.objectives}, "feasible": False,
                 "constraints": {c.name: None for c in self.study.constraints}, "error": self.reason}
@@ -51,7 +52,7 @@ class Simulated:
     def figures(self) -> list[Path]:
         return [path for path in self.written if path.suffix == ".png"]
 
-    def as_json(self) -> dict:
+    def as_json(self) -> dict[str, Any]:
         """What `simulate --json` prints: each objective by name, then constraints, feasible, load_cases."""
         return {**self.objectives, "constraints": self.constraints, "feasible": self.feasible,
                 "load_cases": self.load_cases}

@@ -220,7 +220,7 @@ class ProcessRunner:
                 w = handles[handle]
                 if not any(w is x for x in self._workers):
                     continue  # replaced earlier in this round
-                message: tuple = ("died",)
+                message: tuple[Any, ...] = ("died",)
                 if handle != w.process.sentinel:
                     try:
                         message = w.conn.recv()

@@ -186,7 +186,7 @@ def reference_directions(n_objectives: int, settings: Settings) -> np.ndarray:
     from pymoo.util.ref_dirs import get_reference_directions
     if n_objectives == 1:
         return np.ones((1, 1))
-    return get_reference_directions("energy", n_objectives, settings.pop_size, seed=settings.seed)
+    return np.asarray(get_reference_directions("energy", n_objectives, settings.pop_size, seed=settings.seed))
 
 
 def restore(state: bytes, study: Study) -> Algorithm:
@@ -197,7 +197,8 @@ def restore(state: bytes, study: Study) -> Algorithm:
         return PymooAlgorithm(algorithm, len(study.objectives), len(study.constraints))
     if not callable(getattr(algorithm, "ask", None)):
         raise TypeError(f"a {type(algorithm).__name__}, not an algorithm")
-    return algorithm
+    restored: Algorithm = algorithm  # unpickled: whatever has ask, tell and the rest (protocol.Algorithm)
+    return restored
 
 
 def continued(study: Study, settings: Settings, store: Store) -> Algorithm:

@@ -45,7 +45,7 @@ def discrete_repair(study: Study) -> Any:
     mutated) on the study's grid: its discrete columns rounded, the others untouched."""
     from pymoo.core.repair import Repair
 
-    class OnGrid(Repair):  # defined here: pymoo takes half a second to import
+    class OnGrid(Repair):  # type: ignore[misc]  # defined here: pymoo takes half a second to import; Repair is Any
         def _do(self, problem: Any, X: np.ndarray, **kwargs: Any) -> np.ndarray:
             return study.on_grid(X)
 
@@ -81,7 +81,7 @@ class PymooAlgorithm:
         if limit is not None and len(pop) > limit:
             return np.empty((0, self.algorithm.problem.n_var))
         self._asked = pop
-        return pop.get("X")
+        return np.asarray(pop.get("X"))
 
     def tell(self, evaluations: list[Evaluation]) -> None:
         from pymoo.core.evaluator import Evaluator as PymooEvaluator

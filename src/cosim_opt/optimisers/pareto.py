@@ -44,7 +44,7 @@ def feasible_front(evaluations: list[Evaluation]) -> np.ndarray:
     kept = np.flatnonzero([feasible(e) for e in evaluations])
     if len(kept) == 0:
         return np.empty(0, dtype=int)
-    return kept[non_dominated(np.array([evaluations[i].f for i in kept]))]
+    return np.asarray(kept[non_dominated(np.array([evaluations[i].f for i in kept]))])
 
 
 def hypervolume_scale(F: np.ndarray) -> np.ndarray:

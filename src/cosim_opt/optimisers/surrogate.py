@@ -101,7 +101,7 @@ class Surrogate:
             self.pending = _Pending(self._initial(q, rng), None)
         else:
             self.pending = self._propose(q, rng)
-        return self.xl + self.pending.U * (self.xu - self.xl)
+        return np.asarray(self.xl + self.pending.U * (self.xu - self.xl))
 
     def tell(self, evaluations: list[Evaluation]) -> None:
         self.model_error = None
@@ -150,7 +150,7 @@ class Surrogate:
 
     # -- a round -----------------------------------------------------------------------
     def _unit(self, X: np.ndarray) -> np.ndarray:
-        return (X - self.xl) / (self.xu - self.xl)
+        return np.asarray((X - self.xl) / (self.xu - self.xl))
 
     def _propose(self, q: int, rng: np.random.Generator, pending: np.ndarray | None = None,
                  generations: int | None = None) -> _Pending:
@@ -206,7 +206,7 @@ class Surrogate:
         s = self.settings
         n_obj, n_constr, confidence = self.n_objectives, self.n_constraints, s.confidence
 
-        class Predicted(Problem):
+        class Predicted(Problem):  # type: ignore[misc]  # pymoo has no type hints: Problem is Any
             def _evaluate(self, X: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
                 mean, std = model.predict(X, with_std=confidence > 0)
                 values = mean - confidence * std if confidence > 0 else mean
@@ -236,7 +236,7 @@ class _Models:
     normalize_y does): scikit-learn's fit would factorise twice, once more for the likelihood,
     which is not needed here; tests pin it to GaussianProcessRegressor's prediction."""
 
-    def __init__(self, U: np.ndarray, Y: np.ndarray, kernels: list):
+    def __init__(self, U: np.ndarray, Y: np.ndarray, kernels: list[Any]):
         from scipy.linalg import cho_factor, cho_solve
         self.U, self.Y, self.kernels = U, Y, kernels
         self.offset = Y.mean(axis=0)
@@ -269,7 +269,7 @@ class _Models:
         return mean, (np.column_stack(stds) if with_std else np.zeros_like(mean))
 
 
-def _fit_kernels(U: np.ndarray, Y: np.ndarray, previous: list | None, seed: int) -> list:
+def _fit_kernels(U: np.ndarray, Y: np.ndarray, previous: list[Any] | None, seed: int) -> list[Any]:
     """Maximum-likelihood hyperparameters per column, from the previous ones when there are."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
@@ -369,7 +369,7 @@ def _far_from(U: np.ndarray, others: np.ndarray, min_distance: float) -> np.ndar
     if len(others) == 0:
         return np.ones(len(U), bool)
     distance = np.sqrt(((U[:, None, :] - others[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
-    return distance >= min_distance
+    return np.asarray(distance >= min_distance)
 
 
 def _spread(candidates: np.ndarray, evaluated: np.ndarray, q: int, min_distance: float) -> list[np.ndarray]:

@@ -42,8 +42,8 @@ def save(fig: Figure, path: Path, dpi: float = 110) -> None:
     """The figure as a PNG file, drawn by Agg (never a screen), written whole or not at all."""
     fig.set_dpi(dpi)
     canvas = FigureCanvasAgg(fig)
-    canvas.draw()
-    pixels = np.asarray(canvas.buffer_rgba())
+    canvas.draw()  # type: ignore[no-untyped-call]  # matplotlib's Agg canvas has no type hints
+    pixels = np.asarray(canvas.buffer_rgba())  # type: ignore[no-untyped-call]
     if np.all(pixels[..., 3] == 255):
         pixels = pixels[..., :3]  # opaque: the alpha channel says nothing and costs a quarter of the encoding
     with atomic_path(path) as partial:

@@ -20,7 +20,8 @@ from urllib.parse import urlparse
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.files import atomic_path, sha256_of
-from cosim_opt.fmi.system import SSD_NAME, is_system
+from cosim_opt.fmi.system import is_system
+from cosim_opt.fmi.system_files import SSD_NAME
 from cosim_opt.outputs.export import Value, check_destination, ssv_text
 
 SSD_NAMESPACE = "http://ssp-standard.org/SSP1/SystemStructureDescription"

@@ -174,7 +174,8 @@ def load_function(spec: str) -> DerivedFunction:
         raise ValueError(f"function = {spec!r}: module {module_name!r} has no {name!r}{suggest(name, public)}")
     if not callable(function):
         raise ValueError(f"function = {spec!r}: {name!r} is a {type(function).__name__}, not a function")
-    return function
+    user_function: Callable[[dict[str, float], dict[str, float]], float] = function  # what it returns: function_value's
+    return user_function
 
 
 def function_value(spec: str, design: dict[str, float], metrics: dict[str, float]) -> float:

@@ -83,7 +83,7 @@ def wk(f: np.ndarray) -> np.ndarray:
     low_pass = 1.0 / (1.0 + np.sqrt(2.0) * s / w2 + (s / w2) ** 2)
     transition = (1.0 + s / w3) / (1.0 + s / (q4 * w4) + (s / w4) ** 2)
     step = (1.0 + s / (q5 * w5) + (s / w5) ** 2) / (1.0 + s / (q6 * w6) + (s / w6) ** 2) * (w5 / w6) ** 2
-    return high_pass * low_pass * transition * step
+    return np.asarray(high_pass * low_pass * transition * step)
 
 
 def wk_weighted(x: np.ndarray, dt: float) -> np.ndarray:
@@ -109,7 +109,7 @@ def iso2631_vdv(x: np.ndarray, dt: float) -> float:
 
 
 def _dose(a_w: np.ndarray, dt: float) -> float:
-    return float(np.sum(a_w ** 4) * dt) ** 0.25
+    return float(float(np.sum(a_w ** 4) * dt) ** 0.25)
 
 
 METRICS: dict[str, Callable[[np.ndarray, float], float]] = {

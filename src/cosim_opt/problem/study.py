@@ -147,7 +147,7 @@ class Study:
         """Objective values (last axis: the objectives, in order) as the optimisers minimise
         them: those with sense = "max" negated. Its own inverse: it turns minimised values back."""
         signs = np.array([-1.0 if o.sense == "max" else 1.0 for o in self.objectives])
-        return np.asarray(F, dtype=float) * signs
+        return np.asarray(np.asarray(F, dtype=float) * signs)
 
     def problem(self) -> "Study":
         """The study without what does not change the problem (FMU path, execution, optimiser)."""
@@ -155,7 +155,8 @@ class Study:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (TOML-writable: no None values)."""
-        return _drop_none(dataclasses.asdict(self))
+        plain: dict[str, Any] = _drop_none(dataclasses.asdict(self))
+        return plain
 
 
 def paper_study() -> Study:
