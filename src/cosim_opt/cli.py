@@ -12,10 +12,11 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterator
+from typing import TYPE_CHECKING, Callable
 
 from cosim_opt import __version__
 from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.files import stdout_to_stderr
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import fmu_summary, variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
@@ -23,17 +24,16 @@ from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read
 from cosim_opt.problem.checks import signal_warnings
 from cosim_opt.problem.fmu_checks import unfed_inputs_note
 from cosim_opt.problem.parameter_sets import read_parameter_set
-from cosim_opt.execution.protocol import Runner
 from cosim_opt.problem.skeleton import study_skeleton
 from cosim_opt.optimisers.algorithms import ALGORITHMS
 from cosim_opt.optimisers.settings import Settings
-from cosim_opt.outputs.progress import Progress, duration
+from cosim_opt.outputs.progress import Progress, analysis_progress, duration
 from cosim_opt.problem.study import Study, paper_study
 from cosim_opt.problem.study_file import load_study
 
 if TYPE_CHECKING:  # the campaigns are imported when a command needs them (a fast --help)
     from cosim_opt.campaigns.optimisation import RunOutcome
-    from cosim_opt.campaigns.sensitivity import OnProgress, Outcome
+    from cosim_opt.campaigns.sensitivity import Outcome
 
 
 def _study(args: argparse.Namespace) -> Study:
@@ -100,16 +100,6 @@ def _run(args: argparse.Namespace) -> int:
     return _report_outcome(outcome, study.name)
 
 
-def _analysis_progress(label: str) -> "OnProgress":
-    """The progress line of a sensitivity analysis or a DOE."""
-    def show(done: int, total: int, simulated: int, seconds: float, failed: int, runner: Runner) -> None:
-        rate = simulated / seconds if seconds > 0 else 0.0
-        left = (total - done) / rate if rate > 0 else 0.0
-        print(f"{label}: {done:>6}/{total} samples  {rate:6.1f} ev/s  failed {failed}  "
-              f"[{runner.name}, {runner.live_workers} live]  left {duration(left)}", file=sys.stderr, flush=True)
-    return show
-
-
 def _analysis_outcome(outcome: "Outcome") -> int:
     if outcome.failed:
         print(f"warning: {outcome.failed} samples failed; {outcome.left_out} samples were left out of the "
@@ -127,7 +117,7 @@ def _analyse(args: argparse.Namespace) -> int:
     fmu = _fmu_path(args, study)
     plan = Plan(args.command, args.method, args.samples, args.seed)
     outcome = sensitivity.start(args.command, study, fmu, plan, args.out, workers=args.workers, dask=args.dask,
-                                on_progress=_analysis_progress(f"{args.command} {args.method}"))
+                                on_progress=analysis_progress(f"{args.command} {args.method}"))
     return _analysis_outcome(outcome)
 
 
@@ -135,7 +125,7 @@ def _resume(args: argparse.Namespace) -> int:
     from cosim_opt.campaigns import optimisation, rundir, sensitivity
     if sensitivity.is_analysis(args.run_dir):
         return _analysis_outcome(sensitivity.resume(args.run_dir, fmu=args.fmu, workers=args.workers,
-                                                    dask=args.dask, on_progress=_analysis_progress("resume")))
+                                                    dask=args.dask, on_progress=analysis_progress("resume")))
     study = load_study(args.study) if args.study else None
     recorded = rundir.recorded_study(args.run_dir)
     progress = Progress(recorded)
@@ -156,27 +146,14 @@ def _report(args: argparse.Namespace) -> int:
 
 def _runs(args: argparse.Namespace) -> int:
     from cosim_opt.campaigns import rundir
-    found, unreadable = rundir.list_runs(args.folder)
-    if not found and not unreadable:
-        print(f"no runs under {args.folder}/")
-        return 0
-    if found:
-        print(f"{'run directory':<48} {'study':<12} {'kind':<11} {'algorithm':<10} {'state':<12} {'gen':>5} "
-              f"{'evals':>7}  best")
-    for r in found:
-        best = " ".join(f"{k} {v:.4g}" for k, v in r.best.items())
-        generations = str(r.generations) if r.kind == "run" else "-"
-        print(f"{str(r.run_dir):<48} {r.study:<12} {r.kind:<11} {r.algorithm or '-':<10} {r.state:<12} "
-              f"{generations:>5} {r.evaluations:>7}  {best}")
-    for run_dir, why in unreadable:
-        print(f"unreadable: {run_dir}: {why}")
+    print("\n".join(rundir.runs_table(args.folder)))
     return 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
     from cosim_opt.campaigns import simulation
     try:
-        with _stdout_to_stderr() if args.json else contextlib.nullcontext():  # stdout: the JSON alone
+        with stdout_to_stderr() if args.json else contextlib.nullcontext():  # stdout: the JSON alone
             study = _study(args)
             fmu = _fmu_path(args, study)
             parameter_sets = [read_parameter_set(path) for path in args.parameters or []]
@@ -200,26 +177,6 @@ def _simulate(args: argparse.Namespace) -> int:
     figures = {0: "", 1: " and figure"}.get(len(outcome.figures), " and figures")  # what was written, no more
     print(f"time series{figures} in {outcome.out}/", file=sys.stderr if args.json else sys.stdout)
     return 0
-
-
-@contextlib.contextmanager
-def _stdout_to_stderr() -> Iterator[None]:
-    """What anything writes to stdout meanwhile goes to stderr: a user's function's print, an
-    FMU's printf (file descriptor 1 and C's buffer of it too), a child process's output."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    try:
-        with contextlib.redirect_stdout(sys.stderr):
-            yield
-    finally:
-        import ctypes
-        try:
-            ctypes.CDLL(None).fflush(None)  # what C code printed, before its descriptor is stdout again
-        except (OSError, AttributeError, TypeError):  # no C library to ask (Windows)
-            pass
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _export(args: argparse.Namespace) -> int:

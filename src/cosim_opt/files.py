@@ -1,9 +1,10 @@
-"""Files: content hashes, and writes that are all or nothing."""
+"""Files: content hashes, writes that are all or nothing, and stdout kept for a command's own output."""
 from __future__ import annotations
 
 import contextlib
 import hashlib
 import os
+import sys
 from pathlib import Path
 from typing import Iterator
 
@@ -61,3 +62,23 @@ def write_atomic(path: str | Path, data: str | bytes) -> None:
             partial.write_text(data, encoding="utf-8")
         else:
             partial.write_bytes(data)
+
+
+@contextlib.contextmanager
+def stdout_to_stderr() -> Iterator[None]:
+    """What anything writes to stdout meanwhile goes to stderr: a user's function's print, an
+    FMU's printf (file descriptor 1 and C's buffer of it too), a child process's output."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        import ctypes
+        try:
+            ctypes.CDLL(None).fflush(None)  # what C code printed, before its descriptor is stdout again
+        except (OSError, AttributeError, TypeError):  # no C library to ask (Windows)
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)

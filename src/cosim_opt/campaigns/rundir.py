@@ -355,3 +355,19 @@ def list_runs(folder: str | Path = RUNS) -> tuple[list[RunInfo], list[tuple[Path
         finally:
             store.close()
     return runs, unreadable
+
+
+def runs_table(folder: str | Path = RUNS) -> list[str]:
+    """`cosim-opt runs`: a line per run under folder (state, generation, evaluations, best
+    objectives), then one per unreadable run directory and why."""
+    found, unreadable = list_runs(folder)
+    if not found and not unreadable:
+        return [f"no runs under {folder}/"]
+    lines = [f"{'run directory':<48} {'study':<12} {'kind':<11} {'algorithm':<10} {'state':<12} {'gen':>5} "
+             f"{'evals':>7}  best"] if found else []
+    for r in found:
+        best = " ".join(f"{k} {v:.4g}" for k, v in r.best.items())
+        generations = str(r.generations) if r.kind == "run" else "-"
+        lines.append(f"{str(r.run_dir):<48} {r.study:<12} {r.kind:<11} {r.algorithm or '-':<10} {r.state:<12} "
+                     f"{generations:>5} {r.evaluations:>7}  {best}")
+    return lines + [f"unreadable: {run_dir}: {why}" for run_dir, why in unreadable]

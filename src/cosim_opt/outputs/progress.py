@@ -1,9 +1,9 @@
-"""The progress line of an optimisation: one line per generation on stderr."""
+"""The progress lines on stderr: an optimisation's, one per generation; a sensitivity analysis' or a DOE's."""
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import Callable, TextIO
 
 from cosim_opt.execution.protocol import Runner
 from cosim_opt.fmi.runner import loop_line
@@ -51,3 +51,13 @@ class Progress:
 def duration(seconds: float) -> str:
     m, s = divmod(int(round(seconds)), 60)
     return f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+def analysis_progress(label: str) -> Callable[[int, int, int, float, int, Runner], None]:
+    """The progress line of a sensitivity analysis or a DOE."""
+    def show(done: int, total: int, simulated: int, seconds: float, failed: int, runner: Runner) -> None:
+        rate = simulated / seconds if seconds > 0 else 0.0
+        left = (total - done) / rate if rate > 0 else 0.0
+        print(f"{label}: {done:>6}/{total} samples  {rate:6.1f} ev/s  failed {failed}  "
+              f"[{runner.name}, {runner.live_workers} live]  left {duration(left)}", file=sys.stderr, flush=True)
+    return show
