@@ -78,15 +78,32 @@ class Grid:
 
 
 def read_variables(model_description: ModelDescription) -> dict[str, Variable]:
-    """Name -> Variable for every model variable."""
+    """Name -> Variable for every model variable; a unit, min or max the variable does not give
+    is its declared type's (FMI 2 SimpleType, FMI 3 *Type)."""
     out = {}
     for v in model_description.modelVariables:
         declared = getattr(v, "declaredType", None)
         unit = v.unit or (declared.unit if declared is not None else None)
+        low, high = (v.min if v.min is not None else getattr(declared, "min", None),
+                     v.max if v.max is not None else getattr(declared, "max", None))
         items = tuple(int(i.value) for i in getattr(declared, "items", None) or ()) if v.type == "Enumeration" else ()
         out[v.name] = Variable(v.name, v.valueReference, v.causality, v.variability, v.type,
-                               unit, v.start, v.min, v.max, v.description, v.initial, items)
+                               unit, v.start, low, high, v.description, v.initial, items)
     return out
+
+
+def _read_unsigned_bounds(model_description: ModelDescription, xml: bytes) -> None:
+    """Give FMI 3 unsigned integers the min and max their XML declares: FMPy reads them only for
+    Real, Enumeration, Float* and Int* variables, so a UInt32 with max="10" would arrive
+    unbounded (a UInt*Type's it keeps, with all its attributes)."""
+    if not model_description.fmiVersion.startswith("3."):
+        return
+    root = ElementTree.fromstring(xml)
+    bounds = {e.get("name"): (e.get("min"), e.get("max")) for e in root.iterfind("ModelVariables/*")
+              if e.tag.startswith("UInt")}
+    for v in model_description.modelVariables:
+        if v.name in bounds:
+            v.min, v.max = bounds[v.name]
 
 
 def variable_lines(variables: Mapping[str, Variable]) -> list[str]:
@@ -150,7 +167,10 @@ def describe_fmu(path: str | Path) -> ModelDescription:
     check_archive(path)
     _check_root(path)
     try:
-        return read_model_description(str(path))
+        model_description = read_model_description(str(path))
+        with zipfile.ZipFile(path) as archive:
+            _read_unsigned_bounds(model_description, archive.read("modelDescription.xml"))
+        return model_description
     except Exception as e:
         raise FmuError(f"{path} is not a readable FMU: {e}") from None
 
