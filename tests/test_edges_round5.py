@@ -4,13 +4,19 @@ the variable lacks, and messages that name the entry and line they are about."""
 from __future__ import annotations
 
 import dataclasses
+import math
+import tempfile
+import tomllib
 import zipfile
 from pathlib import Path
 
 import pytest
 
+from cosim_opt.cli import parse_assignments
+from cosim_opt.errors import StudyError
 from cosim_opt.fmi.model import describe_fmu, read_variables
-from cosim_opt.problem.fmu_checks import fmu_problems, override_problems
+from cosim_opt.problem.fmu_checks import fmu_problems, override_problems, value_problems
+from cosim_opt.problem.study_file import study_from_dict
 from cosim_opt.problem.study import DesignVariable, paper_study
 
 
@@ -19,6 +25,11 @@ def fmu_of(xml: str, path: Path) -> Path:
     with zipfile.ZipFile(path, "w") as archive:
         archive.writestr("modelDescription.xml", xml)
     return path
+
+
+def describe_fmu_of(xml: str):
+    with tempfile.TemporaryDirectory() as folder:
+        return describe_fmu(fmu_of(xml, Path(folder) / "m.fmu"))
 
 
 FMI3_XML = """<?xml version="1.0" encoding="UTF-8"?>
@@ -78,3 +89,57 @@ def test_a_design_variable_beyond_a_declared_types_max_is_refused(tmp_path):
                                 design_variables=(DesignVariable("n", 1, 6, type="integer"),))
     assert fmu_problems(study, variables, fmu_name="typed.fmu") == [
         "design variable n: high = 6 is above its declared max 4"]
+
+
+# 4. the largest Int64 and UInt64 are no float64 --------------------------------------------------
+@pytest.mark.parametrize("fmi_type, largest", [("Int64", 2**63 - 1), ("UInt64", 2**64 - 1)])
+def test_the_largest_64_bit_integer_is_refused_naming_the_largest_that_can_be_set(fmi_type, largest):
+    v = dataclasses.replace(read_variables(describe_fmu_of(FMI3_XML))["i64"], type=fmi_type)
+    [problem] = value_problems("fixed parameter i64", float(largest), v, "ints3.fmu")
+    settable = int(math.nextafter(float(largest), 0.0))
+    assert "not representable as a float64" in problem and f"the largest value that can be set is {settable}" in problem
+    assert value_problems("fixed parameter i64", float(settable), v, "ints3.fmu") == []
+    assert float(settable) < largest < float(largest)  # what the message claims of float64
+
+
+# 5. an integer that float64 would round -------------------------------------------------------------
+STUDY = """
+[simulation]
+stop_time_s = 1.0
+[[design_variables]]
+parameter = "i64"
+type = "integer"
+low = 0
+high = {high}
+[fixed_parameters]
+u64 = {fixed}
+[[objectives]]
+name = "J"
+output = "y"
+metric = "rms"
+"""
+
+
+def test_a_study_integer_that_float64_would_round_is_refused_at_load():
+    text = STUDY.format(high=2**53 + 1, fixed=-(2**63) - 1)
+    with pytest.raises(StudyError) as e:
+        study_from_dict(tomllib.loads(text), source="s.toml", text=text)
+    assert e.value.problems == [
+        "s.toml: [[design_variables]] #1.high: 9007199254740993 is not representable as a float64, which values "
+        "pass through in a study: the nearest it holds are 9007199254740992 and 9007199254740994",
+        "s.toml (line 10): [fixed_parameters] u64: -9223372036854775809 is not representable as a float64, which "
+        "values pass through in a study: the nearest it holds are -9223372036854777856 and -9223372036854775808"]
+    text = STUDY.format(high=10**400, fixed=2**53)  # beyond every float64: no OverflowError
+    with pytest.raises(StudyError, match=r"#1.high: an integer of 401 digits is beyond the largest float64"):
+        study_from_dict(tomllib.loads(text), source="s.toml", text=text)
+    text = STUDY.format(high=2**60, fixed=-(2**63))  # powers of two are float64s
+    assert study_from_dict(tomllib.loads(text), text=text).fixed_parameters == {"u64": -2.0**63}
+
+
+def test_set_refuses_an_integer_that_float64_would_round():
+    with pytest.raises(StudyError) as e:
+        parse_assignments(["i64=-9223372036854775809", "p=9007199254740993", "q=1e300", "r=0.1", "s=-2048"])
+    assert [p.split(":")[0] for p in e.value.problems] == ["--set 'i64=-9223372036854775809'",
+                                                          "--set 'p=9007199254740993'"]
+    assert all("is not representable as a float64" in p for p in e.value.problems)
+    assert parse_assignments(["q=1e300", "s=-9223372036854775808"]) == {"q": 1e300, "s": -2.0**63}

@@ -23,7 +23,7 @@ from cosim_opt.execution.termination import Terminated, handle_signals, raise_if
 from cosim_opt.fmi.model import fmu_summary, variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
-from cosim_opt.problem.checks import signal_warnings
+from cosim_opt.problem.checks import float64_problem, signal_warnings
 from cosim_opt.problem.fmu_checks import override_problems, unfed_inputs_note
 from cosim_opt.problem.names import suggest
 from cosim_opt.fmi.units import fmu_units
@@ -66,6 +66,10 @@ def parse_assignments(items: list[str]) -> dict[str, float]:
             values[name.strip()] = float(text)
         except ValueError:
             problems.append(f"--set {item!r}: expected NAME=NUMBER, e.g. --set kf1=12000")
+            continue
+        written = text.strip().lstrip("+-")
+        if written.isdigit() and (inexact := float64_problem(int(text))):  # digits: an integer as written
+            problems.append(f"--set {item!r}: {inexact}")
     if problems:
         raise StudyError(problems)
     return values

@@ -2,6 +2,7 @@
 whether this process can co-simulate it, and the communication grid of a simulation."""
 from __future__ import annotations
 
+import math
 import zipfile
 from dataclasses import dataclass
 from collections.abc import Mapping
@@ -53,6 +54,10 @@ def range_problem(fmi_type: str, value: float, fmu_name: str) -> str | None:
         return None
     kind = "Integer (32 bits)" if fmi_type == "Integer" else fmi_type
     holds = f"±{high:.6g}" if fmi_type == "Float32" else f"{int(low)}..{int(high)}"
+    if value > high and float(high) != high:  # an Int64's or UInt64's largest is no float64: it reads as 2**63 (2**64)
+        return (f"it is {kind} in {fmu_name}, which holds {holds}, but its largest is not representable as a "
+                f"float64 (values pass through float64 in a study, where it reads as {int(float(high))}): the "
+                f"largest value that can be set is {int(math.nextafter(float(high), 0.0))}")
     return f"it is {kind} in {fmu_name}, which holds {holds}"
 
 

@@ -186,6 +186,22 @@ def grid_problems(sim: Simulation, study: Study, *, row_bytes: float = 0.0, kept
     return []
 
 
+def float64_problem(value: int) -> str | None:
+    """Why an integer as written (a TOML integer, --set's digits) would not reach the FMU as it
+    is: a study passes every value through float64, which holds every integer up to 2**53 only
+    (None: it holds this one)."""
+    try:
+        nearest = float(value)
+    except OverflowError:
+        return f"an integer of {len(str(abs(value)))} digits is beyond the largest float64 (about 1.8e308)"
+    if nearest == value:  # Python compares an int and a float exactly
+        return None
+    other = math.nextafter(nearest, math.inf if nearest < value else -math.inf)
+    below, above = sorted((int(nearest), int(other)))
+    return (f"{value} is not representable as a float64, which values pass through in a study: the nearest "
+            f"it holds are {below} and {above}")
+
+
 def design_variable_problems(dv: DesignVariable) -> list[str]:
     """What is wrong with a design variable's type and bounds on their own, one line each."""
     if dv.type not in DESIGN_TYPES:

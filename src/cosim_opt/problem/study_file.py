@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.fmi.system import is_system
-from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, input_problems, not_a_setting,
-                                      run_name_problem)
+from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, float64_problem, input_problems,
+                                      not_a_setting, run_name_problem)
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objective_checks import column_problems, item_problems
 from cosim_opt.problem.objectives import Constraint, Objective
@@ -58,6 +58,10 @@ def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Bu
     wrong = False
     for name, value in kwargs.items():
         kind = _schema(cls)[name]
+        if kind is not None and float in kind and (inexact := _inexact_integer(value)):
+            problems.append(f"{where}.{name}: {inexact}")
+            wrong = True
+            continue
         kwargs[name] = value if kind is None else _typed(value, *kind)
         if kwargs[name] is _WRONG:
             assert kind is not None
@@ -96,6 +100,13 @@ def _value_type(hint: Any) -> tuple[type, type | None] | None:
         one_type = len(args) == 2 and args[1] is Ellipsis and args[0] in _ELEMENT_NAMES
         return tuple, args[0] if one_type else None
     return (hint, None) if hint in _TYPE_NAMES else None
+
+
+def _inexact_integer(value: Any) -> str | None:
+    """Why a TOML integer (or one in an array) for a number would be rounded on its way to float64."""
+    values = value if isinstance(value, list) else [value]
+    return next((p for v in values if isinstance(v, int) and not isinstance(v, bool)
+                 and (p := float64_problem(v))), None)
 
 
 def _typed(value: Any, expected: type, elements: type | None) -> Any:
@@ -176,6 +187,8 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
             quoted = isinstance(value, str) and _is_number(value)
             problems.append(f"{source}: [fixed_parameters] {key} = {value!r} must be a number"
                             + (f", written without quotes: {key} = {value}" if quoted else ""))
+        elif inexact := _inexact_integer(value):
+            problems.append(f"{source}{_line_of(text, key, value)}: [fixed_parameters] {key}: {inexact}")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         problems.append(f"{source}: name must be a non-empty string")
