@@ -16,7 +16,10 @@ from cosim_opt.cli import parse_assignments
 from cosim_opt.errors import StudyError
 from cosim_opt.fmi.model import describe_fmu, read_variables
 from cosim_opt.problem.fmu_checks import fmu_problems, override_problems, value_problems
+from cosim_opt.fmi.system import read_system, system_problems
+from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
 from cosim_opt.problem.study_file import study_from_dict
+from test_edges_systems import component, connector, problems_of, system_file
 from cosim_opt.problem.study import DesignVariable, paper_study
 
 
@@ -143,3 +146,78 @@ def test_set_refuses_an_integer_that_float64_would_round():
                                                           "--set 'p=9007199254740993'"]
     assert all("is not representable as a float64" in p for p in e.value.problems)
     assert parse_assignments(["q=1e300", "s=-9223372036854775808"]) == {"q": 1e300, "s": -2.0**63}
+
+
+# 6. a binding of a type its variable lacks, and other SSD declarations the master would ignore ------
+TYPED_XML = """<?xml version="1.0"?><fmiModelDescription fmiVersion="2.0" modelName="body" guid="{body}">
+<CoSimulation modelIdentifier="body"/>
+<TypeDefinitions><SimpleType name="Mode"><Enumeration><Item name="a" value="1"/><Item name="b" value="2"/>
+</Enumeration></SimpleType></TypeDefinitions>
+<ModelVariables>
+<ScalarVariable name="M" valueReference="0" causality="parameter" variability="fixed"><Real start="1"/></ScalarVariable>
+<ScalarVariable name="mode" valueReference="1" causality="parameter" variability="fixed"><Enumeration declaredType="Mode" start="1"/></ScalarVariable>
+<ScalarVariable name="flag" valueReference="2" causality="parameter" variability="fixed"><Boolean start="false"/></ScalarVariable>
+<ScalarVariable name="u" valueReference="3" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+<ScalarVariable name="y" valueReference="4" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+</ModelVariables><ModelStructure><Outputs><Unknown index="5" dependencies=""/></Outputs></ModelStructure>
+</fmiModelDescription>"""
+
+
+def bound(value_xml: str, name: str = "M") -> str:
+    return f'<ssv:Parameter name="{name}">{value_xml}</ssv:Parameter>'
+
+
+@pytest.mark.parametrize("binding, expected", [
+    (bound('<ssv:Boolean value="false"/>'), "binds M as ssv:Boolean, a type body.fmu's Real M lacks"),
+    (bound('<ssv:Boolean value="true"/>', "mode"), "binds mode as ssv:Boolean, a type body.fmu's Enumeration mode"),
+    (bound('<ssv:String value="5800"/>'), "parameter M is bound as ssv:String ('5800'), which cosim-opt does not set"),
+    (bound('<ssv:Real value="5800"/>') + bound('<ssv:Real value="6000"/>'), "parameter M is given twice in its "
+                                                                            "parameter set 'body'")])
+def test_an_ssd_binding_of_a_type_its_variable_lacks_is_refused_at_load(tmp_path, binding, expected):
+    fmu = fmu_of(TYPED_XML, tmp_path / "body.fmu")
+    path = system_file(tmp_path / "car.ssp", [component("body", "body.fmu", binding=binding)],
+                       files={"body.fmu": fmu})
+    [problem] = problems_of(path)
+    assert problem.startswith("car.ssp: component body") and expected in problem, problem
+
+
+def test_an_ssd_binding_of_the_variables_own_kind_of_value_is_taken(tmp_path):
+    fmu = fmu_of(TYPED_XML, tmp_path / "body.fmu")
+    binding = (bound('<ssv:Integer value="5800"/>') + bound('<ssv:Integer value="2"/>', "mode")
+               + bound('<ssv:Boolean value="true"/>', "flag"))
+    system = read_system(system_file(tmp_path / "car.ssp", [component("body", "body.fmu", binding=binding)],
+                                     files={"body.fmu": fmu}))
+    try:
+        assert system_problems(system) == []
+        assert system.components["body"].bindings == {"M": 5800.0, "mode": 2.0, "flag": 1.0}
+    finally:
+        system.close()
+
+
+def test_a_connector_of_another_kind_than_its_variable_and_a_model_exchange_component_are_refused(tmp_path):
+    fmu = fmu_of(TYPED_XML, tmp_path / "body.fmu")
+    path = system_file(tmp_path / "car.ssp", [component("body", "body.fmu", connectors=connector("y", "input"))],
+                       files={"body.fmu": fmu})
+    assert problems_of(path) == ['connector body.y is declared kind="input" in the SSD, but body.fmu declares y an '
+                                 'output: a connector\'s kind must be its variable\'s causality; declare kind="output"']
+    me = component("body", "body.fmu").replace('source=', 'implementation="ModelExchange" source=')
+    [problem] = problems_of(system_file(tmp_path / "me.ssp", [me], files={"body.fmu": fmu}))
+    assert problem.startswith('me.ssp: component body asks for implementation="ModelExchange", but the system '
+                              'master co-simulates every component'), problem
+
+
+def test_a_parameter_sets_boolean_for_a_variable_that_is_no_boolean_is_refused(tmp_path):
+    ssv = tmp_path / "b.ssv"
+    ssv.write_text('<?xml version="1.0"?><ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/'
+                   'SystemStructureParameterValues" version="1.0" name="b"><ssv:Parameters>'
+                   + bound('<ssv:Boolean value="true"/>', "flag") + "\n"
+                   + bound('<ssv:Boolean value="true"/>', "mode") + bound('<ssv:Integer value="2"/>', "M")
+                   + "</ssv:Parameters></ssv:ParameterSet>")
+    variables = read_variables(describe_fmu(fmu_of(TYPED_XML, tmp_path / "body.fmu")))
+    with pytest.raises(StudyError) as e:
+        in_fmu_units(read_parameter_set(ssv), variables, {})
+    assert e.value.problems == [f"--parameters {ssv}:2: parameter mode is ssv:Boolean, a type the FMU's Enumeration "
+                                "mode lacks: give it as ssv:Real or ssv:Integer"]
+    fine = ssv.read_text().replace(bound('<ssv:Boolean value="true"/>', "mode"), "")
+    ssv.write_text(fine)
+    assert in_fmu_units(read_parameter_set(ssv), variables, {}) == {"flag": 1.0, "M": 2.0}

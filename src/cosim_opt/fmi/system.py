@@ -258,7 +258,7 @@ def read_system(path: str | Path, workdir: str | Path | None = None) -> System:
         components: dict[str, Component] = {}
         skipped: set[str] = set()
         for element in ssd.system.elements:
-            refused = _element_problem(element)
+            refused = _element_problem(element, declared.implementations.get(element.name))
             if element.name in components or element.name in skipped:
                 problems.append(f"{path.name}: two components named {element.name!r}: a component's name must be "
                                 "unique in its system (connections and bindings address it by name); rename one")
@@ -301,19 +301,32 @@ def component_sha256(path: str | Path) -> dict[str, str]:
         system.close()
 
 
-Bound = tuple[float, str | None]  # a bound value and the unit it is given in
+Bound = tuple[float, str | None, str]  # a bound value, the unit it is given in, its ssv type (Real, ...)
+NUMBER_TYPES = ("Real", "Integer", "Boolean")  # the ssv value types that bind a number
 
 
 def _bindings(element: Any, problems: list[str], where: str) -> dict[str, Bound]:
-    """The inline or referenced (.ssv) parameter values of an SSD element, by name."""
+    """The inline or referenced (.ssv) parameter values of an SSD element, by name; a value of
+    a type that is no number, or a parameter given twice in one parameter set, is refused."""
     out: dict[str, Bound] = {}
     for binding in element.parameterBindings:
         if any(m.mappingEntries for m in binding.parameterMapping):
             problems.append(f"{where}: parameter mappings (.ssm) are not supported; bind the values directly")
         prefix = binding.prefix or ""
         for parameter_set in binding.parameterValues:
+            given: set[str] = set()
             for p in parameter_set.parameters:
                 if not p.name.startswith(prefix):
+                    continue
+                if p.name in given:
+                    problems.append(f"{where}: parameter {p.name} is given twice in its parameter set "
+                                    f"{parameter_set.name or ''!r}: give each parameter once")
+                    continue
+                given.add(p.name)
+                if p.type not in NUMBER_TYPES:
+                    instead = " (an enumeration's item by its value, as ssv:Integer)" if p.type == "Enumeration" else ""
+                    problems.append(f"{where}: parameter {p.name} is bound as ssv:{p.type} ({p.value!r}), which "
+                                    f"cosim-opt does not set: bind ssv:Real, ssv:Integer or ssv:Boolean{instead}")
                     continue
                 try:
                     value = _number(p)
@@ -324,14 +337,14 @@ def _bindings(element: Any, problems: list[str], where: str) -> dict[str, Bound]
                     problems.append(f"{where}: parameter {p.name} = {p.value!r} is not a finite number; "
                                     "bind a finite value")
                     continue
-                out[p.name[len(prefix):]] = value, getattr(p, "unit", None)
+                out[p.name[len(prefix):]] = value, getattr(p, "unit", None), p.type
     return out
 
 
 SYSTEM_TYPES = ("application/x-ssp-definition", "application/x-ssp-package")  # SSP's MIME types of a system
 
 
-def _element_problem(element: Any) -> str | None:
+def _element_problem(element: Any, implementation: str | None) -> str | None:
     """Why an element of the SSD cannot be a component of this master (None: it can)."""
     from fmpy.ssp.ssd import Component as SspComponent, System as SspSystem
 
@@ -342,6 +355,9 @@ def _element_problem(element: Any) -> str | None:
         return f"{element.name}: signal dictionaries are not supported; connect components to components"
     if is_system(element.source or "") or element.type in SYSTEM_TYPES:
         return f"component {element.name}'s source {element.source!r} is a system; {nested}"
+    if implementation not in (None, "any", "CoSimulation"):
+        return (f"component {element.name} asks for implementation=\"{implementation}\", but the system "
+                "master co-simulates every component: give implementation=\"CoSimulation\" (or leave it out)")
     return None
 
 
@@ -353,10 +369,13 @@ def _component(element: Any, root: Path, path: Path, system_bindings: dict[str, 
     given = _bindings(element, problems, f"{path.name}: component {element.name}")
     given.update({split_name(n)[1]: v for n, v in system_bindings.items() if split_name(n)[0] == element.name})
     bindings: dict[str, float] = {}
-    for name, (value, unit) in given.items():
+    for name, (value, unit, kind) in given.items():
         where = f"{path.name}: component {element.name} binds {name} = {value!r}"
         if name not in variables:
             problems.append(f"{path.name}: component {element.name} binds {name}, which {source.name} does not have")
+        elif kind == "Boolean" and variables[name].type != "Boolean":  # a number binds a Boolean as 0 or 1
+            problems.append(f"{path.name}: component {element.name} binds {name} as ssv:Boolean, a type "
+                            f"{source.name}'s {variables[name].type} {name} lacks: bind it as ssv:Real or ssv:Integer")
         elif (why := _binding_problem(value, variables[name])) is not None:
             problems.append(f"{where}, but {source.name} {why}; remove the binding or bind a parameter")
         elif unit and unit != variables[name].unit:  # converted as a parameter set's value is (--parameters)

@@ -25,6 +25,9 @@ CONNECTOR_TYPES = {
     "Integer": ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"),
     "Boolean": ("Boolean",), "String": ("String",), "Enumeration": ("Enumeration",), "Binary": ("Binary",),
 }
+# an SSP connector kind -> the FMU causalities it may stand for (inout, SSP's own, is not checked)
+CAUSALITIES = {"input": ("input",), "output": ("output", "local"), "parameter": ("parameter",),
+               "calculatedParameter": ("calculatedParameter",)}
 TRANSFORMATIONS = ("LinearTransformation", "BooleanMappingTransformation", "IntegerMappingTransformation",
                    "EnumerationMappingTransformation")
 IDENTITY = (1.0, 0.0)
@@ -36,6 +39,7 @@ class Connector:
 
     type: str | None = None
     unit: str | None = None
+    kind: str | None = None  # input, output, parameter, calculatedParameter, inout
 
 
 @dataclass(frozen=True)
@@ -52,42 +56,52 @@ class Declarations:
     units: dict[str, Unit] = field(default_factory=dict)
     connectors: dict[str, dict[str, Connector]] = field(default_factory=dict)
     connections: list[ConnectionDeclaration] = field(default_factory=list)
+    implementations: dict[str, str] = field(default_factory=dict)  # a component's, where it names one
 
 
 def read_declarations(ssd: bytes) -> Declarations:
     """What an SSD (already validated against the SSP schema) declares of connectors and
-    connections: the document's own units, every component's connector types and units."""
+    connections: the document's own units, every component's connector kinds, types and units,
+    and the implementation a component asks for."""
     root = ElementTree.fromstring(ssd)
     units = {u.get("name", ""): unit_of(u, u.get("name", "")) for u in root.iterfind(f"{SSD}Units/{SSC}Unit")}
     system = root.find(f"{SSD}System")
     connectors: dict[str, dict[str, Connector]] = {}
     connections: list[ConnectionDeclaration] = []
+    implementations: dict[str, str] = {}
     if system is not None:
         for component in system.iterfind(f"{SSD}Elements/{SSD}Component"):
+            if component.get("implementation") is not None:  # FMPy's reader drops it
+                implementations.setdefault(component.get("name", ""), component.get("implementation", ""))
             own: dict[str, Connector] = {}
             for c in component.iterfind(f"{SSD}Connectors/{SSD}Connector"):
                 kind = next((child for child in c if child.tag.startswith(SSC)), None)
                 own[c.get("name", "")] = Connector(None if kind is None else kind.tag[len(SSC):],
-                                                   None if kind is None else kind.get("unit"))
+                                                   None if kind is None else kind.get("unit"), c.get("kind"))
             connectors.setdefault(component.get("name", ""), own)
         for c in system.iterfind(f"{SSD}Connections/{SSD}Connection"):
             common = [child.tag[len(SSC):] for child in c if child.tag.startswith(SSC)]
             transformation = next((t for t in common if t in TRANSFORMATIONS), None)
             connections.append(ConnectionDeclaration(c.get("suppressUnitConversion") in ("true", "1"),
                                                      transformation))
-    return Declarations(units, connectors, connections)
+    return Declarations(units, connectors, connections, implementations)
 
 
 def connector_problems(component: str, connectors: dict[str, Connector], variables: dict[str, Variable],
                        fmu_name: str) -> list[str]:
-    """A connector whose type is not its FMU variable's, or whose unit contradicts the one the
-    FMU declares for it."""
+    """A connector whose kind is not its FMU variable's causality, whose type is not its
+    variable's, or whose unit contradicts the one the FMU declares for it."""
     problems = []
     for name, connector in connectors.items():
         v = variables.get(name)
         if v is None:
             continue
-        if connector.type is not None and v.type not in CONNECTOR_TYPES.get(connector.type, ()):
+        if v.causality not in CAUSALITIES.get(connector.kind or "", (v.causality,)):
+            problems.append(f"connector {component}.{name} is declared kind=\"{connector.kind}\" in the SSD, but "
+                            f"{fmu_name} declares {name} a{'n' if v.causality[0] in 'aeiou' else ''} {v.causality}: "
+                            "a connector's kind must be its variable's causality"
+                            + (f"; declare kind=\"{v.causality}\"" if v.causality in CAUSALITIES else ""))
+        elif connector.type is not None and v.type not in CONNECTOR_TYPES.get(connector.type, ()):
             problems.append(f"connector {component}.{name} is declared ssc:{connector.type} in the SSD, but "
                             f"{fmu_name} declares {name} {v.type}: a connector's type must be its variable's; "
                             f"declare it ssc:{_connector_type(v.type)}")

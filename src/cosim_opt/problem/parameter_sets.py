@@ -28,6 +28,7 @@ class ParameterValue:
     value: float
     unit: str | None
     line: int
+    type: str = "Real"  # its ssv element: Real, Integer or Boolean
 
 
 @dataclass(frozen=True)
@@ -71,11 +72,11 @@ def read_parameter_set(path: str | Path) -> ParameterSet:
             problems.append(f"{where}:{line}: parameter {name} is {kind or 'without a value'}, only Real, Integer "
                             "and Boolean are supported")
         elif kind == "Boolean":  # xs:boolean: true, false, 1 or 0
-            values[name] = ParameterValue(float(entry.get("value") in ("true", "1")), None, line)
+            values[name] = ParameterValue(float(entry.get("value") in ("true", "1")), None, line, kind)
         elif not math.isfinite(value := float(entry.get("value"))):
             problems.append(f"{where}:{line}: parameter {name} = {value} must be a finite number")
         else:
-            values[name] = ParameterValue(value, entry.get("unit"), line)
+            values[name] = ParameterValue(value, entry.get("unit"), line, kind)
     units = {u.get("name"): unit_of(u, u.get("name")) for u in root.iterfind(f"{SSV}Units/{SSC}Unit")}
     if problems:
         raise StudyError(problems)
@@ -99,13 +100,18 @@ def _is_toml(path: Path, text: bytes) -> bool:
 def in_fmu_units(parameter_set: ParameterSet, variables: Mapping[str, Variable],
                  units: Mapping[str, Unit]) -> dict[str, float]:
     """The set's values in the units the FMU declares for its parameters (`units`: the FMU's
-    UnitDefinitions); a value whose unit does not convert is refused. A name the FMU does not
-    have passes through as it is, for the caller to report with the FMU's names."""
+    UnitDefinitions); a value whose unit does not convert, or an ssv:Boolean for a variable that
+    is no Boolean, is refused. A name the FMU does not have passes through as it is, for the
+    caller to report with the FMU's names."""
     problems: list[str] = []
     converted: dict[str, float] = {}
     for name, given in parameter_set.values.items():
         variable = variables.get(name)
         target = None if variable is None else variable.unit
+        if variable is not None and given.type == "Boolean" and variable.type != "Boolean":  # a number may be 0 or 1
+            problems.append(f"--parameters {parameter_set.path}:{given.line}: parameter {name} is ssv:Boolean, a type "
+                            f"the FMU's {variable.type} {name} lacks: give it as ssv:Real or ssv:Integer")
+            continue
         if variable is None or given.unit is None or given.unit == target:
             converted[name] = given.value
             continue
