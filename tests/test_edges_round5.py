@@ -18,7 +18,7 @@ from cosim_opt.fmi.model import describe_fmu, read_variables
 from cosim_opt.problem.fmu_checks import fmu_problems, override_problems, value_problems
 from cosim_opt.fmi.system import read_system, system_problems
 from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
-from cosim_opt.problem.study_file import study_from_dict
+from cosim_opt.problem.study_file import load_study, study_from_dict
 from test_edges_systems import component, connector, problems_of, system_file
 from cosim_opt.problem.study import DesignVariable, paper_study
 
@@ -221,3 +221,50 @@ def test_a_parameter_sets_boolean_for_a_variable_that_is_no_boolean_is_refused(t
     fine = ssv.read_text().replace(bound('<ssv:Boolean value="true"/>', "mode"), "")
     ssv.write_text(fine)
     assert in_fmu_units(read_parameter_set(ssv), variables, {}) == {"flag": 1.0, "M": 2.0}
+
+
+# 9. an input fed twice names its feeders, the file and the line ------------------------------------
+FED_TWICE = """name = "s"
+[simulation]
+stop_time_s = 1.0
+
+[[inputs]]
+input = "z02"
+signal = "constant"
+value = 0.0
+rate_input = "dz01"
+
+[[inputs]]
+input = "dz02"
+signal = "constant"
+value = 0.0
+rate_input = "ddz01"
+curvature_input = "dz01"
+{load_cases}
+[[objectives]]
+name = "J"
+output = "y"
+metric = "rms"
+"""
+
+
+def test_an_input_fed_twice_names_both_feeders_and_the_line(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(FED_TWICE.format(load_cases=""))
+    with pytest.raises(StudyError) as e:
+        load_study(path)
+    line = path.read_text().splitlines().index('curvature_input = "dz01"') + 1
+    assert e.value.problems == [f"{path} (line {line}): input 'dz01' is fed twice: by the rate_input of [[inputs]] "
+                                "'z02' and by the curvature_input of [[inputs]] 'dz02'; an FMU input takes one "
+                                "signal: feed it once"]
+
+
+def test_an_input_a_load_case_feeds_twice_names_the_load_case_and_the_road_key(tmp_path):
+    path = tmp_path / "s.toml"
+    case = ('[[load_cases]]\nname = "a"\nroad = { kind = "double_bump", amplitude_m = 0.08, speed_m_s = 30.0, '
+            'wheelbase_m = 2.7, front_input = "z02" }\n')
+    path.write_text(FED_TWICE.format(load_cases=case).replace('curvature_input = "dz01"', 'curvature_input = "ddz02"'))
+    with pytest.raises(StudyError) as e:
+        load_study(path)
+    assert e.value.problems == [f"{path}: load case 'a': input 'z02' is fed twice: by [road] front_input and by "
+                                "[[inputs]] 'z02'; an FMU input takes one signal: feed it once"]

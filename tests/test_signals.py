@@ -270,9 +270,11 @@ def test_an_input_fed_twice_is_refused():
     data = {"simulation": {}, "road": {"front_input": "u", "wheelbase_m": 0.0},
             "inputs": [{"input": "u", "signal": "constant", "value": 1.0},
                        {"input": "w", "signal": "constant", "value": 1.0, "rate_input": "w"}]}
-    problems = consistency_problems(study_from_dict(data))
-    assert any("input 'u' is fed more than once" in p for p in problems)
-    assert any("input 'w' is fed more than once" in p for p in problems)
+    with pytest.raises(StudyError) as e:  # at load, naming both feeders (tests/test_edges_round5.py: the line)
+        study_from_dict(data)
+    assert any("input 'u' is fed twice: by [road] front_input and by [[inputs]] 'u'" in p for p in e.value.problems)
+    assert any("input 'w' is fed twice: by [[inputs]] 'w' and by the rate_input of [[inputs]] 'w'" in p
+               for p in e.value.problems)
 
 
 def test_a_load_case_changes_a_signals_settings_by_input_name(tmp_path):

@@ -37,7 +37,7 @@ def consistency_problems(study: Study) -> list[str]:
             p += [where + problem for problem in _road_problems(case.road)]
         own = [inp for inp in case.inputs if inp not in study.inputs or not study.load_cases]
         p += [where + problem for inp in own for problem in input_problems(inp)]
-        p += [where + problem for problem in fed_twice(case.signals())]
+        p += [where + problem for problem, _, _ in fed_twice(case.road, case.inputs)]
     if study.load_cases:
         p += [problem for inp in study.inputs for problem in input_problems(inp)]
     p += _load_case_problems(study)
@@ -281,11 +281,26 @@ def _setting_problems(inp: Input) -> list[str]:
     return p
 
 
-def fed_twice(inputs: Sequence[Input]) -> list[str]:
-    """The FMU inputs that more than one signal (or one twice) would feed."""
-    names = [name for inp in inputs for name in inp.fed()]
-    return [f"input {name!r} is fed more than once (by [road] and [[inputs]] together, or named twice)"
-            for name in sorted({n for n in names if names.count(n) > 1})]
+ROAD_FEEDS = ("front_input", "front_rate_input", "front_curvature_input",
+              "rear_input", "rear_rate_input", "rear_curvature_input")
+
+
+def fed_twice(road: Road | None, inputs: Sequence[Input]) -> list[tuple[str, str, str]]:
+    """The FMU inputs that more than one feeder would feed (a [road] key, an [[inputs]] entry's
+    input, rate_input or curvature_input): (the problem naming each feeder, then the key and
+    value of the last one given, by which the study file finds its line)."""
+    feeds: dict[str, list[tuple[str, str]]] = {}  # FMU input -> (who feeds it, its key)
+    for key in ROAD_FEEDS if road is not None else ():
+        if (name := getattr(road, key)) is not None:
+            feeds.setdefault(name, []).append((f"[road] {key}", key))
+    for inp in inputs:
+        for key in ("input", "rate_input", "curvature_input"):
+            if (name := getattr(inp, key)) is not None:
+                who = f"[[inputs]] {inp.input!r}" if key == "input" else f"the {key} of [[inputs]] {inp.input!r}"
+                feeds.setdefault(name, []).append((who, key))
+    return [(f"input {name!r} is fed {'twice' if len(by) == 2 else f'{len(by)} times'}: by "
+             + " and by ".join(who for who, _ in by) + "; an FMU input takes one signal: feed it once", by[-1][1], name)
+            for name, by in sorted(feeds.items()) if len(by) > 1]
 
 
 def _iso8608_grid_problems(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.fmi.system import is_system
-from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, float64_problem, input_problems,
-                                      not_a_setting, run_name_problem)
+from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, fed_twice, float64_problem,
+                                      input_problems, not_a_setting, run_name_problem)
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objective_checks import column_problems, item_problems
 from cosim_opt.problem.objectives import Constraint, Objective
@@ -178,6 +178,10 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
             _case_inputs(case["inputs"], raw_inputs, inputs, where, problems)
         if not (case_road is None and ("road" in data or "road" in case)) and case_sim is not None:
             load_cases.append(LoadCase(case["name"], case_road, case_sim, case_inputs))
+    fed = fed_twice(road, inputs)  # the study's own signals, with the line; a load case's where they differ
+    problems += [f"{source}{_line_of(text, key, name)}: {problem}" for problem, key, name in fed]
+    problems += [f"{source}: load case {case.name!r}: {problem}" for case in load_cases
+                 for problem, _, _ in fed_twice(case.road, case.inputs) if problem not in {f[0] for f in fed}]
     fixed = data.get("fixed_parameters", {})
     if not isinstance(fixed, dict):
         problems.append(f"{source}: [fixed_parameters] must be a table of parameter names to numbers")
