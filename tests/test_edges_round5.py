@@ -268,3 +268,43 @@ def test_an_input_a_load_case_feeds_twice_names_the_load_case_and_the_road_key(t
         load_study(path)
     assert e.value.problems == [f"{path}: load case 'a': input 'z02' is fed twice: by [road] front_input and by "
                                 "[[inputs]] 'z02'; an FMU input takes one signal: feed it once"]
+
+
+# 10. a name clash cites the entry it asks to rename -------------------------------------------------
+CLASH = """name = "s"
+[simulation]
+stop_time_s = 1.0
+
+[[design_variables]]
+parameter = "k"
+low = 1.0
+high = 2.0
+
+[[design_variables]]
+parameter = "k"
+low = 1.0
+high = 3.0
+
+[[objectives]]
+name = "J1"
+output = "y"
+metric = "rms"
+
+[[constraints]]
+name = "J1"
+expression = "J1 +"
+upper = 1.0
+"""
+
+
+def test_a_name_clash_and_an_entrys_problem_cite_the_entry_they_are_about():
+    lines = CLASH.splitlines()
+    second_k = [n for n, t in enumerate(lines, 1) if t == 'parameter = "k"'][-1]
+    constraint = [n for n, t in enumerate(lines, 1) if t == 'name = "J1"'][-1]
+    expression = lines.index('expression = "J1 +"') + 1
+    with pytest.raises(StudyError) as e:
+        study_from_dict(tomllib.loads(CLASH), source="s.toml", text=CLASH)
+    by_line = {p.split(")")[0]: p for p in e.value.problems}
+    assert "rename the constraint" in by_line[f"s.toml (line {constraint}"]
+    assert "design variable 'k' appears more than once" in by_line[f"s.toml (line {second_k}"]
+    assert by_line[f"s.toml (line {expression}"].startswith(f"s.toml (line {expression}): constraint J1: ")

@@ -106,7 +106,8 @@ def test_names_that_would_share_a_column_of_pareto_or_doe_csv_are_refused_at_loa
     clash = [p for p in problems if says in p]
     assert len(clash) == 1, problems
     clashing = says.split("'")[1]
-    line = next(n for n, t in enumerate(text.splitlines(), 1) if t == f'name = "{clashing}"')
+    # the line of the entry it asks to rename: the one named second (tests/test_edges_round5.py)
+    line = [n for n, t in enumerate(text.splitlines(), 1) if t == f'name = "{clashing}"'][-1]
     assert f"(line {line})" in clash[0] and "rename" in clash[0]
 
 

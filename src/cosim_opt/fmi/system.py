@@ -320,7 +320,7 @@ def _bindings(element: Any, problems: list[str], where: str) -> dict[str, Bound]
                     continue
                 if p.name in given:
                     problems.append(f"{where}: parameter {p.name} is given twice in its parameter set "
-                                    f"{parameter_set.name or ''!r}: give each parameter once")
+                                    f"{parameter_set.name or '(unnamed)'!r}: give each parameter once")
                     continue
                 given.add(p.name)
                 if p.type not in NUMBER_TYPES:

@@ -144,23 +144,30 @@ OWN_COLUMNS = {"label": "pareto.csv", "norm_Jbar": "pareto.csv", "status": "doe.
 _NAMED_COLUMNS = ("pareto.csv", "doe.csv", "table2.csv")  # a design variable's, objective's, constraint's
 
 
-def column_problems(design_variables: Sequence[str], items: Sequence[Item]) -> list[tuple[str, str, str]]:
-    """(key, value, problem) of each name that would be a second column of pareto.csv, doe.csv
+Claimant = tuple[str, int]  # an entry of the study file: its table and its index there ('objectives', 0)
+
+
+def column_problems(design_variables: Sequence[str], items: Sequence[Item]) -> list[tuple[Claimant, str, str]]:
+    """(entry, key, problem) of each name that would be a second column of pareto.csv, doe.csv
     or table2.csv (a design variable's, an objective's or constraint's, an objective's
-    `<name>_norm`, the files' own); `key = value` is where the study file says it (to name its
-    line). The one named second is the one to rename: an objective or constraint rather than
-    an FMU variable."""
-    p: list[tuple[str, str, str]] = []
+    `<name>_norm`, the files' own); the entry (its table, its index among the given design
+    variables or the items of its kind) and its `key` are the one the problem asks to rename,
+    for the study file to name its line. The one named second is the one to rename: an
+    objective or constraint rather than an FMU variable."""
+    p: list[tuple[Claimant, str, str]] = []
     objectives = [i for i in items if isinstance(i, Objective)]
-    # (column, who claims it, in which files, key = value: where the study file says it)
-    claims: list[tuple[str, str, tuple[str, ...], str, str]] = [
-        (column, f"{file}'s own column", (file,), "", "") for column, file in OWN_COLUMNS.items()]
-    claims += [(name, f"design variable {name!r}", _NAMED_COLUMNS, "parameter", name) for name in design_variables]
-    claims += [(f"{name}_norm", f"objective {name}'s normalised value", ("pareto.csv",), "name", name)
-               for name in dict.fromkeys(o.name for o in objectives)]
-    claims += [(i.name, f"{i.KIND} {i.name!r}", _NAMED_COLUMNS, "name", i.name) for i in items]
+    # (column, who claims it, in which files, the entry that says it, its key)
+    claims: list[tuple[str, str, tuple[str, ...], Claimant, str]] = [
+        (column, f"{file}'s own column", (file,), ("", -1), "") for column, file in OWN_COLUMNS.items()]
+    claims += [(name, f"design variable {name!r}", _NAMED_COLUMNS, ("design_variables", k), "parameter")
+               for k, name in enumerate(design_variables)]
+    claims += [(f"{o.name}_norm", f"objective {o.name}'s normalised value", ("pareto.csv",), ("objectives", k), "name")
+               for k, o in enumerate(objectives) if o.name not in (other.name for other in objectives[:k])]
+    kinds = [i.KIND for i in items]
+    claims += [(i.name, f"{i.KIND} {i.name!r}", _NAMED_COLUMNS, (f"{i.KIND}s", kinds[:n].count(i.KIND)), "name")
+               for n, i in enumerate(items)]
     owners: dict[str, tuple[str, tuple[str, ...]]] = {}
-    for column, who, files, key, value in claims:
+    for column, who, files, entry, key in claims:
         if column not in owners:
             owners[column] = who, files
             continue
@@ -168,8 +175,8 @@ def column_problems(design_variables: Sequence[str], items: Sequence[Item]) -> l
         shared = [f for f in files if f in first_files]
         fix = f"no design variable can be called {column!r}" if key == "parameter" else f"rename the {who.split()[0]}"
         if who == first:
-            p.append((key, value, f"{who} appears more than once"))
+            p.append((entry, key, f"{who} appears more than once"))
         elif shared:
-            p.append((key, value, f"{who} and {first} would both be the column {column!r} of "
+            p.append((entry, key, f"{who} and {first} would both be the column {column!r} of "
                                   f"{', '.join(shared)}: {fix}"))
     return p

@@ -13,9 +13,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 import tomllib
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -210,12 +212,16 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
         problems.append(f"{source}: system = {fmu!r}: a system is an .ssp archive or an .ssd file; give an FMU "
                         "as fmu = ...")
     default = {"default": (simulation.stop_time_s, simulation.output_interval_s)} if simulation else {}
+    tables: dict[str, Sequence[object | None]] = {"objective": objectives, "constraint": constraints}
     problems += item_problems(
         [i for i in [*objectives, *constraints] if i], parameters=[*(d.parameter for d in dvs if d), *fixed],
         cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or default,
-        where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: {item.KIND} {item.name}")
-    problems += [f"{source}{_line_of(text, key, value)}: {problem}" for key, value, problem in column_problems(
-        [d.parameter for d in dvs if d], [i for i in [*objectives, *constraints] if i])]
+        where=lambda item, key: f"{source}{_line_of_item(text, item, key, tables[item.KIND])}: {item.KIND} {item.name}")
+    entries: dict[str, Sequence[object | None]] = {"design_variables": dvs, "objectives": objectives,
+                                                   "constraints": constraints}
+    problems += [f"{source}{_line_in_entry(text, table, _file_index(entries[table], k), key)}: {problem}"
+                 for (table, k), key, problem in column_problems(
+                     [d.parameter for d in dvs if d], [i for i in [*objectives, *constraints] if i])]
     if problems:
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
@@ -286,11 +292,39 @@ def _line_of(text: str, key: str, value: object) -> str:
     return ""
 
 
-def _line_of_item(text: str, item: Objective | Constraint, key: str) -> str:
-    """' (line N)' of an objective's or constraint's key in the file, else of its name."""
-    value = getattr(item, key, None)
-    found = _line_of(text, key, list(value) if isinstance(value, tuple) else value) if value is not None else ""
-    return found or _line_of(text, "name", item.name)
+def _file_index(built: Sequence[object | None], k: int) -> int:
+    """The index in the file of the k-th entry of a table that built (None: one that did not)."""
+    return [n for n, entry in enumerate(built) if entry is not None][k]
+
+
+_HEADER = re.compile(r"\s*\[\[?\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")  # [table] or [[table]]
+
+
+def _line_in_entry(text: str, table: str, index: int, key: str) -> str:
+    """' (line N)' of the line that sets `key` in the index-th [[table]] entry of a TOML text,
+    else '' (an entry of an inline array has no line of its own)."""
+    seen, inside = -1, False
+    for number, line in enumerate(text.splitlines(), start=1):
+        header = _HEADER.match(line)
+        if header:
+            if line.strip().startswith("[[") and header.group(1) == table:
+                seen += 1
+            inside = line.strip().startswith("[[") and header.group(1) == table and seen == index
+            continue
+        try:
+            if inside and key in tomllib.loads(line):
+                return f" (line {number})"
+        except tomllib.TOMLDecodeError:
+            continue
+    return ""
+
+
+def _line_of_item(text: str, item: Objective | Constraint, key: str, built: Sequence[object | None]) -> str:
+    """' (line N)' of an objective's or constraint's key in its entry of the file (`built`: the
+    entries of its table), else of its name there."""
+    index = next(n for n, entry in enumerate(built) if entry is item)
+    table = f"{item.KIND}s"
+    return _line_in_entry(text, table, index, key) or _line_in_entry(text, table, index, "name")
 
 
 def _is_number(text: str) -> bool:
