@@ -20,7 +20,9 @@ from cosim_opt.fmi.system import read_system, system_problems
 from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
 from cosim_opt.problem.study_file import load_study, study_from_dict
 from test_edges_systems import component, connector, problems_of, system_file
-from cosim_opt.problem.study import DesignVariable, paper_study
+from cosim_opt.problem.checks import signal_warnings
+from cosim_opt.problem.signals import Input
+from cosim_opt.problem.study import DesignVariable, Simulation, paper_study
 
 
 def fmu_of(xml: str, path: Path) -> Path:
@@ -308,3 +310,13 @@ def test_a_name_clash_and_an_entrys_problem_cite_the_entry_they_are_about():
     assert "rename the constraint" in by_line[f"s.toml (line {constraint}"]
     assert "design variable 'k' appears more than once" in by_line[f"s.toml (line {second_k}"]
     assert by_line[f"s.toml (line {expression}"].startswith(f"s.toml (line {expression}): constraint J1: ")
+
+
+# a step at the stop time is never seen -----------------------------------------------------------
+@pytest.mark.parametrize("time_s, warned", [(1.0, True), (1.5, True), (0.99, False)])
+def test_a_step_at_the_stop_time_is_warned_of_as_one_after_it(time_s, warned):
+    study = dataclasses.replace(paper_study(), road=None, simulation=Simulation(stop_time_s=1.0, step_s=0.01),
+                                inputs=(Input("u", "step", before=0.0, after=1.0, time_s=time_s),))
+    expected = [f"warning: input 'u' (step): time_s = {time_s:g} is {'at' if time_s == 1.0 else 'after'} "
+                "stop_time_s = 1: the FMU only ever sees before = 0"]
+    assert signal_warnings(study) == (expected if warned else [])

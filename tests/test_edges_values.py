@@ -250,7 +250,7 @@ def test_a_signal_the_grid_aliases_or_cuts_off_is_warned_of_before_a_run(tmp_pat
 
 
 def test_the_same_signals_within_the_grid_are_not_warned_of(tmp_path, capsys):
-    within = (WARNED.replace("100.0", "49.0").replace("time_s = 5.0", "time_s = 4.5")
+    within = (WARNED.replace("100.0", "49.0").replace("time_s = 5.0", "time_s = 4.4")
               .replace("length_m = 50.0", "length_m = 90.0").replace("f1_hz = 60.0", "f1_hz = 60.0\nduration_s = 9.0"))
     (tmp_path / "s.toml").write_text(study_text(within))  # the chirp reaches 30.5 Hz by the stop time
     assert main(["simulate", "--study", str(tmp_path / "s.toml"), "--fmu", str(tmp_path / "none.fmu")]) != 0

@@ -335,7 +335,7 @@ def _iso8608_grid_problems(inputs: Sequence[Input], stop_time_s: float, step_s: 
 def _grid_warnings(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
     """What a load case's signals lose on its time grid, each a line naming the input: a sine or
     chirp at or above the Nyquist frequency of the communication step (aliased: at a multiple
-    of 1 / step_s a constant), a step after the stop time, an ISO 8608 road shorter than the
+    of 1 / step_s a constant), a step at or after the stop time, an ISO 8608 road shorter than the
     distance travelled."""
     nyquist = 1.0 / (2.0 * step_s)
     w: list[str] = []
@@ -354,8 +354,10 @@ def _grid_warnings(inputs: Sequence[Input], stop_time_s: float, step_s: float) -
             w.append(f"{where}: it reaches {highest:g} Hz, at or above the Nyquist frequency of the communication "
                      f"step, 1 / (2 step_s) = {nyquist:g} Hz: the FMU sees it aliased to a lower frequency (at a "
                      f"multiple of {2 * nyquist:g} Hz, as a constant); shorten step_s below {1 / (2 * highest):g} s")
-        if inp.signal == "step" and inp.time_s is not None and inp.time_s > stop_time_s:
-            w.append(f"{where}: time_s = {inp.time_s:g} is after stop_time_s = {stop_time_s:g}: the FMU only "
+        # at the stop time too: the last step starts before it, and nothing steps from the stop time on
+        if inp.signal == "step" and inp.time_s is not None and inp.time_s >= stop_time_s:
+            when = "at" if inp.time_s == stop_time_s else "after"
+            w.append(f"{where}: time_s = {inp.time_s:g} is {when} stop_time_s = {stop_time_s:g}: the FMU only "
                      f"ever sees before = {inp.before:g}")
         if inp.signal == "iso8608" and inp.length_m is not None and inp.speed_m_s is not None \
                 and inp.length_m < inp.speed_m_s * stop_time_s:
