@@ -320,3 +320,23 @@ def test_a_step_at_the_stop_time_is_warned_of_as_one_after_it(time_s, warned):
     expected = [f"warning: input 'u' (step): time_s = {time_s:g} is {'at' if time_s == 1.0 else 'after'} "
                 "stop_time_s = 1: the FMU only ever sees before = 0"]
     assert signal_warnings(study) == (expected if warned else [])
+
+
+# a system run's moved or changed system is worded for a system ---------------------------------
+@pytest.mark.parametrize("suffix, what", [(".ssp", "system"), (".ssd", "system"), (".fmu", "FMU")])
+def test_a_moved_or_changed_system_is_named_a_system_on_resume_and_report(tmp_path, suffix, what):
+    from cosim_opt.campaigns.meta import RunMeta
+    from cosim_opt.campaigns.rundir import _checked_inputs
+    from cosim_opt.errors import CosimOptError
+
+    model = tmp_path / f"car{suffix}"
+    meta = RunMeta(fmu=str(model), fmu_sha256="0" * 64)
+    with pytest.raises(CosimOptError) as gone:
+        _checked_inputs(meta, paper_study(), None)
+    model.write_bytes(b"another")
+    with pytest.raises(CosimOptError) as changed:
+        _checked_inputs(meta, paper_study(), None)
+    given = ".ssp or .ssd (--fmu takes the run's system too)" if what == "system" else "FMU"
+    assert str(gone.value) == f"the run's {what} {model} is gone: pass --fmu with the same {given}"
+    assert str(changed.value).startswith(f"{model} is not the {what} this run used")
+    assert str(changed.value).endswith(f"pass --fmu with the original {given}")

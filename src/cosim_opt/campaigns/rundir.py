@@ -281,12 +281,15 @@ def _checked_inputs(meta: RunMeta, study: Study, fmu: str | Path | None) -> Path
     if fmu is None and meta.fmu is None:
         raise CosimOptError("the store does not name its FMU: pass --fmu with the run's FMU")
     path = Path(fmu or meta.fmu or "").absolute()
+    # resume and report take a moved system through --fmu too (they have no --system)
+    what, given = ("system", "{} .ssp or .ssd (--fmu takes the run's system too)") if is_system(path) \
+        else ("FMU", "{} FMU")
     if not path.is_file():
-        raise CosimOptError(f"the run's FMU {path} is gone: pass --fmu with the same file")
+        raise CosimOptError(f"the run's {what} {path} is gone: pass --fmu with {given.format('the same')}")
     sha = sha256_of(path)
     if sha != meta.fmu_sha256:
-        raise CosimOptError(f"{path} is not the FMU this run used (sha256 {sha[:12]}... != recorded "
-                            f"{(meta.fmu_sha256 or '?')[:12]}...): pass --fmu with the original FMU")
+        raise CosimOptError(f"{path} is not the {what} this run used (sha256 {sha[:12]}... != recorded "
+                            f"{(meta.fmu_sha256 or '?')[:12]}...): pass --fmu with {given.format('the original')}")
     if meta.components_sha256 is not None:  # an .ssd's FMUs lie beside it, outside its own hash
         now = component_sha256(path)
         for name, recorded in meta.components_sha256.items():
