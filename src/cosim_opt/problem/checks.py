@@ -37,7 +37,7 @@ def consistency_problems(study: Study) -> list[str]:
             p += [where + problem for problem in _road_problems(case.road)]
         own = [inp for inp in case.inputs if inp not in study.inputs or not study.load_cases]
         p += [where + problem for inp in own for problem in input_problems(inp)]
-        p += [where + problem for problem in fed_twice(case.signals())]
+        p += [where + problem for problem, _, _ in fed_twice(case.road, case.inputs)]
     if study.load_cases:
         p += [problem for inp in study.inputs for problem in input_problems(inp)]
     p += _load_case_problems(study)
@@ -186,6 +186,22 @@ def grid_problems(sim: Simulation, study: Study, *, row_bytes: float = 0.0, kept
     return []
 
 
+def float64_problem(value: int) -> str | None:
+    """Why an integer as written (a TOML integer, --set's digits) would not reach the FMU as it
+    is: a study passes every value through float64, which holds every integer up to 2**53 only
+    (None: it holds this one)."""
+    try:
+        nearest = float(value)
+    except OverflowError:
+        return f"an integer of {len(str(abs(value)))} digits is beyond the largest float64 (about 1.8e308)"
+    if nearest == value:  # Python compares an int and a float exactly
+        return None
+    other = math.nextafter(nearest, math.inf if nearest < value else -math.inf)
+    below, above = sorted((int(nearest), int(other)))
+    return (f"{value} is not representable as a float64, which values pass through in a study: the nearest "
+            f"it holds are {below} and {above}")
+
+
 def design_variable_problems(dv: DesignVariable) -> list[str]:
     """What is wrong with a design variable's type and bounds on their own, one line each."""
     if dv.type not in DESIGN_TYPES:
@@ -265,11 +281,26 @@ def _setting_problems(inp: Input) -> list[str]:
     return p
 
 
-def fed_twice(inputs: Sequence[Input]) -> list[str]:
-    """The FMU inputs that more than one signal (or one twice) would feed."""
-    names = [name for inp in inputs for name in inp.fed()]
-    return [f"input {name!r} is fed more than once (by [road] and [[inputs]] together, or named twice)"
-            for name in sorted({n for n in names if names.count(n) > 1})]
+ROAD_FEEDS = ("front_input", "front_rate_input", "front_curvature_input",
+              "rear_input", "rear_rate_input", "rear_curvature_input")
+
+
+def fed_twice(road: Road | None, inputs: Sequence[Input]) -> list[tuple[str, str, str]]:
+    """The FMU inputs that more than one feeder would feed (a [road] key, an [[inputs]] entry's
+    input, rate_input or curvature_input): (the problem naming each feeder, then the key and
+    value of the last one given, by which the study file finds its line)."""
+    feeds: dict[str, list[tuple[str, str]]] = {}  # FMU input -> (who feeds it, its key)
+    for key in ROAD_FEEDS if road is not None else ():
+        if (name := getattr(road, key)) is not None:
+            feeds.setdefault(name, []).append((f"[road] {key}", key))
+    for inp in inputs:
+        for key in ("input", "rate_input", "curvature_input"):
+            if (name := getattr(inp, key)) is not None:
+                who = f"[[inputs]] {inp.input!r}" if key == "input" else f"the {key} of [[inputs]] {inp.input!r}"
+                feeds.setdefault(name, []).append((who, key))
+    return [(f"input {name!r} is fed {'twice' if len(by) == 2 else f'{len(by)} times'}: by "
+             + " and by ".join(who for who, _ in by) + "; an FMU input takes one signal: feed it once", by[-1][1], name)
+            for name, by in sorted(feeds.items()) if len(by) > 1]
 
 
 def _iso8608_grid_problems(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
@@ -304,7 +335,7 @@ def _iso8608_grid_problems(inputs: Sequence[Input], stop_time_s: float, step_s: 
 def _grid_warnings(inputs: Sequence[Input], stop_time_s: float, step_s: float) -> list[str]:
     """What a load case's signals lose on its time grid, each a line naming the input: a sine or
     chirp at or above the Nyquist frequency of the communication step (aliased: at a multiple
-    of 1 / step_s a constant), a step after the stop time, an ISO 8608 road shorter than the
+    of 1 / step_s a constant), a step at or after the stop time, an ISO 8608 road shorter than the
     distance travelled."""
     nyquist = 1.0 / (2.0 * step_s)
     w: list[str] = []
@@ -323,8 +354,10 @@ def _grid_warnings(inputs: Sequence[Input], stop_time_s: float, step_s: float) -
             w.append(f"{where}: it reaches {highest:g} Hz, at or above the Nyquist frequency of the communication "
                      f"step, 1 / (2 step_s) = {nyquist:g} Hz: the FMU sees it aliased to a lower frequency (at a "
                      f"multiple of {2 * nyquist:g} Hz, as a constant); shorten step_s below {1 / (2 * highest):g} s")
-        if inp.signal == "step" and inp.time_s is not None and inp.time_s > stop_time_s:
-            w.append(f"{where}: time_s = {inp.time_s:g} is after stop_time_s = {stop_time_s:g}: the FMU only "
+        # at the stop time too: the last step starts before it, and nothing steps from the stop time on
+        if inp.signal == "step" and inp.time_s is not None and inp.time_s >= stop_time_s:
+            when = "at" if inp.time_s == stop_time_s else "after"
+            w.append(f"{where}: time_s = {inp.time_s:g} is {when} stop_time_s = {stop_time_s:g}: the FMU only "
                      f"ever sees before = {inp.before:g}")
         if inp.signal == "iso8608" and inp.length_m is not None and inp.speed_m_s is not None \
                 and inp.length_m < inp.speed_m_s * stop_time_s:

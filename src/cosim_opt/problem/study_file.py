@@ -13,17 +13,19 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 import tomllib
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.fmi.system import is_system
-from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, input_problems, not_a_setting,
-                                      run_name_problem)
+from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, fed_twice, float64_problem,
+                                      input_problems, not_a_setting, run_name_problem)
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objective_checks import column_problems, item_problems
 from cosim_opt.problem.objectives import Constraint, Objective
@@ -58,6 +60,10 @@ def _build(cls: type[_Built], data: Any, where: str, problems: list[str]) -> _Bu
     wrong = False
     for name, value in kwargs.items():
         kind = _schema(cls)[name]
+        if kind is not None and float in kind and (inexact := _inexact_integer(value)):
+            problems.append(f"{where}.{name}: {inexact}")
+            wrong = True
+            continue
         kwargs[name] = value if kind is None else _typed(value, *kind)
         if kwargs[name] is _WRONG:
             assert kind is not None
@@ -96,6 +102,13 @@ def _value_type(hint: Any) -> tuple[type, type | None] | None:
         one_type = len(args) == 2 and args[1] is Ellipsis and args[0] in _ELEMENT_NAMES
         return tuple, args[0] if one_type else None
     return (hint, None) if hint in _TYPE_NAMES else None
+
+
+def _inexact_integer(value: Any) -> str | None:
+    """Why a TOML integer (or one in an array) for a number would be rounded on its way to float64."""
+    values = value if isinstance(value, list) else [value]
+    return next((p for v in values if isinstance(v, int) and not isinstance(v, bool)
+                 and (p := float64_problem(v))), None)
 
 
 def _typed(value: Any, expected: type, elements: type | None) -> Any:
@@ -167,6 +180,10 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
             _case_inputs(case["inputs"], raw_inputs, inputs, where, problems)
         if not (case_road is None and ("road" in data or "road" in case)) and case_sim is not None:
             load_cases.append(LoadCase(case["name"], case_road, case_sim, case_inputs))
+    fed = fed_twice(road, inputs)  # the study's own signals, with the line; a load case's where they differ
+    problems += [f"{source}{_line_of(text, key, name)}: {problem}" for problem, key, name in fed]
+    problems += [f"{source}: load case {case.name!r}: {problem}" for case in load_cases
+                 for problem, _, _ in fed_twice(case.road, case.inputs) if problem not in {f[0] for f in fed}]
     fixed = data.get("fixed_parameters", {})
     if not isinstance(fixed, dict):
         problems.append(f"{source}: [fixed_parameters] must be a table of parameter names to numbers")
@@ -176,6 +193,8 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
             quoted = isinstance(value, str) and _is_number(value)
             problems.append(f"{source}: [fixed_parameters] {key} = {value!r} must be a number"
                             + (f", written without quotes: {key} = {value}" if quoted else ""))
+        elif inexact := _inexact_integer(value):
+            problems.append(f"{source}{_line_of(text, key, value)}: [fixed_parameters] {key}: {inexact}")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         problems.append(f"{source}: name must be a non-empty string")
@@ -193,12 +212,16 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
         problems.append(f"{source}: system = {fmu!r}: a system is an .ssp archive or an .ssd file; give an FMU "
                         "as fmu = ...")
     default = {"default": (simulation.stop_time_s, simulation.output_interval_s)} if simulation else {}
+    tables: dict[str, Sequence[object | None]] = {"objective": objectives, "constraint": constraints}
     problems += item_problems(
         [i for i in [*objectives, *constraints] if i], parameters=[*(d.parameter for d in dvs if d), *fixed],
         cases={c.name: (c.simulation.stop_time_s, c.simulation.output_interval_s) for c in load_cases} or default,
-        where=lambda item, key: f"{source}{_line_of_item(text, item, key)}: {item.KIND} {item.name}")
-    problems += [f"{source}{_line_of(text, key, value)}: {problem}" for key, value, problem in column_problems(
-        [d.parameter for d in dvs if d], [i for i in [*objectives, *constraints] if i])]
+        where=lambda item, key: f"{source}{_line_of_item(text, item, key, tables[item.KIND])}: {item.KIND} {item.name}")
+    entries: dict[str, Sequence[object | None]] = {"design_variables": dvs, "objectives": objectives,
+                                                   "constraints": constraints}
+    problems += [f"{source}{_line_in_entry(text, table, _file_index(entries[table], k), key)}: {problem}"
+                 for (table, k), key, problem in column_problems(
+                     [d.parameter for d in dvs if d], [i for i in [*objectives, *constraints] if i])]
     if problems:
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
@@ -269,11 +292,39 @@ def _line_of(text: str, key: str, value: object) -> str:
     return ""
 
 
-def _line_of_item(text: str, item: Objective | Constraint, key: str) -> str:
-    """' (line N)' of an objective's or constraint's key in the file, else of its name."""
-    value = getattr(item, key, None)
-    found = _line_of(text, key, list(value) if isinstance(value, tuple) else value) if value is not None else ""
-    return found or _line_of(text, "name", item.name)
+def _file_index(built: Sequence[object | None], k: int) -> int:
+    """The index in the file of the k-th entry of a table that built (None: one that did not)."""
+    return [n for n, entry in enumerate(built) if entry is not None][k]
+
+
+_HEADER = re.compile(r"\s*\[\[?\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")  # [table] or [[table]]
+
+
+def _line_in_entry(text: str, table: str, index: int, key: str) -> str:
+    """' (line N)' of the line that sets `key` in the index-th [[table]] entry of a TOML text,
+    else '' (an entry of an inline array has no line of its own)."""
+    seen, inside = -1, False
+    for number, line in enumerate(text.splitlines(), start=1):
+        header = _HEADER.match(line)
+        if header:
+            if line.strip().startswith("[[") and header.group(1) == table:
+                seen += 1
+            inside = line.strip().startswith("[[") and header.group(1) == table and seen == index
+            continue
+        try:
+            if inside and key in tomllib.loads(line):
+                return f" (line {number})"
+        except tomllib.TOMLDecodeError:
+            continue
+    return ""
+
+
+def _line_of_item(text: str, item: Objective | Constraint, key: str, built: Sequence[object | None]) -> str:
+    """' (line N)' of an objective's or constraint's key in its entry of the file (`built`: the
+    entries of its table), else of its name there."""
+    index = next(n for n, entry in enumerate(built) if entry is item)
+    table = f"{item.KIND}s"
+    return _line_in_entry(text, table, index, key) or _line_in_entry(text, table, index, "name")
 
 
 def _is_number(text: str) -> bool:
