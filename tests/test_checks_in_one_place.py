@@ -1,5 +1,5 @@
 """Each concern of a study in one place: its checks in the checks modules (the study alone:
-problem.checks and problem.objective_checks; against an FMU: problem.fmu_checks), every name of
+problem.checks, problem.signal_checks and problem.objective_checks; against an FMU: problem.fmu_checks), every name of
 the problem layer imported from the module that defines it (no module passes on another's
 names), and the study file read by its dataclasses' declared field types."""
 from __future__ import annotations
@@ -18,7 +18,7 @@ from cosim_opt.problem.study_file import study_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "src" / "cosim_opt" / "problem"
-CHECKS = {"checks", "objective_checks", "fmu_checks"}
+CHECKS = {"checks", "signal_checks", "objective_checks", "fmu_checks"}
 
 
 def top_level_names(path: Path) -> set[str]:
@@ -49,7 +49,7 @@ def test_every_name_of_the_problem_layer_is_imported_from_the_module_that_define
 
 def test_the_checks_of_a_study_are_defined_in_the_checks_modules():
     """A function of the problem layer that returns problems (`..._problem`, `..._problems`)
-    lives in a checks module, so that a reader looking for a check has three files to read."""
+    lives in a checks module, so that a reader looking for a check has four files to read."""
     elsewhere = [f"problem/{path.name}: {node.name}"
                  for path in sorted(PROBLEM.glob("*.py")) if path.stem not in CHECKS
                  for node in ast.parse(path.read_text()).body

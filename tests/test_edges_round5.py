@@ -20,7 +20,7 @@ from cosim_opt.fmi.system import read_system, system_problems
 from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
 from cosim_opt.problem.study_file import load_study, study_from_dict
 from test_edges_systems import component, connector, problems_of, system_file
-from cosim_opt.problem.checks import signal_warnings
+from cosim_opt.problem.signal_checks import signal_warnings
 from cosim_opt.problem.signals import Input
 from cosim_opt.problem.study import DesignVariable, Simulation, paper_study
 

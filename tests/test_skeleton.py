@@ -18,7 +18,8 @@ import pytest
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.runner import Variable, describe_fmu, read_variables
 from cosim_opt.problem import signals
-from cosim_opt.problem.checks import consistency_problems, input_problems
+from cosim_opt.problem.checks import consistency_problems
+from cosim_opt.problem.signal_checks import input_problems
 from cosim_opt.problem.fmu_checks import SIGNAL_TYPES, fmu_problems
 from cosim_opt.problem.names import is_file_name
 from cosim_opt.problem.skeleton import study_skeleton

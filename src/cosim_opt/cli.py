@@ -21,7 +21,8 @@ from cosim_opt.execution.termination import Terminated, handle_signals, raise_if
 from cosim_opt.fmi.model import fmu_summary, variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
 from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
-from cosim_opt.problem.checks import float64_problem, signal_warnings
+from cosim_opt.problem.checks import float64_problem
+from cosim_opt.problem.signal_checks import signal_warnings
 from cosim_opt.problem.fmu_checks import unfed_inputs_note
 from cosim_opt.problem.parameter_sets import read_parameter_set
 from cosim_opt.problem.skeleton import study_skeleton

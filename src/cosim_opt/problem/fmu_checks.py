@@ -17,7 +17,8 @@ from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.fmi.model import FLOAT32_MAX, Grid, Variable, range_problem
 from cosim_opt.fmi.models import ModelRunner, variables_of
 from cosim_opt.problem import signals
-from cosim_opt.problem.checks import consistency_problems, design_variable_problems, input_problems, simulation_problems
+from cosim_opt.problem.checks import consistency_problems, design_variable_problems, simulation_problems
+from cosim_opt.problem.signal_checks import input_problems
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.signals import Input
 from cosim_opt.problem.study import DesignVariable, Study

@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from cosim_opt.errors import StudyError
 from cosim_opt.files import write_atomic
 from cosim_opt.fmi.system import is_system
-from cosim_opt.problem.checks import (case_name_problem, design_variable_problems, fed_twice, float64_problem,
-                                      input_problems, not_a_setting, run_name_problem)
+from cosim_opt.problem.checks import case_name_problem, design_variable_problems, float64_problem, run_name_problem
+from cosim_opt.problem.signal_checks import fed_twice, input_problems, not_a_setting
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objective_checks import column_problems, item_problems
 from cosim_opt.problem.objectives import Constraint, Objective
