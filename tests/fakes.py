@@ -2,6 +2,8 @@
 and a runner that evaluates a pymoo test problem instead of simulating."""
 from __future__ import annotations
 
+from typing import Any, Callable
+
 import numpy as np
 from pymoo.core.problem import Problem
 
@@ -98,3 +100,15 @@ class FakeRunner:
 
     def close(self) -> None:
         pass
+
+
+class Killed(Exception):
+    """A session's end, raised from inside a run (a kill, for a test that resumes it)."""
+
+
+def killed_after(generation: int) -> Callable[[Generation, Any], None]:
+    """An on_generation callback that ends the session once `generation` is stored."""
+    def on_generation(record: Generation, settings: Any) -> None:
+        if record.number == generation:
+            raise Killed
+    return on_generation

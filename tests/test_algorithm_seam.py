@@ -22,7 +22,7 @@ from cosim_opt.optimisers.algorithms import ALGORITHMS, problems_with
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
-from fakes import FakeRunner, FakeStore
+from fakes import FakeRunner, FakeStore, Killed, killed_after
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.objectives import Constraint, Objective
 from cosim_opt.problem.study import DesignVariable, Study, paper_study
@@ -72,17 +72,6 @@ def runnable(name: str) -> str:
     if missing:
         pytest.skip(missing[0])
     return name
-
-
-class Killed(Exception):
-    pass
-
-
-def killed_after(generation: int):
-    def on_generation(record: Generation, settings: Settings) -> None:
-        if record.number == generation:
-            raise Killed
-    return on_generation
 
 
 def settings_for(name: str, **changes) -> Settings:

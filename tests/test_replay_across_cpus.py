@@ -16,27 +16,15 @@ from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.recorded import REPLAY_RTOL, Recorded, nearest
 from cosim_opt.optimisers.settings import Settings
-from cosim_opt.problem.records import Generation
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, paper_study
-from fakes import FakeRunner, FakeStore
+from fakes import FakeRunner, FakeStore, Killed, killed_after
 
 PROBLEM = get_problem("zdt1", n_var=6)
 STUDY = dataclasses.replace(
     paper_study(), design_variables=tuple(DesignVariable(f"x{i}", 0.0, 1.0) for i in range(6)),
     objectives=tuple(Objective(f"f{i}", f"y{i}") for i in range(2)))
 SETTINGS = Settings(algorithm="nsga2", pop_size=16, generations=6, seed=3)
-
-
-class Killed(Exception):
-    pass
-
-
-def killed_after(generation: int):
-    def on_generation(record: Generation, settings: Settings) -> None:
-        if record.number == generation:
-            raise Killed
-    return on_generation
 
 
 class KilledRunner(FakeRunner):

@@ -18,10 +18,10 @@ from cosim_opt.optimisers import algorithms, asynchronous
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
-from cosim_opt.problem.records import Evaluation, Generation
+from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, paper_study
-from fakes import FakeProposalStore, FakeStore
+from fakes import FakeProposalStore, FakeStore, Killed, killed_after
 
 PROBLEM = get_problem("zdt1", n_var=3)
 STUDY = dataclasses.replace(
@@ -43,10 +43,6 @@ def cheap_inner_search():
         patch.setattr(algorithms, "new_algorithm", new_algorithm)
         patch.setattr(asynchronous, "new_algorithm", new_algorithm)
         yield
-
-
-class Killed(Exception):
-    pass
 
 
 class Runner:
@@ -71,13 +67,6 @@ class Runner:
 
     def close(self) -> None:
         pass
-
-
-def killed_after_generation(number: int):
-    def on_generation(record: Generation, settings: Settings) -> None:
-        if record.number == number:
-            raise Killed
-    return on_generation
 
 
 def evaluations(store: FakeStore) -> list[tuple[int, list[float], list[float]]]:
@@ -119,7 +108,7 @@ def test_a_surrogate_run_in_rounds_resumed_from_its_saved_state_is_the_run_never
     whole, whole_result = rounds_uninterrupted
     store = FakeProposalStore()  # none recorded: the rounds' run
     killed = Runner(kill_after=kill_after)
-    on_generation = killed_after_generation(after_generation) if after_generation else None
+    on_generation = killed_after(after_generation) if after_generation else None
     with pytest.raises(Killed):
         optimise(STUDY, killed, SETTINGS, store, on_generation=on_generation, state_every_s=every_s)
     assert store.state_generation == saved_at and isinstance(algorithms.restore(store.state, STUDY), Surrogate)
