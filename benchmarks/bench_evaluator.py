@@ -36,8 +36,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         halfcar = build_fmu.build(Path(tmp) / "halfcar.fmu")
         floor = build_floor_fmu(Path(tmp) / "floor.fmu")
-        with Evaluator(study, halfcar) as evaluator, Evaluator(study, floor) as nothing, \
-                Evaluator(iso, halfcar) as evaluator_iso, Evaluator(iso, floor) as nothing_iso:
+        with Evaluator.open(study, halfcar) as evaluator, Evaluator.open(study, floor) as nothing, \
+                Evaluator.open(iso, halfcar) as evaluator_iso, Evaluator.open(iso, floor) as nothing_iso:
             inputs, _ = evaluator.input_series(evaluator.parameters(design))
             t = evaluator.grid.times
             signals = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in inputs])

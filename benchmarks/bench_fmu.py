@@ -54,7 +54,7 @@ def main() -> None:
         halfcar = build_fmu.build(Path(tmp) / "halfcar.fmu")
         floor = build_floor_fmu(Path(tmp) / "floor.fmu")
         study = paper_study()
-        with Evaluator(study, halfcar) as model, Evaluator(study, floor) as nothing:
+        with Evaluator.open(study, halfcar) as model, Evaluator.open(study, floor) as nothing:
             m = interleaved_medians({
                 "api/halfcar": fmpy_api_loop(model), "api/floor": fmpy_api_loop(nothing),
                 "lean/halfcar": lambda: model.objectives(None), "lean/floor": lambda: nothing.objectives(None),

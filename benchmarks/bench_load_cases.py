@@ -39,7 +39,7 @@ def main() -> None:
     X = low + np.random.default_rng(1).random((args.designs, len(low))) * (high - low)
     with tempfile.TemporaryDirectory() as tmp:
         fmu = build_fmu.build(Path(tmp) / "halfcar.fmu")
-        with Evaluator(paper, fmu) as one, Evaluator(three, fmu) as several:
+        with Evaluator.open(paper, fmu) as one, Evaluator.open(three, fmu) as several:
             def every_design(evaluator):
                 return lambda: [evaluator.evaluate(x) for x in X]
 

@@ -36,9 +36,9 @@ def main() -> None:
         fmu = build_native_fmu(HERE.parent / "tests" / "fmus" / "halfcar_native.c", halfcar_native_xml(),
                                "halfcar_native", Path(tmp) / "halfcar_native.fmu")
         os.environ[FMU_LOGGING] = "0"
-        quiet = Evaluator(study(), fmu)
+        quiet = Evaluator.open(study(), fmu)
         os.environ[FMU_LOGGING] = "1"
-        chatty = Evaluator(study(), fmu)
+        chatty = Evaluator.open(study(), fmu)
         del os.environ[FMU_LOGGING]
         with quiet, chatty:
             assert not quiet.runner.debug_logging and chatty.runner.debug_logging

@@ -65,7 +65,7 @@ def main() -> None:
     X = designs(args.designs)
     with tempfile.TemporaryDirectory() as tmp:
         fmu, library, master = build(Path(tmp))
-        with Evaluator(study(), fmu) as compiled, Evaluator(study(), fmu) as python:
+        with Evaluator.open(study(), fmu) as compiled, Evaluator.open(study(), fmu) as python:
             python.runner.use_compiled_loop = False
             a, b = compiled.objectives(X[0]), python.objectives(X[0])
             assert np.array_equal(a, b), (a, b)

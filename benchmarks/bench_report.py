@@ -73,7 +73,7 @@ def responses_step(run_dir: Path, fmu: Path, workers: int, repeats: int) -> dict
     bare = RunStore(empty)  # opened to read: it simulates what it lacks and stores nothing
     recorded = stored.meta().study
     assert recorded is not None
-    with Evaluator(study_from_dict(recorded), fmu) as evaluator:
+    with Evaluator.open(study_from_dict(recorded), fmu) as evaluator:
         X = np.array([e.x for e in result_set(evaluator.study, stored, 120)] + [evaluator.reference_design])
         serial = SerialRunner(evaluator.study, fmu, evaluator)
         processes = ProcessRunner(evaluator.study, fmu, workers)

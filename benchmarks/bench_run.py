@@ -67,7 +67,7 @@ def designs_profile(fmu: Path, X: np.ndarray) -> tuple[float, dict[str, float], 
     """Of evaluating X in this process, per design: (seconds in the FMU's calls, cosim-opt's own
     seconds by layer, (own seconds, layer, function) of cosim-opt's functions, all profiled;
     wall seconds unprofiled)."""
-    with Evaluator(paper_study(), fmu) as evaluator:
+    with Evaluator.open(paper_study(), fmu) as evaluator:
         for x in X[:20]:
             evaluator.evaluate(x)  # warm
         t0 = time.perf_counter()

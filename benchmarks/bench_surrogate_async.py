@@ -54,7 +54,7 @@ def costly_study() -> Study:
 
 
 def seconds_a_simulation(study: Study, fmu: Path) -> float:
-    with Evaluator(study, fmu) as evaluator:
+    with Evaluator.open(study, fmu) as evaluator:
         x = evaluator.reference_design
         evaluator.evaluate(x)
         t0 = time.perf_counter()

@@ -83,7 +83,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         ssp = next(p for p in build_systems(Path(tmp)) if p.stem == "halfcar_split")
-        with Evaluator(split_study(), ssp) as evaluator, SystemRunner(ssp) as python_system:
+        with Evaluator.open(split_study(), ssp) as evaluator, SystemRunner(ssp) as python_system:
             python_system.use_compiled_loop = False
             system = evaluator.runner
             assert isinstance(system, SystemRunner)

@@ -17,7 +17,7 @@ FMUS = Path(__file__).resolve().parent / "fmus"
 
 
 def both_loops(study, fmu, x, outputs):
-    with Evaluator(study, fmu) as evaluator:
+    with Evaluator.open(study, fmu) as evaluator:
         assert evaluator.runner.loop_info["loop"] == "compiled", "the compiled loop should build on this machine"
         in_c = evaluator.response(x, outputs).outputs
         evaluator.runner.use_compiled_loop = False
@@ -46,7 +46,7 @@ def test_the_compiled_loop_gives_the_python_loops_answer(case, halfcar_fmu, nati
 
 def test_a_failure_in_the_compiled_loop_names_the_call_and_the_time(native_fmu):
     from cosim_opt.errors import SimulationError
-    with Evaluator(load_study(FMUS / "native.toml"), native_fmu) as evaluator:
+    with Evaluator.open(load_study(FMUS / "native.toml"), native_fmu) as evaluator:
         with pytest.raises(SimulationError, match=r"fmi2DoStep failed with status 3 \(ERROR\) at t = 0.05 s") as e:
             evaluator.objectives(np.array([0.1, 1.0]))
     assert (e.value.function, e.value.status, e.value.time_s) == ("fmi2DoStep", "ERROR", 0.05)
@@ -57,7 +57,7 @@ def test_without_a_compiler_the_python_loop_runs_and_the_runner_says_why(halfcar
     monkeypatch.setattr(compiled_module, "_unavailable", None)
     monkeypatch.setattr(compiled_module.shutil, "which", lambda name: None)
     monkeypatch.setenv("PATH", "")
-    with Evaluator(paper_study(), halfcar_fmu) as evaluator:
+    with Evaluator.open(paper_study(), halfcar_fmu) as evaluator:
         first = evaluator.objectives(evaluator.reference_design)  # no warning: pytest makes them errors
         info = evaluator.runner.loop_info
     assert info["loop"] == "python" and info["reason"] == "no C compiler (cc, gcc) on PATH"
@@ -67,7 +67,7 @@ def test_without_a_compiler_the_python_loop_runs_and_the_runner_says_why(halfcar
 
 def test_a_native_half_car_driven_through_input_derivatives_meets_the_exact_road(halfcar_native_fmu):
     # orders 1 and 2 every step: the reference design's J1..J4 within 0.05 % of SPEC's exact-road values
-    with Evaluator(load_study(FMUS / "halfcar_native.toml"), halfcar_native_fmu) as evaluator:
+    with Evaluator.open(load_study(FMUS / "halfcar_native.toml"), halfcar_native_fmu) as evaluator:
         assert evaluator.runner.can_interpolate_inputs and evaluator.runner.second_order_inputs
         values = evaluator.objectives(evaluator.reference_design)
     np.testing.assert_allclose(values, [26.249, 30.277, 0.4083, 0.4128], rtol=5e-4)
@@ -83,7 +83,7 @@ def test_a_native_fmi3_fmu_runs_in_the_compiled_loop_as_in_the_python_loop(nativ
     np.testing.assert_allclose(compiled["y"], 0.7 * t, rtol=1e-12, atol=1e-15)
     road = np.where((t >= 0.5) & (t <= 0.75), 0.04 * (1 - np.cos(8 * np.pi * t)), 0.0)
     np.testing.assert_allclose(compiled["area"][1:], np.cumsum(road[:-1]) * 0.01, atol=1e-15)  # held across steps
-    with Evaluator(study, native3_fmu) as evaluator:
+    with Evaluator.open(study, native3_fmu) as evaluator:
         with pytest.raises(SimulationError, match=r"fmi3DoStep failed with status 3 \(ERROR\) at t = 0.05 s") as e:
             evaluator.objectives(np.array([0.1]))
     assert "planted FMI 3 error" in str(e.value)

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from cosim_opt.errors import StudyError
-from cosim_opt.fmi.runner import Grid, Variable
 from cosim_opt.problem.checks import consistency_problems
 from cosim_opt.problem.evaluator import Evaluator, combine
 from cosim_opt.problem.expressions import load_function
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import paper_study
 from cosim_opt.problem.study_file import load_study, study_from_dict, write_study
+from fakes import FakeModel, tunable
 
 HEAD = """name = "derived"
 
@@ -266,17 +266,9 @@ def test_python_built_studies_get_the_same_checks():
     assert "objective late: window_s = [4, 9] is outside the simulation" in text
 
 
-class RampRunner:
-    """A stand-in for FmuRunner: every output is the time t, at every output sample."""
-
-    variables = {name: Variable(name, i, "parameter", "tunable", "Real", "", "7.0", None, None, None)
-                 for i, name in enumerate(("kf1", "bf", "br"))}
-
-    def simulate(self, *, grid: Grid, outputs: list[str], **_: object) -> np.ndarray:
-        return np.repeat(grid.output_times[:, None], len(outputs), axis=1)
-
-    def close(self) -> None:
-        pass
+def ramp(t: np.ndarray, parameters: dict[str, float], outputs: list[str]) -> np.ndarray:
+    """Every output is the time t, at every output sample."""
+    return np.repeat(t[:, None], len(outputs), axis=1)
 
 
 def test_the_evaluator_takes_each_metric_over_its_window_and_fills_the_derived_columns(tmp_path):
@@ -294,9 +286,8 @@ metric = "mean"
 window_s = [4.0, 4.5]
 upper = 1.0
 """)
-    evaluator = Evaluator.__new__(Evaluator)  # the evaluator's own code over a runner without an FMU
-    evaluator.runner = RampRunner()
-    evaluator.study = study
+    # the evaluator's own code over a model without an FMU
+    evaluator = Evaluator(study, FakeModel(tunable(("kf1", "bf", "br"), "7.0"), ramp))
     e = evaluator.evaluate(np.array([10000.0, 1000.0]))
     assert e.ok, e.error
     # the rms of the ramp from 1 to 2 s: of its 101 samples there, by another grid's arithmetic
@@ -358,7 +349,7 @@ upper = 0.01
 lower = -0.01
 """)
     x = np.array([12000.0, 9000.0, 1500.0, 800.0, 100000.0, 120000.0])
-    with Evaluator(load_study(path), halfcar_fmu) as evaluator:
+    with Evaluator.open(load_study(path), halfcar_fmu) as evaluator:
         e = evaluator.evaluate(x)
         response = evaluator.response(x, ["defl_front", "theta"])
     assert e.ok, e.error

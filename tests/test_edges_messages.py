@@ -318,8 +318,8 @@ def test_a_model_exchange_grid_is_held_to_the_memory_limit_with_fmpys_record(osc
         "inputs": [{"input": "u", "signal": "constant", "value": 0.5}],
         "design_variables": [{"parameter": "k", "low": 10.0, "high": 50.0}],
         "objectives": [{"name": "f", "output": "x", "metric": "peak"}]})
-    with Evaluator(study, oscillators["both"]) as evaluator:
+    with Evaluator.open(study, oscillators["both"]) as evaluator:
         assert not evaluator.runner.model_exchange
     with pytest.raises(StudyError) as refused:
-        Evaluator(study, oscillators["me"])
+        Evaluator.open(study, oscillators["me"])
     assert "GiB of arrays (with FMPy's record of the model-exchange FMU's outputs" in str(refused.value)

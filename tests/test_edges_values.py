@@ -21,6 +21,7 @@ from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.signals import Input, Road
 from cosim_opt.problem.study import DesignVariable, Simulation, Study, paper_study
 from cosim_opt.problem.study_file import study_from_dict
+from fakes import FakeModel
 
 FMUS = Path(__file__).parent / "fmus"
 
@@ -185,9 +186,7 @@ def test_a_csv_signal_beyond_float32_fails_the_design_naming_the_signal_before_t
     (tmp_path / "u.csv").write_text("time,u\n0,0\n1,1e39\n")
     study = study_with(inputs=(Input("u", "csv", csv_path=str(tmp_path / "u.csv")),),
                        simulation=Simulation(1.0, 0.1, 0.1))
-    evaluator = object.__new__(Evaluator)  # no FMU: the inputs are computed before the runner is called
-    evaluator.runner = type("Runner", (), {"variables": VARIABLES})()
-    evaluator.study = study
+    evaluator = Evaluator(study, FakeModel(VARIABLES))  # never simulates: the inputs are computed before
     evaluation = evaluator.evaluate(np.array([0.5]))
     assert evaluation.status == "failed"  # the table ramps to 1e39 over 1 s: at 0.4 s it is 4e38, past 3.4e38
     assert evaluation.error == ("input 'u' (csv): its value for 'u' reaches 4e+38 at t = 0.4 s, beyond the "
@@ -295,9 +294,9 @@ def test_a_float32_input_fed_beyond_its_range_is_refused_naming_the_signal_not_t
         "design_variables": [{"parameter": "t_stop", "low": 2.0, "high": 3.0}],
         "objectives": [{"name": "f", "output": "u_seen", "metric": "peak"}]})
     with pytest.raises(StudyError) as e:
-        Evaluator(study, fmu)
+        Evaluator.open(study, fmu)
     assert e.value.problems == ["input 'u' (sine): its value for 'u' reaches 3.68125e+38 at t = 0.06 s, beyond the "
                                 "±3.40282e+38 of that Float32 input"]
     within = dataclasses.replace(study, inputs=(dataclasses.replace(study.inputs[0], amplitude=3e38),))
-    with Evaluator(within, fmu) as evaluator:
+    with Evaluator.open(within, fmu) as evaluator:
         assert evaluator.evaluate(np.array([2.0])).f[0] == pytest.approx(3e38, rel=1e-3)

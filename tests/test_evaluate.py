@@ -46,7 +46,7 @@ def test_a_foreign_fmu_is_evaluated_through_its_study_file_alone(request, fmu_fi
     fmu = request.getfixturevalue(fmu_fixture)
     study = load_study(FMUS / "quartercar.toml")
     design = np.array([30000.0, 3000.0])
-    with Evaluator(study, fmu) as evaluator:
+    with Evaluator.open(study, fmu) as evaluator:
         got = evaluator.objectives(design)
     expected = quarter_car_reference({**QUARTER, "spring_rate": 30000.0, "damper_rate": 3000.0})
     np.testing.assert_allclose(got, expected, rtol=1e-4)
@@ -56,7 +56,7 @@ def test_evaluator_equals_plain_simulate_fmu(halfcar_fmu):
     from fmpy import simulate_fmu
     study = paper_study()
     design = np.array([12000.0, 8000.0, 1500.0, 700.0, 80000.0, 120000.0])
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         fast = evaluator.objectives(design)
         inputs, _ = evaluator.input_series(evaluator.parameters(design))
         t = evaluator.grid.times
@@ -83,7 +83,7 @@ def test_two_thousand_evaluations_leak_nothing(halfcar_fmu, tmp_path, monkeypatc
     low = np.array([d.low for d in study.design_variables])
     high = np.array([d.high for d in study.design_variables])
     fixed = (low + high) / 2
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         assert len(os.listdir(tmp_path)) == 1  # extracted once
         first = evaluator.objectives(fixed)
         for i in range(1998):
@@ -101,14 +101,14 @@ def test_the_extracted_files_go_even_when_the_study_does_not_fit(halfcar_fmu, tm
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     bad = dataclasses.replace(paper_study(), fixed_parameters={"no_such_parameter": 1.0})
     with pytest.raises(StudyError):
-        Evaluator(bad, halfcar_fmu)
+        Evaluator.open(bad, halfcar_fmu)
     assert os.listdir(tmp_path) == []
 
 
 def test_a_failing_simulation_raises_with_the_fmus_log_and_the_next_one_runs(halfcar_fmu):
     # 0 passes the declared min (0) that the study is checked against; the FMU refuses it
     study = dataclasses.replace(paper_study(), fixed_parameters={"M": 0.0})
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         with pytest.raises(SimulationError, match="parameter M = 0.0"):
             evaluator.objectives(evaluator.reference_design)
         evaluator.study = paper_study()
@@ -118,7 +118,7 @@ def test_a_failing_simulation_raises_with_the_fmus_log_and_the_next_one_runs(hal
 
 def test_the_wheelbase_comes_from_the_fmus_parameters(halfcar_fmu):
     study = paper_study()
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         inputs, rates = evaluator.input_series({})
         shorter, _ = evaluator.input_series({"a": 1.0})  # a + b = 1.0 + 1.45 m
     assert set(inputs) == {"z01", "z02", "dz01", "dz02", "ddz01", "ddz02"} and rates == {}
@@ -129,11 +129,11 @@ def test_the_wheelbase_comes_from_the_fmus_parameters(halfcar_fmu):
 
 def test_missing_and_broken_fmus_are_reported(tmp_path):
     with pytest.raises(FmuError, match="not found"):
-        Evaluator(paper_study(), tmp_path / "nothing.fmu")
+        Evaluator.open(paper_study(), tmp_path / "nothing.fmu")
     junk = tmp_path / "junk.fmu"
     junk.write_bytes(b"this is not a zip file")
     with pytest.raises(FmuError, match="not a readable FMU"):
-        Evaluator(paper_study(), junk)
+        Evaluator.open(paper_study(), junk)
 
 
 def test_an_fmu_that_can_interpolate_inputs_gets_the_road_rate_as_input_derivatives(tmp_path):
@@ -144,7 +144,7 @@ def test_an_fmu_that_can_interpolate_inputs_gets_the_road_rate_as_input_derivati
                                project_files=[FMUS / "quartercar_model.py", FMUS / "fmu_xml.py"],
                                canInterpolateInputs=True)
     study = load_study(FMUS / "quartercar.toml")
-    with Evaluator(study, fmu) as evaluator:
+    with Evaluator.open(study, fmu) as evaluator:
         assert evaluator.runner.can_interpolate_inputs
         # the second derivatives are refused first (one warning), then the first as well
         with pytest.warns(RuntimeWarning, match="refuses second input derivatives"):
@@ -169,7 +169,7 @@ def test_each_design_gets_the_rear_delay_of_its_own_wheelbase(halfcar_fmu, a, b)
     t = np.arange(451) * 0.01
     delay = (a + b) / 30.0
     front, rear = raised_cosine_bumps(t), raised_cosine_bumps(t - delay)
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         inputs, _ = evaluator.input_series(evaluator.parameters(x))
         np.testing.assert_allclose(inputs["z01"], front, atol=1e-15)
         np.testing.assert_allclose(inputs["z02"], rear, atol=1e-15)

@@ -92,7 +92,7 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_an_fmu_that_asks_to_stop_fails_its_design_with_that_reason_in_both_loops(fmus, fmu):
     outcomes = []
     for compiled in (True, False):
-        with Evaluator(study(), fmus[fmu]) as evaluator:
+        with Evaluator.open(study(), fmus[fmu]) as evaluator:
             evaluator.runner.use_compiled_loop = compiled
             stopped = evaluator.evaluate(np.array([0.335]))
             whole = evaluator.evaluate(np.array([1.5]))  # asks to stop after the end: runs through
@@ -109,7 +109,7 @@ def test_an_fmu_that_asks_to_stop_fails_its_design_with_that_reason_in_both_loop
 @pytest.mark.slow
 def test_a_discard_from_an_fmu_that_does_not_say_it_terminated_is_a_stepping_failure(fmus):
     for compiled in (True, False):
-        with Evaluator(study(), fmus["stop2_silent"]) as evaluator:
+        with Evaluator.open(study(), fmus["stop2_silent"]) as evaluator:
             evaluator.runner.use_compiled_loop = compiled
             failed = evaluator.evaluate(np.array([0.335]))
         assert failed.status == "failed" and "terminated" not in failed.error
@@ -196,13 +196,13 @@ def test_an_fmu_with_both_interfaces_keeps_co_simulation(fmus):
 def test_a_model_exchange_fmu_in_a_study_and_its_failure(fmus):
     s = study(objective="x", parameter="k", low=10.0, high=50.0, stop_time_s=2.0,
               inputs=[{"input": "u", "signal": "sine", "amplitude": 0.2, "frequency_hz": 1.0}])
-    with Evaluator(s, fmus["me"]) as evaluator:
+    with Evaluator.open(s, fmus["me"]) as evaluator:
         ok = evaluator.evaluate(np.array([30.0]))
         assert ok.status == "ok" and 0.09 < ok.f[0] < 0.2  # starts at x0 = 0.1, forced by 0.2 N
         failed = evaluator.evaluate(np.array([float("nan")]))  # k = NaN: CVODE cannot integrate it
         assert failed.status == "failed" and failed.error
     with pytest.raises(StudyError, match="'crossingz'.*did you mean 'crossings'"):
-        Evaluator(study(objective="crossingz", parameter="k"), fmus["me"])
+        Evaluator.open(study(objective="crossingz", parameter="k"), fmus["me"])
 
 
 @pytest.mark.slow

@@ -21,7 +21,7 @@ def test_logging_off_changes_no_number_and_keeps_the_failure_reason(native_fmu, 
     runs = {}
     for logging in (False, True):
         monkeypatch.setenv(FMU_LOGGING, "1" if logging else "0")
-        with Evaluator(study, native_fmu) as evaluator:
+        with Evaluator.open(study, native_fmu) as evaluator:
             assert evaluator.runner.debug_logging is logging
             assert evaluator.runner.loop_info["fmu_logging"] is logging
             outputs = evaluator.response(np.array([0.9, 1.2]), ["area", "u_mid", "y"]).outputs
@@ -56,9 +56,9 @@ def test_a_pythonfmu_fmu_keeps_its_error_messages_with_logging_off(halfcar_fmu, 
     values = {}
     for logging in ("0", "1"):
         monkeypatch.setenv(FMU_LOGGING, logging)
-        with Evaluator(paper_study(), halfcar_fmu) as evaluator:
+        with Evaluator.open(paper_study(), halfcar_fmu) as evaluator:
             values[logging] = evaluator.objectives(evaluator.reference_design)
-        with Evaluator(refused, halfcar_fmu) as evaluator, pytest.raises(SimulationError) as failed:
+        with Evaluator.open(refused, halfcar_fmu) as evaluator, pytest.raises(SimulationError) as failed:
             evaluator.objectives(evaluator.reference_design)
         assert any("parameter M = 0.0" in m and m.startswith("[ERROR]") for m in failed.value.log), failed.value.log
     np.testing.assert_array_equal(values["0"], values["1"])

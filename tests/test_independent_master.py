@@ -124,11 +124,11 @@ def series(tmp_path_factory: pytest.TempPathFactory, halfcar_fmu: Path) -> dict[
     folder = tmp_path_factory.mktemp("independent")
     ssp = next(p for p in build_systems(folder) if p.stem == "halfcar_split")
     x_split = np.array([DESIGN[d.parameter] for d in split_study().design_variables])
-    with Evaluator(split_study(STEP_S, STEP_S), ssp) as ours:
+    with Evaluator.open(split_study(STEP_S, STEP_S), ssp) as ours:
         assert ours.runner.loop_info["master"] == "gauss-seidel"
         response = ours.response(x_split, outputs=OUTPUTS)
     ours_y = np.column_stack([response.outputs[n] for n in OUTPUTS])[1:]
-    with Evaluator(monolithic_study(STEP_S, STEP_S), halfcar_fmu) as monolithic:
+    with Evaluator.open(monolithic_study(STEP_S, STEP_S), halfcar_fmu) as monolithic:
         x_mono = np.array([DESIGN[SPLIT_NAMES[d.parameter]] for d in monolithic.study.design_variables])
         mono = monolithic.response(x_mono, outputs=[MONOLITHIC[n] for n in OUTPUTS])
     mono_y = np.column_stack([mono.outputs[MONOLITHIC[n]] for n in OUTPUTS])[1:]

@@ -37,7 +37,7 @@ def test_each_load_case_replaces_only_its_own_keys():
 
 def test_objectives_and_constraints_aggregate_each_cases_own_simulation(halfcar_fmu):
     study = load_study(RIDE)
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         e = evaluator.evaluate(DESIGN)
         assert e.ok and set(e.cases) == {"bump30", "bump15", "isoC"}
         signals = {case: evaluator.response(DESIGN, ["acc_front", "acc_rear", "defl_front", "defl_rear",
@@ -68,7 +68,7 @@ def test_an_objective_may_choose_its_load_cases_and_how_they_add_up(halfcar_fmu,
                                     'aggregate = "sum"\nload_cases = ["bump30", "isoC"]')
     (tmp_path / "s.toml").write_text(text)
     study = load_study(tmp_path / "s.toml")
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         e = evaluator.evaluate(DESIGN)
     assert "travel_front" not in e.cases["bump15"]
     total = e.cases["bump30"]["travel_front"] + e.cases["isoC"]["travel_front"]
@@ -89,7 +89,7 @@ def test_load_case_mistakes_are_all_reported_at_once(halfcar_fmu, tmp_path):
     assert any("load case 'isoC': simulation: unknown key 'step'" in p for p in structural.value.problems)
     (tmp_path / "s.toml").write_text(text.replace(", step = 1", ""))
     with pytest.raises(StudyError) as e:
-        Evaluator(load_study(tmp_path / "s.toml"), halfcar_fmu)
+        Evaluator.open(load_study(tmp_path / "s.toml"), halfcar_fmu)
     text = "\n".join(e.value.problems)
     assert "load case 'bump30' appears more than once" in text
     assert "objective travel_front: no load case 'bump60'" in text

@@ -16,6 +16,7 @@ import pytest
 from moocore import hypervolume as moocore_hypervolume
 from pymoo.problems import get_problem
 
+from fakes import FakeRunner, Killed, killed_after
 from fakes import FakeStore as Store
 
 from cosim_opt.outputs.progress import Progress
@@ -24,7 +25,7 @@ from cosim_opt.optimisers.loop import optimise, result_set
 from cosim_opt.optimisers.pareto import hypervolume, hypervolume_scale
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.outputs import report
-from cosim_opt.problem.records import Evaluation, Generation
+from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
@@ -47,36 +48,18 @@ def zdt1(X: np.ndarray) -> np.ndarray:
     return ZDT1.evaluate(np.atleast_2d(X), return_values_of=["F"])
 
 
-class Runner:
+def reported(sense: str) -> Callable[[np.ndarray], np.ndarray]:
     """ZDT1, its second objective reported as the study's own value: J = f2 - 11 or K = 11 - f2."""
-
-    name = "fake"
-    live_workers = 1
-
-    def __init__(self, sense: str) -> None:
-        self.sense = sense
-
-    def evaluate(self, X: np.ndarray, on_result: Callable[[int, Evaluation], None]) -> None:
-        for i, (x, (f1, f2)) in enumerate(zip(X, zdt1(X))):
-            own = SHIFT - f2 if self.sense == "max" else f2 - SHIFT
-            on_result(i, Evaluation(np.array(x, float), np.array([f1, own]), "ok", None, 0.0, "fake"))
-
-    def close(self) -> None:
-        pass
-
-
-class Killed(Exception):
-    pass
+    def objectives(X: np.ndarray) -> np.ndarray:
+        f1, f2 = zdt1(X).T
+        return np.column_stack([f1, SHIFT - f2 if sense == "max" else f2 - SHIFT])
+    return objectives
 
 
 def run(sense: str, settings: Settings, store: Store | None = None, kill_after: int | None = None) -> Store:
     store = Store() if store is None else store
-
-    def on_generation(record: Generation, settings: Settings) -> None:
-        if record.number == kill_after:
-            raise Killed
-
-    optimise(study(sense), Runner(sense), settings, store, on_generation=on_generation)
+    on_generation = None if kill_after is None else killed_after(kill_after)
+    optimise(study(sense), FakeRunner(reported(sense)), settings, store, on_generation=on_generation)
     return store
 
 

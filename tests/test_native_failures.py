@@ -43,7 +43,7 @@ def test_each_kind_of_native_failure_is_a_failed_design_with_its_reason(native_f
 
 
 def test_infinite_outputs_are_failures_not_results(native_fmu):
-    with Evaluator(load_study(STUDY), native_fmu) as evaluator:
+    with Evaluator.open(load_study(STUDY), native_fmu) as evaluator:
         from cosim_opt.errors import SimulationError
         with pytest.raises(SimulationError, match="non-finite values in y"):
             evaluator.objectives(np.array([0.45, 1.0]))  # y = +inf, never NaN
@@ -81,7 +81,7 @@ def test_input_derivatives_reach_the_fmu_with_the_roads_slope(native_fmu, tmp_pa
     text = STUDY.read_text().replace('kind = "double_bump"', f'kind = "csv"\ncsv_path = "{tmp_path / "road.csv"}"')
     (tmp_path / "study.toml").write_text(text.replace('output = "y"', 'output = "last_du"'))
     study = load_study(tmp_path / "study.toml")
-    with Evaluator(study, native_fmu) as evaluator:
+    with Evaluator.open(study, native_fmu) as evaluator:
         assert evaluator.runner.can_interpolate_inputs
         response = evaluator.response(np.array([0.9, 1.0]), ["area", "last_du", "u"])
     # the FMU integrates u exactly as a line across each step: the trapezoid rule of the samples
@@ -103,7 +103,7 @@ def raised_cosine(t):
 
 
 def test_the_road_reaches_an_interpolating_fmu_as_a_quadratic_across_each_step(native_fmu, tmp_path):
-    with Evaluator(bump_study(tmp_path), native_fmu) as evaluator:
+    with Evaluator.open(bump_study(tmp_path), native_fmu) as evaluator:
         response = evaluator.response(np.array([0.9, 1.0]), ["u_mid", "u"])
     t = np.arange(101) * 0.01
     # the middle of each step is where a ramp errs most: with the curvature the FMU is on the road there
@@ -113,7 +113,7 @@ def test_the_road_reaches_an_interpolating_fmu_as_a_quadratic_across_each_step(n
 
 def test_an_fmu_that_refuses_second_derivatives_gets_the_ramp_with_one_warning(first_order_fmu, tmp_path):
     t = np.arange(101) * 0.01
-    with Evaluator(bump_study(tmp_path), first_order_fmu) as evaluator:
+    with Evaluator.open(bump_study(tmp_path), first_order_fmu) as evaluator:
         with pytest.warns(RuntimeWarning, match="refuses second input derivatives"):
             first = evaluator.response(np.array([0.9, 1.0]), ["u_mid"]).outputs["u_mid"]
         again = evaluator.response(np.array([0.95, 1.0]), ["u_mid"]).outputs["u_mid"]  # no second warning

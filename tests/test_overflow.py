@@ -11,11 +11,11 @@ import pytest
 
 from cosim_opt.cli import main
 from cosim_opt.errors import SimulationError
-from cosim_opt.fmi.runner import Grid, Variable
 from cosim_opt.problem.evaluator import Evaluator, combine
 from cosim_opt.problem.metrics import METRICS
 from cosim_opt.problem.objectives import Constraint
 from cosim_opt.problem.study import LoadCase, paper_study
+from fakes import FakeModel, tunable
 
 ROOT = Path(__file__).resolve().parents[1]
 FINITE = {"J1": 26.0, "J2": 20.0, "J3": 0.1, "J4": 0.1}
@@ -57,23 +57,14 @@ def test_an_aggregate_or_a_violation_that_overflows_fails():
         combine(limited, {"default": {**FINITE, "gap": 1e10}})  # (1e10 - 1e-300) / 1e-300
 
 
-class ScaledRunner:
-    """A stand-in for FmuRunner: every output is the parameter zc_0 at every sample."""
-
-    variables = {name: Variable(name, i, "parameter", "tunable", "Real", "m", "1.0", None, None, None)
-                 for i, name in enumerate(("a", "b", "zc_0"))}
-
-    def simulate(self, *, grid: Grid, parameters: dict[str, float], outputs: list[str], **_: object) -> np.ndarray:
-        return np.full((len(grid.output_times), len(outputs)), parameters.get("zc_0", 1.0))
-
-    def close(self) -> None:
-        pass
+def scaled(t: np.ndarray, parameters: dict[str, float], outputs: list[str]) -> np.ndarray:
+    """Every output is the parameter zc_0 at every sample."""
+    return np.full((len(t), len(outputs)), parameters["zc_0"])
 
 
 def test_an_evaluation_that_overflows_is_failed_with_its_reason():
-    evaluator = Evaluator.__new__(Evaluator)  # the evaluator's own code over a runner without an FMU
-    evaluator.runner = ScaledRunner()
-    evaluator.study = paper_study()
+    # the evaluator's own code over a model without an FMU
+    evaluator = Evaluator(paper_study(), FakeModel(tunable(("a", "b", "zc_0"), "1.0", "m"), scaled))
     x = np.array([10000.0, 10000.0, 1000.0, 1000.0, 100000.0, 100000.0])
     ok = evaluator.evaluate(x, fixed={"zc_0": 2.0})
     assert ok.ok and ok.f == pytest.approx([2.0 * np.sqrt(451)] * 4)  # 451 samples of 2.0 over 4.5 s

@@ -16,43 +16,15 @@ from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.recorded import REPLAY_RTOL, Recorded, nearest
 from cosim_opt.optimisers.settings import Settings
-from cosim_opt.problem.records import Generation
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, paper_study
-from fakes import FakeRunner, FakeStore
+from fakes import FakeRunner, FakeStore, Killed, killed_after
 
 PROBLEM = get_problem("zdt1", n_var=6)
 STUDY = dataclasses.replace(
     paper_study(), design_variables=tuple(DesignVariable(f"x{i}", 0.0, 1.0) for i in range(6)),
     objectives=tuple(Objective(f"f{i}", f"y{i}") for i in range(2)))
 SETTINGS = Settings(algorithm="nsga2", pop_size=16, generations=6, seed=3)
-
-
-class Killed(Exception):
-    pass
-
-
-def killed_after(generation: int):
-    def on_generation(record: Generation, settings: Settings) -> None:
-        if record.number == generation:
-            raise Killed
-    return on_generation
-
-
-class KilledRunner(FakeRunner):
-    """Stops the session after `n` more evaluations (the rest of the generation never arrives)."""
-
-    def __init__(self, n: int) -> None:
-        super().__init__(PROBLEM)
-        self.n = n
-
-    def evaluate(self, X, on_result) -> None:
-        def counted(i, e):
-            if self.n == 0:
-                raise Killed
-            self.n -= 1
-            on_result(i, e)
-        super().evaluate(X, counted)
 
 
 def nudged(store: FakeStore, ulps: int = 1, generations: tuple[int, ...] | None = None) -> None:
@@ -98,7 +70,7 @@ def test_a_generation_left_unfinished_on_another_cpu_is_finished_without_simulat
     with pytest.raises(Killed):  # killed after 5 of generation 4's 16 evaluations
         optimise(STUDY, FakeRunner(PROBLEM), SETTINGS, store, on_generation=killed_after(3))
     with pytest.raises(Killed):
-        optimise(STUDY, KilledRunner(5), SETTINGS, store)
+        optimise(STUDY, FakeRunner(PROBLEM, kill_after=5), SETTINGS, store)
     assert len(store.rows) == 3 * 16 + 5
     # its state after generation 3 (pickled with the store's bytes) is read here, where the
     # offspring of generation 4 come out an ulp or two off those computed there

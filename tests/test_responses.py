@@ -17,35 +17,25 @@ from cosim_opt.campaigns.store import SCHEMA_VERSION, RunStore, design_key
 from cosim_opt.cli import main
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import OnResponses
-from cosim_opt.fmi.runner import Grid, Variable
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.study import paper_study
+from fakes import FakeModel, tunable
 
 GOLDEN_STORES = Path(__file__).resolve().parent / "golden" / "stores"
 PARAMETERS = ("kf1", "kr1", "bf", "br", "kf2", "kr2", "a", "b")
 
 
-class WavyRunner:
-    """A stand-in for FmuRunner: each output a sine of time whose frequency and amplitude are
-    the design's, so that every design and output has its own samples."""
-
-    variables = {name: Variable(name, i, "parameter", "tunable", "Real", "", "1000.0", None, None, None)
-                 for i, name in enumerate(PARAMETERS)}
-
-    def simulate(self, *, grid: Grid, parameters: dict[str, float], outputs: list[str], **_: object) -> np.ndarray:
-        t = grid.output_times[:, None]
-        phase = np.arange(len(outputs))[None, :]
-        return parameters["bf"] * np.sin(t * parameters["kf1"] / 1000.0 + phase) + parameters["kr2"] * t
-
-    def close(self) -> None:
-        pass
+def wavy(times: np.ndarray, parameters: dict[str, float], outputs: list[str]) -> np.ndarray:
+    """Each output a sine of time whose frequency and amplitude are the design's, so that every
+    design and output has its own samples."""
+    t = times[:, None]
+    phase = np.arange(len(outputs))[None, :]
+    return parameters["bf"] * np.sin(t * parameters["kf1"] / 1000.0 + phase) + parameters["kr2"] * t
 
 
 def fake_evaluator() -> Evaluator:
-    evaluator = Evaluator.__new__(Evaluator)  # the evaluator's own code over a runner without an FMU
-    evaluator.runner = WavyRunner()  # type: ignore[assignment]
-    evaluator.study = paper_study()
-    return evaluator
+    # the evaluator's own code over a model without an FMU
+    return Evaluator(paper_study(), FakeModel(tunable(PARAMETERS, "1000.0"), wavy))
 
 
 class CountingRunner(SerialRunner):
@@ -172,7 +162,7 @@ def test_a_runs_workers_store_the_half_cars_responses_and_report_and_resume_simu
     with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         front = np.array([np.frombuffer(bytes.fromhex(key), dtype="<f8") for (key,) in
                           db.execute("SELECT DISTINCT x_key FROM responses")])
-    with Evaluator(paper_study(), halfcar_fmu) as evaluator:
+    with Evaluator.open(paper_study(), halfcar_fmu) as evaluator:
         outputs = {case.name: evaluator.outputs_of(case.name) for case in evaluator.cases}
         stored = store.responses(front, outputs)
         front_size = json.loads((out / "provenance.json").read_text())["front_size"]

@@ -123,7 +123,7 @@ def test_a_modest_run_beats_the_reference_design_and_nears_the_global_minima(hal
     study = paper_study()
     low = np.array([d.low for d in study.design_variables])
     high = np.array([d.high for d in study.design_variables])
-    with Evaluator(study, halfcar_fmu) as evaluator:
+    with Evaluator.open(study, halfcar_fmu) as evaluator:
         reference = evaluator.objectives(evaluator.reference_design)
         # the global search: every corner of the box (the minima have at least four variables
         # on their bounds), then L-BFGS-B from the best corner of each objective

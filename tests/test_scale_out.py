@@ -143,7 +143,7 @@ def test_two_studies_on_one_live_cluster_each_get_their_own_answer(halfcar_fmu, 
             runner.evaluate(x, lambda i, e: got.__setitem__(i, e))
         finally:
             runner.close()
-        with Evaluator(study, halfcar_fmu) as evaluator:
+        with Evaluator.open(study, halfcar_fmu) as evaluator:
             np.testing.assert_array_equal(got[0].f, evaluator.objectives(x[0]))
         answers.append(got[0].f)
     assert answers[1][0] < 0.3 * answers[0][0]  # a bump a quarter as high shakes far less

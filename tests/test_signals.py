@@ -359,7 +359,7 @@ def test_an_fmu_without_inputs_is_studied_without_any(oscillator_fmu, tmp_path):
     path = tmp_path / "o.toml"
     path.write_text(OSCILLATOR)
     study = load_study(path)
-    with Evaluator(study, oscillator_fmu) as evaluator:
+    with Evaluator.open(study, oscillator_fmu) as evaluator:
         f = evaluator.objectives(np.array([100.0]))
     # m x'' + c x' + k x = 0 from x0 = 0.1 at rest, m = 1, c = 2, k = 100, in closed form
     t = np.arange(201) * 0.01
@@ -381,9 +381,9 @@ amplitude = 0.05
 speed_m_s = 20.0
 '''))
     design = np.array([25000.0, 1500.0])
-    with Evaluator(load_study(by_road), quartercar_fmu) as evaluator:
+    with Evaluator.open(load_study(by_road), quartercar_fmu) as evaluator:
         expected = evaluator.objectives(design)
-    with Evaluator(load_study(by_signal), quartercar_fmu) as evaluator:
+    with Evaluator.open(load_study(by_signal), quartercar_fmu) as evaluator:
         assert np.array_equal(evaluator.objectives(design), expected)
 
 
@@ -429,7 +429,7 @@ signal = "sine"
 amplitude = 0.01
 frequency_hz = 2.0
 ''').replace("stop_time_s = 2.0", "stop_time_s = 1.0"))
-    with Evaluator(load_study(path), quartercar_fmu) as evaluator:
+    with Evaluator.open(load_study(path), quartercar_fmu) as evaluator:
         comfort, travel = evaluator.objectives(np.array([20000.0, 1500.0]))
     # the quarter car written out again (its start values), the input held over each 5 ms step
     ms, mu, ks, cs, kt = 300.0, 40.0, 20000.0, 1500.0, 180000.0

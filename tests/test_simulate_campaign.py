@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from cosim_opt.cli import main
-from cosim_opt.fmi.model import Grid, Variable
+from cosim_opt.fmi.model import Variable
+from fakes import FakeModel
 
 STUDY = """name = "fake"
 fmu = "fake.fmu"
@@ -47,40 +48,25 @@ def variable(name: str, causality: str, start: str | None, *, initial: str | Non
     return Variable(name, 0, causality, variability, "Real", None, start, None, None, None, initial)
 
 
-class FakeRunner:
-    """A stand-in for FmuRunner: y(t) = v + h t, h a state whose start value is settable
-    (initial="exact"); y an output it computes; g an output it computes from the start."""
+# y(t) = v + h t, h a state whose start value is settable (initial="exact"); y an output it
+# computes; g an output it computes from the start
+VARIABLES = {"v": variable("v", "parameter", "2.0", variability="tunable"),
+             "h": variable("h", "local", "10.0", initial="exact"),
+             "g": variable("g", "local", "0.0", initial="calculated"),
+             "y": variable("y", "output", None, initial="calculated")}
 
-    variables = {"v": variable("v", "parameter", "2.0", variability="tunable"),
-                 "h": variable("h", "local", "10.0", initial="exact"),
-                 "g": variable("g", "local", "0.0", initial="calculated"),
-                 "y": variable("y", "output", None, initial="calculated")}
-    sources: dict[str, str] = {}
 
-    def __init__(self) -> None:
-        self.simulated: list[dict[str, float]] = []
-
-    def step_problems(self, step_s: float) -> list[str]:
-        return []
-
-    def simulate(self, *, grid: Grid, parameters: dict[str, float], outputs: list[str], **_: object) -> np.ndarray:
-        self.simulated.append(dict(parameters))
-        start = {n: float(v.start) for n, v in self.variables.items() if v.start is not None}
-        values = {**start, **parameters}
-        t = grid.output_times
-        return np.column_stack([values["v"] + values["h"] * t for _ in outputs]) if outputs else np.empty((len(t), 0))
-
-    def close(self) -> None:
-        pass
+def line(t: np.ndarray, values: dict[str, float], outputs: list[str]) -> np.ndarray:
+    return np.column_stack([values["v"] + values["h"] * t for _ in outputs]) if outputs else np.empty((len(t), 0))
 
 
 @pytest.fixture
-def runners(monkeypatch) -> list[FakeRunner]:
-    """Every runner the evaluator opens is a FakeRunner, whatever the FMU's path."""
-    opened: list[FakeRunner] = []
+def runners(monkeypatch) -> list[FakeModel]:
+    """Every runner the evaluator opens is a FakeModel of VARIABLES, whatever the FMU's path."""
+    opened: list[FakeModel] = []
 
-    def open_runner(path: object, **_: object) -> FakeRunner:
-        opened.append(FakeRunner())
+    def open_runner(path: object, **_: object) -> FakeModel:
+        opened.append(FakeModel(VARIABLES, line))
         return opened[-1]
 
     monkeypatch.setattr("cosim_opt.problem.evaluator.open_runner", open_runner)

@@ -46,8 +46,8 @@ def relative_errors(halfcar_split: Path, halfcar_fmu: Path) -> dict[tuple[str, f
     """(design, step) -> J1..J4 of the split system relative to the monolithic FMU's, minus 1."""
     errors = {}
     for step in STEPS_S:
-        with Evaluator(split_study(step), halfcar_split) as split, \
-                Evaluator(monolithic_study(step), halfcar_fmu) as monolithic:
+        with Evaluator.open(split_study(step), halfcar_split) as split, \
+                Evaluator.open(monolithic_study(step), halfcar_fmu) as monolithic:
             for name, x in DESIGNS.items():
                 errors[name, step] = split.objectives(x) / monolithic.objectives(x) - 1.0
     return errors
@@ -77,7 +77,7 @@ def test_compiled_and_python_loops_agree(halfcar_split: Path) -> None:
     J values at the reference design and the hardest corner, to 1e-12 relative."""
     if compiled_loop()[0] is None:
         pytest.skip(f"no compiled loop on this machine: {compiled_loop()[1]}")
-    with Evaluator(split_study(0.01), halfcar_split) as evaluator:
+    with Evaluator.open(split_study(0.01), halfcar_split) as evaluator:
         assert evaluator.runner.loop_info["loop"] == "compiled"
         compiled = [evaluator.objectives(x) for x in DESIGNS.values()]
         evaluator.runner.use_compiled_loop = False

@@ -81,7 +81,7 @@ def test_every_problem_is_reported_at_once(halfcar_fmu, tmp_path):
     path.write_text(BROKEN.replace('optimizer = "nsga2"', ""))
     study = load_study(path)
     with pytest.raises(StudyError) as e:
-        Evaluator(study, halfcar_fmu)
+        Evaluator.open(study, halfcar_fmu)
     text = "\n".join(e.value.problems)
     expected = [
         "output_interval_s = 0.015 must be a whole multiple of simulation.step_s",
@@ -106,7 +106,7 @@ def test_bounds_outside_the_declared_min_max_are_refused(quartercar_fmu, tmp_pat
     path = tmp_path / "q.toml"
     path.write_text(text.replace("high = 40000.0", "high = 400000.0"))
     with pytest.raises(StudyError, match=r"high = 400000.0 is above its declared max 100000"):
-        Evaluator(load_study(path), quartercar_fmu)
+        Evaluator.open(load_study(path), quartercar_fmu)
 
 
 def test_unreadable_and_invalid_files(tmp_path):
@@ -138,7 +138,7 @@ def test_an_fmu_without_a_binary_for_this_platform_is_refused(halfcar_fmu, tmp_p
     windows_only = tmp_path / "windows_only.fmu"
     _rewrite_zip(halfcar_fmu, windows_only, skip=lambda n: n.startswith("binaries/linux64"))
     with pytest.raises(FmuError, match="no binary for this platform"):
-        Evaluator(paper_study(), windows_only)
+        Evaluator.open(paper_study(), windows_only)
 
 
 def test_a_model_exchange_only_fmu_without_its_functions_is_refused(halfcar_fmu, tmp_path):
@@ -152,7 +152,7 @@ def test_a_model_exchange_only_fmu_without_its_functions_is_refused(halfcar_fmu,
 
     _rewrite_zip(halfcar_fmu, me_only, replace=as_model_exchange)
     with pytest.raises(FmuError, match="cannot instantiate"):
-        Evaluator(paper_study(), me_only)
+        Evaluator.open(paper_study(), me_only)
 
 
 def test_a_study_may_name_its_fmu_relative_to_itself(halfcar_fmu, tmp_path):
@@ -161,7 +161,7 @@ def test_a_study_may_name_its_fmu_relative_to_itself(halfcar_fmu, tmp_path):
     (tmp_path / "study.toml").write_text(text)
     study = load_study(tmp_path / "study.toml")
     assert Path(study.fmu) == tmp_path / "car.fmu"
-    with Evaluator(study) as evaluator:
+    with Evaluator.open(study) as evaluator:
         assert evaluator.objectives(None)[0] == pytest.approx(26.249, rel=1e-3)
 
 

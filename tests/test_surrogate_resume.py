@@ -18,10 +18,9 @@ from cosim_opt.optimisers import algorithms, asynchronous
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
-from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, paper_study
-from fakes import FakeProposalStore, FakeStore
+from fakes import FakeProposalStore, FakeRunner, FakeStore, Killed, killed_after
 
 PROBLEM = get_problem("zdt1", n_var=3)
 STUDY = dataclasses.replace(
@@ -45,41 +44,6 @@ def cheap_inner_search():
         yield
 
 
-class Killed(Exception):
-    pass
-
-
-class Runner:
-    """Simulates ZDT1 in blocking batches, as the serial and Dask runners do (it does not
-    stream); `kill_after`: raise once that many designs are simulated (a kill mid-batch, the
-    evaluations before it stored)."""
-
-    name = "fake"
-    live_workers = 1
-
-    def __init__(self, kill_after: int | None = None) -> None:
-        self.kill_after = kill_after
-        self.simulated: list[np.ndarray] = []
-
-    def evaluate(self, X: np.ndarray, on_result) -> None:
-        for i, x in enumerate(X):
-            if len(self.simulated) == self.kill_after:
-                raise Killed
-            self.simulated.append(x)
-            f = PROBLEM.evaluate(x[None, :], return_values_of=["F"])[0]
-            on_result(i, Evaluation(x, f, "ok", None, 0.0, "fake", np.zeros(0), np.zeros(0)))
-
-    def close(self) -> None:
-        pass
-
-
-def killed_after_generation(number: int):
-    def on_generation(record: Generation, settings: Settings) -> None:
-        if record.number == number:
-            raise Killed
-    return on_generation
-
-
 def evaluations(store: FakeStore) -> list[tuple[int, list[float], list[float]]]:
     """Every stored evaluation: its generation, design and objectives, in the order stored."""
     return [(g, e.x.tolist(), e.f.tolist()) for g, e in store.rows]
@@ -90,7 +54,7 @@ def records(store: FakeStore) -> list[tuple[int, int, float]]:
 
 
 def assert_resumed_as_never_stopped(store: FakeStore, whole: FakeStore, result, whole_result, stored_before: int,
-                                    runner: Runner) -> None:
+                                    runner: FakeRunner) -> None:
     assert evaluations(store) == evaluations(whole)
     assert records(store) == records(whole)
     assert np.array_equal(result.X, whole_result.X) and len(result.front) > 0
@@ -103,7 +67,7 @@ def assert_resumed_as_never_stopped(store: FakeStore, whole: FakeStore, result, 
 @pytest.fixture(scope="module")
 def rounds_uninterrupted():
     store = FakeProposalStore()
-    result = optimise(STUDY, Runner(), SETTINGS, store)
+    result = optimise(STUDY, FakeRunner(PROBLEM), SETTINGS, store)
     assert [g.evaluations for g in result.history] == [8, 12, 16, 20]
     return store, result
 
@@ -118,14 +82,14 @@ def test_a_surrogate_run_in_rounds_resumed_from_its_saved_state_is_the_run_never
         rounds_uninterrupted, kill_after, after_generation, every_s, saved_at):
     whole, whole_result = rounds_uninterrupted
     store = FakeProposalStore()  # none recorded: the rounds' run
-    killed = Runner(kill_after=kill_after)
-    on_generation = killed_after_generation(after_generation) if after_generation else None
+    killed = FakeRunner(PROBLEM, kill_after=kill_after)
+    on_generation = killed_after(after_generation) if after_generation else None
     with pytest.raises(Killed):
         optimise(STUDY, killed, SETTINGS, store, on_generation=on_generation, state_every_s=every_s)
     assert store.state_generation == saved_at and isinstance(algorithms.restore(store.state, STUDY), Surrogate)
     assert not asynchronous.applies(SETTINGS, store)  # begun in rounds (no proposals): it goes on in rounds
     stored_before = len(store.rows)
-    runner = Runner()
+    runner = FakeRunner(PROBLEM)
     result = optimise(STUDY, runner, SETTINGS, store, state_every_s=every_s)
     assert_resumed_as_never_stopped(store, whole, result, whole_result, stored_before, runner)
 
@@ -134,7 +98,7 @@ def test_a_surrogate_run_in_rounds_resumed_from_its_saved_state_is_the_run_never
 @pytest.fixture(scope="module")
 def asynchronous_uninterrupted():
     store = FakeProposalStore()
-    result = asynchronous.optimise(STUDY, Runner(), SETTINGS, store)
+    result = asynchronous.optimise(STUDY, FakeRunner(PROBLEM), SETTINGS, store)
     assert [g.evaluations for g in result.history] == [4, 8, 12, 16, 20]
     return store, result
 
@@ -152,10 +116,10 @@ def test_a_surrogate_run_on_a_runner_that_does_not_stream_resumed_is_the_run_nev
     whole, whole_result = asynchronous_uninterrupted
     store = FakeProposalStore()
     with pytest.raises(Killed):
-        asynchronous.optimise(STUDY, Runner(kill_after=kill_after), SETTINGS, store, state_every_s=every_s)
+        asynchronous.optimise(STUDY, FakeRunner(PROBLEM, kill_after=kill_after), SETTINGS, store, state_every_s=every_s)
     assert len(store.rows) == kill_after and asynchronous.applies(SETTINGS, store)
     assert len(store.known(store.recorded[-1].designs)) < SETTINGS.batch_size  # the last proposal was cut short
-    runner = Runner()
+    runner = FakeRunner(PROBLEM)
     result = asynchronous.optimise(STUDY, runner, SETTINGS, store, state_every_s=every_s)
     assert_resumed_as_never_stopped(store, whole, result, whole_result, kill_after, runner)
     assert [(p.number, p.told, p.designs.tolist()) for p in store.recorded] == \

@@ -295,7 +295,7 @@ def test_a_step_off_a_components_fixed_step_is_refused_naming_the_component(tmp_
     for model, name in ((ssp, "component S (stop2.fmu)"), (fixed, "stop2.fmu")):
         with pytest.raises(StudyError, match=rf"step_s = 0.005 is not a whole multiple of {re.escape(name)}'s fixed "
                                              r"step 0.01 s"):
-            Evaluator(study if model == ssp else study_from_dict(
+            Evaluator.open(study if model == ssp else study_from_dict(
                 {**{"simulation": {"stop_time_s": 0.1, "step_s": 0.005, "output_interval_s": 0.01}},
                  "design_variables": [{"parameter": "t_stop", "low": 0.5, "high": 1.0}],
                  "objectives": [{"name": "J", "output": "y", "metric": "max"}]}), model)
@@ -332,7 +332,7 @@ def test_a_study_asking_for_jacobi_gets_it(native: dict[str, Path], tmp_path: Pa
                                                 "master": master},
                                  "design_variables": [{"parameter": "B.p", "low": 0.85, "high": 1.0}],
                                  "objectives": [{"name": "J", "output": "B.area", "metric": "max"}]})
-        with Evaluator(study, ssp) as evaluator:
+        with Evaluator.open(study, ssp) as evaluator:
             assert evaluator.runner.loop_info["master"] == master
             assert evaluator.objectives(np.array([0.9]))[0] == pytest.approx(area, rel=1e-12)
 

@@ -6,7 +6,7 @@ docs/python-api.md describes every name, what it returns and what it raises:
 
     from cosim_opt import load_study, Evaluator, start, resume, front_rows, RunStore, Settings
     study = load_study("my_study.toml")
-    with Evaluator(study, "my_car.fmu") as problem:   # the problem: objectives, constraints, load cases
+    with Evaluator.open(study, "my_car.fmu") as problem:   # the problem: objectives, constraints, load cases
         evaluation = problem.evaluate(problem.reference_design)   # an Evaluation: f, g, c, status, cases
     outcome = start(study, "my_car.fmu", Settings(pop_size=40, generations=10), "runs/mine")
     outcome = start(study, "my_car.fmu", Settings(algorithm="surrogate", max_evaluations=300))

@@ -82,7 +82,7 @@ def start(study: Study, fmu: str | Path, settings: Settings, out: str | Path | N
     n_workers = worker_count(study, workers)
     # the run's one FMU instance in this process: every problem of the study is found opening it,
     # before anything is written; it then serves a serial run and the report
-    with Evaluator(study, fmu) as evaluator, \
+    with Evaluator.open(study, fmu) as evaluator, \
             new_run(study, fmu, evaluator, out, "run", n_workers, dask, seed=settings.seed,
                     settings=settings) as (run_dir, store, resolved, runner), resumable(run_dir):
         if not proposes_generations(settings.algorithm) and settings.batch_size is None:
@@ -102,12 +102,12 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
         if run.meta.state == "finished":  # nothing to simulate: just derive the outputs again
             result = Result(run_result(run.study, run.store, settings.pop_size), run.store.history(),
                             run.meta.converged, 0.0, 0.0, 0)
-            with Evaluator(run.study, run.fmu) as evaluator:
+            with Evaluator.open(run.study, run.fmu) as evaluator:
                 summary = write_outputs(run.run_dir, run.store, run.study, evaluator,
                                         SerialRunner(run.study, run.fmu, evaluator), result)
             return RunOutcome(run.run_dir, result, summary, run.store.failures())
         n_workers = worker_count(run.study, workers)
-        with Evaluator(run.study, run.fmu) as evaluator:
+        with Evaluator.open(run.study, run.fmu) as evaluator:
             runner = make_runner(run.study, run.fmu, workers=n_workers, dask=dask or run.study.execution.dask,
                                  timeout_s=run.study.execution.timeout_s, evaluator=evaluator)
             try:
@@ -135,7 +135,7 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path 
         target = Path(out).absolute() if out else run.run_dir
         if target != run.run_dir:
             write_study(run.study, target / "study.toml")  # the outputs say what they are of
-        with Evaluator(run.study, run.fmu) as evaluator:
+        with Evaluator.open(run.study, run.fmu) as evaluator:
             return write_outputs(target, run.store, run.study, evaluator, SerialRunner(run.study, run.fmu, evaluator))
 
 

@@ -171,7 +171,7 @@ def start(kind: str, study: Study, fmu: str | Path, plan: Plan, out: str | Path 
         raise StudyError(discrete_problems(study, plan))
     fmu = Path(fmu).absolute()
     n_workers = worker_count(study, workers)
-    with Evaluator(study, fmu) as evaluator:
+    with Evaluator.open(study, fmu) as evaluator:
         X = sample(study, plan)
         with new_run(study, fmu, evaluator, out, kind, n_workers, dask, kind=kind, plan=plan,
                      seed=plan.seed) as (run_dir, store, resolved, runner), resumable(run_dir):
@@ -193,7 +193,7 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, workers: int |
     with opened_run(run_dir, "resume", fmu, write=True) as run, resumable(run.run_dir):
         plan = _plan(run.run_dir, run.meta.plan)
         X = sample(run.study, plan)
-        with Evaluator(run.study, run.fmu) as evaluator:
+        with Evaluator.open(run.study, run.fmu) as evaluator:
             runner = make_runner(run.study, run.fmu, workers=worker_count(run.study, workers),
                                  dask=dask or run.study.execution.dask, timeout_s=run.study.execution.timeout_s,
                                  evaluator=evaluator)

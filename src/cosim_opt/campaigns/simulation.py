@@ -65,7 +65,7 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
     before anything runs); write its time series and figures into `out` (default
     runs/<timestamp>-simulate). A design that does not simulate raises DesignFailed."""
     assignments = dict(assignments or {})
-    with Evaluator(study, fmu) as evaluator:
+    with Evaluator.open(study, fmu) as evaluator:
         variables = evaluator.runner.variables
         definitions = fmu_units(getattr(evaluator.runner, "model_description", None))
         overrides: dict[str, float] = {}

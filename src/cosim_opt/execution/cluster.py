@@ -83,7 +83,7 @@ def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, 
             if path is None:
                 raise CosimOptError(f"the FMU {sha256[:12]}... is not installed on this Dask worker")
             contained_process()  # a crash costs this Dask worker only: its nanny starts another
-            evaluator = _dask_evaluators[(sha256, key)] = Evaluator(study, path)
+            evaluator = _dask_evaluators[(sha256, key)] = Evaluator.open(study, path)
         name = f"dask pid {os.getpid()}"
         return [(index, run_job(job, evaluator, x, name)) for index, x in batch]
 

@@ -51,7 +51,7 @@ class SerialRunner:
 
     def __init__(self, study: Study, fmu: str | Path, evaluator: Evaluator | None = None) -> None:
         self._owned = evaluator is None
-        self.evaluator = Evaluator(study, fmu) if evaluator is None else evaluator
+        self.evaluator = Evaluator.open(study, fmu) if evaluator is None else evaluator
 
     @property
     def live_workers(self) -> int:
@@ -90,7 +90,7 @@ def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
     evaluator = None
     try:
         try:
-            evaluator = Evaluator(study, fmu)
+            evaluator = Evaluator.open(study, fmu)
         except Exception as e:
             conn.send(("broken", f"{type(e).__name__}: {e}"))
             return

@@ -14,7 +14,7 @@ from cosim_opt.problem import signals
 from cosim_opt.errors import CosimOptError, SimulationError, StudyError
 from cosim_opt.fmi.model import Grid
 from cosim_opt.fmi.model_exchange import recorded_bytes_per_row
-from cosim_opt.fmi.models import open_runner
+from cosim_opt.fmi.models import ModelRunner, open_runner
 from cosim_opt.problem.metrics import AGGREGATES, metric_over
 from cosim_opt.problem.objectives import Item, derived_values
 from cosim_opt.problem.records import Evaluation, FmiFailure, Response
@@ -95,29 +95,41 @@ def _number(start: str | None) -> float:
 
 
 class Evaluator:
-    """Opens the study's FMU once and checks the study against it; `evaluate(x)` simulates
-    one design over every load case. Close it (or use it as a context manager) to free the FMU."""
+    """Simulates designs of a study on an opened model runner (an FmuRunner or a SystemRunner;
+    in tests, anything with their `variables` and `simulate`), which it owns: closing the
+    evaluator (or leaving it as a context manager) closes the runner. `evaluate(x)` simulates
+    one design over every load case. Evaluator.open opens the study's FMU or system and checks
+    the study against it: the way to build one from a file."""
 
-    def __init__(self, study: Study, fmu_path: str | Path | None = None, *, workdir: str | Path | None = None):
+    def __init__(self, study: Study, runner: ModelRunner):
+        self.runner = runner
+        self.study = study
+
+    @classmethod
+    def open(cls, study: Study, fmu_path: str | Path | None = None, *,
+             workdir: str | Path | None = None) -> "Evaluator":
+        """Open the FMU or system at fmu_path (default: the study's) once and check the study
+        against it; raises StudyError with every problem (and closes it again) if it does not fit."""
         path = fmu_path or study.fmu
         if path is None:
             raise StudyError(["no FMU given: pass --fmu (or --system) or set 'fmu' (or 'system') in the study file"])
-        self.runner = open_runner(path, workdir=workdir, master=study.simulation.master)
+        runner = open_runner(path, workdir=workdir, master=study.simulation.master)
         try:
-            problems = model_problems(study, self.runner, Path(path).name)
+            problems = model_problems(study, runner, Path(path).name)
             problems += [("" if not study.load_cases else f"load case {case.name!r}: ") + p
-                         for case in study.cases() for p in self._recording_problems(study, case)]
+                         for case in study.cases() for p in cls._recording_problems(study, case, runner)]
             if problems:
                 raise StudyError(problems)
         except BaseException:
-            self.runner.close()
+            runner.close()
             raise
-        self.study = study
+        return cls(study, runner)
 
-    def _recording_problems(self, study: Study, case: LoadCase) -> list[str]:
+    @staticmethod
+    def _recording_problems(study: Study, case: LoadCase, runner: ModelRunner) -> list[str]:
         """The memory check of the grid (checks.grid_problems) with what a model-exchange FMU's
         simulation keeps besides: FMPy's record of every output row."""
-        if not getattr(self.runner, "model_exchange", False) or grid_problems(case.simulation, study):
+        if not getattr(runner, "model_exchange", False) or grid_problems(case.simulation, study):
             return []  # co-simulation, or a grid the study's own check refuses already
         outputs = case_outputs(study)[case.name]
         return grid_problems(case.simulation, study, row_bytes=recorded_bytes_per_row(len(outputs)),
