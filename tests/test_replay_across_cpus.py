@@ -27,22 +27,6 @@ STUDY = dataclasses.replace(
 SETTINGS = Settings(algorithm="nsga2", pop_size=16, generations=6, seed=3)
 
 
-class KilledRunner(FakeRunner):
-    """Stops the session after `n` more evaluations (the rest of the generation never arrives)."""
-
-    def __init__(self, n: int) -> None:
-        super().__init__(PROBLEM)
-        self.n = n
-
-    def evaluate(self, X, on_result) -> None:
-        def counted(i, e):
-            if self.n == 0:
-                raise Killed
-            self.n -= 1
-            on_result(i, e)
-        super().evaluate(X, counted)
-
-
 def nudged(store: FakeStore, ulps: int = 1, generations: tuple[int, ...] | None = None) -> None:
     """The stored designs (of `generations`, or all) moved by `ulps` in their last bits,
     alternately up and down."""
@@ -86,7 +70,7 @@ def test_a_generation_left_unfinished_on_another_cpu_is_finished_without_simulat
     with pytest.raises(Killed):  # killed after 5 of generation 4's 16 evaluations
         optimise(STUDY, FakeRunner(PROBLEM), SETTINGS, store, on_generation=killed_after(3))
     with pytest.raises(Killed):
-        optimise(STUDY, KilledRunner(5), SETTINGS, store)
+        optimise(STUDY, FakeRunner(PROBLEM, kill_after=5), SETTINGS, store)
     assert len(store.rows) == 3 * 16 + 5
     # its state after generation 3 (pickled with the store's bytes) is read here, where the
     # offspring of generation 4 come out an ulp or two off those computed there
