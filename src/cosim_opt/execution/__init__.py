@@ -15,7 +15,7 @@ def make_runner(study: Study, fmu: str | Path, *, workers: int, dask: str | None
     dask: that scheduler's cluster."""
     if dask:
         from cosim_opt.execution.cluster import DaskRunner  # distributed is an optional dependency
-        return DaskRunner(study, fmu, dask)
+        return DaskRunner(study, fmu, dask, timeout_s=timeout_s)
     if workers <= 0:
         return SerialRunner(study, fmu, evaluator)
     return ProcessRunner(study, fmu, workers, timeout_s=timeout_s)

@@ -1,12 +1,19 @@
 """The Dask runner: evaluate on an existing dask.distributed cluster.
 
 Imported only for `--dask` (distributed is an optional dependency: cosim-opt[dask]).
+
+Each Dask worker simulates in a child process of its own, a local worker (local.ProcessRunner)
+that it supervises as a local run does: a design that takes longer than the study's timeout_s
+has its child killed and replaced and is stored as a timeout; the rest of its batch goes on. Dask
+itself cannot stop a running task, and restarting the whole Dask worker would lose its batch's
+finished designs with it.
 """
 from __future__ import annotations
 
 import hashlib
 import json
-import os
+import multiprocessing
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -16,12 +23,11 @@ import numpy as np
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
-from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import process_folder
-from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
+from cosim_opt.execution.local import ProcessRunner
 from cosim_opt.execution.termination import raise_if_interrupted
-from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, lost_result, run_job
+from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, lost_result
 from cosim_opt.problem.study import Study
 
 try:
@@ -32,11 +38,12 @@ except ImportError:
     raise CosimOptError("--dask needs the 'distributed' package: pip install 'cosim-opt[dask]'") from None
 
 
-# Per Dask worker process: the FMU files installed by the plugin (sha256 -> path), and open
-# evaluators keyed by everything their answer depends on (FMU sha256, the study's problem).
+# Per Dask worker process: the FMU files installed by the plugin (sha256 -> path), and the one-child
+# runners that simulate, keyed by everything their answer depends on (FMU sha256, the study's
+# problem) and their timeout.
 _dask_fmus: dict[str, Path] = {}
-_dask_evaluators: dict[tuple[str, str], Evaluator] = {}
-_dask_lock = threading.Lock()  # one FMU instance per worker process: its threads take turns
+_dask_runners: dict[tuple[str, str, float], ProcessRunner] = {}
+_dask_lock = threading.Lock()  # one simulating child per worker process: its threads take turns
 
 
 def problem_key(study: Study) -> str:
@@ -52,40 +59,50 @@ class FmuPlugin(WorkerPlugin):
 
     idempotent = True
 
-    def __init__(self, data: bytes, sha256: str, suffix: str = ".fmu") -> None:
-        """suffix: the file's, which tells an FMU (.fmu) from a system (.ssp)."""
-        self.data, self.sha256, self.suffix = data, sha256, suffix
+    def __init__(self, data: bytes, sha256: str, filename: str) -> None:
+        """filename: the file's own name, which the failures of its designs name, and whose
+        suffix tells an FMU (.fmu) from a system (.ssp)."""
+        self.data, self.sha256, self.filename = data, sha256, filename
         self.name = f"cosim-opt-fmu-{sha256[:16]}"
 
     def setup(self, worker: object = None) -> None:
         # in this process's unpacking folder: removed at exit, or by the next process if this one is killed
-        path = process_folder() / f"{self.sha256}{self.suffix}"
+        path = process_folder() / self.sha256 / self.filename
         if not path.exists():
-            partial = path.with_suffix(".partial")
+            path.parent.mkdir(exist_ok=True)
+            partial = path.with_name(".partial")
             partial.write_bytes(self.data)
             partial.replace(path)
         _dask_fmus[self.sha256] = path
 
     def teardown(self, worker: object = None) -> None:
         path = _dask_fmus.pop(self.sha256, None)
-        for key in [k for k in _dask_evaluators if k[0] == self.sha256]:
-            _dask_evaluators.pop(key).close()
+        for key in [k for k in _dask_runners if k[0] == self.sha256]:
+            _dask_runners.pop(key).close()
         if path is not None:
-            path.unlink(missing_ok=True)
+            shutil.rmtree(path.parent, ignore_errors=True)
 
 
-def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, sha256: str,
-                   key: str) -> list[tuple[int, Evaluation | DesignResponses | None]]:
+def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, sha256: str, key: str,
+                   timeout_s: float) -> list[tuple[int, Evaluation | DesignResponses | None]]:
     with _dask_lock:
-        evaluator = _dask_evaluators.get((sha256, key))
-        if evaluator is None:
+        runner = _dask_runners.get((sha256, key, timeout_s))
+        if runner is None:
             path = _dask_fmus.get(sha256)
             if path is None:
                 raise CosimOptError(f"the FMU {sha256[:12]}... is not installed on this Dask worker")
-            contained_process()  # a crash costs this Dask worker only: its nanny starts another
-            evaluator = _dask_evaluators[(sha256, key)] = Evaluator(study, path)
-        name = f"dask pid {os.getpid()}"
-        return [(index, run_job(job, evaluator, x, name)) for index, x in batch]
+            # a nanny starts its worker as a daemonic process, which multiprocessing forbids to have
+            # children; this one's child is daemonic and ends with it, however it ends (local._worker_main)
+            multiprocessing.current_process().daemon = False
+            runner = _dask_runners[(sha256, key, timeout_s)] = ProcessRunner(study, path, 1, timeout_s=timeout_s)
+        answers: dict[int, Evaluation | DesignResponses | None] = {}
+        run = runner.responses if job == "responses" else runner.evaluate  # the Dask runner does not stream
+        try:
+            run(np.array([x for _, x in batch]), lambda row, answer: answers.__setitem__(batch[row][0], answer))
+        except BaseException:
+            _dask_runners.pop((sha256, key, timeout_s)).close()  # a child that cannot start: none kept
+            raise
+        return list(answers.items())
 
 
 class DaskRunner:
@@ -94,21 +111,23 @@ class DaskRunner:
     The FMU reaches every worker through a worker plugin, so no worker holds data that
     others need: any worker may die at any moment. A batch lost with its worker is
     submitted again; a batch that kills workers repeatedly is split, and a design that
-    does so on its own is stored as failed. A cluster without any worker for
+    does so on its own is stored as failed. A design that takes longer than `timeout_s` is
+    stopped on its worker and stored as a timeout. A cluster without any worker for
     `no_worker_timeout_s` ends the run (resumable once workers are back).
     """
 
     name = "dask"
 
-    def __init__(self, study: Study, fmu: str | Path, address: str, *, batch_size: int | None = None,
-                 start_timeout_s: float = 30.0, no_worker_timeout_s: float = 300.0) -> None:
+    def __init__(self, study: Study, fmu: str | Path, address: str, *, timeout_s: float = 60.0,
+                 batch_size: int | None = None, start_timeout_s: float = 30.0,
+                 no_worker_timeout_s: float = 300.0) -> None:
         if Path(fmu).suffix.lower() == ".ssd":
             raise CosimOptError(f"{fmu}: a Dask cluster gets the model as one file; pack the .ssd with its FMUs "
                                 "into an .ssp archive (SystemStructure.ssd at its root, the FMUs under resources/)")
         data = Path(fmu).read_bytes()
         self.study, self.address = study, address
         self.sha256, self.key = hashlib.sha256(data).hexdigest(), problem_key(study)
-        self.batch_size, self.no_worker_timeout_s = batch_size, no_worker_timeout_s
+        self.timeout_s, self.batch_size, self.no_worker_timeout_s = timeout_s, batch_size, no_worker_timeout_s
         try:
             self.client = Client(address, timeout="20s")
         except Exception as e:
@@ -119,7 +138,7 @@ class DaskRunner:
             self.client.close()
             raise CosimOptError(f"the Dask scheduler at {address} has no worker (waited {start_timeout_s:g} s): "
                                 f"start some with 'dask worker {address} --nthreads 1'") from None
-        self.client.register_plugin(FmuPlugin(data, self.sha256, Path(fmu).suffix.lower()))
+        self.client.register_plugin(FmuPlugin(data, self.sha256, Path(fmu).name))
         # each worker builds (or not) its own compiled loop: this machine's view, said as such
         self.loop_info: dict[str, Any] = {**loop_info_for(fmu, study.simulation.master), "loop": "chosen on each Dask worker",
                                           "reason": None}
@@ -132,7 +151,8 @@ class DaskRunner:
             return 0
 
     def _submit(self, job: Job, batch: list[tuple[int, np.ndarray]]) -> Any:
-        return self.client.submit(_dask_evaluate, job, batch, self.study, self.sha256, self.key, pure=False)
+        return self.client.submit(_dask_evaluate, job, batch, self.study, self.sha256, self.key, self.timeout_s,
+                                  pure=False)
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         self._run("evaluate", X, on_result)

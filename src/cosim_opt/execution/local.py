@@ -13,8 +13,8 @@ Every runner calls `on_result(index, evaluation)` as soon as a design is done, s
 store can save it at once, and says through `loop_info` which co-simulation loop simulates.
 
 Workers leave interrupts to their parent (which stops them through their pipe) and exit
-quietly when it goes away; each unpacks the FMU in its own folder (fmi.scratch), which a
-killed worker's successor removes.
+quietly when it goes away, even mid-simulation; each unpacks the FMU in its own folder
+(fmi.scratch), which a killed worker's successor removes.
 """
 from __future__ import annotations
 
@@ -85,6 +85,7 @@ class SerialRunner:
 def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
     """A worker: open the FMU once, then do jobs on batches of designs, sending each result at once."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
+    _end_with_parent()
     contained_process()  # a crash here costs only this worker: no pre-flight child
     name = f"pid {os.getpid()}"
     evaluator = None
@@ -107,6 +108,19 @@ def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
     finally:
         if evaluator is not None:
             evaluator.close()
+
+
+def _end_with_parent() -> None:
+    """Exit as soon as the parent process is gone, even in the middle of a design: a parent
+    killed outright (a Dask worker by its nanny, a run by SIGKILL) never stops its workers,
+    and one that hangs would otherwise simulate for ever."""
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        def watch() -> None:
+            wait([parent.sentinel])
+            os._exit(0)
+
+        threading.Thread(target=watch, name="end with parent", daemon=True).start()
 
 
 @dataclass
