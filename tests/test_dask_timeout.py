@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from cosim_opt.problem.study import load_study
+from cosim_opt.problem.study_file import load_study
 
 pytestmark = pytest.mark.slow
 
