@@ -20,7 +20,8 @@ from cosim_opt.problem.evaluator import Evaluator, Response, grid_of
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import fmu_summary, variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
-from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
+from cosim_opt.fmi.loop_info import FMU_LOGGING
+from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
 from cosim_opt.problem.checks import override_problems, signal_warnings, unfed_inputs_note
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.parameter_sets import fmu_units, in_fmu_units, read_parameter_set

@@ -53,7 +53,7 @@ class RunMeta:
     converged: bool = False
     heartbeat: float | None = None
     hv_scale: list[float] | None = None  # the hypervolume's fixed normalisation, once set
-    loop: dict[str, Any] | None = None  # the co-simulation loop of the last session (fmi.runner.loop_info_of)
+    loop: dict[str, Any] | None = None  # the co-simulation loop of the last session (fmi.loop_info.loop_info_for)
     # the run's result as it finished (campaigns.optimisation.run_result): the digest of the
     # store's evaluations then (RunStore.evaluations_mark), the population size, and the
     # members' design vectors in order

@@ -59,7 +59,7 @@ class SerialRunner:
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        """fmi.runner.loop_info_of: the loop this process simulates with."""
+        """fmi.loop_info.loop_info_for: the loop this process simulates with."""
         return self.evaluator.runner.loop_info
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
@@ -152,7 +152,7 @@ class ProcessRunner:
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        """fmi.runner.loop_info_of: the loop the workers simulate with (same machine, same code)."""
+        """fmi.loop_info.loop_info_for: the loop the workers simulate with (same machine, same code)."""
         if self._loop_info is None:
             self._loop_info = loop_info_for(self.fmu, self.study.simulation.master)
         return self._loop_info

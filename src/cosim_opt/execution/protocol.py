@@ -44,7 +44,7 @@ class Runner(Protocol):
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        """Which co-simulation loop simulates, and why (fmi.runner.loop_info_of)."""
+        """Which co-simulation loop simulates, and why (fmi.loop_info.loop_info_for)."""
         ...
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:

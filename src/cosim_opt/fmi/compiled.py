@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence, cast
 import numpy as np
 
 from cosim_opt.fmi.plan import (CALLS, DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, TERMINATED,
-                                StepPlan, Terminated, step_failure)
+                                StepPlan, StopRequested, step_failure)
 from cosim_opt.fmi.system_loop import ComponentFailed, SystemPlan
 
 
@@ -195,7 +195,7 @@ def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndar
             raise ValueError(f"{function}: {name} has the shape {values[name].shape}, not {shape}")
     status = getattr(library, function)(*c_arguments(function, values))
     if status == TERMINATED:
-        raise Terminated(float(stopped_at[0]), FMI3_ASKED)
+        raise StopRequested(float(stopped_at[0]), FMI3_ASKED)
     if status > 1:
         raise step_failure(fmu, plan, int(which[0]), int(where[0]), status)
 
@@ -237,6 +237,6 @@ def run_compiled_system_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: Sy
     if status == 0:
         return
     failed = comps[int(who[0])]
-    error: Exception = Terminated(float(stopped_at[0]), FMI3_ASKED) if status == TERMINATED else \
+    error: Exception = StopRequested(float(stopped_at[0]), FMI3_ASKED) if status == TERMINATED else \
         step_failure(fmus[int(who[0])], failed, int(which[0]), int(where[0]), status)
     raise ComponentFailed(failed.name, error)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from cosim_opt.fmi.model import Grid, ModelDescription
-from cosim_opt.fmi.plan import Terminated
+from cosim_opt.fmi.plan import StopRequested
 
 SOLVER = "CVode"
 RELATIVE_TOLERANCE = 1e-6
@@ -43,7 +43,7 @@ def constant_inputs(model_description: ModelDescription, inputs: dict[str, np.nd
 def simulate_model_exchange(unzipdir: Path, model_description: ModelDescription, *, grid: Grid,
                             start_values: dict[str, Any], inputs: dict[str, np.ndarray], outputs: list[str],
                             logger: Any, debug_logging: bool) -> np.ndarray:
-    """The outputs at grid.output_times, shape (n, len(outputs)); Terminated where the FMU asked
+    """The outputs at grid.output_times, shape (n, len(outputs)); StopRequested where the FMU asked
     to stop before the end; FMPy's exceptions propagate."""
     from fmpy import simulate_fmu
     constant = constant_inputs(model_description, inputs)
@@ -62,7 +62,7 @@ def simulate_model_exchange(unzipdir: Path, model_description: ModelDescription,
                           debug_logging=debug_logging)
     times = grid.output_times
     if result["time"][-1] < grid.stop_time_s - 1e-9 * max(1.0, grid.stop_time_s):  # FMPy stops where the FMU asks
-        raise Terminated(float(result["time"][-1]), "its model exchange interface set terminateSimulation")
+        raise StopRequested(float(result["time"][-1]), "its model exchange interface set terminateSimulation")
     # the output points are among FMPy's rows (with the events', recorded to see where it stopped)
     return np.column_stack([np.interp(times, result["time"], result[name]) for name in outputs]) if outputs \
         else np.zeros((times.size, 0))

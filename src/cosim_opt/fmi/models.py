@@ -3,12 +3,14 @@ layers above open, read and describe either the same way."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
+from cosim_opt.fmi.loop_info import loop_info_for
 from cosim_opt.fmi.model import Variable, describe_fmu, read_variables
-from cosim_opt.fmi.runner import FmuRunner, loop_info_of
-from cosim_opt.fmi.system import is_system, read_system
-from cosim_opt.fmi.system_runner import MASTERS, SystemRunner, system_loop_info
+from cosim_opt.fmi.runner import FmuRunner
+from cosim_opt.fmi.system import MASTERS, is_system, read_system
+from cosim_opt.fmi.system_runner import SystemRunner
+
+__all__ = ["ModelRunner", "open_runner", "variables_of", "loop_info_for"]
 
 ModelRunner = FmuRunner | SystemRunner
 
@@ -28,17 +30,5 @@ def variables_of(path: str | Path) -> tuple[dict[str, Variable], set[str]]:
     system = read_system(path)
     try:
         return system.variables, set(system.sources())
-    finally:
-        system.close()
-
-
-def loop_info_for(path: str | Path, master: str | None = None) -> dict[str, Any]:
-    """Which loop simulates this FMU or system in this process (fmi.runner.loop_info_of), without
-    instantiating it; for a system, the components in stepping order too."""
-    if not is_system(path):
-        return loop_info_of(describe_fmu(path))
-    system = read_system(path)
-    try:
-        return system_loop_info(system, master)
     finally:
         system.close()

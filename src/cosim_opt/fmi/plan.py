@@ -110,7 +110,7 @@ class CallFailed(Exception):
                          f"at t = {self.time_s} s")
 
 
-class Terminated(Exception):
+class StopRequested(Exception):
     """The FMU asked to stop the simulation (FMI 2 fmi2Terminated, FMI 3 terminateSimulation)."""
 
     def __init__(self, time_s: float, how: str) -> None:
@@ -134,7 +134,7 @@ def step_failure(fmu: Any, plan: CallSite, call: int, point: int, status: int) -
             stop = False
         if stop:
             try:
-                return Terminated(float(fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME)), FMI2_ASKED)
+                return StopRequested(float(fmu.getRealStatus(FMI2_LAST_SUCCESSFUL_TIME)), FMI2_ASKED)
             except Exception:
-                return Terminated(float(plan.grid.times[point]), FMI2_ASKED)
+                return StopRequested(float(plan.grid.times[point]), FMI2_ASKED)
     return CallFailed(plan, call, point, status)

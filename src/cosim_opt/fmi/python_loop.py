@@ -9,7 +9,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cosim_opt.fmi.plan import (DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, CallFailed, StepPlan,
-                                Terminated, step_failure)
+                                StopRequested, step_failure)
 
 
 def _setter(fmu: Any, plan: StepPlan) -> Callable[[list[float]], Any]:
@@ -81,7 +81,7 @@ def run_python_loop(fmu: Any, plan: StepPlan, Y: np.ndarray) -> None:
         if step3 is not None:
             status, terminate, last = step3(t[k], h)
             if terminate and status <= 2:  # as master.c: a stop asked with OK, warning or discard
-                raise Terminated(last, FMI3_ASKED)
+                raise StopRequested(last, FMI3_ASKED)
             if status > 1:
                 raise CallFailed(plan, DO_STEP, k, status)
         else:

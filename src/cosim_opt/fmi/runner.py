@@ -18,7 +18,6 @@ turns it on, for a failed design's full log.
 """
 from __future__ import annotations
 
-import os
 import re
 import warnings
 from collections.abc import Mapping, Sequence
@@ -31,77 +30,18 @@ from cosim_opt.errors import FmuError, SimulationError
 from cosim_opt.fmi.compiled import compiled_loop, covers, run_compiled_loop
 from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnable, describe_fmu, is_model_exchange,
                                  range_problem, read_variables, step_problem)
+from cosim_opt.fmi.loop_info import FMU_LOGGING, fmu_logging_requested, loop_info_for
 from cosim_opt.fmi.model_exchange import SOLVER, simulate_model_exchange
-from cosim_opt.fmi.plan import CallFailed, Terminated, plan_steps, status_label
+from cosim_opt.fmi.plan import CallFailed, StopRequested, plan_steps, status_label
 from cosim_opt.fmi.preflight import check_first_load
 from cosim_opt.fmi.python_loop import run_python_loop
 from cosim_opt.fmi.scratch import discard, unpack
 
-__all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "read_variables", "loop_line",
-           "loop_info_of", "fmu_logging_requested"]
+__all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "read_variables", "FMU_LOGGING",
+           "fmu_logging_requested"]
 
 LOG_KEPT = 50  # messages kept per simulation, the newest
 PROBLEM_CATEGORY = re.compile("warning|discard|error|fatal", re.IGNORECASE)  # e.g. logStatusError
-MODEL_EXCHANGE_REASON = "model exchange only"
-FMU_LOGGING = "COSIM_OPT_FMU_LOGGING"  # set (not "0"): instantiate FMUs with debug logging on
-
-
-def fmu_logging_requested() -> bool:
-    """Whether this process (and the workers it starts, which inherit it) should log FMUs fully."""
-    return os.environ.get(FMU_LOGGING, "") not in ("", "0")
-
-
-def loop_line(info: dict[str, Any], feeds: Mapping[str, Sequence[str]] | None = None) -> str:
-    """FmuRunner.loop_info in words, e.g. 'compiled loop, FMI 2.0, inputs as quadratics (derivatives 1, 2)'.
-
-    feeds: each FMU input a study feeds -> the FMU inputs that take its slope (and curvature),
-    none where the FMU gets the input alone; the line then says what each input gets (None: the
-    inputs, unnamed, as the FMU takes them)."""
-    loop = {"compiled": "compiled loop", "python": f"Python loop ({info['reason']})"}.get(info["loop"], info["loop"])
-    order = info["input_derivatives"]
-    alone = {0: "held across each step", 1: "as ramps (derivative 1)", 2: "as quadratics (derivatives 1, 2)"}[order]
-    if (info.get("reason") or "").startswith(MODEL_EXCHANGE_REASON):
-        alone = "interpolated by FMPy"
-    inputs = f"inputs {alone}" if feeds is None else _fed_inputs(feeds, alone)
-    logging = ", FMU debug logging on" if info["fmu_logging"] else ""
-    system = f"system of {', '.join(info['components'])} ({info['master']}), " if info.get("components") else ""
-    return f"{system}{loop}, FMI {info['fmi_version']}, {inputs}{logging}"
-
-
-def _fed_inputs(feeds: Mapping[str, Sequence[str]], alone: str) -> str:
-    """What each fed input gets, grouped: through its slope and curvature inputs, through its
-    slope input, or by itself (`alone`: held, or as the loop sends its derivatives)."""
-    groups = [(2, "as quadratics across each step through {} slope and curvature input"),
-              (1, "as ramps across each step through {} slope input"), (0, alone)]
-    parts = []
-    for count, how in groups:
-        names = [name for name, carriers in feeds.items() if len(carriers) == count]
-        carriers = [c for name in names for c in feeds[name]]
-        if names:
-            whose = "their" if len(names) > 1 else "its"
-            which = f"{'s' if len(carriers) > 1 else ''} {', '.join(carriers)}" if carriers else ""
-            parts.append(f"{', '.join(names)} {how.format(whose)}{which}")
-    return "; ".join(parts) or "no inputs"
-
-
-def loop_info_of(model_description: ModelDescription, *, compiled: bool = True, second_order: bool = True,
-                 fmu_logging: bool | None = None) -> dict[str, Any]:
-    """Which loop simulates an FMU of this description in this process, for provenance.json:
-    loop 'compiled' | 'python'; reason (why Python, else None); fmi_version; input_derivatives
-    (the order an FMU that interpolates inputs is sent: 0 none, 1 ramps, 2 quadratics);
-    fmu_logging (debug logging on). Without an instance: what a runner here will do."""
-    library, why_not = compiled_loop() if compiled else (None, "asked for")
-    if is_model_exchange(model_description):
-        library, why_not = None, f"{MODEL_EXCHANGE_REASON}: FMPy's {SOLVER} solver integrates it"
-    elif model_description.fmiVersion == "1.0":
-        library, why_not = None, "FMI 1.0: the compiled loop covers FMI 2 and 3"
-    interpolates = model_description.fmiVersion == "2.0" and not is_model_exchange(model_description) \
-        and bool(model_description.coSimulation.canInterpolateInputs)
-    return {"loop": "compiled" if library is not None else "python",
-            "reason": None if library is not None else why_not,
-            "fmi_version": model_description.fmiVersion,
-            "input_derivatives": 0 if not interpolates else 2 if second_order else 1,
-            "fmu_logging": fmu_logging_requested() if fmu_logging is None else fmu_logging}
 
 
 class FmuRunner:
@@ -144,8 +84,8 @@ class FmuRunner:
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        """Which loop simulates and how (see loop_info_of), as this runner has found it."""
-        info = loop_info_of(self.model_description, compiled=self.use_compiled_loop,
+        """Which loop simulates and how (see loop_info_for), as this runner has found it."""
+        info = loop_info_for(self.model_description, compiled=self.use_compiled_loop,
                             second_order=self.second_order_inputs, fmu_logging=self.debug_logging)
         if self._python_reason is not None:
             info.update(loop="python", reason=self._python_reason)
@@ -276,7 +216,7 @@ class FmuRunner:
                               "across each step (first derivatives only)", RuntimeWarning, stacklevel=2)
                 return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
                                      input_rates=input_rates)
-            if isinstance(e, Terminated):
+            if isinstance(e, StopRequested):
                 raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self.problem_log(),
                                       time_s=e.time_s) from None
             status = getattr(e, "status", None)
@@ -331,7 +271,7 @@ class FmuRunner:
             Y = simulate_model_exchange(self._unzipdir, self.model_description, grid=grid, start_values=parameters,
                                         inputs=inputs, outputs=outputs, logger=self._logger,
                                         debug_logging=self.debug_logging)
-        except Terminated as e:
+        except StopRequested as e:
             raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self.problem_log(),
                                   time_s=e.time_s) from None
         except Exception as e:  # FMPy's CVODE or an FMI call of the FMU

@@ -37,6 +37,7 @@ from cosim_opt.fmi.system_connectors import (IDENTITY, Connector, Declarations, 
 from cosim_opt.fmi.units import Unit, fmu_units
 
 SYSTEM_SUFFIXES = (".ssp", ".ssd")
+MASTERS = ("gauss-seidel", "jacobi")  # how a system's components are stepped together: the first is the default
 REAL_TYPES = ("Real", "Float64")  # what a connection of this master carries (FMI 2 Real = FMI 3 Float64)
 
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from cosim_opt.fmi.model import Grid
 from cosim_opt.fmi.plan import (DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, CallFailed,
-                                Terminated, step_failure)
+                                StopRequested, step_failure)
 
 EXTERNAL, PAST, FRESH = 0, 1, 2
 
@@ -184,7 +184,7 @@ def run_python_system_loop(fmus: Sequence[Any], plan: SystemPlan) -> None:
         for fmu, c, step3 in zip(fmus, plan.components, steps3):
             try:
                 _step(fmu, c, plan, k, t[k], h, step3)
-            except (CallFailed, Terminated) as e:
+            except (CallFailed, StopRequested) as e:
                 raise ComponentFailed(c.name, e) from None
 
 
@@ -218,7 +218,7 @@ def _step(fmu: Any, c: ComponentPlan, plan: SystemPlan, k: int, t: float, h: flo
     if step3 is not None:
         status, terminate, stopped_at = step3(t, h)
         if terminate and status <= 2:
-            raise Terminated(stopped_at, FMI3_ASKED)
+            raise StopRequested(stopped_at, FMI3_ASKED)
         if status > 1:
             raise CallFailed(c, DO_STEP, k, status)
     else:

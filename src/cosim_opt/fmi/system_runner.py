@@ -22,29 +22,12 @@ import numpy as np
 from cosim_opt.errors import FmuError, SimulationError, SystemDescriptionError
 from cosim_opt.fmi.compiled import compiled_loop, run_compiled_system_loop
 from cosim_opt.fmi.model import Grid, Variable, step_problem
-from cosim_opt.fmi.plan import CallFailed, Terminated, status_label
-from cosim_opt.fmi.runner import FmuRunner, fmu_logging_requested
-from cosim_opt.fmi.system import Component, System, read_system, split_name, system_problems
+from cosim_opt.fmi.plan import CallFailed, StopRequested, status_label
+from cosim_opt.fmi.loop_info import fmu_logging_requested, loop_info_for
+from cosim_opt.fmi.runner import FmuRunner
+from cosim_opt.fmi.system import MASTERS, Component, System, read_system, split_name, system_problems
 from cosim_opt.fmi.system_loop import (EXTERNAL, FRESH, PAST, ComponentFailed, SystemPlan, Wiring, converted,
                                        plan_system, run_python_system_loop)
-
-MASTERS = ("gauss-seidel", "jacobi")
-
-
-def system_loop_info(system: System, master: str | None = None, *, compiled: bool = True,
-                     second_order: dict[str, bool] | None = None, fmu_logging: bool | None = None) -> dict[str, Any]:
-    """As fmi.runner.loop_info_of, for a system: the loop, its FMI versions, the lowest input
-    derivative order a component gets (second_order: per component, False where refused), and
-    the master with the stepping order."""
-    library, why_not = compiled_loop() if compiled else (None, "asked for")
-    orders = [2 if (second_order or {}).get(c.name, True) else 1 for c in system.components.values()
-              if c.interpolates_inputs]
-    return {"loop": "compiled" if library is not None else "python", "reason": None if library is not None else why_not,
-            "fmi_version": " and ".join(sorted({c.model_description.fmiVersion for c in system.components.values()})),
-            "input_derivatives": min(orders) if orders else 0,
-            "fmu_logging": fmu_logging_requested() if fmu_logging is None else fmu_logging,
-            "master": master or MASTERS[0], "components": system.order()}
-
 
 class SystemRunner:
     """A system of FMUs, opened once per process and reset per simulation."""
@@ -90,7 +73,7 @@ class SystemRunner:
 
     @property
     def loop_info(self) -> dict[str, Any]:
-        info = system_loop_info(self.system, self.master, compiled=self.use_compiled_loop,
+        info = loop_info_for(self.system, self.master, compiled=self.use_compiled_loop,
                                 second_order=self.second_order, fmu_logging=self.debug_logging)
         if self._python_reason is not None:
             info.update(loop="python", reason=self._python_reason)
@@ -246,7 +229,7 @@ class SystemRunner:
                           stacklevel=3)
             return self.simulate(**again)
         where = f"component {component} ({self.components[component].fmu.name})" if component else self.path.name
-        if isinstance(error, Terminated):
+        if isinstance(error, StopRequested):
             raise SimulationError(f"simulation of {self.path.name} stopped early: {where}: {error}", log,
                                   time_s=error.time_s) from None
         status = getattr(error, "status", None)

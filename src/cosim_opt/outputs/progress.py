@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import TextIO
 
 from cosim_opt.execution.protocol import Runner
-from cosim_opt.fmi.runner import loop_line
+from cosim_opt.fmi.loop_info import loop_info_line
 from cosim_opt.optimisers.settings import Settings
 from cosim_opt.problem.records import Generation
 from cosim_opt.problem.study import Study
@@ -26,7 +26,7 @@ class Progress:
         """Called once the study is checked and the runner is up."""
         self.runner = runner
         feeds = {inp.input: inp.fed()[1:] for case in self.study.cases() for inp in case.signals()}
-        loop = f"; {loop_line(runner.loop_info, feeds)}" if runner.loop_info else ""
+        loop = f"; {loop_info_line(runner.loop_info, feeds)}" if runner.loop_info else ""
         print(f"study '{self.study.name}': {len(self.study.design_variables)} design variables, "
               f"{len(self.study.objectives)} objectives; writing {run_dir}/; runner: {runner.name}, "
               f"{runner.live_workers} live workers{loop}", file=self.stream or sys.stderr, flush=True)
