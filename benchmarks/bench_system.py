@@ -6,7 +6,7 @@
         compiled loop (an FmuRunner each, its inputs the signals recorded from a system run of
         that design, as values with first and second derivatives, as the system gives them),
     (b) the system through the compiled master (master.c's run_system), the default,
-    (c) the system through the Python reference loop (fmi/system_loop.py),
+    (c) the system through the Python reference loop (fmi/python_loop.py),
     (d) the evaluator over the system (what a study pays per design: (b) and the metrics).
 
 Medians (min-max) of interleaved rounds; ratios paired per round.

@@ -88,38 +88,46 @@ def test_a_native_fmi3_fmu_runs_in_the_compiled_loop_as_in_the_python_loop(nativ
     assert "planted FMI 3 error" in str(e.value)
 
 
-def fmi3_values(**changes):
+def system_values(**changes):
+    """run_system's named values for one FMI 3 component: one input fed, two outputs read."""
     n = 10
-    values = dict(component=1, set_real=2, do_step=3, get_real=4, in_vr=np.zeros(1, np.uint32),
-                  U=np.zeros((n + 1, 1)), changed=np.ones(n + 1, np.uint8), out_vr=np.zeros(2, np.uint32),
-                  Y=np.zeros((n + 1, 2)), every=1, n_steps=n, t=np.arange(n + 1) * 0.1, h=0.1,
-                  where=np.zeros(1, np.int32), which=np.zeros(1, np.int32), stopped_at=np.zeros(1))
+    i32, u32 = np.int32, np.uint32
+    values = dict(component=np.ones(1, np.uintp), version=np.full(1, 3, i32), set_real=np.full(1, 2, np.uintp),
+                  set_derivatives=np.zeros(1, np.uintp), do_step=np.full(1, 3, np.uintp),
+                  get_real=np.full(1, 4, np.uintp), interp=np.zeros(1, i32), in_start=np.array([0, 1], i32),
+                  in_vr=np.zeros(1, u32), in_sig=np.zeros(1, i32), in_kind=np.zeros(1, i32), in_der=np.zeros(1, np.uint8),
+                  changed=np.ones(n + 1, np.uint8), every=np.ones(1, i32), out_start=np.array([0, 2], i32),
+                  out_vr=np.array([1, 2], u32), out_sig=np.array([1, 2], i32), ref_start=np.zeros(2, i32),
+                  ref_vr=np.zeros(0, u32), ref_sig=np.zeros(0, i32), in_gain=np.ones(1), in_offset=np.zeros(1),
+                  S=np.zeros((n + 1, 3)), D1=np.zeros((n + 1, 1)), D2=np.zeros((n + 1, 1)), n_ext=1, n_sig=3,
+                  n_steps=n, t=np.arange(n + 1) * 0.1, h=0.1, who=np.zeros(1, i32), where=np.zeros(1, i32),
+                  which=np.zeros(1, i32), stopped_at=np.zeros(1))
     values.update(changes)
     return {k: v for k, v in values.items() if v is not None}
 
 
 def test_the_signature_table_turns_named_values_into_the_c_arguments():
-    args = compiled_module.c_arguments("run_fmi3", fmi3_values())
-    table = compiled_module.SIGNATURES["run_fmi3"]
-    assert len(args) == len(table) == 18  # master.c's run_fmi3 takes 18 parameters
+    args = compiled_module.c_arguments("run_system", system_values())
+    table = compiled_module.SIGNATURES["run_system"]
+    assert len(args) == len(table) == 35  # master.c's run_system takes 35 parameters
     by_name = {a.name: v for a, v in zip(table, args)}
-    assert by_name["n_in"] == 1 and by_name["n_out"] == 2  # sizes come from the arrays
+    assert by_name["n_comp"] == 1  # sizes come from the arrays
     assert by_name["h"] == 0.1 and by_name["n_steps"] == 10
-    values = fmi3_values()
-    values["U"].flags.writeable = False  # C only reads it: an array that cannot be written goes in too
-    addresses = compiled_module.c_arguments("run_fmi3", values)
+    values = system_values()
+    values["S"].flags.writeable = False  # an array that cannot be written goes in too
+    addresses = compiled_module.c_arguments("run_system", values)
     assert all(address == values[a.name].ctypes.data for a, address in zip(table, addresses) if a.dtype is not None)
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"U": np.zeros((11, 1), np.float32)}, "U must be a C-ordered float64 array, not float32 array"),
+    ({"S": np.zeros((11, 3), np.float32)}, "S must be a C-ordered float64 array, not float32 array"),
     ({"in_vr": [0]}, "in_vr must be a C-ordered uint32 array, not list"),
-    ({"Y": np.zeros((2, 11)).T}, "Y must be a C-ordered float64 array"),
+    ({"S": np.zeros((3, 11)).T}, "S must be a C-ordered float64 array"),
     ({"n_steps": 10.0}, "n_steps must be an int, not float"),
     ({"h": "0.1"}, "h must be a number, not str"),
     ({"get_real": None}, "missing get_real"),
-    ({"n_in": 1}, "unexpected n_in"),
+    ({"n_comp": 1}, "unexpected n_comp"),
 ])
 def test_a_wrong_argument_to_the_compiled_loop_is_a_python_error(change, message):
     with pytest.raises(TypeError, match=message):
-        compiled_module.c_arguments("run_fmi3", fmi3_values(**change))
+        compiled_module.c_arguments("run_system", system_values(**change))

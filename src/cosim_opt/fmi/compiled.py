@@ -14,8 +14,9 @@ from typing import Any, Mapping, Sequence, cast
 import numpy as np
 
 from cosim_opt.fmi.plan import (CALLS, DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, TERMINATED,
-                                StepPlan, StopRequested, step_failure)
-from cosim_opt.fmi.system_loop import ComponentFailed, SystemPlan
+                                ComponentFailed, StepPlan, StopRequested, step_failure)
+
+FMI1_REASON = "FMI 1.0: the compiled loop covers FMI 2 and 3"
 
 
 @dataclass(frozen=True)
@@ -38,27 +39,16 @@ def _size(name: str, of: str) -> Arg:
 
 
 _FUNCTION, _INT, _DOUBLE = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-_COMMON_TAIL = (_array("out_vr", np.uint32), _size("n_out", "out_vr"), _array("Y", np.float64),
-                Arg("every", _INT), Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE),
-                _array("where", np.int32), _array("which", np.int32))
 SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return int (0 or a status)
-    "run_fmi2": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("set_derivatives", _FUNCTION),
-                 Arg("do_step", _FUNCTION), Arg("get_real", _FUNCTION), _array("in_vr", np.uint32),
-                 _size("n_in", "in_vr"), _array("U", np.float64), _array("changed", np.uint8),
-                 _array("der_vr", np.uint32), _size("n_der", "der_vr"), _array("orders", np.int32),
-                 _array("D", np.float64), *_COMMON_TAIL),
-    "run_fmi3": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("do_step", _FUNCTION),
-                 Arg("get_real", _FUNCTION), _array("in_vr", np.uint32), _size("n_in", "in_vr"),
-                 _array("U", np.float64), _array("changed", np.uint8), *_COMMON_TAIL,
-                 _array("stopped_at", np.float64)),
     "run_system": (_array("component", np.uintp), _array("version", np.int32), _size("n_comp", "version"),
                    _array("set_real", np.uintp), _array("set_derivatives", np.uintp), _array("do_step", np.uintp),
                    _array("get_real", np.uintp), _array("interp", np.int32), _array("in_start", np.int32),
                    _array("in_vr", np.uint32), _array("in_sig", np.int32), _array("in_kind", np.int32),
+                   _array("in_der", np.uint8), _array("changed", np.uint8), _array("every", np.int32),
                    _array("out_start", np.int32), _array("out_vr", np.uint32), _array("out_sig", np.int32),
                    _array("ref_start", np.int32), _array("ref_vr", np.uint32), _array("ref_sig", np.int32),
                    _array("in_gain", np.float64), _array("in_offset", np.float64), _array("S", np.float64),
-                   _array("D1", np.float64), _array("D2", np.float64), Arg("n_sig", _INT),
+                   _array("D1", np.float64), _array("D2", np.float64), Arg("n_ext", _INT), Arg("n_sig", _INT),
                    Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE), _array("who", np.int32),
                    _array("where", np.int32), _array("which", np.int32), _array("stopped_at", np.float64)),
 }
@@ -166,72 +156,40 @@ def _addresses(fmu: Any, fmi3: bool) -> dict[str, int]:
 
 def covers(plan: StepPlan) -> str | None:
     """Why the compiled loop cannot run this plan (None: it can)."""
-    if plan.version == 1:
-        return "FMI 1.0: the compiled loop covers FMI 2 and 3"
-    if plan.float32_in.any() or plan.float32_out.any():
+    if any(c.version == 1 for c in plan.components):
+        return FMI1_REASON
+    if any(c.float32_in.any() or c.float32_out.any() for c in plan.components):
         return "Float32 inputs or outputs: the compiled loop sets and gets Float64 only"
     return None
 
 
-def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndarray) -> None:
-    """The whole stepping loop in C, the FMU's functions called by address; outputs into Y."""
-    set_real, set_derivatives, do_step, get_real = CALLS[plan.version]
-    address = _addresses(fmu, plan.fmi3)
-    where, which, stopped_at = np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1)
-    values: dict[str, Any] = dict(
-        component=fmu.component, set_real=address[set_real], do_step=address[do_step], get_real=address[get_real],
-        in_vr=plan.in_vr, U=plan.U, changed=plan.changed, out_vr=plan.out_vr, Y=Y, every=plan.grid.output_every,
-        n_steps=plan.grid.n_steps, t=plan.times, h=plan.grid.step_s, where=where, which=which)
-    if plan.fmi3:
-        values.update(stopped_at=stopped_at)
-    else:
-        values.update(set_derivatives=address[set_derivatives], der_vr=plan.der_vr, orders=plan.orders, D=plan.D)
-    function = "run_fmi3" if plan.fmi3 else "run_fmi2"
-    n = plan.grid.n_steps
-    shapes = {"U": (n + 1, plan.in_vr.size), "D": (n + 1, plan.der_vr.size), "changed": (n + 1,), "t": (n + 1,),
-              "Y": (n // plan.grid.output_every + 1, plan.out_vr.size)}
-    for name, shape in shapes.items():  # C reads and writes these by index: a short array would crash it
-        if name in values and values[name].shape != shape:
-            raise ValueError(f"{function}: {name} has the shape {values[name].shape}, not {shape}")
-    status = getattr(library, function)(*c_arguments(function, values))
-    if status == TERMINATED:
-        raise StopRequested(float(stopped_at[0]), FMI3_ASKED)
-    if status > 1:
-        raise step_failure(fmu, plan, int(which[0]), int(where[0]), status)
-
-
-def run_compiled_system_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: SystemPlan) -> None:
-    """A system's whole stepping loop in C (master.c's run_system); outputs into plan.S."""
+def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan) -> None:
+    """The whole stepping loop in C (master.c's run_system), the FMUs' functions called by address;
+    outputs into plan.S."""
     addresses = [_addresses(f, c.version == 3) for f, c in zip(fmus, plan.components)]
 
     def column(call: int) -> np.ndarray:
         return np.array([a.get(CALLS[c.version][call], 0) for a, c in zip(addresses, plan.components)], np.uintp)
 
-    def starts(sizes: list[int]) -> np.ndarray:
-        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
-
-    def joined(field: str, dtype: Any) -> np.ndarray:
-        return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in plan.components]), dtype=dtype)
-
     comps = plan.components
     who, where, which, stopped_at = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1, np.int32),
                                      np.zeros(1))
     n = plan.grid.n_steps
-    for name in ("S", "D1", "D2"):  # C reads and writes these by index: a short table would crash it
-        if getattr(plan, name).shape != (n + 1, len(plan.signals)) or not getattr(plan, name).flags.c_contiguous:
-            raise ValueError(f"run_system: {name} has the shape {getattr(plan, name).shape}, not "
-                             f"{(n + 1, len(plan.signals))} (C order)")
+    n_ext = plan.D1.shape[1]
+    for name, columns in (("S", len(plan.signals)), ("D1", n_ext), ("D2", n_ext)):  # C reads and writes these
+        table = getattr(plan, name)  # by index: a short table would crash it
+        if table.shape != (n + 1, columns) or not table.flags.c_contiguous:
+            raise ValueError(f"run_system: {name} has the shape {table.shape}, not {(n + 1, columns)} (C order)")
+    if any(changed.shape != (n + 1,) for changed in plan.changed):
+        raise ValueError(f"run_system: a component's changed has not {n + 1} points")
+    if not plan.layout.compiled:  # what depends on the names alone: made once per layout
+        plan.layout.compiled.update(_layout_arguments(plan))
     values: dict[str, Any] = dict(
-        component=np.array([f.component for f in fmus], np.uintp), version=np.array([c.version for c in comps], np.int32),
+        plan.layout.compiled, component=np.array([f.component for f in fmus], np.uintp),
         set_real=column(SET_INPUTS), set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP),
-        get_real=column(GET_OUTPUTS), interp=np.array([c.interpolation for c in comps], np.int32),
-        in_start=starts([c.in_vr.size for c in comps]), in_vr=joined("in_vr", np.uint32),
-        in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32),
-        out_start=starts([c.out_vr.size for c in comps]), out_vr=joined("out_vr", np.uint32),
-        out_sig=joined("out_signal", np.int32), ref_start=starts([c.refresh_vr.size for c in comps]),
-        ref_vr=joined("refresh_vr", np.uint32), ref_sig=joined("refresh_signal", np.int32),
-        in_gain=joined("in_gain", np.float64), in_offset=joined("in_offset", np.float64),
-        S=plan.S, D1=plan.D1, D2=plan.D2, n_sig=len(plan.signals),
+        get_real=column(GET_OUTPUTS),
+        changed=plan.changed[0] if len(comps) == 1 else np.concatenate(plan.changed),
+        S=plan.S, D1=plan.D1, D2=plan.D2, n_ext=n_ext, n_sig=len(plan.signals),
         n_steps=n, t=plan.times, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
     status = library.run_system(*c_arguments("run_system", values))
     if status == 0:
@@ -240,3 +198,24 @@ def run_compiled_system_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: Sy
     error: Exception = StopRequested(float(stopped_at[0]), FMI3_ASKED) if status == TERMINATED else \
         step_failure(fmus[int(who[0])], failed, int(which[0]), int(where[0]), status)
     raise ComponentFailed(failed.name, error)
+
+
+def _layout_arguments(plan: StepPlan) -> dict[str, Any]:
+    """run_system's arguments that depend on the plan's names alone (its layout)."""
+    comps = plan.components
+
+    def starts(sizes: list[int]) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
+
+    def joined(field: str, dtype: Any) -> np.ndarray:
+        return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in comps]), dtype=dtype)
+
+    return dict(
+        version=np.array([c.version for c in comps], np.int32), interp=np.array([c.interpolation for c in comps], np.int32),
+        in_start=starts([c.in_vr.size for c in comps]), in_vr=joined("in_vr", np.uint32),
+        in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32), in_der=joined("in_der", np.uint8),
+        every=np.array([c.every for c in comps], np.int32),
+        out_start=starts([c.out_vr.size for c in comps]), out_vr=joined("out_vr", np.uint32),
+        out_sig=joined("out_signal", np.int32), ref_start=starts([c.refresh_vr.size for c in comps]),
+        ref_vr=joined("refresh_vr", np.uint32), ref_sig=joined("refresh_signal", np.int32),
+        in_gain=joined("in_gain", np.float64), in_offset=joined("in_offset", np.float64))

@@ -7,13 +7,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cosim_opt.fmi.compiled import compiled_loop
+from cosim_opt.fmi.compiled import FMI1_REASON, compiled_loop
 from cosim_opt.fmi.model import ModelDescription, describe_fmu, is_model_exchange
 from cosim_opt.fmi.model_exchange import SOLVER
 from cosim_opt.fmi.system import MASTERS, System, is_system, read_system
 
 MODEL_EXCHANGE_REASON = "model exchange only"
-FMI1_REASON = "FMI 1.0: the compiled loop covers FMI 2 and 3"
 FMU_LOGGING = "COSIM_OPT_FMU_LOGGING"  # set (not "0"): instantiate FMUs with debug logging on
 
 
@@ -53,11 +52,11 @@ def loop_info_for(subject: str | Path | ModelDescription | System, master: str |
         library, why_not = None, FMI1_REASON
     orders = [2 if (second_order if isinstance(second_order, bool) else second_order.get(name, True)) else 1
               for name, d in descriptions.items() if _interpolates(d)]
-    info = {"loop": "compiled" if library is not None else "python",
-            "reason": None if library is not None else why_not,
-            "fmi_version": " and ".join(sorted({d.fmiVersion for d in descriptions.values()})),
-            "input_derivatives": min(orders) if orders else 0,
-            "fmu_logging": fmu_logging_requested() if fmu_logging is None else fmu_logging}
+    info: dict[str, Any] = {
+        "loop": "compiled" if library is not None else "python", "reason": None if library is not None else why_not,
+        "fmi_version": " and ".join(sorted({d.fmiVersion for d in descriptions.values()})),
+        "input_derivatives": min(orders) if orders else 0,
+        "fmu_logging": fmu_logging_requested() if fmu_logging is None else fmu_logging}
     if isinstance(subject, System):
         info.update(master=master or MASTERS[0], components=subject.order())
     return info

@@ -1,17 +1,26 @@
 /* cosim-opt's co-simulation master loop in C: the set-inputs / input-derivatives / do-step /
- * get-outputs sequence of one whole simulation, calling the FMU's own functions (whose
- * addresses fmpy's loaded library gives) with no Python between the steps. Compiled once per
- * machine with the system's C compiler (fmi/compiled.py, whose SIGNATURES table is the one
- * Python description of these two functions: change both together); the Python loop in
- * fmi/python_loop.py is the reference it is tested against and the fallback without a compiler.
+ * get-outputs sequence of one whole simulation of a system of components (a single FMU is a
+ * system of one), calling the FMUs' own functions (whose addresses fmpy's loaded libraries
+ * give) with no Python between the steps. Compiled once per machine with the system's C
+ * compiler (fmi/compiled.py, whose SIGNATURES table is the one Python description of run_system:
+ * change both together); the Python loop in fmi/python_loop.py is the reference it is tested
+ * against and the fallback without a compiler; fmi/plan.py describes the plan.
  *
- * Returns 0, or the first status > 1 (warning) with *where the step index and *which the
- * call that failed: 0 set inputs, 1 input derivatives, 2 do step, 3 get outputs; or, where an
- * FMI 3 FMU asks to stop (terminateSimulation), TERMINATED with *stopped_at its last
- * successful time. An FMI 2 fmi2Discard is returned as a failure: Python asks the FMU
- * (fmi2Terminated) whether it meant a stop, the same way for both loops (plan.step_failure). */
+ * Per step, each component in turn gets its inputs from the signal table S (external values
+ * and derivatives, or a connection's past or fresh values, interpolated or extrapolated as
+ * input_values does; a connection between two units as in_gain * value + in_offset, its
+ * derivatives times in_gain) where changed[k] says, the derivatives of the inputs in_der
+ * marks, steps, and writes its outputs into S's next row (every every-th step). Returns 0, or
+ * the first status > 1 (warning) with *who the component's index in the plan, *where the step
+ * index and *which the call that failed: 0 set inputs, 1 input derivatives, 2 do step, 3 get
+ * outputs; or, where an FMI 3 FMU asks to stop (terminateSimulation), TERMINATED with
+ * *stopped_at its last successful time. An FMI 2 fmi2Discard is returned as a failure: Python
+ * asks the FMU (fmi2Terminated) whether it meant a stop, the same way for both loops
+ * (plan.step_failure). */
 #include <stdbool.h>
 #include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
 
 typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
@@ -22,80 +31,18 @@ typedef int (*get_float64_t)(void *, const unsigned int *, size_t, double *, siz
 typedef int (*do_step3_t)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
 #define TERMINATED 100  /* plan.TERMINATED */
-#define FAIL(k, call) do { *where = (k); *which = (call); return s; } while (0)
-
-int run_fmi2(void *c, set_real_t set_real, set_derivatives_t set_derivatives, do_step2_t do_step,
-             get_real_t get_real, const unsigned int *in_vr, size_t n_in, const double *U,
-             const unsigned char *changed, const unsigned int *der_vr, size_t n_der, const int *orders,
-             const double *D, const unsigned int *out_vr, size_t n_out, double *Y, int every, int n_steps,
-             const double *t, double h, int *where, int *which)
-{
-    int s = get_real(c, out_vr, n_out, Y);
-    if (s > 1) FAIL(0, 3);
-    for (int k = 0; k < n_steps; k++) {
-        if (n_in && changed[k]) {
-            s = set_real(c, in_vr, n_in, U + (size_t)k * n_in);
-            if (s > 1) FAIL(k, 0);
-        }
-        if (n_der) {
-            s = set_derivatives(c, der_vr, n_der, orders, D + (size_t)k * n_der);
-            if (s > 1) FAIL(k, 1);
-        }
-        s = do_step(c, t[k], h, 1);
-        if (s > 1) FAIL(k, 2);
-        if ((k + 1) % every == 0) {
-            s = get_real(c, out_vr, n_out, Y + (size_t)((k + 1) / every) * n_out);
-            if (s > 1) FAIL(k + 1, 3);
-        }
-    }
-    return 0;
-}
-
-int run_fmi3(void *c, set_float64_t set_float64, do_step3_t do_step, get_float64_t get_float64,
-             const unsigned int *in_vr, size_t n_in, const double *U, const unsigned char *changed,
-             const unsigned int *out_vr, size_t n_out, double *Y, int every, int n_steps, const double *t,
-             double h, int *where, int *which, double *stopped_at)
-{
-    bool event, terminate, early;
-    double last;
-    int s = get_float64(c, out_vr, n_out, Y, n_out);
-    if (s > 1) FAIL(0, 3);
-    for (int k = 0; k < n_steps; k++) {
-        if (n_in && changed[k]) {
-            s = set_float64(c, in_vr, n_in, U + (size_t)k * n_in, n_in);
-            if (s > 1) FAIL(k, 0);
-        }
-        terminate = false;
-        s = do_step(c, t[k], h, true, &event, &terminate, &early, &last);
-        if (terminate && s <= 2) { *stopped_at = last; s = TERMINATED; FAIL(k, 2); }
-        if (s > 1) FAIL(k, 2);
-        if ((k + 1) % every == 0) {
-            s = get_float64(c, out_vr, n_out, Y + (size_t)((k + 1) / every) * n_out, n_out);
-            if (s > 1) FAIL(k + 1, 3);
-        }
-    }
-    return 0;
-}
-
-/* A system of components stepped together (fmi/system_loop.py is the reference and describes
- * the plan): per step, each component in turn gets its inputs from the signal table S (external
- * values and derivatives, or a connection's past or fresh values, interpolated or extrapolated as
- * input_values does; a connection between two units as in_gain * value + in_offset, its
- * derivatives times in_gain), steps, and writes its outputs into S's next row. Returns 0, or the failing
- * status with *who the component's index in the plan, *where and *which as run_fmi2's. */
-#include <stdint.h>
-#include <stdlib.h>
 #define EXTERNAL 0
 #define FRESH 2
 
 static void input_values(int k, int n, const int *sig, const int *kind, int interp, const double *S,
-                         const double *D1, const double *D2, int n_sig, double h, double *v, double *d1, double *d2)
+                         const double *D1, const double *D2, int n_ext, int n_sig, double h, double *v, double *d1,
+                         double *d2)
 {
     for (int i = 0; i < n; i++) {
         int s = sig[i];
         double y0 = S[(size_t)k * n_sig + s], a = 0.0, b = 0.0, value = y0;
         if (kind[i] == EXTERNAL) {
-            a = D1[(size_t)k * n_sig + s]; b = D2[(size_t)k * n_sig + s];
+            a = D1[(size_t)k * n_ext + s]; b = D2[(size_t)k * n_ext + s];  /* the external signals come first */
         } else if (kind[i] == FRESH) {
             double yn = S[(size_t)(k + 1) * n_sig + s];
             if (interp == 0) value = yn;
@@ -116,9 +63,10 @@ static void input_values(int k, int n, const int *sig, const int *kind, int inte
 int run_system(const uintptr_t *component, const int *version, size_t n_comp, const uintptr_t *set_real,
                const uintptr_t *set_derivatives, const uintptr_t *do_step, const uintptr_t *get_real,
                const int *interp, const int *in_start, const unsigned int *in_vr, const int *in_sig,
-               const int *in_kind, const int *out_start, const unsigned int *out_vr, const int *out_sig,
+               const int *in_kind, const unsigned char *in_der, const unsigned char *changed, const int *every,
+               const int *out_start, const unsigned int *out_vr, const int *out_sig,
                const int *ref_start, const unsigned int *ref_vr, const int *ref_sig, const double *in_gain,
-               const double *in_offset, double *S, const double *D1, const double *D2, int n_sig, int n_steps,
+               const double *in_offset, double *S, const double *D1, const double *D2, int n_ext, int n_sig, int n_steps,
                const double *t, double h, int *who, int *where, int *which, double *stopped_at)
 {
     int max_in = 1, max_out = 1, s = 0;
@@ -127,9 +75,10 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
         if (out_start[j + 1] - out_start[j] > max_out) max_out = out_start[j + 1] - out_start[j];
         if (ref_start[j + 1] - ref_start[j] > max_out) max_out = ref_start[j + 1] - ref_start[j];
     }
-    /* v: input values; der: first derivatives, then (from der + max_in) second; y: outputs */
-    double *v = malloc(sizeof(double) * (3 * (size_t)max_in + (size_t)max_out)), *der = v + max_in;
-    double *y = v + 3 * (size_t)max_in;
+    /* v: input values; der: first derivatives, then (from der + max_in) second; sent: the
+     * derivatives sent (those in_der marks, first then second); y: outputs */
+    double *v = malloc(sizeof(double) * (5 * (size_t)max_in + (size_t)max_out)), *der = v + max_in;
+    double *sent = v + 3 * (size_t)max_in, *y = v + 5 * (size_t)max_in;
     unsigned int *der_vr = malloc(sizeof(unsigned int) * 2 * (size_t)max_in);
     int *orders = malloc(sizeof(int) * 2 * (size_t)max_in);
     if (!v || !der_vr || !orders) { free(v); free(der_vr); free(orders); *which = 2; return 4; }
@@ -141,9 +90,10 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
             int a = in_start[j], n = in_start[j + 1] - a, o = out_start[j], m = out_start[j + 1] - o;
             int r = ref_start[j], nr = ref_start[j + 1] - r;
             bool fmi3 = version[j] == 3;
-            if (n) {
+            if (n && (last ? nr > 0 : changed[j * (size_t)(n_steps + 1) + k])) {
                 if (last) for (int i = 0; i < n; i++) v[i] = S[(size_t)k * n_sig + in_sig[a + i]];
-                else input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_sig, h, v, der, der + max_in);
+                else input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_ext, n_sig, h, v, der,
+                                  der + max_in);
                 for (int i = 0; i < n; i++) {  /* units converted; an input of one unit keeps its value bit for bit */
                     double g = in_gain[a + i], o = in_offset[a + i];
                     if (g != 1.0 || o != 0.0) { v[i] = g * v[i] + o; der[i] *= g; der[max_in + i] *= g; }
@@ -159,14 +109,18 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
                 }
                 if (last) continue;
                 if (interp[j] && !fmi3) {
-                    int nd = interp[j] == 2 ? 2 * n : n;
-                    for (int i = 0; i < n; i++) {
-                        der_vr[i] = in_vr[a + i]; orders[i] = 1;
-                        der_vr[n + i] = in_vr[a + i]; orders[n + i] = 2;
+                    int nd = 0;
+                    for (int i = 0; i < n; i++)
+                        if (in_der[a + i]) { der_vr[nd] = in_vr[a + i]; orders[nd] = 1; sent[nd++] = der[i]; }
+                    if (interp[j] == 2) {
+                        int n1 = nd;
+                        for (int i = 0; i < n1; i++) { der_vr[n1 + i] = der_vr[i]; orders[n1 + i] = 2; }
+                        for (int i = 0; i < n; i++) if (in_der[a + i]) sent[nd++] = der[max_in + i];
                     }
-                    if (interp[j] == 2) for (int i = 0; i < n; i++) der[n + i] = der[max_in + i];
-                    s = ((set_derivatives_t)set_derivatives[j])(c, der_vr, (size_t)nd, orders, der);
-                    if (s > 1) SYSFAIL(j, k, 1);
+                    if (nd) {
+                        s = ((set_derivatives_t)set_derivatives[j])(c, der_vr, (size_t)nd, orders, sent);
+                        if (s > 1) SYSFAIL(j, k, 1);
+                    }
                 }
             }
             if (last) continue;
@@ -179,7 +133,7 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
                 s = ((do_step2_t)do_step[j])(c, t[k], h, 1);
             }
             if (s > 1) SYSFAIL(j, k, 2);
-            if (m) {
+            if (m && (k + 1) % every[j] == 0) {
                 double *row = S + (size_t)(k + 1) * n_sig;
                 s = fmi3 ? ((get_float64_t)get_real[j])(c, out_vr + o, (size_t)m, y, (size_t)m)
                          : ((get_real_t)get_real[j])(c, out_vr + o, (size_t)m, y);

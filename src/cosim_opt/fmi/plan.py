@@ -1,14 +1,46 @@
-"""What one simulation sends the FMU, step by step, prepared once for both loops (the Python
-reference loop and the compiled one), so that they make the same calls with the same values."""
+"""What one simulation sends its components, step by step (a StepPlan, prepared once for both
+loops: the Python reference loop, fmi/python_loop.py, and the compiled one, master.c's
+run_system, which make the same calls with the same values). A single FMU is a system of one
+component whose inputs are all external.
+
+Every signal of the simulation is a column of one table S (communication points x signals):
+the inputs the study feeds (filled before the loop), and the outputs that connections carry
+or the study reads (filled by the loop as each component steps). Before its step from t_k,
+a component's input gets, by the kind of its source:
+
+- EXTERNAL (the study feeds it): its value at t_k, and the signal's own derivatives;
+- FRESH (a connection from a component stepped earlier in this step, Gauss-Seidel): the
+  source's value at t_k, with the derivatives of the quadratic through its values at
+  t_k-1, t_k and t_k+1 (the line through t_k and t_k+1 where only first derivatives go,
+  or at the first step); a component that cannot interpolate inputs gets the value at t_k+1;
+- PAST (a connection from a component stepped later, or any under Jacobi): the value at t_k,
+  with the derivatives of the quadratic through t_k-2, t_k-1 and t_k (extrapolated; the line
+  through t_k-1 and t_k at the second step, none at the first).
+
+A connection between two units hands on gain * value + offset (system.Connection's
+conversion), its derivatives times gain; an input the study feeds, or of one unit, as it is.
+
+Derivatives go only to FMI 2 components that can interpolate inputs (order 2, or 1 where a
+component refuses the second), for its connected inputs and the external ones the study gives
+rates of. A component fed by the study alone, without derivatives, gets its inputs set only
+where they changed; one whose outputs feed no connection is read only at the output points.
+
+Once its inputs at t_k are set, a component's outputs that depend on them directly (direct feed-through) are read again into S's row k: the value a
+consumer stepped after it gets at t_k is then the one of the inputs' true values at t_k, not
+of the extrapolation that the previous step ended with (on the split half car this cuts the
+coupling error at 10 ms threefold). After the last step, every component with
+feed-through outputs gets its inputs' values at the end and its feed-through outputs are read
+once more.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
 from cosim_opt.fmi.model import Grid
-
-from typing import Any, Protocol
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 DISCARD = 2
@@ -19,6 +51,7 @@ CALLS = {1: ("fmiSetReal", "fmiSetRealInputDerivatives", "fmiDoStep", "fmiGetRea
          2: ("fmi2SetReal", "fmi2SetRealInputDerivatives", "fmi2DoStep", "fmi2GetReal"),
          3: ("fmi3SetFloat64", "fmi3SetRealInputDerivatives", "fmi3DoStep", "fmi3GetFloat64")}
 SET_INPUTS, SET_DERIVATIVES, DO_STEP, GET_OUTPUTS = range(4)
+EXTERNAL, PAST, FRESH = 0, 1, 2  # what feeds an input: the study, or a connection from a past or fresh step
 
 
 def status_label(status: int) -> str:
@@ -27,67 +60,191 @@ def status_label(status: int) -> str:
 
 
 @dataclass(frozen=True)
-class StepPlan:
-    """The value references and values of every call of one simulation.
+class ComponentPlan:
+    """One component's part of a step, in the stepping order (a single FMU: the only one)."""
 
-    Inputs are set at t_k only where they changed since t_(k-1) (an FMU input keeps its
-    value until set; row 0 is set at initialisation), or at every step where derivatives go
-    with them; D holds one row of input derivatives per step (no columns: none are sent).
-    """
-
-    version: int  # the FMI major version: 1, 2 or 3
+    name: str  # the component's name ('' for a single FMU)
     grid: Grid
+    version: int  # the FMI major version: 1, 2 or 3
+    interpolation: int  # input derivative orders it can get: 0, 1 or 2
     in_vr: np.ndarray  # uint32
-    U: np.ndarray  # (n_steps + 1, n_in) float64, C order
-    changed: np.ndarray  # (n_steps + 1,) uint8: set the inputs before step k
-    der_vr: np.ndarray  # uint32
-    orders: np.ndarray  # int32, the derivative order of each der_vr
-    D: np.ndarray  # (n_steps + 1, n_der) float64, C order
+    in_signal: np.ndarray  # int32: the column of S each input reads
+    in_kind: np.ndarray  # int32: EXTERNAL, PAST or FRESH
+    in_der: np.ndarray  # uint8 per input: it gets derivatives (interpolation > 0; fed ones where the study has rates)
+    only_fed: bool  # fed by the study alone, without derivatives or feed-through refreshed: see StepPlan.changed
+    every: int  # outputs read after step k only where (k + 1) % every == 0: none of them feeds a connection
     out_vr: np.ndarray  # uint32
-    second_order: bool  # D holds orders 1 and 2 (a refusal at the first step: go on with order 1)
+    out_signal: np.ndarray  # int32: the column of S each output is written to
+    refresh_vr: np.ndarray  # uint32: the outputs with direct feed-through, read again once inputs are set
+    refresh_signal: np.ndarray  # int32
+    in_gain: np.ndarray  # float64: each input gets in_gain * its signal + in_offset (units converted)
+    in_offset: np.ndarray  # float64
     float32_in: np.ndarray  # bool per input: an FMI 3 Float32, set with fmi3SetFloat32
     float32_out: np.ndarray  # bool per output: an FMI 3 Float32, read with fmi3GetFloat32
+    float32_refresh: np.ndarray  # bool per refreshed output
 
     @property
-    def fmi3(self) -> bool:
-        return self.version == 3
+    def second_order(self) -> bool:  # what CallFailed asks of a call site
+        return self.interpolation == 2 and bool(self.in_der.any())
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """What one simulation sends its components: per component its calls, and the signal table."""
+
+    grid: Grid
+    components: tuple[ComponentPlan, ...]  # in stepping order
+    signals: tuple[str, ...]  # the name of each column of S: the external ones first
+    S: np.ndarray  # (n_steps + 1, n_signals): external columns filled, the others filled by the loop
+    D1: np.ndarray  # (n_steps + 1, n_external): first derivatives of the external signals
+    D2: np.ndarray  # second derivatives of the external signals
+    changed: tuple[np.ndarray, ...]  # per component, uint8 per point: set the inputs before step k (row 0 is
+    # set at initialisation); every step but where a component is only_fed: where its inputs' values changed
+    layout: Layout  # what the plan is of the names alone
 
     @property
     def times(self) -> np.ndarray:
         return np.ascontiguousarray(self.grid.times, dtype=float)
 
 
-def plan_steps(*, version: int, grid: Grid, in_vr: list[int], U: np.ndarray, out_vr: list[int],
-               rate_vr: list[int], rates: list[tuple[np.ndarray, ...]], second_order: bool,
-               float32_in: list[bool] | None = None, float32_out: list[bool] | None = None) -> StepPlan:
-    """rates: per input in rate_vr, (ramp slopes, initial slopes, curvatures) at each point;
-    second_order: send the initial slope and the curvature, else the ramp's slope alone;
-    float32_in / float32_out: which inputs / outputs are FMI 3 Float32 (default: none)."""
+@dataclass(frozen=True)
+class Wiring:
+    """Per component (in stepping order): (name, version, interpolation, inputs as
+    (value reference, signal name, kind), outputs as (value reference, signal name))."""
+
+    name: str
+    version: int
+    interpolation: int
+    inputs: tuple[tuple[int, str, int], ...]
+    outputs: tuple[tuple[int, str], ...]
+    refresh: tuple[tuple[int, str], ...] = ()  # those of the outputs with direct feed-through
+    conversions: tuple[tuple[float, float], ...] = ()  # per input, (gain, offset); none: all as they are
+    float32_in: tuple[bool, ...] = ()  # per input: an FMI 3 Float32 (none: no input is)
+    float32_out: tuple[bool, ...] = ()  # per output
+
+
+def plan_steps(grid: Grid, wiring: Sequence[Wiring], external: dict[str, np.ndarray],
+               rates: dict[str, tuple[np.ndarray, ...]]) -> StepPlan:
+    """external: signal name -> its value at every communication point; rates: signal name ->
+    (ramp slopes, initial slopes, curvatures) as signals.fmu_inputs gives them. An external
+    signal feeds one input: its derivatives are those its component takes (the initial slope
+    and curvature at interpolation 2, the ramp's slope at 1); an external signal without rates
+    gets none. A component whose inputs are all external, without derivatives or feed-through
+    refreshed, gets them set only where they changed (an FMU input keeps its value until set)."""
+    layout = _layout(grid, tuple(wiring), tuple(external), frozenset(rates))
     n_points = grid.n_steps + 1
-    U = np.ascontiguousarray(U, dtype=float).reshape(n_points, len(in_vr))
-    changed = np.ones(n_points, dtype=np.uint8)
-    if not rates:
-        changed[0] = 0
-        changed[1:] = np.any(U[1:] != U[:-1], axis=1) if in_vr else 0
-    second = bool(rates) and second_order
-    if second:  # orders 1 and 2 in one call: initial slopes, then curvatures
-        der_vr, orders = rate_vr + rate_vr, [1] * len(rate_vr) + [2] * len(rate_vr)
-        D = np.column_stack([r[1] for r in rates] + [r[2] for r in rates])
-    elif rates:
-        der_vr, orders = list(rate_vr), [1] * len(rate_vr)
-        D = np.column_stack([r[0] for r in rates])
-    else:
-        der_vr, orders, D = [], [], np.zeros((n_points, 0))
-    return StepPlan(version, grid, np.array(in_vr, dtype=np.uint32), U, changed, np.array(der_vr, dtype=np.uint32),
-                    np.array(orders, dtype=np.int32), np.ascontiguousarray(D, dtype=float),
-                    np.array(out_vr, dtype=np.uint32), second,
-                    np.array(float32_in or [False] * len(in_vr), dtype=bool),
-                    np.array(float32_out or [False] * len(out_vr), dtype=bool))
+    S = np.zeros((n_points, len(layout.signals)))
+    D1, D2 = np.zeros((n_points, len(external))), np.zeros((n_points, len(external)))
+    for i, values in enumerate(external.values()):  # the external signals are S's first columns
+        S[:, i] = values
+    for at, interpolation, name in layout.derivatives:
+        ramp, initial, curvature = rates[name]
+        D1[:, at] = initial if interpolation == 2 else ramp
+        if interpolation == 2:
+            D2[:, at] = curvature
+    changed = []
+    for c in layout.components:
+        if c.only_fed:  # set where a value changed
+            differs = np.zeros(n_points - 1, dtype=bool)
+            for s in c.in_signal.tolist():
+                column = S[:, s]
+                differs |= column[1:] != column[:-1]
+            changed.append(np.concatenate([[0], differs]).astype(np.uint8))
+        else:
+            changed.append(layout.every_step)
+    return StepPlan(grid, layout.components, layout.signals, S, D1, D2, tuple(changed), layout)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What a plan is of the names alone (the same design after design): the signals, each
+    component's part, the external
+    signals' derivatives to fill as (column, interpolation, name); `compiled`: master.c's
+    arguments of it, once made (fmi/compiled.py)."""
+
+    signals: tuple[str, ...]
+    components: tuple[ComponentPlan, ...]
+    derivatives: tuple[tuple[int, int, str], ...]
+    every_step: np.ndarray
+    compiled: dict[str, Any]
+
+
+@lru_cache(maxsize=64)
+def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], rated: frozenset[str]) -> Layout:
+    names = list(external)
+    for w in wiring:
+        names += [s for _, s, _ in w.inputs if s not in names]
+        names += [s for _, s in w.outputs if s not in names]
+    column = {n: i for i, n in enumerate(names)}
+    connected = {s for w in wiring for _, s, kind in w.inputs if kind != EXTERNAL}
+    plans, derivatives = [], []
+    for w in wiring:
+        der = [bool(w.interpolation) and (kind != EXTERNAL or name in rated) for _, name, kind in w.inputs]
+        derivatives += [(column[name], w.interpolation, name) for (_, name, kind), d in zip(w.inputs, der)
+                        if d and kind == EXTERNAL]
+        in_signal = np.array([column[s] for _, s, _ in w.inputs], dtype=np.int32)
+        only_fed = not any(der) and not w.refresh and all(kind == EXTERNAL for _, _, kind in w.inputs)
+        every = 1 if any(s in connected for _, s in w.outputs) else grid.output_every
+        unconverted = [(1.0, 0.0)] * len(w.inputs)
+        narrow = {vr for (vr, _), f in zip(w.outputs, w.float32_out) if f}
+        plans.append(ComponentPlan(
+            w.name, grid, w.version, w.interpolation,
+            np.array([vr for vr, _, _ in w.inputs], dtype=np.uint32), in_signal,
+            np.array([kind for _, _, kind in w.inputs], dtype=np.int32), np.array(der, dtype=np.uint8),
+            only_fed, every,
+            np.array([vr for vr, _ in w.outputs], dtype=np.uint32),
+            np.array([column[s] for _, s in w.outputs], dtype=np.int32),
+            np.array([vr for vr, _ in w.refresh], dtype=np.uint32),
+            np.array([column[s] for _, s in w.refresh], dtype=np.int32),
+            np.array([g for g, _ in w.conversions or unconverted], dtype=np.float64),
+            np.array([o for _, o in w.conversions or unconverted], dtype=np.float64),
+            np.array(w.float32_in or [False] * len(w.inputs), dtype=bool),
+            np.array(w.float32_out or [False] * len(w.outputs), dtype=bool),
+            np.array([vr in narrow for vr, _ in w.refresh], dtype=bool)))
+    every_step = np.ones(grid.n_steps + 1, dtype=np.uint8)
+    return Layout(tuple(names), tuple(plans), tuple(derivatives), every_step, {})
+
+
+def input_values(plan: StepPlan, c: ComponentPlan, k: int) -> tuple[list[float], list[float], list[float]]:
+    """(values, first derivatives, second derivatives) of a component's inputs before step k."""
+    S, h = plan.S, plan.grid.step_s
+    values, d1, d2 = [], [], []
+    for s, kind in zip(c.in_signal.tolist(), c.in_kind.tolist()):
+        y0 = float(S[k, s])
+        v, a, b = y0, 0.0, 0.0
+        if kind == EXTERNAL:
+            a, b = float(plan.D1[k, s]), float(plan.D2[k, s])
+        elif kind == FRESH:
+            yn = float(S[k + 1, s])
+            if c.interpolation == 0:
+                v = yn
+            elif c.interpolation == 2 and k >= 1:
+                yp = float(S[k - 1, s])
+                a, b = (yn - yp) / (2.0 * h), (yn - 2.0 * y0 + yp) / (h * h)
+            else:
+                a = (yn - y0) / h
+        elif c.interpolation == 2 and k >= 2:
+            y1, y2 = float(S[k - 1, s]), float(S[k - 2, s])
+            a, b = (3.0 * y0 - 4.0 * y1 + y2) / (2.0 * h), (y0 - 2.0 * y1 + y2) / (h * h)
+        elif c.interpolation >= 1 and k >= 1:
+            a = (y0 - float(S[k - 1, s])) / h
+        values.append(v)
+        d1.append(a)
+        d2.append(b)
+    for i, (gain, offset) in enumerate(zip(c.in_gain.tolist(), c.in_offset.tolist())):
+        if gain != 1.0 or offset != 0.0:  # as master.c: an input of one unit keeps its value bit for bit
+            values[i], d1[i], d2[i] = gain * values[i] + offset, d1[i] * gain, d2[i] * gain
+    return values, d1, d2
+
+
+def converted(c: ComponentPlan, values: list[float]) -> list[float]:
+    """A component's inputs' values from their signals' (units converted), as input_values does."""
+    return [v if gain == 1.0 and offset == 0.0 else gain * v + offset
+            for v, gain, offset in zip(values, c.in_gain.tolist(), c.in_offset.tolist())]
 
 
 class CallSite(Protocol):
-    """What a failed call needs to know of the plan it was made in: a StepPlan, or one
-    component's part of a system's plan."""
+    """What a failed call needs to know of the plan it was made in: a component's part of it."""
 
     @property
     def version(self) -> int: ...
@@ -121,6 +278,15 @@ class StopRequested(Exception):
 
 FMI2_ASKED = "fmi2DoStep returned DISCARD with fmi2Terminated true"
 FMI3_ASKED = "fmi3DoStep set terminateSimulation"
+
+
+class ComponentFailed(Exception):
+    """A component's call failed (an FMI call, CallFailed; its initialisation; or it asked to
+    stop, StopRequested): `error` says what, `component` which."""
+
+    def __init__(self, component: str, error: Exception) -> None:
+        self.component, self.error = component, error
+        super().__init__(f"component {component}: {error}")
 
 
 def step_failure(fmu: Any, plan: CallSite, call: int, point: int, status: int) -> Exception:

@@ -1,45 +1,41 @@
 """The reference co-simulation loop, in Python through fmpy's methods: the compiled loop
-(master.c) is tested against it, and it runs where no C compiler is found, for FMI 1.0, and
-for FMI 3 Float32 inputs or outputs."""
+(master.c's run_system) is tested against it, call for call, and it runs where no C compiler
+is found, and for FMI 1.0 components and FMI 3 Float32 inputs or outputs (which the compiled
+loop does not cover)."""
 from __future__ import annotations
 
 import ctypes
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from cosim_opt.fmi.plan import (DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, CallFailed, StepPlan,
-                                StopRequested, step_failure)
+from cosim_opt.fmi.plan import (DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, CallFailed,
+                                ComponentFailed, ComponentPlan, StepPlan, StopRequested, converted, input_values,
+                                step_failure)
 
 
-def _setter(fmu: Any, plan: StepPlan) -> Callable[[list[float]], Any]:
-    """Set all the inputs at once, Float32 ones with fmi3SetFloat32."""
-    in_vr = plan.in_vr.tolist()
-    if not plan.float32_in.any():
-        set_real = fmu.setFloat64 if plan.fmi3 else fmu.setReal
-        return lambda row: set_real(in_vr, row)
-    wide, narrow = np.flatnonzero(~plan.float32_in).tolist(), np.flatnonzero(plan.float32_in).tolist()
+def setter(fmu: Any, version: int, float32: np.ndarray) -> Callable[[list[int], list[float]], Any]:
+    """Set inputs by value reference, FMI 3 Float32 ones (float32[i]) with fmi3SetFloat32."""
+    if not float32.any():
+        return fmu.setFloat64 if version == 3 else fmu.setReal
+    wide, narrow = np.flatnonzero(~float32).tolist(), np.flatnonzero(float32).tolist()
 
-    def set_split(row: list[float]) -> None:
+    def set_split(vr: list[int], row: list[float]) -> None:
         if wide:
-            fmu.setFloat64([in_vr[i] for i in wide], [row[i] for i in wide])
-        fmu.setFloat32([in_vr[i] for i in narrow], [row[i] for i in narrow])
+            fmu.setFloat64([vr[i] for i in wide], [row[i] for i in wide])
+        fmu.setFloat32([vr[i] for i in narrow], [row[i] for i in narrow])
     return set_split
 
 
-def _getter(fmu: Any, plan: StepPlan) -> Callable[[], Any]:
-    """Read all the outputs at once, Float32 ones with fmi3GetFloat32."""
-    out_vr = plan.out_vr.tolist()
-    if not plan.float32_out.any():
-        get_real = fmu.getFloat64 if plan.fmi3 else fmu.getReal
-        return lambda: get_real(out_vr)
-    narrow = plan.float32_out
-    wide_vr, narrow_vr = plan.out_vr[~narrow].tolist(), plan.out_vr[narrow].tolist()
+def getter(fmu: Any, version: int, float32: np.ndarray) -> Callable[[list[int]], Any]:
+    """Read outputs by value reference, FMI 3 Float32 ones (float32[i]) with fmi3GetFloat32."""
+    if not float32.any():
+        return fmu.getFloat64 if version == 3 else fmu.getReal
 
-    def get_split() -> np.ndarray:
-        row = np.empty(len(out_vr))
-        row[~narrow] = fmu.getFloat64(wide_vr) if wide_vr else []
-        row[narrow] = fmu.getFloat32(narrow_vr)
+    def get_split(vr: list[int]) -> np.ndarray:
+        row, picked = np.empty(len(vr)), np.asarray(vr)
+        row[~float32] = fmu.getFloat64(picked[~float32].tolist()) if (~float32).any() else []
+        row[float32] = fmu.getFloat32(picked[float32].tolist())
         return row
     return get_split
 
@@ -53,38 +49,66 @@ def fmi3_step(fmu: Any) -> Callable[[float, float], tuple[int, bool, float]]:
     def step(t: float, h: float) -> tuple[int, bool, float]:
         status = do_step(fmu.component, t, h, True, ctypes.byref(event), ctypes.byref(terminate),
                          ctypes.byref(early), ctypes.byref(last))
+        if terminate.value and status <= 2:  # as master.c: a stop asked with OK, warning or discard
+            raise StopRequested(float(last.value), FMI3_ASKED)
         return int(status), bool(terminate.value), float(last.value)
     return step
 
 
-def run_python_loop(fmu: Any, plan: StepPlan, Y: np.ndarray) -> None:
-    """Step an initialised fmpy FMU1Slave / FMU2Slave / FMU3Slave through the plan, outputs into Y."""
+class _Component:
+    """One initialised fmpy FMU1Slave / FMU2Slave / FMU3Slave and its part of the plan."""
 
-    def call(which: int, point: int, function: Callable[..., Any], *args: Any) -> Any:
+    def __init__(self, fmu: Any, c: ComponentPlan, changed: np.ndarray) -> None:
+        self.fmu, self.c = fmu, c
+        self.set_inputs = setter(fmu, c.version, c.float32_in)
+        self.get_outputs = getter(fmu, c.version, c.float32_out)
+        self.get_refreshed = getter(fmu, c.version, c.float32_refresh)
+        self.step3 = fmi3_step(fmu) if c.version == 3 else None
+        self.vr, self.out_vr, self.refresh_vr = c.in_vr.tolist(), c.out_vr.tolist(), c.refresh_vr.tolist()
+        self.der = np.flatnonzero(c.in_der).tolist()
+        self.changed = changed.tolist()
+
+    def call(self, which: int, point: int, function: Callable[..., Any], *args: Any) -> Any:
         try:
             return function(*args)
         except Exception as e:  # fmpy raises FMICallException(function, status) above warning
             status = getattr(e, "status", 3)
-            raise step_failure(fmu, plan, which, point, status if isinstance(status, int) else 3) from None
+            raise step_failure(self.fmu, self.c, which, point, status if isinstance(status, int) else 3) from None
 
-    set_inputs, get_outputs = _setter(fmu, plan), _getter(fmu, plan)
-    step3 = fmi3_step(fmu) if plan.fmi3 else None
-    der_vr, orders = plan.der_vr.tolist(), plan.orders.tolist()
-    rows, derivatives, changed = plan.U.tolist(), plan.D.tolist(), plan.changed.tolist()
-    t, h, every = plan.times.tolist(), plan.grid.step_s, plan.grid.output_every
-    Y[0] = call(GET_OUTPUTS, 0, get_outputs)
-    for k in range(plan.grid.n_steps):
-        if plan.in_vr.size and changed[k]:
-            call(SET_INPUTS, k, set_inputs, rows[k])
-        if der_vr:
-            call(SET_DERIVATIVES, k, fmu.setRealInputDerivatives, der_vr, orders, derivatives[k])
-        if step3 is not None:
-            status, terminate, last = step3(t[k], h)
-            if terminate and status <= 2:  # as master.c: a stop asked with OK, warning or discard
-                raise StopRequested(last, FMI3_ASKED)
+    def step(self, plan: StepPlan, k: int, t: float, h: float) -> None:
+        """Step k; at k = n_steps only the inputs at the end, where feed-through outputs are read again."""
+        c, last = self.c, k == plan.grid.n_steps
+        if self.vr and (self.refresh_vr if last else self.changed[k]):
+            values, d1, d2 = (converted(c, plan.S[k, c.in_signal].tolist()), [], []) if last \
+                else input_values(plan, c, k)
+            self.call(SET_INPUTS, k, self.set_inputs, self.vr, values)
+            if self.refresh_vr:
+                plan.S[k, c.refresh_signal] = self.call(GET_OUTPUTS, k, self.get_refreshed, self.refresh_vr)
+            if self.der and not last:
+                der_vr = [self.vr[i] for i in self.der]
+                der_vr, orders, ders = (der_vr + der_vr, [1] * len(der_vr) + [2] * len(der_vr),
+                                        [d1[i] for i in self.der] + [d2[i] for i in self.der]) \
+                    if c.interpolation == 2 else (der_vr, [1] * len(der_vr), [d1[i] for i in self.der])
+                self.call(SET_DERIVATIVES, k, self.fmu.setRealInputDerivatives, der_vr, orders, ders)
+        if last:
+            return
+        if self.step3 is not None:
+            status, _, _ = self.step3(t, h)
             if status > 1:
-                raise CallFailed(plan, DO_STEP, k, status)
+                raise CallFailed(c, DO_STEP, k, status)
         else:
-            call(DO_STEP, k, fmu.doStep, t[k], h)
-        if (k + 1) % every == 0:
-            Y[(k + 1) // every] = call(GET_OUTPUTS, k + 1, get_outputs)
+            self.call(DO_STEP, k, self.fmu.doStep, t, h)
+        if self.out_vr and (k + 1) % c.every == 0:
+            plan.S[k + 1, c.out_signal] = self.call(GET_OUTPUTS, k + 1, self.get_outputs, self.out_vr)
+
+
+def run_python_loop(fmus: Sequence[Any], plan: StepPlan) -> None:
+    """Step initialised fmpy instances (in the plan's order) through it; outputs into plan.S."""
+    n, h, t = plan.grid.n_steps, plan.grid.step_s, plan.times.tolist()
+    components = [_Component(f, c, changed) for f, c, changed in zip(fmus, plan.components, plan.changed)]
+    for k in range(n + 1):
+        for component in components:
+            try:
+                component.step(plan, k, t[k], h)
+            except (CallFailed, StopRequested) as e:
+                raise ComponentFailed(component.c.name, e) from None

@@ -2,8 +2,10 @@
 
 An `FmuRunner` unpacks the FMU, reads its model description and instantiates it once
 (the first load is tried in a child process: see preflight); every simulation then resets
-the instance, sets parameters by name, and steps through a StepPlan in the compiled loop
-(master.c) or, where none can be built, the Python reference loop. The instance and the
+the instance, sets parameters by name, and steps it as a system of one component fed by the
+study (fmi/stack.py: the same plan, initialisation and loops as a system) in the compiled loop
+(master.c) or, where none can be built, the Python reference loop. A SystemRunner holds one
+FmuRunner per component, as its handle (instance, start values, log). The instance and the
 unpacked files are freed by `close()` (also on error, and as a context manager).
 FMI 2.0 and 3.0 co-simulation FMUs run in either loop; FMI 1.0 co-simulation FMUs, and FMI 3
 Float32 inputs and outputs, in the Python loop; an FMU with only a model-exchange interface
@@ -27,15 +29,14 @@ from typing import Any
 import numpy as np
 
 from cosim_opt.errors import FmuError, SimulationError
-from cosim_opt.fmi.compiled import compiled_loop, covers, run_compiled_loop
 from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnable, describe_fmu, is_model_exchange,
                                  range_problem, read_variables, step_problem)
 from cosim_opt.fmi.loop_info import FMU_LOGGING, fmu_logging_requested, loop_info_for
 from cosim_opt.fmi.model_exchange import SOLVER, simulate_model_exchange
-from cosim_opt.fmi.plan import CallFailed, StopRequested, plan_steps, status_label
+from cosim_opt.fmi.plan import EXTERNAL, CallFailed, ComponentFailed, StopRequested, Wiring, plan_steps, status_label
 from cosim_opt.fmi.preflight import check_first_load
-from cosim_opt.fmi.python_loop import run_python_loop
 from cosim_opt.fmi.scratch import discard, unpack
+from cosim_opt.fmi.stack import read_outputs, simulate_plan, simulation_error
 
 __all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "read_variables", "FMU_LOGGING",
            "fmu_logging_requested"]
@@ -67,6 +68,7 @@ class FmuRunner:
         self.can_interpolate_inputs = self.version == 2 and not self.model_exchange \
             and bool(self.model_description.coSimulation.canInterpolateInputs)
         self._python_reason: str | None = None  # why the last plan needed the Python loop
+        self._wirings: dict[tuple[Any, ...], tuple[Wiring, list[str]]] = {}
         self.second_order_inputs = True  # until the FMU refuses them
         self.use_compiled_loop = True  # False: the Python reference loop (the tests compare with it)
         self.debug_logging = fmu_logging_requested() if debug_logging is None else debug_logging
@@ -189,54 +191,46 @@ class FmuRunner:
         """
         if self.model_exchange:
             return self._simulate_model_exchange(grid, parameters, inputs, outputs)
-        U = np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()]) if inputs \
-            else np.zeros((grid.n_steps + 1, 0))
-        rates = {k: v for k, v in (input_rates or {}).items() if k in inputs} if self.can_interpolate_inputs else {}
-        plan = plan_steps(version=self.version, grid=grid, in_vr=self.references(inputs), U=U,
-                          out_vr=self.references(outputs), rate_vr=self.references(rates),
-                          rates=list(rates.values()), second_order=self.second_order_inputs,
-                          float32_in=[self.variables[n].type == "Float32" for n in inputs],
-                          float32_out=[self.variables[n].type == "Float32" for n in outputs])
-        self._python_reason = covers(plan)
-        Y = np.empty((grid.n_steps // grid.output_every + 1, len(outputs)))
+        key = (tuple(inputs), tuple(outputs), self.second_order_inputs)
+        if key not in self._wirings:  # the same names design after design: wired once
+            self._wirings[key] = self.wiring(list(inputs), outputs)
+        wiring, read_as = self._wirings[key]
+        rates = {k: v for k, v in (input_rates or {}).items() if k in inputs}
+        plan = plan_steps(grid, [wiring], {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates)
         try:
-            fmu = self.fresh_instance()
-            self._initialise(fmu, grid, parameters, plan.in_vr.tolist(), plan.U[0].tolist(), plan.float32_in)
-            library, _ = compiled_loop() if self.use_compiled_loop and self._python_reason is None else (None, None)
-            if library is not None:
-                run_compiled_loop(library, fmu, plan, Y)
-            else:
-                run_python_loop(fmu, plan, Y)
-        except Exception as e:
+            self._python_reason = simulate_plan([self], plan, [parameters], compiled=self.use_compiled_loop)
+        except ComponentFailed as failed:
             # after a failed call the instance state is undefined: the next run gets a new one
             self.discard_instance()
+            e = failed.error
             if isinstance(e, CallFailed) and e.refuses_second_order:
                 self.second_order_inputs = False
                 warnings.warn(f"{self.path.name} refuses second input derivatives: it gets the road as a ramp "
                               "across each step (first derivatives only)", RuntimeWarning, stacklevel=2)
                 return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
                                      input_rates=input_rates)
-            if isinstance(e, StopRequested):
-                raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self.problem_log(),
-                                      time_s=e.time_s) from None
-            status = getattr(e, "status", None)
-            # debug logging on: the whole log was asked for; off: an FMU's OK messages are noise
-            raise SimulationError(
-                f"simulation of {self.path.name} failed: {e}", self.problem_log(),
-                function=getattr(e, "function", None), time_s=e.time_s if isinstance(e, CallFailed) else None,
-                status=status_label(status) if isinstance(status, int) and 0 <= status < 6 else None) from None
-        return self._checked_finite(Y, outputs)
+            raise simulation_error(self.path.name, "", e, self.problem_log()) from None
+        except Exception as e:
+            self.discard_instance()
+            raise simulation_error(self.path.name, "", e, self.problem_log()) from None
+        return read_outputs(plan, read_as, outputs, self.path.name, self._log)
+
+    def wiring(self, inputs: list[str], outputs: list[str]) -> tuple[Wiring, list[str]]:
+        """The FMU as a system's one component: every input fed by the study (its derivatives, where
+        it can interpolate inputs, those the study gives), every output read from the FMU (an input
+        read as an output too: its own signal, the value the FMU holds)."""
+        interpolation = (2 if self.second_order_inputs else 1) if self.can_interpolate_inputs else 0
+        read_as = [f"{n} (read)" if n in inputs else n for n in outputs]
+        wiring = Wiring("", self.version, interpolation,
+                        tuple((self.variables[n].value_reference, n, EXTERNAL) for n in inputs),
+                        tuple((self.variables[n].value_reference, s) for n, s in zip(outputs, read_as)),
+                        float32_in=tuple(self.variables[n].type == "Float32" for n in inputs),
+                        float32_out=tuple(self.variables[n].type == "Float32" for n in outputs))
+        return wiring, read_as
 
     def problem_log(self) -> list[str]:
         """debug logging on: the whole log was asked for; off: an FMU's OK messages are noise."""
         return self._log if self.debug_logging else [m for m in self._log if not m.startswith("[OK]")]
-
-    def _checked_finite(self, Y: np.ndarray, outputs: list[str]) -> np.ndarray:
-        if not np.all(np.isfinite(Y)):
-            bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
-            raise SimulationError(f"simulation of {self.path.name} produced non-finite values in "
-                                  f"{', '.join(bad)}", self._log)
-        return Y
 
     def set_start_values(self, fmu: Any, parameters: dict[str, float]) -> None:
         """Set values by name, each through the setter of its declared type (setReal, setInteger,
@@ -272,32 +266,12 @@ class FmuRunner:
                                         inputs=inputs, outputs=outputs, logger=self._logger,
                                         debug_logging=self.debug_logging)
         except StopRequested as e:
-            raise SimulationError(f"simulation of {self.path.name} stopped early: {e}", self.problem_log(),
-                                  time_s=e.time_s) from None
+            raise simulation_error(self.path.name, "", e, self.problem_log()) from None
         except Exception as e:  # FMPy's CVODE or an FMI call of the FMU
             raise SimulationError(f"simulation of {self.path.name} (model exchange, {SOLVER}) failed: {e}",
                                   self.problem_log(), function=getattr(e, "function", None)) from None
-        return self._checked_finite(Y, outputs)
-
-    def _initialise(self, fmu: Any, grid: Grid, parameters: dict[str, float], in_vr: list[int],
-                    first_inputs: list[float], float32_in: np.ndarray) -> None:
-        if self.fmi3:
-            self.set_start_values(fmu, parameters)
-            fmu.enterInitializationMode(startTime=0.0, stopTime=grid.stop_time_s)
-            for narrow, setter in ((False, fmu.setFloat64), (True, fmu.setFloat32)):
-                chosen = [i for i in range(len(in_vr)) if bool(float32_in[i]) is narrow]
-                if chosen:
-                    setter([in_vr[i] for i in chosen], [first_inputs[i] for i in chosen])
-        elif self.version == 1:  # FMI 1.0 has no initialisation mode: all is set before fmiInitializeSlave
-            self.set_start_values(fmu, parameters)
-            if in_vr:
-                fmu.setReal(in_vr, first_inputs)
-            fmu.initialize(tStart=0.0, stopTime=grid.stop_time_s)
-            return
-        else:
-            fmu.setupExperiment(startTime=0.0, stopTime=grid.stop_time_s)
-            self.set_start_values(fmu, parameters)
-            fmu.enterInitializationMode()
-            if in_vr:
-                fmu.setReal(in_vr, first_inputs)
-        fmu.exitInitializationMode()
+        if not np.all(np.isfinite(Y)):
+            bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
+            raise SimulationError(f"simulation of {self.path.name} produced non-finite values in "
+                                  f"{', '.join(bad)}", self._log)
+        return Y

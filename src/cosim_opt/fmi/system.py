@@ -398,7 +398,7 @@ def _binding_problem(value: float, v: Variable) -> str | None:
 def system_problems(system: System) -> list[str]:
     """Why the system cannot be co-simulated as it is: each connection's ends exist with fitting
     causalities, types and units, no input fed twice, every connector's type its variable's,
-    every component a co-simulation FMU of FMI 2 or 3, at most one PythonFMU component, and no
+    every component a co-simulation FMU of FMI 1, 2 or 3, at most one PythonFMU component, and no
     algebraic loop."""
     problems = list(system.problems) + ([] if system.components or system.skipped else
                                         ["the system has no components"])
@@ -407,9 +407,9 @@ def system_problems(system: System) -> list[str]:
         if is_model_exchange(c.model_description):
             problems.append(f"component {c.name} ({c.fmu.name}) has no co-simulation interface; the system master "
                             "co-simulates: export it for co-simulation")
-        if c.version not in (2, 3):
+        if c.version not in (1, 2, 3):
             problems.append(f"component {c.name} ({c.fmu.name}) is FMI {c.model_description.fmiVersion}: "
-                            "systems take FMI 2.0 and 3.0 components")
+                            "systems take FMI 1.0, 2.0 and 3.0 components")
     pythonfmu = [c.name for c in system.components.values() if c.is_pythonfmu]
     if len(pythonfmu) > 1:
         problems.append(f"components {', '.join(pythonfmu)} are PythonFMU FMUs: one process cannot load more than "

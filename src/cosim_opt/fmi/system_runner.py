@@ -5,8 +5,9 @@ for many designs, with the same `simulate()` as an FmuRunner, its variables addr
 Each component is an FmuRunner of its own (unpacked, checked in a child process, instantiated
 once, reset per simulation). A simulation sets every component's bound and designed values,
 initialises them all (connected inputs from their sources' values, in the stepping order),
-then steps them together at the study's step: in the compiled loop (master.c's run_system),
-or the Python reference loop (fmi/system_loop.py) where none can be built. Gauss-Seidel in
+then steps them together at the study's step through the one stack (fmi/stack.py): the
+compiled loop (master.c's run_system), or the Python reference loop (fmi/python_loop.py)
+where none can be built or a component needs it (FMI 1.0, Float32). Gauss-Seidel in
 the order of System.order by default; Jacobi (every connection extrapolated from the past
 step) with `master="jacobi"`. A connection between two units hands on its source's value
 converted (System.conversions), to the component and to the study that reads the input.
@@ -19,15 +20,15 @@ from typing import Any
 
 import numpy as np
 
-from cosim_opt.errors import FmuError, SimulationError, SystemDescriptionError
-from cosim_opt.fmi.compiled import compiled_loop, run_compiled_system_loop
-from cosim_opt.fmi.model import Grid, Variable, step_problem
-from cosim_opt.fmi.plan import CallFailed, StopRequested, status_label
+from cosim_opt.errors import FmuError, SystemDescriptionError
 from cosim_opt.fmi.loop_info import fmu_logging_requested, loop_info_for
+from cosim_opt.fmi.model import Grid, Variable, step_problem
+from cosim_opt.fmi.plan import EXTERNAL, FRESH, PAST, CallFailed, ComponentFailed, StepPlan, Wiring, plan_steps
 from cosim_opt.fmi.runner import FmuRunner
 from cosim_opt.fmi.system import MASTERS, Component, System, read_system, split_name, system_problems
-from cosim_opt.fmi.system_loop import (EXTERNAL, FRESH, PAST, ComponentFailed, SystemPlan, Wiring, converted,
-                                       plan_system, run_python_system_loop)
+from cosim_opt.fmi.stack import read_outputs, simulate_plan, simulation_error
+
+__all__ = ["MASTERS", "SystemRunner"]
 
 class SystemRunner:
     """A system of FMUs, opened once per process and reset per simulation."""
@@ -59,7 +60,6 @@ class SystemRunner:
         self.use_compiled_loop = True  # False: the Python reference loop (the tests compare with it)
         self.second_order = {name: True for name in self.order}  # until a component refuses them
         self._python_reason: str | None = None
-        self._at = ""
         self._wirings: dict[tuple[Any, ...], tuple[list[Wiring], list[str]]] = {}
 
     # -- what it is ----------------------------------------------------------------
@@ -109,10 +109,12 @@ class SystemRunner:
             interpolation = (2 if self.second_order[name] else 1) if component.interpolates_inputs else 0
             ins: list[tuple[int, str, int]] = []
             conversions: list[tuple[float, float]] = []
+            narrow: list[bool] = []  # per input: an FMI 3 Float32
             for var, v in component.variables.items():
                 full = f"{name}.{var}"
-                if v.causality != "input":
+                if v.causality != "input" or (full not in inputs and full not in self.sources):
                     continue
+                narrow.append(v.type == "Float32")
                 if full in inputs:
                     ins.append((v.value_reference, full, EXTERNAL))
                     conversions.append((1.0, 0.0))
@@ -126,7 +128,8 @@ class SystemRunner:
             feedthrough = component.feedthrough
             refresh = tuple((vr, s) for vr, s in outs if feedthrough.get(split_name(s)[1]))
             wiring.append(Wiring(name, component.version, interpolation, tuple(ins), outs, refresh,
-                                 tuple(conversions)))
+                                 tuple(conversions), tuple(narrow),
+                                 tuple(runner.variables[split_name(s)[1]].type == "Float32" for _, s in outs)))
         return wiring, read_as
 
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
@@ -141,74 +144,27 @@ class SystemRunner:
             self._wirings[key] = self.wiring(list(inputs), outputs)
         wiring, read_as = self._wirings[key]
         rates = {k: v for k, v in (input_rates or {}).items() if k in inputs}
-        plan = plan_system(grid, wiring, {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates)
-        self._at = ""  # the component whose call is under way, for the failure's message
-        try:
-            fmus = []
-            for name in self.order:
-                self._at = name
-                fmus.append(self.runners[name].fresh_instance())
-            self._initialise(fmus, plan, grid, parameters)
-            self._at = ""
-            library, why_not = compiled_loop() if self.use_compiled_loop else (None, "asked for")
-            self._python_reason = None if library is not None or not self.use_compiled_loop else why_not
-            if library is not None:
-                run_compiled_system_loop(library, fmus, plan)
-            else:
-                run_python_system_loop(fmus, plan)
-        except ComponentFailed as e:
-            return self._failed(e.component, e.error, grid=grid, parameters=parameters, inputs=inputs,
-                                outputs=outputs, input_rates=input_rates)
-        except Exception as e:
-            return self._failed(self._at, e, grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
-                                input_rates=input_rates)
-        columns = [plan.signals.index(s) for s in read_as]
-        Y = np.ascontiguousarray(plan.S[:: grid.output_every][:, columns])
-        for j, name in enumerate(outputs):  # a connected input read by the study: its value in its own unit
-            if name not in inputs and name in self.conversions:
-                gain, offset = self.conversions[name]
-                Y[:, j] = gain * Y[:, j] + offset
-        if not np.all(np.isfinite(Y)):
-            bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
-            raise SimulationError(f"simulation of {self.path.name} produced non-finite values in {', '.join(bad)}",
-                                  self._log())
-        return Y
-
-    def _initialise(self, fmus: list[Any], plan: SystemPlan, grid: Grid, parameters: dict[str, float]) -> None:
-        """Bound and designed values set, every component through initialisation mode, the
-        values at t = 0 in S's first row (connections resolved in the stepping order)."""
+        plan = plan_steps(grid, wiring, {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates)
         by_component: dict[str, dict[str, float]] = {name: dict(self.components[name].bindings) for name in self.order}
         for full, value in parameters.items():
             component, variable = split_name(full)
             by_component[component][variable] = value
-        for name, fmu, c in zip(self.order, fmus, plan.components):
-            runner, self._at = self.runners[name], name
-            if c.version == 3:
-                runner.set_start_values(fmu, by_component[name])
-                fmu.enterInitializationMode(startTime=0.0, stopTime=grid.stop_time_s)
-            else:
-                fmu.setupExperiment(startTime=0.0, stopTime=grid.stop_time_s)
-                runner.set_start_values(fmu, by_component[name])
-                fmu.enterInitializationMode()
-        for fmu, c in zip(fmus, plan.components):  # inputs at t = 0, sources read in initialisation mode
-            self._at = c.name
-            for j, s in enumerate(c.in_signal.tolist()):
-                if c.in_kind[j] != EXTERNAL:
-                    source = self._index(plan, s)
-                    plan.S[0, s] = _get(fmus[source[0]], plan.components[source[0]].version, [source[1]])[0]
-            _set(fmu, c.version, c.in_vr.tolist(), converted(c, plan.S[0, c.in_signal].tolist()))
-        for name, fmu in zip(self.order, fmus):
-            self._at = name
-            fmu.exitInitializationMode()
-        for _ in range(2):  # outputs at t = 0; again, so that direct feed-through sees its inputs' values
-            for fmu, c in zip(fmus, plan.components):
-                self._at = c.name
-                if c.in_vr.size:
-                    _set(fmu, c.version, c.in_vr.tolist(), converted(c, plan.S[0, c.in_signal].tolist()))
-                if c.out_vr.size:
-                    plan.S[0, c.out_signal] = _get(fmu, c.version, c.out_vr.tolist())
+        sources = {s: self._index(plan, s) for c in plan.components for s, kind in zip(c.in_signal.tolist(),
+                                                                                       c.in_kind.tolist())
+                   if kind != EXTERNAL}
+        try:
+            self._python_reason = simulate_plan([self.runners[name] for name in self.order], plan,
+                                                [by_component[name] for name in self.order],
+                                                compiled=self.use_compiled_loop, sources=sources)
+        except ComponentFailed as e:
+            return self._failed(e.component, e.error, grid=grid, parameters=parameters, inputs=inputs,
+                                outputs=outputs, input_rates=input_rates)
+        except Exception as e:
+            return self._failed("", e, grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
+                                input_rates=input_rates)
+        return read_outputs(plan, read_as, outputs, self.path.name, self._log(), self.conversions, list(inputs))
 
-    def _index(self, plan: SystemPlan, signal: int) -> tuple[int, int]:
+    def _index(self, plan: StepPlan, signal: int) -> tuple[int, int]:
         """(the component in plan order, the value reference) of the output behind a signal."""
         component, variable = split_name(plan.signals[signal])
         return self.order.index(component), self.components[component].variables[variable].value_reference
@@ -228,21 +184,5 @@ class SystemRunner:
                           "its inputs as ramps across each step (first derivatives only)", RuntimeWarning,
                           stacklevel=3)
             return self.simulate(**again)
-        where = f"component {component} ({self.components[component].fmu.name})" if component else self.path.name
-        if isinstance(error, StopRequested):
-            raise SimulationError(f"simulation of {self.path.name} stopped early: {where}: {error}", log,
-                                  time_s=error.time_s) from None
-        status = getattr(error, "status", None)
-        raise SimulationError(
-            f"simulation of {self.path.name} failed: {where}: {error}", log, function=getattr(error, "function", None),
-            time_s=error.time_s if isinstance(error, CallFailed) else None,
-            status=status_label(status) if isinstance(status, int) and 0 <= status < 6 else None) from None
-
-
-def _set(fmu: Any, version: int, vr: list[int], values: list[float]) -> None:
-    if vr:
-        (fmu.setFloat64 if version == 3 else fmu.setReal)(vr, values)
-
-
-def _get(fmu: Any, version: int, vr: list[int]) -> list[float]:
-    return list((fmu.getFloat64 if version == 3 else fmu.getReal)(vr)) if vr else []
+        where = f"component {component} ({self.components[component].fmu.name})" if component else ""
+        raise simulation_error(self.path.name, where, error, log) from None
