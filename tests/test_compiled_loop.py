@@ -96,7 +96,8 @@ def system_values(**changes):
                   set_derivatives=np.zeros(1, np.uintp), do_step=np.full(1, 3, np.uintp),
                   get_real=np.full(1, 4, np.uintp), interp=np.zeros(1, i32), in_start=np.array([0, 1], i32),
                   in_vr=np.zeros(1, u32), in_sig=np.zeros(1, i32), in_kind=np.zeros(1, i32), in_der=np.zeros(1, np.uint8),
-                  changed=np.ones(n + 1, np.uint8), every=np.ones(1, i32), out_start=np.array([0, 2], i32),
+                  der_start=np.zeros(2, i32), der_vr=np.zeros(0, u32), der_order=np.zeros(0, i32),
+                  row_start=np.zeros(1, i32), R=np.zeros((n + 1, 1)), n_rows=1, changed=np.ones(n + 1, np.uint8), every=np.ones(1, i32), out_start=np.array([0, 2], i32),
                   out_vr=np.array([1, 2], u32), out_sig=np.array([1, 2], i32), ref_start=np.zeros(2, i32),
                   ref_vr=np.zeros(0, u32), ref_sig=np.zeros(0, i32), in_gain=np.ones(1), in_offset=np.zeros(1),
                   S=np.zeros((n + 1, 3)), D1=np.zeros((n + 1, 1)), D2=np.zeros((n + 1, 1)), n_ext=1, n_sig=3,
@@ -109,7 +110,7 @@ def system_values(**changes):
 def test_the_signature_table_turns_named_values_into_the_c_arguments():
     args = compiled_module.c_arguments("run_system", system_values())
     table = compiled_module.SIGNATURES["run_system"]
-    assert len(args) == len(table) == 35  # master.c's run_system takes 35 parameters
+    assert len(args) == len(table) == 41  # master.c's run_system takes 41 parameters
     by_name = {a.name: v for a, v in zip(table, args)}
     assert by_name["n_comp"] == 1  # sizes come from the arrays
     assert by_name["h"] == 0.1 and by_name["n_steps"] == 10

@@ -7,6 +7,7 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
+from operator import itemgetter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence, cast
@@ -44,7 +45,9 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
                    _array("set_real", np.uintp), _array("set_derivatives", np.uintp), _array("do_step", np.uintp),
                    _array("get_real", np.uintp), _array("interp", np.int32), _array("in_start", np.int32),
                    _array("in_vr", np.uint32), _array("in_sig", np.int32), _array("in_kind", np.int32),
-                   _array("in_der", np.uint8), _array("changed", np.uint8), _array("every", np.int32),
+                   _array("in_der", np.uint8), _array("der_start", np.int32), _array("der_vr", np.uint32),
+                   _array("der_order", np.int32), _array("row_start", np.int32), _array("R", np.float64),
+                   Arg("n_rows", _INT), _array("changed", np.uint8), _array("every", np.int32),
                    _array("out_start", np.int32), _array("out_vr", np.uint32), _array("out_sig", np.int32),
                    _array("ref_start", np.int32), _array("ref_vr", np.uint32), _array("ref_sig", np.int32),
                    _array("in_gain", np.float64), _array("in_offset", np.float64), _array("S", np.float64),
@@ -55,35 +58,48 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
 
 
 _NAMED = {function: frozenset(a.name for a in table if a.size_of is None) for function, table in SIGNATURES.items()}
+_IN_ORDER = {function: itemgetter(*(a.name for a in table)) for function, table in SIGNATURES.items()}
+_BY_NAME = {function: {a.name: a for a in table if a.size_of is None} for function, table in SIGNATURES.items()}
+_SIZES = {function: {a.size_of: tuple(b.name for b in table if b.size_of == a.size_of) for a in table if a.size_of}
+          for function, table in SIGNATURES.items()}  # an array -> the sizes derived from it
 _ADDRESS = ctypes.c_char * 0  # a view of an array's buffer, for its address: a third of .ctypes.data's time
 
 
-def c_arguments(function: str, values: Mapping[str, Any]) -> list[Any]:
+def c_arguments(function: str, values: Mapping[str, Any], checked: Mapping[str, Any] | None = None) -> list[Any]:
     """The arguments of master.c's `function` from named values (sizes are derived): ints,
-    floats and arrays' addresses, each checked, which the library's argtypes (bind) convert."""
-    table = SIGNATURES[function]
-    if values.keys() != _NAMED[function]:
-        missing, extra = sorted(_NAMED[function] - set(values)), sorted(set(values) - _NAMED[function])
-        raise TypeError(f"{function}: " + "; ".join(
-            ([f"missing {', '.join(missing)}"] if missing else []) + ([f"unexpected {', '.join(extra)}"] if extra else [])))
-    out: list[Any] = []
-    for arg in table:
-        if arg.size_of is not None:
-            out.append(values[arg.size_of].size)
-            continue
-        value = values[arg.name]
+    floats and arrays' addresses, each checked, which the library's argtypes (bind) convert;
+    checked: some of them already turned into C values by c_values (the same design after design)."""
+    both = {**(checked or {}), **c_values(function, values)}
+    try:
+        return list(_IN_ORDER[function](both))
+    except KeyError:
+        raise TypeError(f"{function}: missing {', '.join(sorted(_NAMED[function] - both.keys()))}") from None
+
+
+def c_values(function: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """Some of `function`'s named values as C values (checked): an array's address, and the
+    size derived from it."""
+    out: dict[str, Any] = {}
+    args = _BY_NAME[function]
+    unexpected = values.keys() - args.keys()
+    if unexpected:
+        raise TypeError(f"{function}: unexpected {', '.join(sorted(unexpected))}")
+    for name, value in values.items():
+        arg = args[name]
         if arg.dtype is not None:
             if not isinstance(value, np.ndarray) or value.dtype != arg.dtype or not value.flags.c_contiguous:
                 got = f"{value.dtype} array" if isinstance(value, np.ndarray) else type(value).__name__
                 raise TypeError(f"{function}: {arg.name} must be a C-ordered {arg.dtype} array, not {got}")
-            out.append(ctypes.addressof(_ADDRESS.from_buffer(cast(Any, value))) if value.flags.writeable
-                       else value.ctypes.data)
+            out[name] = ctypes.addressof(_ADDRESS.from_buffer(cast(Any, value))) if value.flags.writeable \
+                else value.ctypes.data
+            for size in _SIZES[function].get(name, ()):
+                out[size] = value.size
         else:
             number = (int, float) if arg.ctype is _DOUBLE else int
             if isinstance(value, bool) or not isinstance(value, number):
                 raise TypeError(f"{function}: {arg.name} must be {'a number' if arg.ctype is _DOUBLE else 'an int'}, "
                                 f"not {type(value).__name__}")
-            out.append(value)
+            out[name] = value
     return out
 
 
@@ -176,22 +192,23 @@ def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan)
                                      np.zeros(1))
     n = plan.grid.n_steps
     n_ext = plan.D1.shape[1]
-    for name, columns in (("S", len(plan.signals)), ("D1", n_ext), ("D2", n_ext)):  # C reads and writes these
-        table = getattr(plan, name)  # by index: a short table would crash it
+    for name, columns in (("S", len(plan.signals)), ("D1", n_ext), ("D2", n_ext), ("R", plan.layout.row_columns)):
+        table = getattr(plan, name)  # C reads and writes these by index: a short table would crash it
         if table.shape != (n + 1, columns) or not table.flags.c_contiguous:
             raise ValueError(f"run_system: {name} has the shape {table.shape}, not {(n + 1, columns)} (C order)")
     if any(changed.shape != (n + 1,) for changed in plan.changed):
         raise ValueError(f"run_system: a component's changed has not {n + 1} points")
-    if not plan.layout.compiled:  # what depends on the names alone: made once per layout
-        plan.layout.compiled.update(_layout_arguments(plan))
+    if not plan.layout.compiled:  # what depends on the names alone: made and checked once per layout
+        arrays = _layout_arguments(plan)
+        plan.layout.compiled.update(arrays=arrays, c=c_values("run_system", arrays))
     values: dict[str, Any] = dict(
-        plan.layout.compiled, component=np.array([f.component for f in fmus], np.uintp),
+        component=np.array([f.component for f in fmus], np.uintp),
         set_real=column(SET_INPUTS), set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP),
         get_real=column(GET_OUTPUTS),
         changed=plan.changed[0] if len(comps) == 1 else np.concatenate(plan.changed),
-        S=plan.S, D1=plan.D1, D2=plan.D2, n_ext=n_ext, n_sig=len(plan.signals),
-        n_steps=n, t=plan.times, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
-    status = library.run_system(*c_arguments("run_system", values))
+        S=plan.S, D1=plan.D1, D2=plan.D2, R=plan.R, n_rows=plan.R.shape[1], n_ext=n_ext, n_sig=len(plan.signals),
+        n_steps=n, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
+    status = library.run_system(*c_arguments("run_system", values, plan.layout.compiled["c"]))
     if status == 0:
         return
     failed = comps[int(who[0])]
@@ -211,9 +228,11 @@ def _layout_arguments(plan: StepPlan) -> dict[str, Any]:
         return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in comps]), dtype=dtype)
 
     return dict(
-        version=np.array([c.version for c in comps], np.int32), interp=np.array([c.interpolation for c in comps], np.int32),
+        t=plan.times, version=np.array([c.version for c in comps], np.int32), interp=np.array([c.interpolation for c in comps], np.int32),
         in_start=starts([c.in_vr.size for c in comps]), in_vr=joined("in_vr", np.uint32),
         in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32), in_der=joined("in_der", np.uint8),
+        der_start=starts([c.der_vr.size for c in comps]), der_vr=joined("der_vr", np.uint32),
+        der_order=joined("der_order", np.int32), row_start=np.array([c.row_start for c in comps], np.int32),
         every=np.array([c.every for c in comps], np.int32),
         out_start=starts([c.out_vr.size for c in comps]), out_vr=joined("out_vr", np.uint32),
         out_sig=joined("out_signal", np.int32), ref_start=starts([c.refresh_vr.size for c in comps]),

@@ -6,7 +6,9 @@
  * change both together); the Python loop in fmi/python_loop.py is the reference it is tested
  * against and the fallback without a compiler; fmi/plan.py describes the plan.
  *
- * Per step, each component in turn gets its inputs from the signal table S (external values
+ * Per step, each component in turn gets its inputs: one fed by the study alone in one unit
+ * (row_start[j] >= 0) its row of R as it is, values then the derivatives it is sent (the
+ * single FMU's case: no work per step but the calls); any other from the signal table S (external values
  * and derivatives, or a connection's past or fresh values, interpolated or extrapolated as
  * input_values does; a connection between two units as in_gain * value + in_offset, its
  * derivatives times in_gain) where changed[k] says, the derivatives of the inputs in_der
@@ -63,7 +65,9 @@ static void input_values(int k, int n, const int *sig, const int *kind, int inte
 int run_system(const uintptr_t *component, const int *version, size_t n_comp, const uintptr_t *set_real,
                const uintptr_t *set_derivatives, const uintptr_t *do_step, const uintptr_t *get_real,
                const int *interp, const int *in_start, const unsigned int *in_vr, const int *in_sig,
-               const int *in_kind, const unsigned char *in_der, const unsigned char *changed, const int *every,
+               const int *in_kind, const unsigned char *in_der, const int *der_start, const unsigned int *der_vr,
+               const int *der_order, const int *row_start, const double *R, int n_rows,
+               const unsigned char *changed, const int *every,
                const int *out_start, const unsigned int *out_vr, const int *out_sig,
                const int *ref_start, const unsigned int *ref_vr, const int *ref_sig, const double *in_gain,
                const double *in_offset, double *S, const double *D1, const double *D2, int n_ext, int n_sig, int n_steps,
@@ -79,9 +83,7 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
      * derivatives sent (those in_der marks, first then second); y: outputs */
     double *v = malloc(sizeof(double) * (5 * (size_t)max_in + (size_t)max_out)), *der = v + max_in;
     double *sent = v + 3 * (size_t)max_in, *y = v + 5 * (size_t)max_in;
-    unsigned int *der_vr = malloc(sizeof(unsigned int) * 2 * (size_t)max_in);
-    int *orders = malloc(sizeof(int) * 2 * (size_t)max_in);
-    if (!v || !der_vr || !orders) { free(v); free(der_vr); free(orders); *which = 2; return 4; }
+    if (!v) { *which = 2; return 4; }
 #define SYSFAIL(j, k, call) do { *who = (int)(j); *where = (k); *which = (call); goto done; } while (0)
     for (int k = 0; k <= n_steps; k++) {  /* k = n_steps: the inputs at the end and the feed-through only */
         bool last = k == n_steps;
@@ -89,17 +91,22 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
             void *c = (void *)component[j];
             int a = in_start[j], n = in_start[j + 1] - a, o = out_start[j], m = out_start[j + 1] - o;
             int r = ref_start[j], nr = ref_start[j + 1] - r;
+            int ds = der_start[j], nd = der_start[j + 1] - ds;
             bool fmi3 = version[j] == 3;
+            const double *row = row_start[j] >= 0 ? R + (size_t)k * n_rows + row_start[j] : NULL;
             if (n && (last ? nr > 0 : changed[j * (size_t)(n_steps + 1) + k])) {
-                if (last) for (int i = 0; i < n; i++) v[i] = S[(size_t)k * n_sig + in_sig[a + i]];
-                else input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_ext, n_sig, h, v, der,
-                                  der + max_in);
-                for (int i = 0; i < n; i++) {  /* units converted; an input of one unit keeps its value bit for bit */
-                    double g = in_gain[a + i], o = in_offset[a + i];
-                    if (g != 1.0 || o != 0.0) { v[i] = g * v[i] + o; der[i] *= g; der[max_in + i] *= g; }
+                const double *u = row ? row : v;  /* a row of R: the values, then the derivatives sent */
+                if (!row) {
+                    if (last) for (int i = 0; i < n; i++) v[i] = S[(size_t)k * n_sig + in_sig[a + i]];
+                    else input_values(k, n, in_sig + a, in_kind + a, interp[j], S, D1, D2, n_ext, n_sig, h, v, der,
+                                      der + max_in);
+                    for (int i = 0; i < n; i++) {  /* units converted; an input of one unit keeps its value bit for bit */
+                        double g = in_gain[a + i], o = in_offset[a + i];
+                        if (g != 1.0 || o != 0.0) { v[i] = g * v[i] + o; der[i] *= g; der[max_in + i] *= g; }
+                    }
                 }
-                s = fmi3 ? ((set_float64_t)set_real[j])(c, in_vr + a, (size_t)n, v, (size_t)n)
-                         : ((set_real_t)set_real[j])(c, in_vr + a, (size_t)n, v);
+                s = fmi3 ? ((set_float64_t)set_real[j])(c, in_vr + a, (size_t)n, u, (size_t)n)
+                         : ((set_real_t)set_real[j])(c, in_vr + a, (size_t)n, u);
                 if (s > 1) SYSFAIL(j, k, 0);
                 if (nr) {  /* feed-through outputs again, now of the inputs' values at t_k */
                     s = fmi3 ? ((get_float64_t)get_real[j])(c, ref_vr + r, (size_t)nr, y, (size_t)nr)
@@ -108,19 +115,15 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
                     for (int i = 0; i < nr; i++) S[(size_t)k * n_sig + ref_sig[r + i]] = y[i];
                 }
                 if (last) continue;
-                if (interp[j] && !fmi3) {
-                    int nd = 0;
-                    for (int i = 0; i < n; i++)
-                        if (in_der[a + i]) { der_vr[nd] = in_vr[a + i]; orders[nd] = 1; sent[nd++] = der[i]; }
-                    if (interp[j] == 2) {
-                        int n1 = nd;
-                        for (int i = 0; i < n1; i++) { der_vr[n1 + i] = der_vr[i]; orders[n1 + i] = 2; }
-                        for (int i = 0; i < n; i++) if (in_der[a + i]) sent[nd++] = der[max_in + i];
+                if (nd && !fmi3) {
+                    const double *d = row ? row + n : sent;
+                    if (!row) {
+                        int sd = 0;
+                        for (int i = 0; i < n; i++) if (in_der[a + i]) sent[sd++] = der[i];
+                        if (interp[j] == 2) for (int i = 0; i < n; i++) if (in_der[a + i]) sent[sd++] = der[max_in + i];
                     }
-                    if (nd) {
-                        s = ((set_derivatives_t)set_derivatives[j])(c, der_vr, (size_t)nd, orders, sent);
-                        if (s > 1) SYSFAIL(j, k, 1);
-                    }
+                    s = ((set_derivatives_t)set_derivatives[j])(c, der_vr + ds, (size_t)nd, der_order + ds, d);
+                    if (s > 1) SYSFAIL(j, k, 1);
                 }
             }
             if (last) continue;
@@ -144,6 +147,6 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
     }
     s = 0;
 done:
-    free(v); free(der_vr); free(orders);
+    free(v);
     return s;
 }

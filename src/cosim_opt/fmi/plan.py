@@ -71,6 +71,10 @@ class ComponentPlan:
     in_signal: np.ndarray  # int32: the column of S each input reads
     in_kind: np.ndarray  # int32: EXTERNAL, PAST or FRESH
     in_der: np.ndarray  # uint8 per input: it gets derivatives (interpolation > 0; fed ones where the study has rates)
+    der_vr: np.ndarray  # uint32: the value references of fmi2SetRealInputDerivatives, order 1 then (if 2) order 2
+    der_order: np.ndarray  # int32: the order of each
+    row_start: int  # fed by the study alone, in one unit: its first column in StepPlan.R (-1: not so fed)
+    connected: bool  # an input is fed by a connection
     only_fed: bool  # fed by the study alone, without derivatives or feed-through refreshed: see StepPlan.changed
     every: int  # outputs read after step k only where (k + 1) % every == 0: none of them feeds a connection
     out_vr: np.ndarray  # uint32
@@ -96,15 +100,17 @@ class StepPlan:
     components: tuple[ComponentPlan, ...]  # in stepping order
     signals: tuple[str, ...]  # the name of each column of S: the external ones first
     S: np.ndarray  # (n_steps + 1, n_signals): external columns filled, the others filled by the loop
-    D1: np.ndarray  # (n_steps + 1, n_external): first derivatives of the external signals
+    D1: np.ndarray  # (n_steps + 1, n_external): first derivatives of the external signals (but those in R)
     D2: np.ndarray  # second derivatives of the external signals
+    R: np.ndarray  # (n_steps + 1, columns): per component fed by the study alone (row_start), its inputs'
+    # values then the derivatives it is sent, in its call's order: read as they are, step after step
     changed: tuple[np.ndarray, ...]  # per component, uint8 per point: set the inputs before step k (row 0 is
     # set at initialisation); every step but where a component is only_fed: where its inputs' values changed
     layout: Layout  # what the plan is of the names alone
 
     @property
     def times(self) -> np.ndarray:
-        return np.ascontiguousarray(self.grid.times, dtype=float)
+        return self.layout.times
 
 
 @dataclass(frozen=True)
@@ -142,30 +148,40 @@ def plan_steps(grid: Grid, wiring: Sequence[Wiring], external: dict[str, np.ndar
         D1[:, at] = initial if interpolation == 2 else ramp
         if interpolation == 2:
             D2[:, at] = curvature
+    R = np.empty((n_points, layout.row_columns))
+    for start, n, columns, rated, second in layout.rows:  # a component fed alone: its calls' values as they are
+        R[:, start:start + n] = S[:, columns]
+        for i, name in enumerate(rated):
+            ramp, initial, curvature = rates[name]
+            R[:, start + n + i] = initial if second else ramp
+            if second:
+                R[:, start + n + len(rated) + i] = curvature
     changed = []
     for c in layout.components:
         if c.only_fed:  # set where a value changed
-            differs = np.zeros(n_points - 1, dtype=bool)
-            for s in c.in_signal.tolist():
-                column = S[:, s]
-                differs |= column[1:] != column[:-1]
-            changed.append(np.concatenate([[0], differs]).astype(np.uint8))
+            changed.append(np.zeros(n_points, dtype=np.uint8))
+            values = R[:, c.row_start:c.row_start + c.in_vr.size]
+            np.any(values[1:] != values[:-1], axis=1, out=changed[-1][1:].view(bool))
         else:
             changed.append(layout.every_step)
-    return StepPlan(grid, layout.components, layout.signals, S, D1, D2, tuple(changed), layout)
+    return StepPlan(grid, layout.components, layout.signals, S, D1, D2, R, tuple(changed), layout)
 
 
 @dataclass(frozen=True)
 class Layout:
     """What a plan is of the names alone (the same design after design): the signals, each
-    component's part, the external
-    signals' derivatives to fill as (column, interpolation, name); `compiled`: master.c's
-    arguments of it, once made (fmi/compiled.py)."""
+    component's part, the external signals' derivatives to fill in D1 and D2 as (column,
+    interpolation, name) for the components not fed alone (those get theirs in R); `compiled`:
+    master.c's arguments of it, once made and checked (fmi/compiled.py)."""
 
     signals: tuple[str, ...]
     components: tuple[ComponentPlan, ...]
     derivatives: tuple[tuple[int, int, str], ...]
+    row_columns: int  # StepPlan.R's
+    rows: tuple[tuple[int, int, Any, tuple[str, ...], bool], ...]  # per component fed alone: (row_start, its
+    # inputs, their columns of S, the signals with derivatives, second ones too): what StepPlan.R is filled with
     every_step: np.ndarray
+    times: np.ndarray  # the grid's communication points
     compiled: dict[str, Any]
 
 
@@ -177,21 +193,35 @@ def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], r
         names += [s for _, s in w.outputs if s not in names]
     column = {n: i for i, n in enumerate(names)}
     connected = {s for w in wiring for _, s, kind in w.inputs if kind != EXTERNAL}
-    plans, derivatives = [], []
+    plans, derivatives, row_columns, rows = [], [], 0, []
     for w in wiring:
         der = [bool(w.interpolation) and (kind != EXTERNAL or name in rated) for _, name, kind in w.inputs]
-        derivatives += [(column[name], w.interpolation, name) for (_, name, kind), d in zip(w.inputs, der)
-                        if d and kind == EXTERNAL]
         in_signal = np.array([column[s] for _, s, _ in w.inputs], dtype=np.int32)
         only_fed = not any(der) and not w.refresh and all(kind == EXTERNAL for _, _, kind in w.inputs)
         every = 1 if any(s in connected for _, s in w.outputs) else grid.output_every
         unconverted = [(1.0, 0.0)] * len(w.inputs)
+        der_vr = [vr for (vr, _, _), d in zip(w.inputs, der) if d]
+        orders = [1] * len(der_vr) + ([2] * len(der_vr) if w.interpolation == 2 else [])
+        fed = all(kind == EXTERNAL for _, _, kind in w.inputs) and all(
+            conversion == (1.0, 0.0) for conversion in w.conversions)
+        row_start = row_columns if fed and w.inputs else -1
+        if row_start >= 0:
+            first = int(in_signal[0])  # S's columns: a slice where they follow each other (a fancy index's cost)
+            columns: Any = slice(first, first + in_signal.size) \
+                if np.array_equal(in_signal, np.arange(first, first + in_signal.size)) else in_signal
+            rows.append((row_start, in_signal.size, columns,
+                         tuple(name for (_, name, _), d in zip(w.inputs, der) if d), w.interpolation == 2))
+            row_columns += len(w.inputs) + len(orders)
+        else:
+            derivatives += [(column[name], w.interpolation, name) for (_, name, kind), d in zip(w.inputs, der)
+                            if d and kind == EXTERNAL]
         narrow = {vr for (vr, _), f in zip(w.outputs, w.float32_out) if f}
         plans.append(ComponentPlan(
             w.name, grid, w.version, w.interpolation,
             np.array([vr for vr, _, _ in w.inputs], dtype=np.uint32), in_signal,
             np.array([kind for _, _, kind in w.inputs], dtype=np.int32), np.array(der, dtype=np.uint8),
-            only_fed, every,
+            np.array(der_vr * (len(orders) // max(len(der_vr), 1)), dtype=np.uint32), np.array(orders, dtype=np.int32),
+            row_start, any(kind != EXTERNAL for _, _, kind in w.inputs), only_fed, every,
             np.array([vr for vr, _ in w.outputs], dtype=np.uint32),
             np.array([column[s] for _, s in w.outputs], dtype=np.int32),
             np.array([vr for vr, _ in w.refresh], dtype=np.uint32),
@@ -202,7 +232,8 @@ def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], r
             np.array(w.float32_out or [False] * len(w.outputs), dtype=bool),
             np.array([vr in narrow for vr, _ in w.refresh], dtype=bool)))
     every_step = np.ones(grid.n_steps + 1, dtype=np.uint8)
-    return Layout(tuple(names), tuple(plans), tuple(derivatives), every_step, {})
+    return Layout(tuple(names), tuple(plans), tuple(derivatives), row_columns, tuple(rows), every_step,
+                  np.ascontiguousarray(grid.times, dtype=float), {})
 
 
 def input_values(plan: StepPlan, c: ComponentPlan, k: int) -> tuple[list[float], list[float], list[float]]:

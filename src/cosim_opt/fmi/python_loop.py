@@ -58,7 +58,7 @@ def fmi3_step(fmu: Any) -> Callable[[float, float], tuple[int, bool, float]]:
 class _Component:
     """One initialised fmpy FMU1Slave / FMU2Slave / FMU3Slave and its part of the plan."""
 
-    def __init__(self, fmu: Any, c: ComponentPlan, changed: np.ndarray) -> None:
+    def __init__(self, fmu: Any, c: ComponentPlan, plan: StepPlan, changed: np.ndarray) -> None:
         self.fmu, self.c = fmu, c
         self.set_inputs = setter(fmu, c.version, c.float32_in)
         self.get_outputs = getter(fmu, c.version, c.float32_out)
@@ -66,7 +66,15 @@ class _Component:
         self.step3 = fmi3_step(fmu) if c.version == 3 else None
         self.vr, self.out_vr, self.refresh_vr = c.in_vr.tolist(), c.out_vr.tolist(), c.refresh_vr.tolist()
         self.der = np.flatnonzero(c.in_der).tolist()
+        self.der_vr, self.der_order = c.der_vr.tolist(), c.der_order.tolist()
         self.changed = changed.tolist()
+        # fed by the study alone: its values and derivatives per step read as they are, as master.c does
+        n, start = c.in_vr.size, c.row_start
+        self.rows = plan.R[:, start:start + n].tolist() if start >= 0 else None
+        self.sent = plan.R[:, start + n:start + n + c.der_vr.size].tolist() if start >= 0 else None
+        out = c.out_signal.tolist()  # a contiguous run of S's columns: written as a slice (fancy indexing's cost)
+        self.out_columns: Any = slice(out[0], out[-1] + 1) if out and out == list(range(out[0], out[-1] + 1)) \
+            else c.out_signal
 
     def call(self, which: int, point: int, function: Callable[..., Any], *args: Any) -> Any:
         try:
@@ -79,17 +87,18 @@ class _Component:
         """Step k; at k = n_steps only the inputs at the end, where feed-through outputs are read again."""
         c, last = self.c, k == plan.grid.n_steps
         if self.vr and (self.refresh_vr if last else self.changed[k]):
-            values, d1, d2 = (converted(c, plan.S[k, c.in_signal].tolist()), [], []) if last \
-                else input_values(plan, c, k)
+            if self.rows is not None:
+                values = self.rows[k]
+            else:
+                values, d1, d2 = (converted(c, plan.S[k, c.in_signal].tolist()), [], []) if last \
+                    else input_values(plan, c, k)
             self.call(SET_INPUTS, k, self.set_inputs, self.vr, values)
             if self.refresh_vr:
                 plan.S[k, c.refresh_signal] = self.call(GET_OUTPUTS, k, self.get_refreshed, self.refresh_vr)
             if self.der and not last:
-                der_vr = [self.vr[i] for i in self.der]
-                der_vr, orders, ders = (der_vr + der_vr, [1] * len(der_vr) + [2] * len(der_vr),
-                                        [d1[i] for i in self.der] + [d2[i] for i in self.der]) \
-                    if c.interpolation == 2 else (der_vr, [1] * len(der_vr), [d1[i] for i in self.der])
-                self.call(SET_DERIVATIVES, k, self.fmu.setRealInputDerivatives, der_vr, orders, ders)
+                ders = self.sent[k] if self.sent is not None else [d1[i] for i in self.der] + (
+                    [d2[i] for i in self.der] if c.interpolation == 2 else [])
+                self.call(SET_DERIVATIVES, k, self.fmu.setRealInputDerivatives, self.der_vr, self.der_order, ders)
         if last:
             return
         if self.step3 is not None:
@@ -99,13 +108,13 @@ class _Component:
         else:
             self.call(DO_STEP, k, self.fmu.doStep, t, h)
         if self.out_vr and (k + 1) % c.every == 0:
-            plan.S[k + 1, c.out_signal] = self.call(GET_OUTPUTS, k + 1, self.get_outputs, self.out_vr)
+            plan.S[k + 1, self.out_columns] = self.call(GET_OUTPUTS, k + 1, self.get_outputs, self.out_vr)
 
 
 def run_python_loop(fmus: Sequence[Any], plan: StepPlan) -> None:
     """Step initialised fmpy instances (in the plan's order) through it; outputs into plan.S."""
     n, h, t = plan.grid.n_steps, plan.grid.step_s, plan.times.tolist()
-    components = [_Component(f, c, changed) for f, c, changed in zip(fmus, plan.components, plan.changed)]
+    components = [_Component(f, c, plan, changed) for f, c, changed in zip(fmus, plan.components, plan.changed)]
     for k in range(n + 1):
         for component in components:
             try:

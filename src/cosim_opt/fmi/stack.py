@@ -66,24 +66,27 @@ def _initialise(handles: Sequence[Handle], fmus: list[Any], plan: StepPlan, star
                 fmu.enterInitializationMode()
         for fmu, c in zip(fmus, plan.components):  # inputs at t = 0, sources read in initialisation mode
             at = c.name
-            for j, s in enumerate(c.in_signal.tolist()):
-                if c.in_kind[j] != EXTERNAL:
-                    component, vr = sources[s]
-                    source = plan.components[component]
-                    plan.S[0, s] = getter(fmus[component], source.version, np.zeros(1, dtype=bool))([vr])[0]
+            if c.connected:
+                for s, kind in zip(c.in_signal.tolist(), c.in_kind.tolist()):
+                    if kind != EXTERNAL:
+                        component, vr = sources[s]
+                        source = plan.components[component]
+                        plan.S[0, s] = getter(fmus[component], source.version, np.zeros(1, dtype=bool))([vr])[0]
             if c.in_vr.size:
-                setter(fmu, c.version, c.float32_in)(c.in_vr.tolist(), converted(c, plan.S[0, c.in_signal].tolist()))
+                first = plan.R[0, c.row_start:c.row_start + c.in_vr.size].tolist() if c.row_start >= 0 \
+                    else converted(c, plan.S[0, c.in_signal].tolist())
+                setter(fmu, c.version, c.float32_in)(c.in_vr.tolist(), first)
             if c.version == 1:
                 fmu.initialize(tStart=0.0, stopTime=grid.stop_time_s)
         for fmu, c in zip(fmus, plan.components):
             at = c.name
             if c.version > 1:
                 fmu.exitInitializationMode()
-        connected = any((c.in_kind != EXTERNAL).any() for c in plan.components)
+        connected = any(c.connected for c in plan.components)
         for _ in range(2 if connected else 1):  # outputs at t = 0; again, so that feed-through sees its inputs
             for fmu, c in zip(fmus, plan.components):
                 at = c.name
-                if (c.in_kind != EXTERNAL).any():
+                if c.connected:
                     setter(fmu, c.version, c.float32_in)(c.in_vr.tolist(),
                                                          converted(c, plan.S[0, c.in_signal].tolist()))
                 if c.out_vr.size:
@@ -112,12 +115,15 @@ def read_outputs(plan: StepPlan, read_as: Sequence[str], outputs: Sequence[str],
     """The requested outputs at the output points (each read from its signal, a connected input
     the study reads in its own unit), checked finite."""
     columns = [plan.signals.index(s) for s in read_as]
-    Y = np.ascontiguousarray(plan.S[:: plan.grid.output_every][:, columns])
-    for j, name in enumerate(outputs):
+    if columns and columns == list(range(columns[0], columns[0] + len(columns))):  # a slice: no fancy index
+        Y = np.ascontiguousarray(plan.S[:: plan.grid.output_every, columns[0]:columns[0] + len(columns)])
+    else:
+        Y = np.ascontiguousarray(plan.S[:: plan.grid.output_every][:, columns])
+    for j, name in enumerate(outputs if conversions else ()):
         if conversions and name not in inputs and name in conversions:
             gain, offset = conversions[name]
             Y[:, j] = gain * Y[:, j] + offset
-    if not np.all(np.isfinite(Y)):
+    if not np.isfinite(Y).all():
         bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
         raise SimulationError(f"simulation of {subject} produced non-finite values in {', '.join(bad)}", log)
     return Y
