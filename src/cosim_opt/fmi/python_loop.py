@@ -55,69 +55,92 @@ def fmi3_step(fmu: Any) -> Callable[[float, float], tuple[int, bool, float]]:
     return step
 
 
-class _Component:
-    """One initialised fmpy FMU1Slave / FMU2Slave / FMU3Slave and its part of the plan."""
+def _steps(fmu: Any, c: ComponentPlan, plan: StepPlan, changed: np.ndarray) -> tuple[Callable[[int], None],
+                                                                                  Callable[[], None]]:
+    """One initialised fmpy FMU1Slave / FMU2Slave / FMU3Slave's part of the plan: (its step k, for
+    k < n_steps; its inputs at the end, where feed-through outputs are read again). Everything
+    a step needs is made here once, for a step that only calls (closures' locals: the cheapest
+    Python has)."""
+    set_inputs, get_outputs = setter(fmu, c.version, c.float32_in), getter(fmu, c.version, c.float32_out)
+    get_refreshed = getter(fmu, c.version, c.float32_refresh)
+    step3 = fmi3_step(fmu) if c.version == 3 else None
+    do_step = fmu.doStep
+    set_derivatives: Any = getattr(fmu, "setRealInputDerivatives", None)  # none in FMI 3, which gets no derivatives
+    vr, out_vr, refresh_vr = c.in_vr.tolist(), c.out_vr.tolist(), c.refresh_vr.tolist()
+    der, der_vr, der_order = np.flatnonzero(c.in_der).tolist(), c.der_vr.tolist(), c.der_order.tolist()
+    second, every, S, t, h = c.interpolation == 2, c.every, plan.S, plan.times.tolist(), plan.grid.step_s
+    sets = changed.tolist()
+    # fed by the study alone: its values and derivatives per step read as they are, as master.c does
+    n, start = c.in_vr.size, c.row_start
+    rows = plan.R[:, start:start + n].tolist() if start >= 0 else None
+    sent = plan.R[:, start + n:start + n + c.der_vr.size].tolist() if start >= 0 else []
+    out = c.out_signal.tolist()  # a contiguous run of S's columns: written as a slice (fancy indexing's cost)
+    out_columns: Any = slice(out[0], out[-1] + 1) if out and out == list(range(out[0], out[-1] + 1)) \
+        else c.out_signal
 
-    def __init__(self, fmu: Any, c: ComponentPlan, plan: StepPlan, changed: np.ndarray) -> None:
-        self.fmu, self.c = fmu, c
-        self.set_inputs = setter(fmu, c.version, c.float32_in)
-        self.get_outputs = getter(fmu, c.version, c.float32_out)
-        self.get_refreshed = getter(fmu, c.version, c.float32_refresh)
-        self.step3 = fmi3_step(fmu) if c.version == 3 else None
-        self.vr, self.out_vr, self.refresh_vr = c.in_vr.tolist(), c.out_vr.tolist(), c.refresh_vr.tolist()
-        self.der = np.flatnonzero(c.in_der).tolist()
-        self.der_vr, self.der_order = c.der_vr.tolist(), c.der_order.tolist()
-        self.changed = changed.tolist()
-        # fed by the study alone: its values and derivatives per step read as they are, as master.c does
-        n, start = c.in_vr.size, c.row_start
-        self.rows = plan.R[:, start:start + n].tolist() if start >= 0 else None
-        self.sent = plan.R[:, start + n:start + n + c.der_vr.size].tolist() if start >= 0 else None
-        out = c.out_signal.tolist()  # a contiguous run of S's columns: written as a slice (fancy indexing's cost)
-        self.out_columns: Any = slice(out[0], out[-1] + 1) if out and out == list(range(out[0], out[-1] + 1)) \
-            else c.out_signal
+    def failed(e: Exception, which: int, point: int) -> Exception:
+        if isinstance(e, (CallFailed, StopRequested)):
+            return e
+        status = getattr(e, "status", 3)  # fmpy raises FMICallException(function, status) above warning
+        return step_failure(fmu, c, which, point, status if isinstance(status, int) else 3)
 
-    def call(self, which: int, point: int, function: Callable[..., Any], *args: Any) -> Any:
+    def step(k: int) -> None:
+        which, point = SET_INPUTS, k
         try:
-            return function(*args)
-        except Exception as e:  # fmpy raises FMICallException(function, status) above warning
-            status = getattr(e, "status", 3)
-            raise step_failure(self.fmu, self.c, which, point, status if isinstance(status, int) else 3) from None
-
-    def step(self, plan: StepPlan, k: int, t: float, h: float) -> None:
-        """Step k; at k = n_steps only the inputs at the end, where feed-through outputs are read again."""
-        c, last = self.c, k == plan.grid.n_steps
-        if self.vr and (self.refresh_vr if last else self.changed[k]):
-            if self.rows is not None:
-                values = self.rows[k]
+            if vr and sets[k]:
+                if rows is not None:
+                    values, ders = rows[k], sent[k]
+                else:
+                    values, d1, d2 = input_values(plan, c, k)
+                    ders = [d1[i] for i in der] + ([d2[i] for i in der] if second else [])
+                set_inputs(vr, values)
+                if refresh_vr:
+                    which = GET_OUTPUTS
+                    S[k, c.refresh_signal] = get_refreshed(refresh_vr)
+                if der_vr:
+                    which = SET_DERIVATIVES
+                    set_derivatives(der_vr, der_order, ders)
+            which = DO_STEP
+            if step3 is not None:
+                status, _, _ = step3(t[k], h)
+                if status > 1:
+                    raise CallFailed(c, DO_STEP, k, status)
             else:
-                values, d1, d2 = (converted(c, plan.S[k, c.in_signal].tolist()), [], []) if last \
-                    else input_values(plan, c, k)
-            self.call(SET_INPUTS, k, self.set_inputs, self.vr, values)
-            if self.refresh_vr:
-                plan.S[k, c.refresh_signal] = self.call(GET_OUTPUTS, k, self.get_refreshed, self.refresh_vr)
-            if self.der and not last:
-                ders = self.sent[k] if self.sent is not None else [d1[i] for i in self.der] + (
-                    [d2[i] for i in self.der] if c.interpolation == 2 else [])
-                self.call(SET_DERIVATIVES, k, self.fmu.setRealInputDerivatives, self.der_vr, self.der_order, ders)
-        if last:
+                do_step(t[k], h)
+            if out_vr and (k + 1) % every == 0:
+                which, point = GET_OUTPUTS, k + 1
+                S[k + 1, out_columns] = get_outputs(out_vr)
+        except Exception as e:
+            raise failed(e, which, point) from None
+
+    def end() -> None:
+        k = plan.grid.n_steps
+        if not (vr and refresh_vr):
             return
-        if self.step3 is not None:
-            status, _, _ = self.step3(t, h)
-            if status > 1:
-                raise CallFailed(c, DO_STEP, k, status)
-        else:
-            self.call(DO_STEP, k, self.fmu.doStep, t, h)
-        if self.out_vr and (k + 1) % c.every == 0:
-            plan.S[k + 1, self.out_columns] = self.call(GET_OUTPUTS, k + 1, self.get_outputs, self.out_vr)
+        which = SET_INPUTS
+        try:
+            set_inputs(vr, rows[k] if rows is not None else converted(c, S[k, c.in_signal].tolist()))
+            which = GET_OUTPUTS
+            S[k, c.refresh_signal] = get_refreshed(refresh_vr)
+        except Exception as e:
+            raise failed(e, which, k) from None
+    return step, end
 
 
 def run_python_loop(fmus: Sequence[Any], plan: StepPlan) -> None:
     """Step initialised fmpy instances (in the plan's order) through it; outputs into plan.S."""
-    n, h, t = plan.grid.n_steps, plan.grid.step_s, plan.times.tolist()
-    components = [_Component(f, c, plan, changed) for f, c, changed in zip(fmus, plan.components, plan.changed)]
-    for k in range(n + 1):
-        for component in components:
-            try:
-                component.step(plan, k, t[k], h)
-            except (CallFailed, StopRequested) as e:
-                raise ComponentFailed(component.c.name, e) from None
+    parts = [(c.name, *_steps(f, c, plan, changed)) for f, c, changed in zip(fmus, plan.components, plan.changed)]
+    name = ""
+    try:
+        if len(parts) == 1:  # a single FMU: no loop over one component
+            name, step, _ = parts[0]
+            for k in range(plan.grid.n_steps):
+                step(k)
+        else:
+            for k in range(plan.grid.n_steps):
+                for name, step, _ in parts:
+                    step(k)
+        for name, _, end in parts:
+            end()
+    except (CallFailed, StopRequested) as e:
+        raise ComponentFailed(name, e) from None
