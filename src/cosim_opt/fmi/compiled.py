@@ -182,14 +182,7 @@ def covers(plan: StepPlan) -> str | None:
 def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan) -> None:
     """The whole stepping loop in C (master.c's run_system), the FMUs' functions called by address;
     outputs into plan.S."""
-    addresses = [_addresses(f, c.version == 3) for f, c in zip(fmus, plan.components)]
-
-    def column(call: int) -> np.ndarray:
-        return np.array([a.get(CALLS[c.version][call], 0) for a, c in zip(addresses, plan.components)], np.uintp)
-
     comps = plan.components
-    who, where, which, stopped_at = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1, np.int32),
-                                     np.zeros(1))
     n = plan.grid.n_steps
     n_ext = plan.D1.shape[1]
     for name, columns in (("S", len(plan.signals)), ("D1", n_ext), ("D2", n_ext), ("R", plan.layout.row_columns)):
@@ -198,17 +191,19 @@ def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan)
             raise ValueError(f"run_system: {name} has the shape {table.shape}, not {(n + 1, columns)} (C order)")
     if any(changed.shape != (n + 1,) for changed in plan.changed):
         raise ValueError(f"run_system: a component's changed has not {n + 1} points")
-    if not plan.layout.compiled:  # what depends on the names alone: made and checked once per layout
+    made = plan.layout.compiled
+    if not made:  # what depends on the names alone: made and checked once per layout
         arrays = _layout_arguments(plan)
-        plan.layout.compiled.update(arrays=arrays, c=c_values("run_system", arrays))
+        made.update(arrays=arrays, c=c_values("run_system", arrays))
+    instances = (tuple(fmus), tuple(f.component for f in fmus))
+    if made.get("instances") != instances:  # the same instances simulation after simulation: checked once
+        arrays = _instance_arguments(fmus, comps)  # kept with their addresses: C reads them
+        made.update(instances=instances, instance_arrays=arrays, checked={**made["c"], **c_values("run_system", arrays)})
+    who, where, which, stopped_at = (made["arrays"][name] for name in ("who", "where", "which", "stopped_at"))
     values: dict[str, Any] = dict(
-        component=np.array([f.component for f in fmus], np.uintp),
-        set_real=column(SET_INPUTS), set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP),
-        get_real=column(GET_OUTPUTS),
         changed=plan.changed[0] if len(comps) == 1 else np.concatenate(plan.changed),
-        S=plan.S, D1=plan.D1, D2=plan.D2, R=plan.R, n_rows=plan.R.shape[1], n_ext=n_ext, n_sig=len(plan.signals),
-        n_steps=n, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
-    status = library.run_system(*c_arguments("run_system", values, plan.layout.compiled["c"]))
+        S=plan.S, D1=plan.D1, D2=plan.D2, R=plan.R)
+    status = library.run_system(*c_arguments("run_system", values, made["checked"]))
     if status == 0:
         return
     failed = comps[int(who[0])]
@@ -217,8 +212,19 @@ def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan)
     raise ComponentFailed(failed.name, error)
 
 
+def _instance_arguments(fmus: Sequence[Any], comps: Sequence[Any]) -> dict[str, Any]:
+    """run_system's arguments of the FMU instances: the instances and their functions' addresses."""
+    addresses = [_addresses(f, c.version == 3) for f, c in zip(fmus, comps)]
+
+    def column(call: int) -> np.ndarray:
+        return np.array([a.get(CALLS[c.version][call], 0) for a, c in zip(addresses, comps)], np.uintp)
+    return dict(component=np.array([f.component for f in fmus], np.uintp), set_real=column(SET_INPUTS),
+                set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP), get_real=column(GET_OUTPUTS))
+
+
 def _layout_arguments(plan: StepPlan) -> dict[str, Any]:
-    """run_system's arguments that depend on the plan's names alone (its layout)."""
+    """run_system's arguments that depend on the plan's names alone (its layout), and the
+    arrays its failure is reported in (read right after each call)."""
     comps = plan.components
 
     def starts(sizes: list[int]) -> np.ndarray:
@@ -228,6 +234,9 @@ def _layout_arguments(plan: StepPlan) -> dict[str, Any]:
         return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in comps]), dtype=dtype)
 
     return dict(
+        n_ext=plan.D1.shape[1], n_sig=len(plan.signals), n_steps=plan.grid.n_steps, h=plan.grid.step_s,
+        n_rows=plan.layout.row_columns, who=np.zeros(1, np.int32), where=np.zeros(1, np.int32),
+        which=np.zeros(1, np.int32), stopped_at=np.zeros(1),
         t=plan.times, version=np.array([c.version for c in comps], np.int32), interp=np.array([c.interpolation for c in comps], np.int32),
         in_start=starts([c.in_vr.size for c in comps]), in_vr=joined("in_vr", np.uint32),
         in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32), in_der=joined("in_der", np.uint8),
