@@ -79,6 +79,7 @@ class ComponentPlan:
     every: int  # outputs read after step k only where (k + 1) % every == 0: none of them feeds a connection
     out_vr: np.ndarray  # uint32
     out_signal: np.ndarray  # int32: the column of S each output is written to
+    out_columns: Any  # the same as a slice where they follow each other (a fancy index's cost)
     refresh_vr: np.ndarray  # uint32: the outputs with direct feed-through, read again once inputs are set
     refresh_signal: np.ndarray  # int32
     in_gain: np.ndarray  # float64: each input gets in_gain * its signal + in_offset (units converted)
@@ -197,6 +198,7 @@ def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], r
     for w in wiring:
         der = [bool(w.interpolation) and (kind != EXTERNAL or name in rated) for _, name, kind in w.inputs]
         in_signal = np.array([column[s] for _, s, _ in w.inputs], dtype=np.int32)
+        out_signal = np.array([column[s] for _, s in w.outputs], dtype=np.int32)
         only_fed = not any(der) and not w.refresh and all(kind == EXTERNAL for _, _, kind in w.inputs)
         every = 1 if any(s in connected for _, s in w.outputs) else grid.output_every
         unconverted = [(1.0, 0.0)] * len(w.inputs)
@@ -206,10 +208,7 @@ def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], r
             conversion == (1.0, 0.0) for conversion in w.conversions)
         row_start = row_columns if fed and w.inputs else -1
         if row_start >= 0:
-            first = int(in_signal[0])  # S's columns: a slice where they follow each other (a fancy index's cost)
-            columns: Any = slice(first, first + in_signal.size) \
-                if np.array_equal(in_signal, np.arange(first, first + in_signal.size)) else in_signal
-            rows.append((row_start, in_signal.size, columns,
+            rows.append((row_start, in_signal.size, _as_slice(in_signal),
                          tuple(name for (_, name, _), d in zip(w.inputs, der) if d), w.interpolation == 2))
             row_columns += len(w.inputs) + len(orders)
         else:
@@ -223,7 +222,7 @@ def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], r
             np.array(der_vr * (len(orders) // max(len(der_vr), 1)), dtype=np.uint32), np.array(orders, dtype=np.int32),
             row_start, any(kind != EXTERNAL for _, _, kind in w.inputs), only_fed, every,
             np.array([vr for vr, _ in w.outputs], dtype=np.uint32),
-            np.array([column[s] for _, s in w.outputs], dtype=np.int32),
+            out_signal, _as_slice(out_signal),
             np.array([vr for vr, _ in w.refresh], dtype=np.uint32),
             np.array([column[s] for _, s in w.refresh], dtype=np.int32),
             np.array([g for g, _ in w.conversions or unconverted], dtype=np.float64),
@@ -234,6 +233,13 @@ def _layout(grid: Grid, wiring: tuple[Wiring, ...], external: tuple[str, ...], r
     every_step = np.ones(grid.n_steps + 1, dtype=np.uint8)
     return Layout(tuple(names), tuple(plans), tuple(derivatives), row_columns, tuple(rows), every_step,
                   np.ascontiguousarray(grid.times, dtype=float), {})
+
+
+def _as_slice(columns: np.ndarray) -> Any:
+    """Columns of S as a slice where they follow each other (a fancy index's cost), else as they are."""
+    first = int(columns[0]) if columns.size else 0
+    return slice(first, first + columns.size) if np.array_equal(columns, np.arange(first, first + columns.size)) \
+        else columns
 
 
 def input_values(plan: StepPlan, c: ComponentPlan, k: int) -> tuple[list[float], list[float], list[float]]:

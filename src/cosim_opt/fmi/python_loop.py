@@ -16,7 +16,7 @@ from cosim_opt.fmi.plan import (DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVE
 
 def setter(fmu: Any, version: int, float32: np.ndarray) -> Callable[[list[int], list[float]], Any]:
     """Set inputs by value reference, FMI 3 Float32 ones (float32[i]) with fmi3SetFloat32."""
-    if not float32.any():
+    if True not in float32.tolist():  # (a list's test: a tenth of .any()'s time on a few values)
         return fmu.setFloat64 if version == 3 else fmu.setReal
     wide, narrow = np.flatnonzero(~float32).tolist(), np.flatnonzero(float32).tolist()
 
@@ -29,7 +29,7 @@ def setter(fmu: Any, version: int, float32: np.ndarray) -> Callable[[list[int], 
 
 def getter(fmu: Any, version: int, float32: np.ndarray) -> Callable[[list[int]], Any]:
     """Read outputs by value reference, FMI 3 Float32 ones (float32[i]) with fmi3GetFloat32."""
-    if not float32.any():
+    if True not in float32.tolist():  # (a list's test: a tenth of .any()'s time on a few values)
         return fmu.getFloat64 if version == 3 else fmu.getReal
 
     def get_split(vr: list[int]) -> np.ndarray:
@@ -74,9 +74,7 @@ def _steps(fmu: Any, c: ComponentPlan, plan: StepPlan, changed: np.ndarray) -> t
     n, start = c.in_vr.size, c.row_start
     rows = plan.R[:, start:start + n].tolist() if start >= 0 else None
     sent = plan.R[:, start + n:start + n + c.der_vr.size].tolist() if start >= 0 else []
-    out = c.out_signal.tolist()  # a contiguous run of S's columns: written as a slice (fancy indexing's cost)
-    out_columns: Any = slice(out[0], out[-1] + 1) if out and out == list(range(out[0], out[-1] + 1)) \
-        else c.out_signal
+    out_columns = c.out_columns
 
     def failed(e: Exception, which: int, point: int) -> Exception:
         if isinstance(e, (CallFailed, StopRequested)):

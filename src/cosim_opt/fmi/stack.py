@@ -90,7 +90,7 @@ def _initialise(handles: Sequence[Handle], fmus: list[Any], plan: StepPlan, star
                     setter(fmu, c.version, c.float32_in)(c.in_vr.tolist(),
                                                          converted(c, plan.S[0, c.in_signal].tolist()))
                 if c.out_vr.size:
-                    plan.S[0, c.out_signal] = getter(fmu, c.version, c.float32_out)(c.out_vr.tolist())
+                    plan.S[0, c.out_columns] = getter(fmu, c.version, c.float32_out)(c.out_vr.tolist())
     except Exception as e:
         raise ComponentFailed(at, e) from None
 
