@@ -2,7 +2,9 @@
 (a single native FMU) and benchmarks/bench_system.py (the split half car) run by the code before
 (a git worktree of it, through PYTHONPATH) and by this code, alternately in subprocesses (before,
 after, before, after, ...) so that the machine's load hits both alike; each figure per design
-reported as the median (min-max) over the runs of each benchmark's own median.
+reported as the median (min-max) over the runs of each benchmark's own median, and the change
+as the ratio of the medians and as the median (min to max) of each run's own after/before
+(the two sides of a run ran next to each other, under the same load).
 
     git worktree add --detach /tmp/stack-before <commit before>
     python benchmarks/bench_stack.py [--before /tmp/stack-before] [--runs 5] [--rounds 5] [--designs 10]
@@ -65,8 +67,10 @@ def main() -> None:
         for label in FIGURES[bench]:
             before, after = sides["before"][label], sides["after"][label]
             change = statistics.median(after) / statistics.median(before) - 1
+            paired = [a / b - 1 for a, b in zip(after, before)]  # each run's two sides, next to each other in time
             print(f"  {label:<36} before {statistics.median(before):7.3f} ({min(before):.3f}-{max(before):.3f})"
-                  f"  after {statistics.median(after):7.3f} ({min(after):.3f}-{max(after):.3f})  {change:+.1%}")
+                  f"  after {statistics.median(after):7.3f} ({min(after):.3f}-{max(after):.3f})  {change:+.1%}"
+                  f"  paired {statistics.median(paired):+.1%} ({min(paired):+.1%} to {max(paired):+.1%})")
 
 
 if __name__ == "__main__":
