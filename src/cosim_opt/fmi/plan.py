@@ -24,6 +24,9 @@ Derivatives go only to FMI 2 components that can interpolate inputs (order 2, or
 component refuses the second), for its connected inputs and the external ones the study gives
 rates of. A component fed by the study alone, without derivatives, gets its inputs set only
 where they changed; one whose outputs feed no connection is read only at the output points.
+A component fed by the study alone in one unit (a single FMU) is sent rows made once per
+simulation (StepPlan.R: its inputs' values, then its derivatives in its call's order), read
+as they are by both loops: nothing of its inputs is worked out step by step.
 
 Once its inputs at t_k are set, a component's outputs that depend on them directly (direct feed-through) are read again into S's row k: the value a
 consumer stepped after it gets at t_k is then the one of the inputs' true values at t_k, not
