@@ -7,6 +7,7 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
+import weakref
 from operator import itemgetter
 from dataclasses import dataclass
 from pathlib import Path
@@ -195,8 +196,10 @@ def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan)
     if not made:  # what depends on the names alone: made and checked once per layout
         arrays = _layout_arguments(plan)
         made.update(arrays=arrays, c=c_values("run_system", arrays))
-    instances = (tuple(fmus), tuple(f.component for f in fmus))
-    if made.get("instances") != instances:  # the same instances simulation after simulation: checked once
+    # the same instances simulation after simulation: checked once (weakly held: a runner not closed
+    # is still freed with its unpacked files)
+    instances = (tuple(weakref.ref(f) for f in fmus), tuple(f.component for f in fmus))
+    if made.get("instances") != instances:
         arrays = _instance_arguments(fmus, comps)  # kept with their addresses: C reads them
         made.update(instances=instances, instance_arrays=arrays, checked={**made["c"], **c_values("run_system", arrays)})
     who, where, which, stopped_at = (made["arrays"][name] for name in ("who", "where", "which", "stopped_at"))
