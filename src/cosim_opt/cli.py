@@ -20,7 +20,8 @@ from cosim_opt.files import stdout_to_stderr
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import fmu_summary, variable_lines
 from cosim_opt.fmi.system import is_system, read_system, summary_lines
-from cosim_opt.fmi.runner import FMU_LOGGING, check_runnable, describe_fmu, read_variables
+from cosim_opt.fmi.loop_info import FMU_LOGGING
+from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
 from cosim_opt.problem.checks import float64_problem
 from cosim_opt.problem.signal_checks import signal_warnings
 from cosim_opt.problem.fmu_checks import unfed_inputs_note

@@ -7,6 +7,8 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
+import weakref
+from operator import itemgetter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence, cast
@@ -14,8 +16,9 @@ from typing import Any, Mapping, Sequence, cast
 import numpy as np
 
 from cosim_opt.fmi.plan import (CALLS, DO_STEP, FMI3_ASKED, GET_OUTPUTS, SET_DERIVATIVES, SET_INPUTS, TERMINATED,
-                                StepPlan, Terminated, step_failure)
-from cosim_opt.fmi.system_loop import ComponentFailed, SystemPlan
+                                ComponentFailed, StepPlan, StopRequested, step_failure)
+
+FMI1_REASON = "FMI 1.0: the compiled loop covers FMI 2 and 3"
 
 
 @dataclass(frozen=True)
@@ -38,62 +41,66 @@ def _size(name: str, of: str) -> Arg:
 
 
 _FUNCTION, _INT, _DOUBLE = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-_COMMON_TAIL = (_array("out_vr", np.uint32), _size("n_out", "out_vr"), _array("Y", np.float64),
-                Arg("every", _INT), Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE),
-                _array("where", np.int32), _array("which", np.int32))
 SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return int (0 or a status)
-    "run_fmi2": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("set_derivatives", _FUNCTION),
-                 Arg("do_step", _FUNCTION), Arg("get_real", _FUNCTION), _array("in_vr", np.uint32),
-                 _size("n_in", "in_vr"), _array("U", np.float64), _array("changed", np.uint8),
-                 _array("der_vr", np.uint32), _size("n_der", "der_vr"), _array("orders", np.int32),
-                 _array("D", np.float64), *_COMMON_TAIL),
-    "run_fmi3": (Arg("component", ctypes.c_void_p), Arg("set_real", _FUNCTION), Arg("do_step", _FUNCTION),
-                 Arg("get_real", _FUNCTION), _array("in_vr", np.uint32), _size("n_in", "in_vr"),
-                 _array("U", np.float64), _array("changed", np.uint8), *_COMMON_TAIL,
-                 _array("stopped_at", np.float64)),
     "run_system": (_array("component", np.uintp), _array("version", np.int32), _size("n_comp", "version"),
                    _array("set_real", np.uintp), _array("set_derivatives", np.uintp), _array("do_step", np.uintp),
                    _array("get_real", np.uintp), _array("interp", np.int32), _array("in_start", np.int32),
                    _array("in_vr", np.uint32), _array("in_sig", np.int32), _array("in_kind", np.int32),
+                   _array("in_der", np.uint8), _array("der_start", np.int32), _array("der_vr", np.uint32),
+                   _array("der_order", np.int32), _array("row_start", np.int32), _array("R", np.float64),
+                   Arg("n_rows", _INT), _array("changed", np.uint8), _array("every", np.int32),
                    _array("out_start", np.int32), _array("out_vr", np.uint32), _array("out_sig", np.int32),
                    _array("ref_start", np.int32), _array("ref_vr", np.uint32), _array("ref_sig", np.int32),
                    _array("in_gain", np.float64), _array("in_offset", np.float64), _array("S", np.float64),
-                   _array("D1", np.float64), _array("D2", np.float64), Arg("n_sig", _INT),
+                   _array("D1", np.float64), _array("D2", np.float64), Arg("n_ext", _INT), Arg("n_sig", _INT),
                    Arg("n_steps", _INT), _array("t", np.float64), Arg("h", _DOUBLE), _array("who", np.int32),
                    _array("where", np.int32), _array("which", np.int32), _array("stopped_at", np.float64)),
 }
 
 
 _NAMED = {function: frozenset(a.name for a in table if a.size_of is None) for function, table in SIGNATURES.items()}
+_IN_ORDER = {function: itemgetter(*(a.name for a in table)) for function, table in SIGNATURES.items()}
+_BY_NAME = {function: {a.name: a for a in table if a.size_of is None} for function, table in SIGNATURES.items()}
+_SIZES = {function: {a.size_of: tuple(b.name for b in table if b.size_of == a.size_of) for a in table if a.size_of}
+          for function, table in SIGNATURES.items()}  # an array -> the sizes derived from it
 _ADDRESS = ctypes.c_char * 0  # a view of an array's buffer, for its address: a third of .ctypes.data's time
 
 
-def c_arguments(function: str, values: Mapping[str, Any]) -> list[Any]:
+def c_arguments(function: str, values: Mapping[str, Any], checked: Mapping[str, Any] | None = None) -> list[Any]:
     """The arguments of master.c's `function` from named values (sizes are derived): ints,
-    floats and arrays' addresses, each checked, which the library's argtypes (bind) convert."""
-    table = SIGNATURES[function]
-    if values.keys() != _NAMED[function]:
-        missing, extra = sorted(_NAMED[function] - set(values)), sorted(set(values) - _NAMED[function])
-        raise TypeError(f"{function}: " + "; ".join(
-            ([f"missing {', '.join(missing)}"] if missing else []) + ([f"unexpected {', '.join(extra)}"] if extra else [])))
-    out: list[Any] = []
-    for arg in table:
-        if arg.size_of is not None:
-            out.append(values[arg.size_of].size)
-            continue
-        value = values[arg.name]
+    floats and arrays' addresses, each checked, which the library's argtypes (bind) convert;
+    checked: some of them already turned into C values by c_values (the same design after design)."""
+    both = {**(checked or {}), **c_values(function, values)}
+    try:
+        return list(_IN_ORDER[function](both))
+    except KeyError:
+        raise TypeError(f"{function}: missing {', '.join(sorted(_NAMED[function] - both.keys()))}") from None
+
+
+def c_values(function: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """Some of `function`'s named values as C values (checked): an array's address, and the
+    size derived from it."""
+    out: dict[str, Any] = {}
+    args = _BY_NAME[function]
+    unexpected = values.keys() - args.keys()
+    if unexpected:
+        raise TypeError(f"{function}: unexpected {', '.join(sorted(unexpected))}")
+    for name, value in values.items():
+        arg = args[name]
         if arg.dtype is not None:
             if not isinstance(value, np.ndarray) or value.dtype != arg.dtype or not value.flags.c_contiguous:
                 got = f"{value.dtype} array" if isinstance(value, np.ndarray) else type(value).__name__
                 raise TypeError(f"{function}: {arg.name} must be a C-ordered {arg.dtype} array, not {got}")
-            out.append(ctypes.addressof(_ADDRESS.from_buffer(cast(Any, value))) if value.flags.writeable
-                       else value.ctypes.data)
+            out[name] = ctypes.addressof(_ADDRESS.from_buffer(cast(Any, value))) if value.flags.writeable \
+                else value.ctypes.data
+            for size in _SIZES[function].get(name, ()):
+                out[size] = value.size
         else:
             number = (int, float) if arg.ctype is _DOUBLE else int
             if isinstance(value, bool) or not isinstance(value, number):
                 raise TypeError(f"{function}: {arg.name} must be {'a number' if arg.ctype is _DOUBLE else 'an int'}, "
                                 f"not {type(value).__name__}")
-            out.append(value)
+            out[name] = value
     return out
 
 
@@ -166,77 +173,80 @@ def _addresses(fmu: Any, fmi3: bool) -> dict[str, int]:
 
 def covers(plan: StepPlan) -> str | None:
     """Why the compiled loop cannot run this plan (None: it can)."""
-    if plan.version == 1:
-        return "FMI 1.0: the compiled loop covers FMI 2 and 3"
-    if plan.float32_in.any() or plan.float32_out.any():
+    if any(c.version == 1 for c in plan.components):
+        return FMI1_REASON
+    if any(c.float32_in.any() or c.float32_out.any() for c in plan.components):
         return "Float32 inputs or outputs: the compiled loop sets and gets Float64 only"
     return None
 
 
-def run_compiled_loop(library: ctypes.CDLL, fmu: Any, plan: StepPlan, Y: np.ndarray) -> None:
-    """The whole stepping loop in C, the FMU's functions called by address; outputs into Y."""
-    set_real, set_derivatives, do_step, get_real = CALLS[plan.version]
-    address = _addresses(fmu, plan.fmi3)
-    where, which, stopped_at = np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1)
-    values: dict[str, Any] = dict(
-        component=fmu.component, set_real=address[set_real], do_step=address[do_step], get_real=address[get_real],
-        in_vr=plan.in_vr, U=plan.U, changed=plan.changed, out_vr=plan.out_vr, Y=Y, every=plan.grid.output_every,
-        n_steps=plan.grid.n_steps, t=plan.times, h=plan.grid.step_s, where=where, which=which)
-    if plan.fmi3:
-        values.update(stopped_at=stopped_at)
-    else:
-        values.update(set_derivatives=address[set_derivatives], der_vr=plan.der_vr, orders=plan.orders, D=plan.D)
-    function = "run_fmi3" if plan.fmi3 else "run_fmi2"
+def run_compiled_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: StepPlan) -> None:
+    """The whole stepping loop in C (master.c's run_system), the FMUs' functions called by address;
+    outputs into plan.S."""
+    comps = plan.components
     n = plan.grid.n_steps
-    shapes = {"U": (n + 1, plan.in_vr.size), "D": (n + 1, plan.der_vr.size), "changed": (n + 1,), "t": (n + 1,),
-              "Y": (n // plan.grid.output_every + 1, plan.out_vr.size)}
-    for name, shape in shapes.items():  # C reads and writes these by index: a short array would crash it
-        if name in values and values[name].shape != shape:
-            raise ValueError(f"{function}: {name} has the shape {values[name].shape}, not {shape}")
-    status = getattr(library, function)(*c_arguments(function, values))
-    if status == TERMINATED:
-        raise Terminated(float(stopped_at[0]), FMI3_ASKED)
-    if status > 1:
-        raise step_failure(fmu, plan, int(which[0]), int(where[0]), status)
+    n_ext = plan.D1.shape[1]
+    for name, columns in (("S", len(plan.signals)), ("D1", n_ext), ("D2", n_ext), ("R", plan.layout.row_columns)):
+        table = getattr(plan, name)  # C reads and writes these by index: a short table would crash it
+        if table.shape != (n + 1, columns) or not table.flags.c_contiguous:
+            raise ValueError(f"run_system: {name} has the shape {table.shape}, not {(n + 1, columns)} (C order)")
+    if any(changed.shape != (n + 1,) for changed in plan.changed):
+        raise ValueError(f"run_system: a component's changed has not {n + 1} points")
+    made = plan.layout.compiled
+    if not made:  # what depends on the names alone: made and checked once per layout
+        arrays = _layout_arguments(plan)
+        made.update(arrays=arrays, c=c_values("run_system", arrays))
+    # the same instances simulation after simulation: checked once (weakly held: a runner not closed
+    # is still freed with its unpacked files)
+    instances = (tuple(weakref.ref(f) for f in fmus), tuple(f.component for f in fmus))
+    if made.get("instances") != instances:
+        arrays = _instance_arguments(fmus, comps)  # kept with their addresses: C reads them
+        made.update(instances=instances, instance_arrays=arrays, checked={**made["c"], **c_values("run_system", arrays)})
+    who, where, which, stopped_at = (made["arrays"][name] for name in ("who", "where", "which", "stopped_at"))
+    values: dict[str, Any] = dict(
+        changed=plan.changed[0] if len(comps) == 1 else np.concatenate(plan.changed),
+        S=plan.S, D1=plan.D1, D2=plan.D2, R=plan.R)
+    status = library.run_system(*c_arguments("run_system", values, made["checked"]))
+    if status == 0:
+        return
+    failed = comps[int(who[0])]
+    error: Exception = StopRequested(float(stopped_at[0]), FMI3_ASKED) if status == TERMINATED else \
+        step_failure(fmus[int(who[0])], failed, int(which[0]), int(where[0]), status)
+    raise ComponentFailed(failed.name, error)
 
 
-def run_compiled_system_loop(library: ctypes.CDLL, fmus: Sequence[Any], plan: SystemPlan) -> None:
-    """A system's whole stepping loop in C (master.c's run_system); outputs into plan.S."""
-    addresses = [_addresses(f, c.version == 3) for f, c in zip(fmus, plan.components)]
+def _instance_arguments(fmus: Sequence[Any], comps: Sequence[Any]) -> dict[str, Any]:
+    """run_system's arguments of the FMU instances: the instances and their functions' addresses."""
+    addresses = [_addresses(f, c.version == 3) for f, c in zip(fmus, comps)]
 
     def column(call: int) -> np.ndarray:
-        return np.array([a.get(CALLS[c.version][call], 0) for a, c in zip(addresses, plan.components)], np.uintp)
+        return np.array([a.get(CALLS[c.version][call], 0) for a, c in zip(addresses, comps)], np.uintp)
+    return dict(component=np.array([f.component for f in fmus], np.uintp), set_real=column(SET_INPUTS),
+                set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP), get_real=column(GET_OUTPUTS))
+
+
+def _layout_arguments(plan: StepPlan) -> dict[str, Any]:
+    """run_system's arguments that depend on the plan's names alone (its layout), and the
+    arrays its failure is reported in (read right after each call)."""
+    comps = plan.components
 
     def starts(sizes: list[int]) -> np.ndarray:
         return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
 
     def joined(field: str, dtype: Any) -> np.ndarray:
-        return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in plan.components]), dtype=dtype)
+        return np.ascontiguousarray(np.concatenate([getattr(c, field) for c in comps]), dtype=dtype)
 
-    comps = plan.components
-    who, where, which, stopped_at = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1, np.int32),
-                                     np.zeros(1))
-    n = plan.grid.n_steps
-    for name in ("S", "D1", "D2"):  # C reads and writes these by index: a short table would crash it
-        if getattr(plan, name).shape != (n + 1, len(plan.signals)) or not getattr(plan, name).flags.c_contiguous:
-            raise ValueError(f"run_system: {name} has the shape {getattr(plan, name).shape}, not "
-                             f"{(n + 1, len(plan.signals))} (C order)")
-    values: dict[str, Any] = dict(
-        component=np.array([f.component for f in fmus], np.uintp), version=np.array([c.version for c in comps], np.int32),
-        set_real=column(SET_INPUTS), set_derivatives=column(SET_DERIVATIVES), do_step=column(DO_STEP),
-        get_real=column(GET_OUTPUTS), interp=np.array([c.interpolation for c in comps], np.int32),
+    return dict(
+        n_ext=plan.D1.shape[1], n_sig=len(plan.signals), n_steps=plan.grid.n_steps, h=plan.grid.step_s,
+        n_rows=plan.layout.row_columns, who=np.zeros(1, np.int32), where=np.zeros(1, np.int32),
+        which=np.zeros(1, np.int32), stopped_at=np.zeros(1),
+        t=plan.times, version=np.array([c.version for c in comps], np.int32), interp=np.array([c.interpolation for c in comps], np.int32),
         in_start=starts([c.in_vr.size for c in comps]), in_vr=joined("in_vr", np.uint32),
-        in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32),
+        in_sig=joined("in_signal", np.int32), in_kind=joined("in_kind", np.int32), in_der=joined("in_der", np.uint8),
+        der_start=starts([c.der_vr.size for c in comps]), der_vr=joined("der_vr", np.uint32),
+        der_order=joined("der_order", np.int32), row_start=np.array([c.row_start for c in comps], np.int32),
+        every=np.array([c.every for c in comps], np.int32),
         out_start=starts([c.out_vr.size for c in comps]), out_vr=joined("out_vr", np.uint32),
         out_sig=joined("out_signal", np.int32), ref_start=starts([c.refresh_vr.size for c in comps]),
         ref_vr=joined("refresh_vr", np.uint32), ref_sig=joined("refresh_signal", np.int32),
-        in_gain=joined("in_gain", np.float64), in_offset=joined("in_offset", np.float64),
-        S=plan.S, D1=plan.D1, D2=plan.D2, n_sig=len(plan.signals),
-        n_steps=n, t=plan.times, h=plan.grid.step_s, who=who, where=where, which=which, stopped_at=stopped_at)
-    status = library.run_system(*c_arguments("run_system", values))
-    if status == 0:
-        return
-    failed = comps[int(who[0])]
-    error: Exception = Terminated(float(stopped_at[0]), FMI3_ASKED) if status == TERMINATED else \
-        step_failure(fmus[int(who[0])], failed, int(which[0]), int(where[0]), status)
-    raise ComponentFailed(failed.name, error)
+        in_gain=joined("in_gain", np.float64), in_offset=joined("in_offset", np.float64))
