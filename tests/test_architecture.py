@@ -1,6 +1,6 @@
 """The folder listing is the architecture: every sub-package of src/cosim_opt is a layer, and
 imports only point down (or within a layer); no module imports another's private names, no
-module is over 500 lines, and no function is left untyped (mypy's disallow_untyped_defs)."""
+module is over 400 lines, and no function is left untyped (mypy's disallow_untyped_defs)."""
 from __future__ import annotations
 
 import ast
@@ -119,8 +119,8 @@ def test_no_import_circle_between_modules():
             assert cycle is None, " -> ".join(cycle)
 
 
-def test_no_module_is_over_500_lines():
-    long = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 500}
+def test_no_module_is_over_400_lines():
+    long = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 400}
     assert not long, long
 
 

@@ -16,7 +16,8 @@ from cosim_opt.cli import parse_assignments
 from cosim_opt.errors import StudyError
 from cosim_opt.fmi.model import describe_fmu, read_variables
 from cosim_opt.problem.fmu_checks import fmu_problems, override_problems, value_problems
-from cosim_opt.fmi.system import read_system, system_problems
+from cosim_opt.fmi.system import read_system
+from cosim_opt.fmi.system_checks import system_problems
 from cosim_opt.problem.parameter_sets import in_fmu_units, read_parameter_set
 from cosim_opt.problem.study_file import load_study, study_from_dict
 from test_edges_systems import component, connector, problems_of, system_file

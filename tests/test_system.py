@@ -12,7 +12,8 @@ import pytest
 
 from cosim_opt.errors import FmuError, SimulationError
 from cosim_opt.fmi.model import Grid
-from cosim_opt.fmi.system import read_system, system_problems
+from cosim_opt.fmi.system import read_system
+from cosim_opt.fmi.system_checks import system_problems
 
 sys.path.insert(0, str(Path(__file__).parent))
 from native_fmus import NATIVE3_XML, NATIVE_XML, build_native_fmu, write_ssp  # noqa: E402

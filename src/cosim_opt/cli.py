@@ -19,7 +19,8 @@ from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.files import stdout_to_stderr
 from cosim_opt.execution.termination import Terminated, handle_signals, raise_if_interrupted
 from cosim_opt.fmi.model import fmu_summary, variable_lines
-from cosim_opt.fmi.system import is_system, read_system, summary_lines
+from cosim_opt.fmi.system import is_system, read_system
+from cosim_opt.fmi.system_checks import summary_lines
 from cosim_opt.fmi.loop_info import FMU_LOGGING
 from cosim_opt.fmi.runner import check_runnable, describe_fmu, read_variables
 from cosim_opt.problem.checks import float64_problem

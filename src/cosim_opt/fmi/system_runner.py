@@ -25,7 +25,8 @@ from cosim_opt.fmi.loop_info import fmu_logging_requested, loop_info_for
 from cosim_opt.fmi.model import Grid, Variable, step_problem
 from cosim_opt.fmi.plan import EXTERNAL, FRESH, PAST, CallFailed, ComponentFailed, StepPlan, Wiring, plan_steps
 from cosim_opt.fmi.runner import FmuRunner
-from cosim_opt.fmi.system import MASTERS, Component, System, read_system, split_name, system_problems
+from cosim_opt.fmi.system import MASTERS, Component, System, read_system, split_name
+from cosim_opt.fmi.system_checks import system_problems
 from cosim_opt.fmi.stack import read_outputs, simulate_plan, simulation_error
 
 __all__ = ["MASTERS", "SystemRunner"]
