@@ -163,12 +163,28 @@ def _check_root(path: Path) -> None:
                        "attribute on <fmiModelDescription>); re-export the FMU")
 
 
+_DESCRIPTIONS: dict[tuple[str, int, int], ModelDescription] = {}  # (path, mtime, size) -> its description
+_KEPT = 32  # descriptions a process keeps: a system's components and a study's FMU, with room
+
+
 def describe_fmu(path: str | Path) -> ModelDescription:
-    """The model description of an FMU file, without extracting or instantiating it."""
-    from fmpy import read_model_description
+    """The model description of an FMU file, without extracting or instantiating it: read once
+    per process while the file stays as it is (the command's checks, the evaluator and the
+    runner's loop description all ask; a rewritten file is read again). Treat it as read-only."""
     path = Path(path)
     if not path.is_file():
         raise FmuError(f"FMU file not found: {path}")
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if key not in _DESCRIPTIONS:
+        if len(_DESCRIPTIONS) >= _KEPT:
+            del _DESCRIPTIONS[next(iter(_DESCRIPTIONS))]  # the oldest
+        _DESCRIPTIONS[key] = _read_description(path)
+    return _DESCRIPTIONS[key]
+
+
+def _read_description(path: Path) -> ModelDescription:
+    from fmpy import read_model_description
     check_archive(path)
     _check_root(path)
     try:
