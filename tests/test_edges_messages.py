@@ -176,7 +176,7 @@ def test_an_interrupted_run_says_how_it_goes_on_and_it_does(halfcar_native_fmu, 
 def test_an_interrupted_doe_says_how_it_goes_on_and_it_does(halfcar_native_fmu, tmp_path, monkeypatch, capsys):
     out = tmp_path / "doe"
     with monkeypatch.context() as patched:
-        patched.setattr(cli, "_analysis_progress", lambda label: interrupt_at_first_generation)
+        patched.setattr(cli, "analysis_progress", lambda label: interrupt_at_first_generation)
         assert cli.main(["doe", "--fmu", str(halfcar_native_fmu), "--study", str(FMUS / "halfcar_native.toml"),
                          "--method", "lhs", "--samples", "8", "--out", str(out), "--workers", "0"]) == 130
     assert capsys.readouterr().err.splitlines()[-1] == \
