@@ -7,6 +7,7 @@ CosimOptError            base of everything below
 ├── SimulationError(RuntimeError) one simulation failed (an FMI call returned a non-OK status)
 └── AllDesignsFailed             every design of a generation failed: the run stops
 """
+from collections.abc import Sequence
 
 
 class CosimOptError(Exception):
@@ -35,7 +36,7 @@ class SimulationError(CosimOptError, RuntimeError):
     """One simulation failed: which FMI function, with which status, at which time (when an
     FMI call failed; None for e.g. non-finite outputs), and the FMU's own log messages."""
 
-    def __init__(self, message: str, log: list[str] | None = None, *, function: str | None = None,
+    def __init__(self, message: str, log: Sequence[str] | None = None, *, function: str | None = None,
                  status: str | None = None, time_s: float | None = None):
         self.log = list(log or [])
         self.function, self.status, self.time_s = function, status, time_s

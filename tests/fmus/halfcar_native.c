@@ -1,7 +1,8 @@
 /* A hand-written native half car (FMI 2.0 co-simulation, canInterpolateInputs): SPEC section 1's
  * nonlinear equations, classic RK4 with 20 sub-steps per communication step, the road across a
  * step from its height and its first and second input derivatives. For the tests and benchmarks/bench_native.py.
- * Instantiated with loggingOn, it is chatty, as many exported FMUs are: one debug message per FMI call.
+ * Instantiated with loggingOn, it is chatty, as many exported FMUs are: one debug message per FMI call
+ * (compiled with -DALWAYS_LOG, whatever it is told, as many exported FMUs do).
  * Value references: 0..11 M I mf mr a b kf1 kr1 bf br kf2 kr2, 12 z01, 13 z02,
  * 14 acc_front, 15 acc_rear, 16 defl_front, 17 defl_rear. */
 #include <math.h>
@@ -46,6 +47,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Car *car = calloc(1, sizeof(Car));
     memcpy(car->s.p, START, sizeof START);
     car->cb = *cb; car->name = name; car->logging = logging;
+#ifdef ALWAYS_LOG
+    car->logging = fmi2True;
+#endif
     return car;
 }
 void fmi2FreeInstance(fmi2Component c) { free(c); }

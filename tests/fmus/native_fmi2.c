@@ -8,6 +8,8 @@
  *             second derivatives (canInterpolateInputs), so the values the importer sends show;
  *             u_mid = u in the middle of the last step.
  * Instantiated with loggingOn, it logs a debug message every step; its errors it logs always.
+ * Compiled with -DALWAYS_LOG it logs every step whatever it is told, as many exported FMUs do:
+ * the debug message and a warning that prints its arguments.
  * Compiled with -DFIRST_ORDER_ONLY it refuses second derivatives, as many FMUs do.
  * Value references: 0 p, 1 q, 2 u, 3 y, 4 area, 5 last_du (the last derivative received), 6 u_mid. */
 #include <math.h>
@@ -34,7 +36,11 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Inst *s = calloc(1, sizeof(Inst));
     s->cb = *cb;
     s->name = name;
+#ifdef ALWAYS_LOG
+    s->logging = fmi2True;
+#else
     s->logging = logging;
+#endif
     s->v[0] = 0.9; s->v[1] = 1.0;
     return s;
 }
@@ -77,6 +83,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     Inst *s = c;
     double p = s->v[0];
     if (s->logging) say(s, fmi2OK, "fmi2DoStep: a step begins");
+#ifdef ALWAYS_LOG
+    s->cb.logger(s->cb.componentEnvironment, s->name, fmi2Warning, "logAll", "step %d at t = %g s, p = %s", (int)(t / h + 0.5), t, "set");
+#endif
     if (t >= 0.05 - 1e-12) {
         if (p < 0.2) { say(s, fmi2Error, "planted error: p < 0.2"); return fmi2Error; }
         if (p < 0.4) { say(s, fmi2Fatal, "planted fatal: p < 0.4"); return fmi2Fatal; }

@@ -58,6 +58,14 @@ SIGNATURES: dict[str, tuple[Arg, ...]] = {  # master.c's functions; all return i
 }
 
 
+_POINTER = ctypes.c_void_p
+LOG_SIGNATURES: dict[str, tuple[Any, list[Any]]] = {  # master.c's FMU log (fmi/c_log.py): restype, argtypes
+    "log_new": (_POINTER, []), "log_free": (None, [_POINTER]), "log_clear": (None, [_POINTER]),
+    "log_count": (ctypes.c_longlong, [_POINTER, _INT]), "log_kept": (ctypes.c_longlong, [_POINTER]),
+    "log_message": (_INT, [_POINTER, ctypes.c_longlong, ctypes.c_char_p, ctypes.c_size_t]),
+}
+
+
 _NAMED = {function: frozenset(a.name for a in table if a.size_of is None) for function, table in SIGNATURES.items()}
 _IN_ORDER = {function: itemgetter(*(a.name for a in table)) for function, table in SIGNATURES.items()}
 _BY_NAME = {function: {a.name: a for a in table if a.size_of is None} for function, table in SIGNATURES.items()}
@@ -109,6 +117,8 @@ def bind(library: ctypes.CDLL) -> ctypes.CDLL:
     for name, table in SIGNATURES.items():
         getattr(library, name).argtypes = [a.ctype for a in table]
         getattr(library, name).restype = ctypes.c_int
+    for name, (restype, argtypes) in LOG_SIGNATURES.items():
+        getattr(library, name).restype, getattr(library, name).argtypes = restype, argtypes
     return library
 
 
@@ -117,7 +127,8 @@ _unavailable: str | None = None  # why the compiled loop cannot run here, once k
 
 
 def compiled_loop() -> tuple[ctypes.CDLL | None, str | None]:
-    """(master.c's library, None), built and cached once per machine; or (None, why not)."""
+    """(master.c's library, None), built and cached once per machine; or (None, why not). It
+    holds the FMUs' logger too (fmi/c_log.py)."""
     global _compiled, _unavailable
     if _compiled is None and _unavailable is None:
         if os.environ.get("COSIM_OPT_PYTHON_LOOP"):

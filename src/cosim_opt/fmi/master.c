@@ -18,11 +18,18 @@
  * outputs; or, where an FMI 3 FMU asks to stop (terminateSimulation), TERMINATED with
  * *stopped_at its last successful time. An FMI 2 fmi2Discard is returned as a failure: Python
  * asks the FMU (fmi2Terminated) whether it meant a stop, the same way for both loops
- * (plan.step_failure). */
+ * (plan.step_failure).
+ *
+ * Also the FMUs' logger (fmi/c_log.py): an FMU that logs every call, whatever categories it is
+ * told, costs a count here and no Python; its warnings and errors are kept, formatted, for a
+ * failed design's reason. */
+#include <stdarg.h>
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
@@ -149,4 +156,71 @@ int run_system(const uintptr_t *component, const int *version, size_t n_comp, co
 done:
     free(v);
     return s;
+}
+
+/* One FMU instance's log, the componentEnvironment (FMI 2) or instanceEnvironment (FMI 3) it
+ * is instantiated with: every message counted by status; those above OK (an FMU's OK messages
+ * are noise with logging off) formatted into a ring of the newest LOG_KEPT, each cut to LOG_WIDTH. */
+#define LOG_KEPT 64
+#define LOG_WIDTH 512
+#define LOG_STATUSES 6  /* OK, warning, discard, error, fatal, pending; count[6]: a status FMI does not define */
+
+typedef struct {
+    long long count[LOG_STATUSES + 1];
+    long long kept;  /* messages written to the ring, the newest LOG_KEPT of them held */
+    int status[LOG_KEPT];
+    char text[LOG_KEPT][LOG_WIDTH];
+} fmu_log;
+
+void *log_new(void) { return calloc(1, sizeof(fmu_log)); }
+void log_free(void *log) { free(log); }
+void log_clear(void *log) { fmu_log *l = log; memset(l->count, 0, sizeof l->count); l->kept = 0; }
+long long log_count(const void *log, int status)
+{
+    return status >= 0 && status <= LOG_STATUSES ? ((const fmu_log *)log)->count[status] : 0;
+}
+long long log_kept(const void *log) { return ((const fmu_log *)log)->kept; }
+
+/* The i-th message held, oldest first (i < min(kept, LOG_KEPT)), into out; returns its status. */
+int log_message(const void *log, long long i, char *out, size_t size)
+{
+    const fmu_log *l = log;
+    long long first = l->kept > LOG_KEPT ? l->kept - LOG_KEPT : 0, slot = (first + i) % LOG_KEPT;
+    snprintf(out, size, "%s", l->text[slot]);
+    return l->status[slot];
+}
+
+static char *log_slot(fmu_log *l, int status)
+{
+    l->count[status >= 0 && status < LOG_STATUSES ? status : LOG_STATUSES]++;
+    if (status == 0) return NULL;
+    int slot = (int)(l->kept++ % LOG_KEPT);
+    l->status[slot] = status;
+    return l->text[slot];
+}
+
+static void mark_cut(char *text, int length)  /* length: what snprintf returned */
+{
+    if (length < 0) snprintf(text, LOG_WIDTH, "(a message its format could not print)");
+    else if (length >= LOG_WIDTH) memcpy(text + LOG_WIDTH - 4, "...", 4);
+}
+
+/* fmi2CallbackLogger: the message is a printf format, its arguments follow */
+void fmi2_log(void *env, const char *instance, int status, const char *category, const char *message, ...)
+{
+    (void)instance; (void)category;
+    char *text = env ? log_slot(env, status) : NULL;
+    if (!text) return;
+    va_list args;
+    va_start(args, message);
+    mark_cut(text, message ? vsnprintf(text, LOG_WIDTH, message, args) : snprintf(text, LOG_WIDTH, "(null)"));
+    va_end(args);
+}
+
+/* fmi3LogMessageCallback: the message as it is */
+void fmi3_log(void *env, int status, const char *category, const char *message)
+{
+    (void)category;
+    char *text = env ? log_slot(env, status) : NULL;
+    if (text) mark_cut(text, snprintf(text, LOG_WIDTH, "%s", message ? message : "(null)"));
 }

@@ -12,14 +12,17 @@ Float32 inputs and outputs, in the Python loop; an FMU with only a model-exchang
 through FMPy's CVODE solver (fmi/model_exchange.py). An FMU that asks to stop ends its
 simulation there: a SimulationError "the FMU terminated at t = ... s".
 
-The FMU is instantiated with debug logging off, so that a chatty FMU costs no Python
-callback per call; its warnings and errors still reach the failure reasons (FMI lets an FMU
-report those whatever loggingOn says, and the categories of warnings and errors that its
-model description declares are turned on). COSIM_OPT_FMU_LOGGING=1 (`cosim-opt ... --fmu-logging`)
-turns it on, for a failed design's full log.
+The FMU is instantiated with debug logging off and, for FMI 2 and 3 co-simulation, a logger
+written in C (fmi/c_log.py), so that a chatty FMU costs no Python callback per call, even one
+that logs every call whatever its categories; its warnings and errors still reach the failure
+reasons (FMI lets an FMU report those whatever loggingOn says, and the categories of warnings
+and errors that its model description declares are turned on), read from C when a design fails.
+COSIM_OPT_FMU_LOGGING=1 (`cosim-opt ... --fmu-logging`) turns it on, with fmpy's Python logger,
+for a failed design's full log.
 """
 from __future__ import annotations
 
+import os
 import re
 import warnings
 from collections.abc import Mapping, Sequence
@@ -29,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from cosim_opt.errors import FmuError, SimulationError
+from cosim_opt.fmi.c_log import CLog, c_log
 from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnable, describe_fmu, is_model_exchange,
                                  range_problem, read_variables, step_problem)
 from cosim_opt.fmi.loop_info import FMU_LOGGING, fmu_logging_requested, loop_info_for
@@ -52,9 +56,10 @@ class FmuRunner:
                  debug_logging: bool | None = None) -> None:
         """workdir: where to unpack it (default: this process's folder in the temporary folder);
         debug_logging: the FMU's loggingOn (default: fmu_logging_requested())."""
+        self._c_log: CLog | None = None  # the FMU logs into C (fmi/c_log.py), or else into _messages
         self._unzipdir: Path | None = None
         self._fmu: Any = None
-        self._log: list[str] = []
+        self._messages: list[str] = []
         self.path = Path(path)
         self.model_description: ModelDescription = describe_fmu(self.path)
         problems = check_runnable(self.path, self.model_description)
@@ -77,6 +82,7 @@ class FmuRunner:
             self._fresh = False
             if self.version > 1 and not self.model_exchange:  # the child instantiates FMI 2 and 3 CS only
                 check_first_load(self.path, self._unzipdir, self.model_description)
+                self._c_log = None if self.debug_logging else c_log()
             self._instantiate()
             if self.model_exchange:  # instantiated to check it can be: FMPy makes its own per simulation
                 self.discard_instance()
@@ -108,21 +114,29 @@ class FmuRunner:
         return self._fmu
 
     # -- lifecycle -----------------------------------------------------------------
+    @property
+    def _log(self) -> Sequence[str]:
+        """The FMU's messages since its instance was last made fresh (read from C when looked at)."""
+        return self._c_log if self._c_log is not None else self._messages
+
     def _logger(self, *args: Any) -> None:
         # FMI 2: (component, instance, status, category, message); FMI 3: (env, status, category, message)
         status, category, message = args[-3:]
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-        self._log.append(f"[{status_label(status)}] {text}")
-        if len(self._log) > 2 * LOG_KEPT:  # a chatty FMU must not grow memory without bound
-            del self._log[:-LOG_KEPT]
+        self._messages.append(f"[{status_label(status)}] {text}")
+        if len(self._messages) > 2 * LOG_KEPT:  # a chatty FMU must not grow memory without bound
+            del self._messages[:-LOG_KEPT]
 
     def _instantiate(self) -> None:
         from fmpy.simulation import instantiate_fmu
 
         try:
             kind = "ModelExchange" if self.model_exchange else "CoSimulation"
-            self._fmu = instantiate_fmu(str(self._unzipdir), self.model_description, fmi_type=kind,
-                                        logger=self._logger, debug_logging=self.debug_logging)
+            if self._c_log is not None:
+                self._fmu = self._instantiate_logging_in_c(self._c_log)
+            else:
+                self._fmu = instantiate_fmu(str(self._unzipdir), self.model_description, fmi_type=kind,
+                                            logger=self._logger, debug_logging=self.debug_logging)
         except Exception as e:
             raise FmuError(f"cannot instantiate {self.path}: {e}; " + " | ".join(self._log)) from None
         self._fresh = True
@@ -135,10 +149,41 @@ class FmuRunner:
             except Exception:
                 pass  # an FMU that refuses keeps logging what it logs with logging off
 
+    def _instantiate_logging_in_c(self, log: CLog) -> Any:
+        """An FMI 2 / 3 co-simulation instance, logging off, whose logger is master.c's, into `log`
+        (its componentEnvironment / instanceEnvironment): fmpy's instantiate with that logger."""
+        from fmpy import calloc, fmi2, fmi3, free
+        md = self.model_description
+        assert self._unzipdir is not None  # instantiated while the runner is open
+        arguments = dict(guid=md.guid, unzipDirectory=str(self._unzipdir),
+                         modelIdentifier=md.coSimulation.modelIdentifier)
+        if self.version == 2:
+            fmu = fmi2.FMU2Slave(**arguments)
+            callbacks = fmi2.fmi2CallbackFunctions()
+            callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(log.fmi2_logger)
+            callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(calloc)
+            callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(free)
+            callbacks.componentEnvironment = log.address
+            fmu.instantiate(callbacks=callbacks, loggingOn=False)  # fmpy keeps the callbacks
+            return fmu
+        fmu = fmi3.FMU3Slave(**arguments)
+        fmu.logMessage = fmi3.fmi3LogMessageCallback(log.fmi3_logger)
+        fmu.intermediateUpdate = fmi3.fmi3IntermediateUpdateCallback()
+        no_variables = (fmi3.fmi3ValueReference * 0)()
+        fmu.component = fmu.fmi3InstantiateCoSimulation(
+            fmu.instanceName.encode("utf-8"), md.guid.encode("utf-8"),
+            (str(self._unzipdir / "resources") + os.sep).encode("utf-8"), False, False, False, False,
+            no_variables, 0, fmi3.fmi3InstanceEnvironment(log.address), fmu.logMessage, fmu.intermediateUpdate)
+        if not fmu.component:
+            raise Exception("Failed to instantiate FMU")  # fmpy's words
+        return fmu
+
     def fresh_instance(self) -> Any:
         """The instance, reset (FMI 1.0: made anew, fmiResetSlave being optional) unless it is
         new, ready for a simulation; its log emptied."""
-        self._log = []
+        self._messages = []
+        if self._c_log is not None:
+            self._c_log.clear()
         if self._fmu is None:
             self._instantiate()
         elif not self._fresh and self.version == 1:
@@ -160,6 +205,9 @@ class FmuRunner:
     def close(self) -> None:
         """Free the instance and delete the unpacked files (idempotent)."""
         self.discard_instance()
+        if self._c_log is not None:  # after the instance, which may log until it is freed
+            self._c_log.free()
+            self._c_log = None
         if self._unzipdir is not None:
             discard(self._unzipdir)
             self._unzipdir = None
@@ -230,7 +278,7 @@ class FmuRunner:
 
     def problem_log(self) -> list[str]:
         """debug logging on: the whole log was asked for; off: an FMU's OK messages are noise."""
-        return self._log if self.debug_logging else [m for m in self._log if not m.startswith("[OK]")]
+        return [m for m in self._log if self.debug_logging or not m.startswith("[OK]")]
 
     def set_start_values(self, fmu: Any, parameters: dict[str, float]) -> None:
         """Set values by name, each through the setter of its declared type (setReal, setInteger,
@@ -258,7 +306,7 @@ class FmuRunner:
 
     def _simulate_model_exchange(self, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
                                  outputs: list[str]) -> np.ndarray:
-        self._log = []
+        self._messages = []
         try:
             if self._unzipdir is None:
                 raise FmuError(f"{self.path.name}: the runner is closed")

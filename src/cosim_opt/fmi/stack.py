@@ -110,7 +110,7 @@ def simulation_error(subject: str, where: str, error: Exception, log: list[str])
 
 
 def read_outputs(plan: StepPlan, read_as: Sequence[str], outputs: Sequence[str], subject: str,
-                 log: list[str], conversions: dict[str, tuple[float, float]] | None = None,
+                 log: Sequence[str], conversions: dict[str, tuple[float, float]] | None = None,
                  inputs: Sequence[str] = ()) -> np.ndarray:
     """The requested outputs at the output points (each read from its signal, a connected input
     the study reads in its own unit), checked finite."""
