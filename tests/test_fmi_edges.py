@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from cosim_opt.cli import main
+from cosim_opt.execution.local import ORPHAN_GRACE_S
 from cosim_opt.errors import FmuError
 from cosim_opt.fmi import scratch
 from cosim_opt.fmi.model import describe_fmu
@@ -146,6 +147,11 @@ def test_sigterm_ends_a_run_as_an_interrupt_resumable_quiet_and_clean(native_fmu
     assert process.returncode == 143, err
     assert "cosim-opt: terminated (SIGTERM)" in err and "Traceback" not in err and "BrokenPipe" not in err
     assert rows(out, "SELECT value FROM meta WHERE key = 'state'") == [('"interrupted"',)]  # JSON
+    # the workers end on their own once their parent is gone, each removing its unpacked FMU:
+    # within their grace (local.ORPHAN_GRACE_S), not necessarily before the parent's own exit
+    deadline = time.monotonic() + ORPHAN_GRACE_S + 3.0
+    while list((tmp_path / "tmp").iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert list((tmp_path / "tmp").iterdir()) == []
 
 

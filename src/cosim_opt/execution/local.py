@@ -34,6 +34,7 @@ import numpy as np
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
+from cosim_opt.fmi.scratch import remove_own_folder
 from cosim_opt.fmi.scratch import remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.termination import deferred, raise_if_interrupted
@@ -110,6 +111,9 @@ def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
             evaluator.close()
 
 
+ORPHAN_GRACE_S = 2.0  # how long a worker whose parent is gone may take to end as usual
+
+
 def _end_with_parent() -> None:
     """Exit as soon as the parent process is gone, even in the middle of a design: a parent
     killed outright (a Dask worker by its nanny, a run by SIGKILL) never stops its workers,
@@ -118,6 +122,10 @@ def _end_with_parent() -> None:
     if parent is not None:
         def watch() -> None:
             wait([parent.sentinel])
+            # a worker between designs sees its pipe close and ends as usual (its unpacked FMU
+            # removed at exit); one that is still busy (unpacking, or in a hanging FMU) is ended here
+            time.sleep(ORPHAN_GRACE_S)
+            remove_own_folder()  # os._exit runs no atexit
             os._exit(0)
 
         threading.Thread(target=watch, name="end with parent", daemon=True).start()

@@ -31,7 +31,8 @@ def remove_stale_folders() -> None:
             shutil.rmtree(entry, ignore_errors=True)
 
 
-def _remove_mine() -> None:
+def remove_own_folder() -> None:
+    """Delete this process's unpacking folder now (at exit it goes anyway; os._exit skips that)."""
     global _mine
     if _mine is not None and _mine.name == f"cosim-opt-{os.getpid()}":  # not a forked child's copy
         shutil.rmtree(_mine, ignore_errors=True)
@@ -46,7 +47,7 @@ def process_folder() -> Path:
         remove_stale_folders()
         shutil.rmtree(folder, ignore_errors=True)  # a dead process's, whose pid this one reuses
         if _mine is None:
-            atexit.register(_remove_mine)
+            atexit.register(remove_own_folder)
         _mine = folder
     folder.mkdir(parents=True, exist_ok=True)
     return folder
