@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import os
 import re
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -37,10 +36,10 @@ from cosim_opt.fmi.model import (Grid, ModelDescription, Variable, check_runnabl
                                  range_problem, read_variables, step_problem)
 from cosim_opt.fmi.loop_info import FMU_LOGGING, fmu_logging_requested, loop_info_for
 from cosim_opt.fmi.model_exchange import SOLVER, simulate_model_exchange
-from cosim_opt.fmi.plan import EXTERNAL, CallFailed, ComponentFailed, StopRequested, Wiring, plan_steps, status_label
+from cosim_opt.fmi.plan import EXTERNAL, StopRequested, Wiring, status_label
 from cosim_opt.fmi.preflight import check_first_load
 from cosim_opt.fmi.scratch import discard, unpack
-from cosim_opt.fmi.stack import read_outputs, simulate_plan, simulation_error
+from cosim_opt.fmi.stack import Stack, simulation_error
 
 __all__ = ["FmuRunner", "Grid", "Variable", "check_runnable", "describe_fmu", "read_variables", "FMU_LOGGING",
            "fmu_logging_requested"]
@@ -72,8 +71,7 @@ class FmuRunner:
         self.model_exchange = is_model_exchange(self.model_description)
         self.can_interpolate_inputs = self.version == 2 and not self.model_exchange \
             and bool(self.model_description.coSimulation.canInterpolateInputs)
-        self._python_reason: str | None = None  # why the last plan needed the Python loop
-        self._wirings: dict[tuple[Any, ...], tuple[Wiring, list[str]]] = {}
+        self._stack = Stack(self.path.name)  # its wirings, and why the last plan needed the Python loop
         self.second_order_inputs = True  # until the FMU refuses them
         self.use_compiled_loop = True  # False: the Python reference loop (the tests compare with it)
         self.debug_logging = fmu_logging_requested() if debug_logging is None else debug_logging
@@ -95,8 +93,8 @@ class FmuRunner:
         """Which loop simulates and how (see loop_info_for), as this runner has found it."""
         info = loop_info_for(self.model_description, compiled=self.use_compiled_loop,
                             second_order=self.second_order_inputs, fmu_logging=self.debug_logging)
-        if self._python_reason is not None:
-            info.update(loop="python", reason=self._python_reason)
+        if self._stack.python_reason is not None:
+            info.update(loop="python", reason=self._stack.python_reason)
         return info
 
     @property
@@ -239,29 +237,13 @@ class FmuRunner:
         """
         if self.model_exchange:
             return self._simulate_model_exchange(grid, parameters, inputs, outputs)
-        key = (tuple(inputs), tuple(outputs), self.second_order_inputs)
-        if key not in self._wirings:  # the same names design after design: wired once
-            self._wirings[key] = self.wiring(list(inputs), outputs)
-        wiring, read_as = self._wirings[key]
-        rates = {k: v for k, v in (input_rates or {}).items() if k in inputs}
-        plan = plan_steps(grid, [wiring], {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates)
-        try:
-            self._python_reason = simulate_plan([self], plan, [parameters], compiled=self.use_compiled_loop)
-        except ComponentFailed as failed:
-            # after a failed call the instance state is undefined: the next run gets a new one
-            self.discard_instance()
-            e = failed.error
-            if isinstance(e, CallFailed) and e.refuses_second_order:
-                self.second_order_inputs = False
-                warnings.warn(f"{self.path.name} refuses second input derivatives: it gets the road as a ramp "
-                              "across each step (first derivatives only)", RuntimeWarning, stacklevel=2)
-                return self.simulate(grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
-                                     input_rates=input_rates)
-            raise simulation_error(self.path.name, "", e, self.problem_log()) from None
-        except Exception as e:
-            self.discard_instance()
-            raise simulation_error(self.path.name, "", e, self.problem_log()) from None
-        return read_outputs(plan, read_as, outputs, self.path.name, self._log)
+        return self._stack.simulate([("", self)], self._wiring_of_one, grid, [parameters], inputs, outputs,
+                                    input_rates, compiled=self.use_compiled_loop)
+
+    def _wiring_of_one(self, inputs: list[str], outputs: list[str]) -> tuple[list[Wiring], list[str]]:
+        """wiring() as the stack takes a system's: one Wiring per component."""
+        wiring, read_as = self.wiring(inputs, outputs)
+        return [wiring], read_as
 
     def wiring(self, inputs: list[str], outputs: list[str]) -> tuple[Wiring, list[str]]:
         """The FMU as a system's one component: every input fed by the study (its derivatives, where

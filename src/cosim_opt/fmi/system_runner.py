@@ -14,7 +14,6 @@ converted (System.conversions), to the component and to the study that reads the
 """
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +22,11 @@ import numpy as np
 from cosim_opt.errors import FmuError, SystemDescriptionError
 from cosim_opt.fmi.loop_info import fmu_logging_requested, loop_info_for
 from cosim_opt.fmi.model import Grid, Variable, step_problem
-from cosim_opt.fmi.plan import EXTERNAL, FRESH, PAST, CallFailed, ComponentFailed, StepPlan, Wiring, plan_steps
+from cosim_opt.fmi.plan import EXTERNAL, FRESH, PAST, Wiring
 from cosim_opt.fmi.runner import FmuRunner
 from cosim_opt.fmi.system import MASTERS, Component, System, read_system, split_name
 from cosim_opt.fmi.system_checks import system_problems
-from cosim_opt.fmi.stack import read_outputs, simulate_plan, simulation_error
+from cosim_opt.fmi.stack import Stack
 
 __all__ = ["MASTERS", "SystemRunner"]
 
@@ -59,9 +58,7 @@ class SystemRunner:
         self.variables: dict[str, Variable] = self.system.variables
         self.sources = self.system.sources()
         self.use_compiled_loop = True  # False: the Python reference loop (the tests compare with it)
-        self.second_order = {name: True for name in self.order}  # until a component refuses them
-        self._python_reason: str | None = None
-        self._wirings: dict[tuple[Any, ...], tuple[list[Wiring], list[str]]] = {}
+        self._stack = Stack(self.path.name)  # its wirings, and why the last plan needed the Python loop
 
     # -- what it is ----------------------------------------------------------------
     @property
@@ -73,11 +70,16 @@ class SystemRunner:
         return "+".join(f"{c.name}:{c.model_description.guid}" for c in self.components.values())
 
     @property
+    def second_order(self) -> dict[str, bool]:
+        """Per component: it gets second input derivatives (until it refuses them)."""
+        return {name: self.runners[name].second_order_inputs for name in self.order}
+
+    @property
     def loop_info(self) -> dict[str, Any]:
         info = loop_info_for(self.system, self.master, compiled=self.use_compiled_loop,
                                 second_order=self.second_order, fmu_logging=self.debug_logging)
-        if self._python_reason is not None:
-            info.update(loop="python", reason=self._python_reason)
+        if self._stack.python_reason is not None:
+            info.update(loop="python", reason=self._stack.python_reason)
         return info
 
     def step_problems(self, step_s: float) -> list[str]:
@@ -102,6 +104,10 @@ class SystemRunner:
         """Per component in stepping order, what it reads and writes; and the signal each
         requested output is read from (an input the study feeds is its own signal, a
         connected input its source's)."""
+        fed_twice = sorted(set(inputs) & set(self.sources))
+        if fed_twice:
+            raise FmuError(f"{', '.join(fed_twice)}: connected in {self.path.name} and fed by the study; "
+                           "an input takes one source")
         position = {name: i for i, name in enumerate(self.order)}
         read_as = [n if n in inputs else self.sources.get(n, n) for n in outputs]
         wiring = []
@@ -136,54 +142,10 @@ class SystemRunner:
     def simulate(self, *, grid: Grid, parameters: dict[str, float], inputs: dict[str, np.ndarray],
                  outputs: list[str], input_rates: dict[str, tuple[np.ndarray, ...]] | None = None) -> np.ndarray:
         """As FmuRunner.simulate, every name `component.variable`."""
-        key = (tuple(inputs), tuple(outputs), tuple(self.second_order.values()))
-        if key not in self._wirings:  # the same names design after design: checked and wired once
-            fed_twice = sorted(set(inputs) & set(self.sources))
-            if fed_twice:
-                raise FmuError(f"{', '.join(fed_twice)}: connected in {self.path.name} and fed by the study; "
-                               "an input takes one source")
-            self._wirings[key] = self.wiring(list(inputs), outputs)
-        wiring, read_as = self._wirings[key]
-        rates = {k: v for k, v in (input_rates or {}).items() if k in inputs}
-        plan = plan_steps(grid, wiring, {k: np.asarray(v, dtype=float) for k, v in inputs.items()}, rates)
         by_component: dict[str, dict[str, float]] = {name: dict(self.components[name].bindings) for name in self.order}
         for full, value in parameters.items():
             component, variable = split_name(full)
             by_component[component][variable] = value
-        sources = {s: self._index(plan, s) for c in plan.components for s, kind in zip(c.in_signal.tolist(),
-                                                                                       c.in_kind.tolist())
-                   if kind != EXTERNAL}
-        try:
-            self._python_reason = simulate_plan([self.runners[name] for name in self.order], plan,
-                                                [by_component[name] for name in self.order],
-                                                compiled=self.use_compiled_loop, sources=sources)
-        except ComponentFailed as e:
-            return self._failed(e.component, e.error, grid=grid, parameters=parameters, inputs=inputs,
-                                outputs=outputs, input_rates=input_rates)
-        except Exception as e:
-            return self._failed("", e, grid=grid, parameters=parameters, inputs=inputs, outputs=outputs,
-                                input_rates=input_rates)
-        return read_outputs(plan, read_as, outputs, self.path.name, self._log(), self.conversions, list(inputs))
-
-    def _index(self, plan: StepPlan, signal: int) -> tuple[int, int]:
-        """(the component in plan order, the value reference) of the output behind a signal."""
-        component, variable = split_name(plan.signals[signal])
-        return self.order.index(component), self.components[component].variables[variable].value_reference
-
-    def _log(self) -> list[str]:
-        return [f"{name}: {m}" for name, r in self.runners.items() for m in r.problem_log()]
-
-    def _failed(self, component: str, error: Exception, **again: Any) -> np.ndarray:
-        """A failed simulation as a SimulationError naming the component; or, where a component
-        refused second input derivatives at the first step, the simulation again with first ones."""
-        log = self._log()
-        for runner in self.runners.values():  # after a failed call an instance's state is undefined
-            runner.discard_instance()
-        if isinstance(error, CallFailed) and error.refuses_second_order and self.second_order.get(component):
-            self.second_order[component] = False
-            warnings.warn(f"component {component} of {self.path.name} refuses second input derivatives: it gets "
-                          "its inputs as ramps across each step (first derivatives only)", RuntimeWarning,
-                          stacklevel=3)
-            return self.simulate(**again)
-        where = f"component {component} ({self.components[component].fmu.name})" if component else ""
-        raise simulation_error(self.path.name, where, error, log) from None
+        return self._stack.simulate([(name, self.runners[name]) for name in self.order], self.wiring, grid,
+                                    [by_component[name] for name in self.order], inputs, outputs, input_rates,
+                                    compiled=self.use_compiled_loop, conversions=self.conversions)
