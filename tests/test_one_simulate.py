@@ -82,3 +82,14 @@ def test_a_runner_dropped_without_close_is_freed_at_once(native_fmu: Path) -> No
         assert alive() is None
     finally:
         gc.enable()
+
+
+def test_a_design_that_succeeds_reads_no_log(native_fmu: Path, tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    # the FMUs log into C: their messages are read from it for a failed design alone
+    monkeypatch.setattr(FmuRunner, "problem_log", lambda self: pytest.fail("the log read for a design that ran"))
+    ssp = write_ssp(tmp_path / "chain.ssp", {"A": native_fmu, "B": native_fmu}, [("A.y", "B.u")])
+    with SystemRunner(ssp) as system, FmuRunner(native_fmu) as single:
+        assert np.isfinite(single.simulate(grid=GRID, parameters={"p": 0.9}, inputs=road()[0], outputs=["y"])).all()
+        assert np.isfinite(system.simulate(grid=GRID, parameters={"A.p": 0.9}, inputs=road("A.")[0],
+                                           outputs=["B.y"])).all()

@@ -70,7 +70,7 @@ class Stack:
             except Exception as e:
                 raise self._failure(components, "", e) from None
             else:
-                return read_outputs(plan, read_as, outputs, self.subject, log(components), conversions,
+                return read_outputs(plan, read_as, outputs, self.subject, lambda: log(components), conversions,
                                     list(inputs))
 
     def _refused_second_order(self, components: Sequence[tuple[str, Handle]], component: str,
@@ -206,10 +206,11 @@ def simulation_error(subject: str, where: str, error: Exception, log: list[str])
 
 
 def read_outputs(plan: StepPlan, read_as: Sequence[str], outputs: Sequence[str], subject: str,
-                 log: Sequence[str], conversions: dict[str, tuple[float, float]] | None = None,
-                 inputs: Sequence[str] = ()) -> np.ndarray:
+                 log: Sequence[str] | Callable[[], Sequence[str]],
+                 conversions: dict[str, tuple[float, float]] | None = None, inputs: Sequence[str] = ()) -> np.ndarray:
     """The requested outputs at the output points (each read from its signal, a connected input
-    the study reads in its own unit), checked finite."""
+    the study reads in its own unit), checked finite; log: the messages for a failure, or what
+    reads them (from C: only for a failure)."""
     columns = [plan.signals.index(s) for s in read_as]
     if columns and columns == list(range(columns[0], columns[0] + len(columns))):  # a slice: no fancy index
         Y = np.ascontiguousarray(plan.S[:: plan.grid.output_every, columns[0]:columns[0] + len(columns)])
@@ -221,5 +222,6 @@ def read_outputs(plan: StepPlan, read_as: Sequence[str], outputs: Sequence[str],
             Y[:, j] = gain * Y[:, j] + offset
     if not np.isfinite(Y).all():
         bad = [outputs[j] for j in range(len(outputs)) if not np.all(np.isfinite(Y[:, j]))]
-        raise SimulationError(f"simulation of {subject} produced non-finite values in {', '.join(bad)}", log)
+        raise SimulationError(f"simulation of {subject} produced non-finite values in {', '.join(bad)}",
+                              log() if callable(log) else log)
     return Y
