@@ -34,8 +34,7 @@ import numpy as np
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
-from cosim_opt.fmi.scratch import remove_own_folder
-from cosim_opt.fmi.scratch import remove_stale_folders
+from cosim_opt.fmi.scratch import remove_own_folder, remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.termination import deferred, raise_if_interrupted
 from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, design_responses, lost_result, \
