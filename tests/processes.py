@@ -1,6 +1,8 @@
-"""cosim-opt in a process of its own, killed at a chosen moment: for the tests of resuming."""
+"""cosim-opt in a process of its own, killed at a chosen moment: for the tests of resuming; and a
+local Dask cluster of worker processes."""
 from __future__ import annotations
 
+import contextlib
 from contextlib import closing
 
 import os
@@ -10,6 +12,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any, Iterator
 
 
 def rows(run_dir: Path, sql: str) -> list:
@@ -34,3 +37,13 @@ def kill_when(command: list[str], run_dir: Path, count_sql: str, at_least: int, 
         os.killpg(process.pid, signal.SIGKILL)
     finally:
         process.wait()
+
+
+@contextlib.contextmanager
+def local_cluster(n_workers: int) -> Iterator[Any]:
+    """A Dask LocalCluster of nanny-supervised worker processes, one thread each (skips without distributed)."""
+    import pytest
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as cluster:
+        yield cluster

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from cosim_opt.problem.study_file import load_study
+from processes import local_cluster
 
 pytestmark = pytest.mark.slow
 
@@ -31,9 +32,7 @@ RESPAWN_S = 6.0  # new simulating processes: start Python, open the FMU (two at 
 @pytest.fixture
 def cluster():
     """Two nanny-supervised worker processes of one thread each."""
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as c:
+    with local_cluster(2) as c:
         yield c
 
 

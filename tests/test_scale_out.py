@@ -15,24 +15,21 @@ import numpy as np
 import pytest
 
 from cosim_opt.cli import main
+from processes import local_cluster
 
 ARGS = ["--pop-size", "24", "--generations", "4", "--seed", "11"]
 
 
 @pytest.fixture(scope="module")
 def cluster():
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as c:
+    with local_cluster(2) as c:
         yield c
 
 
 @pytest.fixture
 def one_worker_cluster():
     """A cluster of one nanny-supervised worker process: the only worker, restarted when killed."""
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as c:
+    with local_cluster(1) as c:
         yield c
 
 
