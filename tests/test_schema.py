@@ -36,6 +36,8 @@ POPULATION = """CREATE TABLE population (generation INTEGER NOT NULL, position I
 OPTIMISER = "CREATE TABLE optimiser (generation INTEGER PRIMARY KEY, state BLOB NOT NULL)"
 RESPONSES = """CREATE TABLE responses (x_key TEXT NOT NULL, load_case TEXT NOT NULL,
     outputs TEXT NOT NULL, samples BLOB NOT NULL, PRIMARY KEY (x_key, load_case))"""
+PROPOSALS = """CREATE TABLE proposals (number INTEGER PRIMARY KEY, told INTEGER NOT NULL,
+    pending TEXT NOT NULL, designs TEXT NOT NULL, state BLOB)"""
 
 OLDER = {  # the version a store says, and what its code created
     "1 (80d28b0, no version written)": (None, [META, EVALUATIONS_1, INDEX, GENERATIONS_1]),
@@ -44,6 +46,7 @@ OLDER = {  # the version a store says, and what its code created
     "2 (6c752e2, the golden stores')": (2, [META, EVALUATIONS_2, INDEX, GENERATIONS_2, POPULATION]),
     "3 (af4ba3b)": (3, [META, EVALUATIONS_2, INDEX, GENERATIONS_3, POPULATION, OPTIMISER]),
     "4 (216b0ac)": (4, [META, EVALUATIONS_2, INDEX, GENERATIONS_3, POPULATION, OPTIMISER, RESPONSES]),
+    "5 (e5c2bd3)": (5, [META, EVALUATIONS_2, INDEX, GENERATIONS_3, POPULATION, OPTIMISER, RESPONSES, PROPOSALS]),
 }
 assert len({v for v, _ in OLDER.values()}) == SCHEMA_VERSION - 1, "a store of each older version is tested"
 

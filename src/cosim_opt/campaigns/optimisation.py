@@ -17,6 +17,7 @@ from cosim_opt.campaigns.rundir import new_run, opened_run, recorded_study, time
 from cosim_opt.campaigns.store import DATABASE, RunStore, failure_lines
 from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
+from cosim_opt.execution.robust import robust_runner, sampled
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
 from cosim_opt.execution.termination import resumable
@@ -108,8 +109,9 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
             return RunOutcome(run.run_dir, result, summary, run.store.failures())
         n_workers = worker_count(run.study, workers)
         with Evaluator.open(run.study, run.fmu) as evaluator:
-            runner = make_runner(run.study, run.fmu, workers=n_workers, dask=dask or run.study.execution.dask,
-                                 timeout_s=run.study.execution.timeout_s, evaluator=evaluator)
+            runner = robust_runner(make_runner(run.study, run.fmu, workers=n_workers, dask=dask or run.study.execution.dask,
+                                               timeout_s=run.study.execution.timeout_s, evaluator=evaluator),
+                                   run.study, run.store.samples)
             try:
                 return _execute(run.run_dir, run.store, run.study, evaluator, settings, runner, on_start,
                                 on_generation)
@@ -210,9 +212,13 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     front = report.Front.of(np.array([e.x for e in members]), np.array([e.f for e in members]),
                             np.array([e.c for e in members]).reshape(len(members), -1),
                             np.array([e.g for e in members]).reshape(len(members), -1),
-                            minimisation_view=study.minimisation_view)
+                            minimisation_view=study.minimisation_view,
+                            errors=None if study.robust is None else np.array([[*e.f_se, *e.c_se] for e in members]))
     reference_x = evaluator.reference_design
     reference = evaluator.evaluate(reference_x, keep_responses=True)
+    if study.robust is not None and reference.ok:  # its statistics, as the front's; its responses the nominal world's
+        reference = dataclasses.replace(sampled(evaluator, reference_x, journal=store.samples if store.writable
+                                                else None)[0], responses=reference.responses)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
     if store.writable and reference.responses is not None:  # simulated here: not once more on a worker

@@ -26,6 +26,7 @@ from cosim_opt.campaigns.store import DATABASE, RunStore
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.execution import make_runner
 from cosim_opt.execution.protocol import Runner
+from cosim_opt.execution.robust import robust_runner
 from cosim_opt.files import remove_stale_partials, sha256_of
 from cosim_opt.fmi.system import component_sha256, is_system
 from cosim_opt.outputs import report
@@ -211,7 +212,7 @@ def new_run(study: Study, fmu: Path, evaluator: Evaluator, out: str | Path | Non
                                fmu_guid=evaluator.runner.guid,
                                versions=report.package_versions(), started=timestamp(), **meta)
                 write_study(resolved, run_dir / "study.toml")
-                yield run_dir, store, resolved, runner
+                yield run_dir, store, resolved, robust_runner(runner, study, store.samples)
             finally:
                 store.close()
     finally:

@@ -15,7 +15,9 @@ Tables:
 - responses: the report's time responses of the last front's designs and of the reference
   design, per load case: `outputs` the JSON list of the FMU variables, `samples` the zlib of
   their float64 samples ('<f8'), one row of the time grid per output, in that order;
-- proposals: what each proposal of the asynchronous surrogate saw (campaigns.proposals).
+- proposals: what each proposal of the asynchronous surrogate saw (campaigns.proposals);
+- samples: a robust study's simulations, one per (design, sample) (campaigns.samples); a robust
+  design's row in evaluations holds its statistics, with their standard errors (f_se, c_se).
 
 Versions (SCHEMA_VERSION is the newest; MIGRATIONS[n] leads a store of version n to n + 1):
 1. meta, evaluations (one constraint value g), generations with every generation's pickle;
@@ -24,7 +26,8 @@ Versions (SCHEMA_VERSION is the newest; MIGRATIONS[n] leads a store of version n
 3. the pickle of the last generation only, in `optimiser` (older ones dropped): a run of
    200 generations of 120 carried 21.7 MB of them;
 4. + responses;
-5. + proposals.
+5. + proposals;
+6. + samples; + evaluations f_se, c_se (empty, or NULL in older rows: a study that is not robust).
 
 A step creates a table, or rebuilds one whose columns changed, from its definition below: a
 migrated store has a new store's tables and columns (tests/test_schema.py compares them). So
@@ -36,7 +39,7 @@ from __future__ import annotations
 import sqlite3
 from typing import Callable
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 
 TABLES = {
     "meta": "key TEXT PRIMARY KEY, value TEXT NOT NULL",
@@ -57,7 +60,9 @@ TABLES = {
         error TEXT,
         seconds REAL NOT NULL,
         worker TEXT,
-        finished_at REAL NOT NULL""",
+        finished_at REAL NOT NULL,
+        f_se TEXT,
+        c_se TEXT""",
     "generations": """
         number INTEGER PRIMARY KEY,
         evaluations INTEGER NOT NULL,
@@ -86,6 +91,19 @@ TABLES = {
         pending TEXT NOT NULL,
         designs TEXT NOT NULL,
         state BLOB""",
+    "samples": """
+        x_key TEXT NOT NULL,
+        sample INTEGER NOT NULL,
+        status TEXT NOT NULL CHECK (status IN ('ok', 'failed', 'timeout')),
+        error TEXT,
+        seconds REAL NOT NULL,
+        worker TEXT,
+        f TEXT,
+        g TEXT,
+        c TEXT,
+        cases TEXT,
+        finished_at REAL NOT NULL,
+        PRIMARY KEY (x_key, sample)""",
 }
 # index -> (table, columns): a design is looked up by its exact bytes (campaigns.store.design_key)
 INDEXES = {"evaluations_by_design": ("evaluations", "x_key")}
@@ -153,7 +171,12 @@ def _to_5(db: sqlite3.Connection) -> None:
     _create(db, "proposals")
 
 
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3, 3: _to_4, 4: _to_5}
+def _to_6(db: sqlite3.Connection) -> None:
+    _conform(db, "evaluations")  # + f_se, c_se
+    _create(db, "samples")
+
+
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {1: _to_2, 2: _to_3, 3: _to_4, 4: _to_5, 5: _to_6}
 
 
 def migrate(db: sqlite3.Connection, version: int) -> None:

@@ -27,6 +27,7 @@ from cosim_opt.campaigns.rundir import new_run, opened_run, timestamp, worker_co
 from cosim_opt.campaigns.store import RunStore
 from cosim_opt.errors import CosimOptError, StudyError
 from cosim_opt.execution import make_runner
+from cosim_opt.execution.robust import robust_runner
 from cosim_opt.execution.protocol import Runner, evaluate_missing
 from cosim_opt.execution.termination import resumable
 from cosim_opt.files import write_atomic
@@ -194,9 +195,10 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, workers: int |
         plan = _plan(run.run_dir, run.meta.plan)
         X = sample(run.study, plan)
         with Evaluator.open(run.study, run.fmu) as evaluator:
-            runner = make_runner(run.study, run.fmu, workers=worker_count(run.study, workers),
-                                 dask=dask or run.study.execution.dask, timeout_s=run.study.execution.timeout_s,
-                                 evaluator=evaluator)
+            runner = robust_runner(make_runner(run.study, run.fmu, workers=worker_count(run.study, workers),
+                                               dask=dask or run.study.execution.dask,
+                                               timeout_s=run.study.execution.timeout_s, evaluator=evaluator),
+                                   run.study, run.store.samples)
             try:
                 return _execute(run.run_dir, run.store, run.study, plan, X, runner, on_progress)
             finally:

@@ -3,6 +3,7 @@ objectives, constraints and time responses, the time series written as CSV and t
 drawn against the reference design's, one of each per load case."""
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,11 +13,13 @@ import numpy as np
 
 from cosim_opt.campaigns.rundir import default_run_dir
 from cosim_opt.errors import CosimOptError, StudyError
+from cosim_opt.execution.robust import sampled
 from cosim_opt.fmi.units import fmu_units
 from cosim_opt.problem.fmu_checks import override_problems
 from cosim_opt.problem.evaluator import Evaluator, grid_of
 from cosim_opt.problem.parameter_sets import ParameterSet, in_fmu_units
-from cosim_opt.problem.records import Response
+from cosim_opt.problem.records import Evaluation, Response
+from cosim_opt.problem.statistics import violation
 from cosim_opt.problem.study import Study
 
 
@@ -47,6 +50,14 @@ class Simulated:
     responses: dict[str, Response]
     out: Path
     written: list[Path]
+    # a robust study's: each objective's and constraint's standard error, over `samples` samples
+    errors: dict[str, float] = dataclasses.field(default_factory=dict)
+    samples: int = 0
+    violations: dict[str, float] = dataclasses.field(default_factory=dict)  # each constraint's (<= 0 met)
+
+    def spread(self, name: str) -> str:
+        """What backs a robust study's value: ' (of 32 samples, standard error 0.0123)'; else ''."""
+        return f" (of {self.samples} samples, standard error {self.errors[name]:.3g})" if self.samples else ""
 
     @property
     def figures(self) -> list[Path]:
@@ -54,8 +65,9 @@ class Simulated:
 
     def as_json(self) -> dict[str, Any]:
         """What `simulate --json` prints: each objective by name, then constraints, feasible, load_cases."""
+        robust = {"standard_errors": self.errors, "samples": self.samples} if self.samples else {}
         return {**self.objectives, "constraints": self.constraints, "feasible": self.feasible,
-                "load_cases": self.load_cases}
+                "load_cases": self.load_cases, **robust}
 
 
 def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] = (),
@@ -82,7 +94,12 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
             if name in names:
                 x[names.index(name)] = value
         fixed = {name: value for name, value in overrides.items() if name not in names}
-        evaluation = evaluator.evaluate(x, fixed=fixed, keep_responses=True)
+        evaluation = evaluator.evaluate(x, fixed=fixed, keep_responses=True)  # the nominal world's, for its responses
+        samples: list[Evaluation] = []
+        if study.robust is not None and evaluation.ok:
+            robust, samples = sampled(evaluator, x, fixed)
+            evaluation = dataclasses.replace(robust, responses=evaluation.responses)
+            worlds = [evaluator.sample_parameters(x, s, fixed) for s in range(len(samples))]
         if not evaluation.ok:
             raise DesignFailed(study, str(evaluation.error))
         kept = evaluation.responses or {}
@@ -99,9 +116,26 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
     label = ", ".join(f"{k}={v:g}" for k, v in overrides.items()) or "reference design"
     folder = Path(out or default_run_dir("simulate"))
     written = _write(study, folder, label, responses, fed, references, units, descriptions)
+    if samples:
+        written.append(_write_samples(folder / "samples.csv", study, samples, worlds))
+    names = [*(o.name for o in study.objectives), *(c.name for c in study.constraints)]
     return Simulated(label, {o.name: float(v) for o, v in zip(study.objectives, evaluation.f)},
                      {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)},
-                     evaluation.feasible, evaluation.cases, responses, folder, written)
+                     evaluation.feasible, evaluation.cases, responses, folder, written,
+                     dict(zip(names, [*evaluation.f_se.tolist(), *evaluation.c_se.tolist()])), len(samples),
+                     {c.name: violation(c, v) for c, v in zip(study.constraints, evaluation.c)})
+
+
+def _write_samples(path: Path, study: Study, samples: list[Evaluation], worlds: list[dict[str, float]]) -> Path:
+    """samples.csv: a row per sample (numbered from 1): its uncertain parameters' values (those of
+    every load case), each objective's and constraint's value."""
+    parameters = list(dict.fromkeys(name for world in worlds for name in world))
+    header = ["sample", *parameters, *(o.name for o in study.objectives), *(c.name for c in study.constraints)]
+    rows = [[s + 1, *(world[p] for p in parameters), *e.f.tolist(), *e.c.tolist()]
+            for s, (e, world) in enumerate(zip(samples, worlds))]
+    np.savetxt(path, np.array(rows, dtype=float).reshape(len(rows), len(header)), delimiter=",",
+               header=",".join(header), comments="", fmt="%.10g")
+    return path
 
 
 def _write(study: Study, out: Path, label: str, responses: dict[str, Response], fed: dict[str, dict[str, np.ndarray]],

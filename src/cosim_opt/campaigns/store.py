@@ -1,10 +1,10 @@
 """The run store: every evaluation saved the moment it completes, in SQLite (WAL).
 
-A run directory holds `run.sqlite`, whose tables, versions and migrations campaigns.schema
-defines. The store writes there, and reads back, the run's RunMeta (campaigns.meta), each
-evaluation, each generation's record and population and the optimiser's state (every few
-seconds: optimisers.loop), the report's time responses, so that a report simulates nothing
-again, and the asynchronous surrogate's proposals (campaigns.proposals).
+A run directory holds `run.sqlite`, whose tables, versions and migrations campaigns.schema defines.
+The store writes there, and reads back, the run's RunMeta (campaigns.meta), each evaluation, each
+generation's record and population and the optimiser's state (every few seconds: optimisers.loop),
+the report's time responses, so that a report simulates nothing again, the asynchronous
+surrogate's proposals (campaigns.proposals) and a robust study's samples (campaigns.samples).
 
 A store opened to read (report, runs, export) is never written: an old version is read
 through a migrated copy in memory; it is migrated in place when a run is resumed.
@@ -25,6 +25,7 @@ import numpy as np
 
 from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
 from cosim_opt.campaigns.proposals import Proposals, Statements
+from cosim_opt.campaigns.samples import SampleRecords
 from cosim_opt.campaigns.schema import SCHEMA_VERSION, create_tables, migrate
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers.protocol import Proposal
@@ -69,7 +70,6 @@ def _why_not_written() -> str:
 
 class RunStore:
     """One run's database. Writes commit at once: a killed process loses nothing finished.
-
     RunStore(run_dir) reads (never writing, a read-only directory too); write=True opens it for
     resuming (migrating an older schema); create=True makes a new one."""
 
@@ -80,6 +80,7 @@ class RunStore:
             raise CosimOptError(f"{self.run_dir} is not a cosim-opt run directory (no {DATABASE})")
         self.writable = create or write
         self.proposal_records = Proposals(self._read, self._write, path)
+        self.samples = SampleRecords(self._read, self._write, path)
         try:
             self.db = self._connect()
         except sqlite3.Error as e:
@@ -195,11 +196,11 @@ class RunStore:
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
         self._write(lambda: [(
             "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, "
-            "fmi_time, fmi_log, status, error, seconds, worker, finished_at) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "fmi_time, fmi_log, status, error, seconds, worker, finished_at, f_se, c_se) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
              json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
-             e.seconds, e.worker, time.time()))])
+             e.seconds, e.worker, time.time(), json.dumps(e.f_se.tolist()), json.dumps(e.c_se.tolist())))])
 
     def known(self, X: np.ndarray) -> dict[int, Evaluation]:
         """Row index -> stored Evaluation for the designs of X simulated before."""
@@ -223,13 +224,14 @@ class RunStore:
         return [self._evaluation(row) for row in rows]
 
     def _evaluation(self, row: Sequence[Any]) -> Evaluation:
-        row_id, x, f, g, c, cases, status, error, seconds, worker, *fmi = row
+        row_id, x, f, g, c, cases, status, error, seconds, worker, f_se, c_se, *fmi = row
         try:
             values = {name: _array(text) for name, text in (("x", x), ("f", f), ("g", g), ("c", c))}
             if status == "ok" and (len(values["f"]) == 0 or np.isnan(values["f"]).any()):
                 raise ValueError("a design that simulated has no objective values")
             return Evaluation(values["x"], values["f"], status, error, seconds, worker or "", values["g"],
-                              values["c"], json.loads(cases) if cases else {}, _fmi_of(*fmi))
+                              values["c"], json.loads(cases) if cases else {}, _fmi_of(*fmi), f_se=_array(f_se),
+                              c_se=_array(c_se))
         except (TypeError, ValueError) as e:
             delete = f'sqlite3 {self.path} "DELETE FROM evaluations WHERE id = {row_id}"'
             raise Damaged(f"{self.path} is damaged: evaluation {row_id} ({e}); the other evaluations are "
@@ -344,7 +346,7 @@ class RunStore:
         return self.proposal_records.last_state()
 
 
-_EVALUATION = ("id, x, f, g, c, cases, status, error, seconds, worker, "
+_EVALUATION = ("id, x, f, g, c, cases, status, error, seconds, worker, f_se, c_se, "
                "fmi_function, fmi_status, fmi_time, fmi_log")
 
 

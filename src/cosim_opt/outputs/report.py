@@ -20,6 +20,7 @@ from cosim_opt.outputs import page
 from cosim_opt.outputs.drawing import Plot, draw_all
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.fmi.system import is_system
+from cosim_opt.problem.statistics import backing
 from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
@@ -60,17 +61,19 @@ class Front:
     C: np.ndarray  # each constraint's worst value (n x n_constraints)
     G: np.ndarray  # and its normalised violation (<= 0)
     minimisation_view: Callable[[np.ndarray], np.ndarray] = _own
+    errors: np.ndarray | None = None  # a robust study's: each objective's, then constraint's standard error
 
     @classmethod
     def of(cls, X: np.ndarray, F: np.ndarray, C: np.ndarray | None = None, G: np.ndarray | None = None, *,
-           minimisation_view: Callable[[np.ndarray], np.ndarray] = _own) -> "Front":
+           minimisation_view: Callable[[np.ndarray], np.ndarray] = _own, errors: np.ndarray | None = None) -> "Front":
         """The front ordered best trade-off first (ties by position), with its picks."""
         C = np.empty((len(F), 0)) if C is None else C
         G = np.empty((len(F), 0)) if G is None else G
         minimised = minimisation_view(F)
         norm = np.linalg.norm(normalise(minimised), axis=1)
         order = np.lexsort((np.arange(len(F)), norm))
-        return cls(X[order], F[order], pick(minimised[order]), C[order], G[order], minimisation_view)
+        return cls(X[order], F[order], pick(minimised[order]), C[order], G[order], minimisation_view,
+                   None if errors is None else errors[order])
 
     def active(self, tolerance: float = 0.01) -> list[int]:
         """How many front designs hold each constraint at its limit (within 1 % of its scale)."""
@@ -87,10 +90,11 @@ class Front:
 
 
 def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
-    """pareto.csv; returns its text."""
+    """pareto.csv; returns its text. A robust study's ends with each objective's and constraint's <name>_se."""
     names = [o.name for o in study.objectives]
+    errors = [] if front.errors is None else [f"{n}_se" for n in [*names, *(c.name for c in study.constraints)]]
     header = ["label", *[d.parameter for d in study.design_variables], *names,
-              *[f"{n}_norm" for n in names], NORM, *[c.name for c in study.constraints]]
+              *[f"{n}_norm" for n in names], NORM, *[c.name for c in study.constraints], *errors]
     Jbar = front.normalised()
     f = io.StringIO(newline="")
     w = csv.writer(f)
@@ -98,7 +102,8 @@ def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
     for i in range(len(front.F)):
         w.writerow([front.picks.label_of(i), *[d.text(v) for d, v in zip(study.design_variables, front.X[i])],
                     *[repr(float(v)) for v in front.F[i]], *[repr(float(v)) for v in Jbar[i]],
-                    repr(float(front.picks.norm[i])), *[repr(float(v)) for v in front.C[i]]])
+                    repr(float(front.picks.norm[i])), *[repr(float(v)) for v in front.C[i]],
+                    *([] if front.errors is None else [repr(float(v)) for v in front.errors[i]])])
     write_atomic(path, f.getvalue())
     return f.getvalue()
 
@@ -195,7 +200,7 @@ def format_summary(study: Study, rows: list[dict[str, Any]]) -> str:
               "|" + "---|" * (len(dv) + 1)]
     for row in rows:
         lines.append(f"| {row['design']} | " + " | ".join(f"{row[d.parameter]:.6g}" for d in dv) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + (["", backing(study)] if study.robust is not None else []))
 
 
 def write_history(path: Path, study: Study, history: Sequence[Generation]) -> None:

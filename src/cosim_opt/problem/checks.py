@@ -13,6 +13,7 @@ from cosim_opt.fmi.system_runner import MASTERS
 from cosim_opt.problem.metrics import AGGREGATES, METRICS
 from cosim_opt.problem.names import FILE_NAME_RULE, as_file_name, is_file_name, suggest
 from cosim_opt.problem.objective_checks import column_problems, item_problems
+from cosim_opt.problem.robust_checks import robust_problems
 from cosim_opt.problem.signal_checks import fed_twice, input_problems, iso8608_grid_problems, road_problems
 from cosim_opt.problem.study import DESIGN_TYPES, DesignVariable, Simulation, Study
 
@@ -44,6 +45,7 @@ def consistency_problems(study: Study) -> list[str]:
                        parameters=[*(d.parameter for d in study.design_variables), *study.fixed_parameters])
     p += [problem for _, _, problem in column_problems([d.parameter for d in study.design_variables],
                                                        [*study.objectives, *study.constraints])]
+    p += robust_problems(study)
     return p
 
 

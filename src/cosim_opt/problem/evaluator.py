@@ -2,6 +2,7 @@
 case -> objectives (aggregated over their load cases) and constraints."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -21,6 +22,7 @@ from cosim_opt.problem.records import Evaluation, FmiFailure, Response
 from cosim_opt.problem.checks import grid_problems
 from cosim_opt.problem.fmu_checks import model_problems, series_problems
 from cosim_opt.problem.study import LoadCase, Study
+from cosim_opt.problem.uncertainty import sample_parameters, sample_signals, split_row, varied_inputs
 
 __all__ = ["Evaluator", "combine", "grid_of"]
 
@@ -151,6 +153,9 @@ class Evaluator:
         self._outputs = case_outputs(study)
         self._grids = {case.name: grid_of(case) for case in self.cases}
         self._derived = any(item.derived for item in [*study.objectives, *study.constraints])
+        self._sample: int | None = None  # a robust study's world being simulated (problem.uncertainty)
+        self._varied = {case.name: varied_inputs(study.robust, [s.input for s in signals.road_signals(case.road)])
+                        for case in self.cases} if study.robust else {}
 
     def close(self) -> None:
         self.runner.close()
@@ -194,12 +199,15 @@ class Evaluator:
         Raises StudyError naming a signal that the FMU cannot be fed (fmu_checks.series_problems)."""
         load_case = self.case(case)
         fed = self._signals[load_case.name]
+        if self._sample is not None and self.study.robust is not None:
+            fed = sample_signals(self.study.robust, self._sample, fed, self._varied[load_case.name])
 
         def parameter(name: str) -> float:
             return params[name] if name in params else float(self.runner.variables[name].start or "nan")
 
         positions = tuple(signals.position(inp, parameter) for inp in fed)
-        cached = self._input_cache.get((load_case.name, positions))
+        key = (load_case.name, positions, tuple(inp.seed for inp in fed))
+        cached = self._input_cache.get(key)
         if cached is None:
             sim, t = load_case.simulation, self._grids[load_case.name].times
             with np.errstate(over="ignore", invalid="ignore"):  # checked: the signal is named, not the FMU
@@ -209,7 +217,9 @@ class Evaluator:
             if problems:
                 where = "" if not self.study.load_cases else f"load case {load_case.name!r}: "
                 raise StudyError([where + p for p in problems])
-            self._input_cache[(load_case.name, positions)] = cached
+            if len(self._input_cache) > 4096:  # a robust study's worlds with their own wheelbases
+                self._input_cache.clear()
+            self._input_cache[key] = cached
         return cached
 
     def response(self, x: np.ndarray | None, outputs: list[str] | None = None, case: str | None = None,
@@ -223,6 +233,7 @@ class Evaluator:
 
     def _simulate(self, params: dict[str, float], outputs: list[str], case: LoadCase) -> np.ndarray:
         """The outputs' samples (a column each) of one simulation of a load case."""
+        params = {**params, **self._world(case.name, params)}
         inputs, rates = self.input_series(params, case.name)
         return self.runner.simulate(grid=self._grids[case.name], parameters=params, inputs=inputs, outputs=outputs,
                                     input_rates=rates)
@@ -252,13 +263,45 @@ class Evaluator:
         if x is None:
             values.update({dv.parameter: float(start) for dv, start in
                            zip(self.study.design_variables, self.reference_design, strict=True)})
-        return values
+        return {**values, **self._world(None, values)}
+
+    def sample_parameters(self, x: np.ndarray, sample: int, fixed: dict[str, float] | None = None
+                          ) -> dict[str, float]:
+        """The uncertain parameters' values (those of every load case) in sample `sample` of design x."""
+        self._sample = sample
+        try:
+            return self._world(None, self.parameters(x, fixed))
+        finally:
+            self._sample = None
+
+    def _world(self, case: str | None, params: dict[str, float]) -> dict[str, float]:
+        """The uncertain parameters' values in the sample being simulated, in a load case (None:
+        those of every case); none outside a robust study's sample."""
+        robust = self.study.robust
+        if self._sample is None or robust is None:
+            return {}
+
+        def nominal(name: str) -> float:
+            return params[name] if name in params else _number(self.runner.variables[name].start)
+
+        return sample_parameters(robust, self._sample, case, nominal)
 
     def evaluate(self, x: np.ndarray, worker: str = "", fixed: dict[str, float] | None = None, *,
                  keep_responses: bool = False) -> Evaluation:
         """Simulate one design in every load case (`fixed`: parameters set over the study's fixed
         ones); any failure becomes a failed Evaluation with its reason. keep_responses: with the
-        outputs' samples too (Evaluation.responses), which the report would otherwise simulate again."""
+        outputs' samples too (Evaluation.responses), which the report would otherwise simulate again.
+        A robust study's row [x..., s] is sample s of design x (problem.uncertainty), its Evaluation's x the row."""
+        row = np.array(x, dtype=float)
+        x, self._sample = split_row(self.study.robust, len(self.study.design_variables), row)
+        try:
+            evaluation = self._evaluate(x, worker, fixed, keep_responses)
+        finally:
+            self._sample = None
+        return evaluation if len(row) == len(x) else dataclasses.replace(evaluation, x=row)
+
+    def _evaluate(self, x: np.ndarray, worker: str, fixed: dict[str, float] | None, keep_responses: bool
+                  ) -> Evaluation:
         t0 = time.perf_counter()
         try:
             kept: dict[str, np.ndarray] | None = {} if keep_responses else None

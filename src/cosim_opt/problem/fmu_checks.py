@@ -20,6 +20,7 @@ from cosim_opt.problem import signals
 from cosim_opt.problem.checks import consistency_problems, design_variable_problems, simulation_problems
 from cosim_opt.problem.signal_checks import input_problems
 from cosim_opt.problem.names import suggest
+from cosim_opt.problem.robust_checks import robust_fmu_problems
 from cosim_opt.problem.signals import Input
 from cosim_opt.problem.study import DesignVariable, Study
 
@@ -39,6 +40,7 @@ def model_problems(study: Study, runner: ModelRunner, fmu_name: str) -> list[str
     (consistency_problems), against the variables, the fixed step and the system's connections,
     and of the csv files its signals read."""
     problems = consistency_problems(study) + fmu_problems(study, runner.variables, fmu_name=fmu_name)
+    problems += robust_fmu_problems(study, runner.variables, fmu_name)
     for case in study.cases():
         where = "" if not study.load_cases else f"load case {case.name!r}: "
         problems += [where + p for p in runner.step_problems(case.simulation.step_s)]

@@ -31,6 +31,9 @@ class _Item:
     window_s: tuple[float, float] | None
     expression: str | None
     function: str | None
+    statistic: str | None
+    k: float | None
+    q: float | None
 
     def __post_init__(self) -> None:
         if self.output is not None and self.metric is None and not self.derived:
@@ -70,6 +73,10 @@ class Objective(_Item):
     sense: str = "min"
     expression: str | None = None
     function: str | None = None
+    # a robust study's (problem.statistics): which statistic over its samples, with k or q
+    statistic: str | None = None
+    k: float | None = None
+    q: float | None = None
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,10 @@ class Constraint(_Item):
     window_s: tuple[float, float] | None = None
     expression: str | None = None
     function: str | None = None
+    statistic: str | None = None  # a robust study's, as an objective's; or "probability"
+    k: float | None = None
+    q: float | None = None
+    max_probability: float | None = None  # statistic "probability": P(value outside its bounds) <= this
 
     def violation(self, value: float) -> float:
         """Normalised by the limit's scale (|limit|, or 1 for a limit of 0); <= 0 satisfied."""

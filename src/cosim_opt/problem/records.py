@@ -46,6 +46,10 @@ class Evaluation:
     # load case -> the samples of the outputs it read (a row each, evaluator.case_outputs' order),
     # when the evaluation was asked to keep them (Evaluator.evaluate); never stored with it
     responses: dict[str, np.ndarray] | None = None
+    # a robust study's design: the standard error of each objective's and constraint's statistic
+    # (problem.statistics); empty otherwise
+    f_se: np.ndarray = field(default_factory=lambda: np.empty(0))
+    c_se: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     @property
     def ok(self) -> bool:

@@ -16,6 +16,7 @@ import numpy as np
 
 from cosim_opt.problem.objectives import Constraint, Objective
 from cosim_opt.problem.signals import Input, Road, road_signals
+from cosim_opt.problem.uncertainty import Robustness
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,7 @@ class Study:
     load_cases: tuple[LoadCase, ...] = ()
     constraints: tuple[Constraint, ...] = ()
     optimiser: Optimiser = field(default_factory=Optimiser)
+    robust: Robustness | None = None  # [robust]: every design simulated in its sampled worlds
 
     def cases(self) -> tuple[LoadCase, ...]:
         """The load cases; a study without [[load_cases]] is one, named "default"."""

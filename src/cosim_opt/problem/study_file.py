@@ -30,7 +30,9 @@ from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objective_checks import column_problems, item_problems
 from cosim_opt.problem.objectives import Constraint, Objective
 from cosim_opt.problem.signals import SETTINGS, Input, Road, allowed
+from cosim_opt.problem.robust_checks import robust_problems
 from cosim_opt.problem.study import DesignVariable, Execution, LoadCase, Optimiser, Simulation, Study
+from cosim_opt.problem.uncertainty import Robustness, Uncertain
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -149,6 +151,7 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
                   for i, d in enumerate(_list(data, "objectives", source, problems))]
     execution = _build(Execution, data.get("execution", {}), f"{source}: [execution]", problems)
     optimiser = _build(Optimiser, data.get("optimiser", {}), f"{source}: [optimiser]", problems)
+    robust = _robust(data["robust"], f"{source}: [robust]", problems) if "robust" in data else None
     constraints = [_build(Constraint, d, f"{source}: [[constraints]] #{i + 1}", problems)
                    for i, d in enumerate(_list(data, "constraints", source, problems))]
     load_cases = []
@@ -226,10 +229,24 @@ def study_from_dict(data: dict[str, Any], *, source: str = "study", text: str = 
         raise StudyError(problems)
     # a table that did not build was reported above: from here on every one is there
     assert simulation and execution and optimiser
-    return Study(name=name, fmu=fmu, simulation=simulation, road=road, inputs=inputs,
-                 design_variables=tuple(d for d in dvs if d), fixed_parameters={k: float(v) for k, v in fixed.items()},
-                 objectives=tuple(o for o in objectives if o), execution=execution, load_cases=tuple(load_cases),
-                 constraints=tuple(c for c in constraints if c), optimiser=optimiser)
+    study = Study(name=name, fmu=fmu, simulation=simulation, road=road, inputs=inputs,
+                  design_variables=tuple(d for d in dvs if d), fixed_parameters={k: float(v) for k, v in fixed.items()},
+                  objectives=tuple(o for o in objectives if o), execution=execution, load_cases=tuple(load_cases),
+                  constraints=tuple(c for c in constraints if c), optimiser=optimiser, robust=robust)
+    if problems := robust_problems(study):  # what needs the whole study: its load cases, signals, items
+        raise StudyError([f"{source}: {problem}" for problem in problems])
+    return study
+
+
+def _robust(data: Any, where: str, problems: list[str]) -> Robustness | None:
+    """[robust] with its [[robust.uncertain]] entries, each read by its declared types."""
+    if not isinstance(data, dict) or not isinstance(data.get("uncertain", []), list):
+        problems.append(f"{where}: expected a table, with its entries as [[robust.uncertain]]")
+        return None
+    entries = [_build(Uncertain, entry, f"{where} [[robust.uncertain]] #{i + 1}", problems)
+               for i, entry in enumerate(data.get("uncertain", []))]
+    robust = _build(Robustness, {k: v for k, v in data.items() if k != "uncertain"}, where, problems)
+    return None if robust is None or None in entries else dataclasses.replace(robust, uncertain=tuple(entries))
 
 
 _CASE_KEYS = ("name", "road", "simulation", "inputs")

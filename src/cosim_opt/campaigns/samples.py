@@ -1,0 +1,80 @@
+"""The run store's journal of a robust study's samples (execution.robust.SamplesJournal), table
+`samples` of campaigns.schema: one row per (design, sample) simulated, keyed by the design's
+exact bytes (store.design_key) and the sample's index, with its status, error, wall time,
+worker and values (objectives, constraints' values and violations, each load case's values, as
+JSON). A design's statistics are its row in `evaluations`, written once its samples are all in.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim_opt.campaigns.proposals import Read, Write
+from cosim_opt.errors import CosimOptError
+from cosim_opt.problem.records import Evaluation
+
+
+def design_key(x: np.ndarray) -> str:
+    """The exact identity of a design vector (its float64 bytes), as campaigns.store keys it."""
+    return np.asarray(x, dtype="<f8").tobytes().hex()
+
+
+def _json(values: np.ndarray) -> str:
+    return json.dumps([v if math.isfinite(v) else None for v in np.asarray(values, dtype=float).tolist()])
+
+
+def _floats(text: str | None) -> np.ndarray:
+    values = json.loads(text) if text else []
+    if not isinstance(values, list):
+        raise ValueError(f"{str(text)[:40]!r} is not a list of numbers")
+    return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
+
+
+class SampleRecords:
+    """The samples table of one run store, read and written through the store's read and write."""
+
+    def __init__(self, read: Read, write: Write, path: Path) -> None:
+        self.read, self.write, self.path = read, write, path
+
+    def add_sample(self, e: Evaluation) -> None:
+        x, sample = e.x[:-1], int(e.x[-1])
+        self.write(lambda: [(
+            "INSERT OR REPLACE INTO samples (x_key, sample, status, error, seconds, worker, f, g, c, cases, "
+            "finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (design_key(x), sample, e.status, e.error, e.seconds, e.worker, _json(e.f), _json(e.g), _json(e.c),
+             json.dumps(e.cases) if e.cases else None, time.time()))])
+
+    def known_samples(self, X: np.ndarray, samples: int) -> dict[tuple[int, int], Evaluation]:
+        """(row of X, sample) -> the sample's stored Evaluation, for the samples < `samples` stored."""
+        keys: dict[str, list[int]] = {}
+        for i, x in enumerate(np.asarray(X, dtype=float)):
+            keys.setdefault(design_key(x), []).append(i)
+        found = {}
+        wanted = list(keys)
+        for start in range(0, len(wanted), 500):
+            chunk = wanted[start:start + 500]
+            rows = self.read(f"SELECT x_key, sample, status, error, seconds, worker, f, g, c, cases FROM samples "
+                             f"WHERE x_key IN ({','.join('?' * len(chunk))}) AND sample < ?", [*chunk, samples])
+            for key, sample, status, error, seconds, worker, f, g, c, cases in rows:
+                for i in keys[key]:
+                    try:
+                        found[(i, int(sample))] = Evaluation(
+                            np.append(np.asarray(X[i], dtype=float), float(sample)), _floats(f), status, error,
+                            float(seconds), worker or "", _floats(g), _floats(c), json.loads(cases) if cases else {})
+                    except (TypeError, ValueError) as e:
+                        raise CosimOptError(f"{self.path} is damaged: sample {sample} of a design ({e}); delete its row "
+                                      f"(sqlite3 {self.path} \"DELETE FROM samples WHERE x_key = '{key}' AND "
+                                      f"sample = {sample}\") and resume simulates it again") from None
+        return found
+
+    def all_samples(self) -> list[tuple[str, int, Evaluation]]:
+        """(design key, sample, its Evaluation without x) of every sample stored, in design and sample order."""
+        rows = self.read("SELECT x_key, sample, status, error, seconds, worker, f, g, c, cases FROM samples "
+                         "ORDER BY x_key, sample", ())
+        return [(key, int(sample), Evaluation(np.empty(0), _floats(f), status, error, float(seconds), worker or "",
+                                              _floats(g), _floats(c), json.loads(cases) if cases else {}))
+                for key, sample, status, error, seconds, worker, f, g, c, cases in rows]
