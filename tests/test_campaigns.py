@@ -154,8 +154,8 @@ def test_a_store_of_the_old_code_is_read_without_being_written_and_migrated_on_r
     assert tables(run_dir, "SELECT generation FROM optimiser") == [(old_blobs[-1][0],)]
     assert "algorithm" not in {row[1] for row in tables(run_dir, "PRAGMA table_info(generations)")}
     dropped = sum(len(blob) for _, blob in old_blobs[:-1])
-    # the older states' space given back (the new table's pages cost some of it)
-    assert (run_dir / "run.sqlite").stat().st_size <= len(before) - dropped + 3 * 4096
+    # the older states' space given back (the new tables' pages cost some of it: samples and its key too)
+    assert (run_dir / "run.sqlite").stat().st_size <= len(before) - dropped + 5 * 4096
 
 
 def test_a_version_1_store_reads_with_its_one_constraint_value_as_a_list(tmp_path):

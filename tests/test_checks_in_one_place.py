@@ -18,7 +18,7 @@ from cosim_opt.problem.study_file import study_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "src" / "cosim_opt" / "problem"
-CHECKS = {"checks", "signal_checks", "objective_checks", "fmu_checks"}
+CHECKS = {"checks", "signal_checks", "objective_checks", "fmu_checks", "robust_checks"}
 
 
 def top_level_names(path: Path) -> set[str]:
@@ -49,7 +49,7 @@ def test_every_name_of_the_problem_layer_is_imported_from_the_module_that_define
 
 def test_the_checks_of_a_study_are_defined_in_the_checks_modules():
     """A function of the problem layer that returns problems (`..._problem`, `..._problems`)
-    lives in a checks module, so that a reader looking for a check has four files to read."""
+    lives in a checks module, so that a reader looking for a check has few files to read."""
     elsewhere = [f"problem/{path.name}: {node.name}"
                  for path in sorted(PROBLEM.glob("*.py")) if path.stem not in CHECKS
                  for node in ast.parse(path.read_text()).body
@@ -76,9 +76,11 @@ EVERY_TABLE = {
                 "position_parameters": ["a"], "rate_input": "du", "curvature_input": "ddu"}],
     "design_variables": [{"parameter": "kf1", "low": 1.0, "high": 2.0, "unit": "N/m", "label": "k", "type": "real"}],
     "objectives": [{"name": "J1", "output": "y", "metric": "rms", "unit": "m", "load_cases": [], "aggregate": "max",
-                    "window_s": [0.0, 1.0], "sense": "min", "expression": "1", "function": "m:f"}],
+                    "window_s": [0.0, 1.0], "sense": "min", "expression": "1", "function": "m:f",
+                    "statistic": "quantile", "k": 2.0, "q": 0.9}],
     "constraints": [{"name": "c", "output": "y", "metric": "peak", "upper": 1.0, "lower": 0.0, "load_cases": [],
-                     "unit": "m", "window_s": [0.0, 1.0], "expression": "1", "function": "m:f"}],
+                     "unit": "m", "window_s": [0.0, 1.0], "expression": "1", "function": "m:f",
+                     "statistic": "probability", "k": 2.0, "q": 0.9, "max_probability": 0.1}],
     "execution": {"workers": 1, "dask": "tcp://h:1", "timeout_s": 1.0},
     "optimiser": {"algorithm": "nsga2", "max_evaluations": 10},
 }
