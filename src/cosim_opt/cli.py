@@ -179,7 +179,8 @@ def _simulate(args: argparse.Namespace) -> int:
         for c in study.constraints:
             v = outcome.constraints[c.name]
             limits = " and ".join(f"{w} {lim:g}" for w, lim in (("<=", c.upper), (">=", c.lower)) if lim is not None)
-            print(f"  constraint {c.name} = {v:.6g} {c.unit}{outcome.spread(c.name)} (must be {limits}: "
+            unit = "" if c.statistic == "probability" else f" {c.unit}"
+            print(f"  constraint {c.name} = {v:.6g}{unit}{outcome.spread(c.name)} (must be {limits}: "
                   f"{'met' if outcome.violations[c.name] <= 0 else 'VIOLATED'})")
     figures = {0: "", 1: " and figure"}.get(len(outcome.figures), " and figures")  # what was written, no more
     print(f"time series{figures} in {outcome.out}/", file=sys.stderr if args.json else sys.stdout)

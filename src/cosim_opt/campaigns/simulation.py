@@ -54,9 +54,13 @@ class Simulated:
     errors: dict[str, float] = dataclasses.field(default_factory=dict)
     samples: int = 0
     violations: dict[str, float] = dataclasses.field(default_factory=dict)  # each constraint's (<= 0 met)
+    chances: dict[str, float] = dataclasses.field(default_factory=dict)  # a chance constraint's max_probability
 
     def spread(self, name: str) -> str:
         """What backs a robust study's value: ' (of 32 samples, standard error 0.0123)'; else ''."""
+        if name in self.chances:
+            return (f" (the share of the {self.samples} samples beyond it, at most {self.chances[name]:g}; "
+                    f"standard error {self.errors[name]:.3g})")
         return f" (of {self.samples} samples, standard error {self.errors[name]:.3g})" if self.samples else ""
 
     @property
@@ -123,7 +127,8 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
                      {c.name: float(v) for c, v in zip(study.constraints, evaluation.c)},
                      evaluation.feasible, evaluation.cases, responses, folder, written,
                      dict(zip(names, [*evaluation.f_se.tolist(), *evaluation.c_se.tolist()])), len(samples),
-                     {c.name: violation(c, v) for c, v in zip(study.constraints, evaluation.c)})
+                     {c.name: violation(c, v) for c, v in zip(study.constraints, evaluation.c)},
+                     {c.name: c.max_probability for c in study.constraints if c.max_probability is not None})
 
 
 def _write_samples(path: Path, study: Study, samples: list[Evaluation], worlds: list[dict[str, float]]) -> Path:
