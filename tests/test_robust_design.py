@@ -264,3 +264,45 @@ def test_an_uncertain_parameter_the_fmu_lacks_or_without_a_nominal_is_refused_be
     problems = robust_fmu_problems(study, variables, "car.fmu")
     assert "car.fmu has no variable 'mass'" in problems[0]
     assert "relative, but it has no nominal" in problems[1] and "[fixed_parameters]" in problems[1]
+
+
+class StreamingRunner(SerialRunner):
+    """A runner that streams (as local worker processes do): asks for 3 rows whenever it has
+    room, and finishes them last first."""
+
+    def stream(self, propose, on_result, keep_responses=False):
+        given, flight = 0, []
+        while True:
+            rows = np.asarray(propose(3), dtype=float)
+            flight += [(given + i, row) for i, row in enumerate(rows)]
+            given += len(rows)
+            if not flight:
+                return
+            n, row = flight.pop()
+            on_result(n, self.evaluator.evaluate(row, "w"))
+
+
+def test_a_streaming_runner_streams_the_samples_and_tells_each_design_once_as_a_batch_would():
+    study = robust_study(8)
+    designs = [np.array([[0.1], [0.2]]), np.array([[0.3]]), np.empty((0, 1))]
+    runner = RobustRunner(StreamingRunner(study, "none.fmu", Evaluator(study, FakeModel(VARIABLES, analytic))), study)
+    told: dict[int, Evaluation] = {}
+
+    def on_result(i, e):
+        assert i not in told
+        told[i] = e
+    runner.stream(lambda room: designs.pop(0) if designs else np.empty((0, 1)), on_result)
+    batch = evaluated(study, [[0.1], [0.2], [0.3]])[0]
+    assert sorted(told) == [0, 1, 2] and runner.simulated == 24
+    assert [told[i].f.tolist() for i in range(3)] == [e.f.tolist() for e in batch]
+
+
+def test_an_uncertain_parameter_of_one_load_case_scatters_there_only():
+    from cosim_opt.problem.study import LoadCase
+    base = robust_study(4, "lhs")
+    cases = (LoadCase("rough", None, base.simulation), LoadCase("smooth", None, base.simulation))
+    study = dataclasses.replace(base, load_cases=cases, robust=Robustness(4, "lhs", uncertain=(
+        Uncertain("m", "normal", mean=0.0, std=1.0, load_cases=("rough",)),)))
+    _, model = evaluated(study, [[0.5]])
+    rough, smooth = model.simulated[0::2], model.simulated[1::2]
+    assert len({p["m"] for p in rough}) == 4 and all("m" not in p for p in smooth)

@@ -88,7 +88,7 @@ class RobustRunner:
                     break
                 queue.extend(gather.add(X))
             rows, queue[:] = queue[:room], queue[room:]
-            return np.array(rows).reshape(len(rows), -1)
+            return np.array(rows) if rows else np.empty((0, len(self.study.design_variables) + 1))
 
         getattr(self.inner, "stream")(more, gather.arrived, False)
 
