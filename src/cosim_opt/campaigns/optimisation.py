@@ -217,8 +217,8 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
     reference_x = evaluator.reference_design
     reference = evaluator.evaluate(reference_x, keep_responses=True)
     if study.robust is not None and reference.ok:  # its statistics, as the front's; its responses the nominal world's
-        reference = dataclasses.replace(sampled(evaluator, reference_x, journal=store.samples if store.writable
-                                                else None)[0], responses=reference.responses)
+        reference = dataclasses.replace(sampled(evaluator, reference_x, journal=store.samples, keep=store.writable)[0],
+                                        responses=reference.responses)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
     if store.writable and reference.responses is not None:  # simulated here: not once more on a worker

@@ -145,9 +145,9 @@ def robust_runner(runner: Runner, study: Study, journal: SamplesJournal | None =
 
 
 def sampled(evaluator: Evaluator, x: np.ndarray, fixed: dict[str, float] | None = None,
-            journal: SamplesJournal | None = None) -> tuple[Evaluation, list[Evaluation]]:
+            journal: SamplesJournal | None = None, keep: bool = True) -> tuple[Evaluation, list[Evaluation]]:
     """Design x's statistics and each of its samples' Evaluation, simulated in this process (those
-    `journal` holds served from it, the others added to it); `fixed` over the study's fixed parameters."""
+    `journal` holds served from it, the others added to it if `keep`); `fixed` over the study's fixed parameters."""
     study = evaluator.study
     assert study.robust is not None
     n = study.robust.samples
@@ -157,7 +157,7 @@ def sampled(evaluator: Evaluator, x: np.ndarray, fixed: dict[str, float] | None 
         e = known.get((0, s))
         if e is None:
             e = evaluator.evaluate(np.append(x, float(s)), "main", fixed)
-            if journal is not None:
+            if journal is not None and keep:
                 journal.add_sample(e)
         samples.append(e)
     return summarise(study, x, samples), samples
