@@ -72,8 +72,8 @@ class RobustRunner:
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         gather = _Gathering(self, on_result)
         rows = gather.add(np.asarray(X, dtype=float))
-        if len(rows):
-            self.inner.evaluate(rows, gather.arrived)
+        if rows:
+            self.inner.evaluate(np.array(rows), gather.arrived)
 
     def _stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
         """Designs as `propose` gives them, their samples streamed to the inner runner (no

@@ -148,7 +148,9 @@ class Evaluator:
         self.cases = study.cases()
         self._signals = {case.name: case.signals() for case in self.cases}  # built once, not per design
         self.grid = grid_of(self.cases[0])
-        self._input_cache: dict[tuple[str, tuple[float, ...]], tuple[dict[str, Any], dict[str, Any]]] = {}
+        # by load case, the wheels' positions and the signals' seeds (a robust study's vary by sample)
+        self._input_cache: dict[tuple[str, tuple[float, ...], tuple[int | None, ...]],
+                                tuple[dict[str, Any], dict[str, Any]]] = {}
         self._needs = {case.name: measured(study, case.name) for case in self.cases}  # what each case delivers
         self._outputs = case_outputs(study)
         self._grids = {case.name: grid_of(case) for case in self.cases}

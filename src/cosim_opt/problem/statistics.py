@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,10 @@ def statistic(values: np.ndarray, item: Item) -> float:
 
 
 def _statistic(v: np.ndarray, item: Item) -> np.ndarray:
+    return np.asarray(_of(v, item), dtype=float)
+
+
+def _of(v: np.ndarray, item: Item) -> Any:
     name = item.statistic or "mean"
     high = high_is_bad(item)
     if name == "mean":
@@ -58,13 +63,13 @@ def _statistic(v: np.ndarray, item: Item) -> np.ndarray:
     if name == "mean_plus_std":
         k = DEFAULT_K if item.k is None else item.k
         return v.mean(axis=-1) + (1.0 if high else -1.0) * k * v.std(axis=-1, ddof=1)
-    assert item.q is not None or name == "worst"  # robust_checks: quantile and cvar need q
-    if name == "quantile":
-        return np.quantile(v, item.q if high else 1.0 - item.q, axis=-1)
     ordered = np.sort(v, axis=-1) if high else -np.sort(-v, axis=-1)  # the worst last
     if name == "worst":
         return ordered[..., -1]
-    tail = max(1, math.ceil((1.0 - item.q) * v.shape[-1] - 1e-9))
+    q = item.q if item.q is not None else math.nan  # robust_checks: quantile and cvar need q
+    if name == "quantile":
+        return np.quantile(v, q if high else 1.0 - q, axis=-1)
+    tail = max(1, math.ceil((1.0 - q) * v.shape[-1] - 1e-9))
     return ordered[..., -tail:].mean(axis=-1)
 
 
@@ -134,7 +139,7 @@ def summarise(study: Study, x: np.ndarray, samples: Sequence[Evaluation]) -> Eva
     c, c_se = zip(*[_value_and_error(C[:, j], k) for j, k in enumerate(study.constraints)]) \
         if study.constraints else ((), ())
     g = [violation(k, value) for k, value in zip(study.constraints, c)]
-    items = {i.name: i for i in [*study.objectives, *study.constraints]}
+    items: dict[str, Item] = {**{o.name: o for o in study.objectives}, **{k.name: k for k in study.constraints}}
     cases = {case: {name: _value_and_error(np.array([e.cases[case][name] for e in samples]), items[name])[0]
                     for name in values if name in items}
              for case, values in samples[0].cases.items()}
@@ -160,6 +165,7 @@ def backing(study: Study) -> str:
     """What backs a robust study's numbers, in a sentence for its report."""
     assert study.robust is not None
     r = study.robust
-    items = ", ".join(f"{i.name} {described(i)}" for i in [*study.objectives, *study.constraints])
+    every: list[Item] = [*study.objectives, *study.constraints]
+    items = ", ".join(f"{i.name} {described(i)}" for i in every)
     return (f"Each value is a statistic over the same {r.samples} samples ({r.method}, seed {r.seed}) of "
             f"every design: {items}; their standard errors are pareto.csv's <name>_se columns.")

@@ -246,7 +246,8 @@ def _robust(data: Any, where: str, problems: list[str]) -> Robustness | None:
     entries = [_build(Uncertain, entry, f"{where} [[robust.uncertain]] #{i + 1}", problems)
                for i, entry in enumerate(data.get("uncertain", []))]
     robust = _build(Robustness, {k: v for k, v in data.items() if k != "uncertain"}, where, problems)
-    return None if robust is None or None in entries else dataclasses.replace(robust, uncertain=tuple(entries))
+    built = tuple(entry for entry in entries if entry is not None)
+    return None if robust is None or len(built) < len(entries) else dataclasses.replace(robust, uncertain=built)
 
 
 _CASE_KEYS = ("name", "road", "simulation", "inputs")

@@ -123,7 +123,7 @@ def unit_points(samples: int, method: str, seed: int, dimensions: int) -> np.nda
     else:
         u = rng.random((samples, dimensions))
     tiny = np.finfo(float).eps  # a point on the cube's face is an infinite normal value
-    return np.clip(u, tiny, 1.0 - tiny)
+    return np.asarray(np.clip(u, tiny, 1.0 - tiny), dtype=float)
 
 
 def sample_parameters(robust: Robustness, sample: int, case: str | None, nominal: Callable[[str], float]
