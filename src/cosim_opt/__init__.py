@@ -27,6 +27,7 @@ _EXPORTS = {
     **dict.fromkeys(("load_study", "write_study"), "problem.study_file"),
     **dict.fromkeys(("Objective", "Constraint"), "problem.objectives"),
     **dict.fromkeys(("Road", "Input"), "problem.signals"),
+    **dict.fromkeys(("Robustness", "Uncertain"), "problem.uncertainty"),
     **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
     "Evaluator": "problem.evaluator",
     "Settings": "optimisers.settings",
@@ -48,6 +49,7 @@ if TYPE_CHECKING:
     from cosim_opt.problem.signals import Input, Road
     from cosim_opt.problem.study import DesignVariable, Execution, LoadCase, Optimiser, Simulation, Study, paper_study
     from cosim_opt.problem.study_file import load_study, write_study
+    from cosim_opt.problem.uncertainty import Robustness, Uncertain
     from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 
 

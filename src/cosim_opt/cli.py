@@ -317,9 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--parameters", action="append", metavar="FILE.ssv",
                           help="apply an SSP parameter set (repeatable, before --set), e.g. from cosim-opt export")
     simulate.add_argument("--json", action="store_true",
-                          help="print one JSON object: objective -> value, constraints, feasible, load_cases "
-                               "(alone on stdout: what the FMU or a function objective prints goes to stderr)")
-    simulate.add_argument("--out", help="directory for timeseries.csv and responses.png "
+                          help="print one JSON object: objective -> value, constraints, feasible, load_cases, a robust "
+                               "study's standard_errors and samples (alone on stdout: what the FMU or a function "
+                               "objective prints goes to stderr)")
+    simulate.add_argument("--out", help="directory for timeseries.csv, responses.png and a robust study's samples.csv "
                                         "(default: runs/<timestamp>-simulate)")
     simulate.add_argument("--fmu-logging", action="store_true", help="FMU debug logging on: a failed design's whole log")
     simulate.set_defaults(func=_simulate)
