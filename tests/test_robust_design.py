@@ -306,3 +306,19 @@ def test_an_uncertain_parameter_of_one_load_case_scatters_there_only():
     _, model = evaluated(study, [[0.5]])
     rough, smooth = model.simulated[0::2], model.simulated[1::2]
     assert len({p["m"] for p in rough}) == 4 and all("m" not in p for p in smooth)
+
+
+def test_each_distribution_maps_the_unit_points_through_its_scipy_ppf():
+    from cosim_opt.problem.uncertainty import unit_points
+    entries = (Uncertain("a", "truncnormal", mean=1.0, std=1.0, low=0.5, high=1.2),
+               Uncertain("b", "lognormal", median=1.0, sigma=0.1, relative=True),
+               Uncertain("c", "triangular", low=-0.1, mode=0.05, high=0.1, relative=True))
+    robust = Robustness(16, "lhs", 3, uncertain=entries)
+    u = unit_points(16, "lhs", 3, 3)
+    drawn = robust.drawn()
+    np.testing.assert_allclose(drawn[:, 0], stats.truncnorm(-0.5, 0.2, loc=1.0, scale=1.0).ppf(u[:, 0]))
+    np.testing.assert_allclose(drawn[:, 1], stats.lognorm(s=0.1, scale=1.0).ppf(u[:, 1]))
+    assert np.all((drawn[:, 0] >= 0.5) & (drawn[:, 0] <= 1.2))
+    # relative: a lognormal is a factor on the nominal, the others a deviation
+    assert entries[1].value(1.1, lambda name: 2.0) == pytest.approx(2.2)
+    assert entries[2].value(0.05, lambda name: 2.0) == pytest.approx(2.1)
