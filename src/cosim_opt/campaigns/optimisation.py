@@ -17,7 +17,7 @@ from cosim_opt.campaigns.rundir import new_run, opened_run, recorded_study, time
 from cosim_opt.campaigns.store import DATABASE, RunStore, failure_lines
 from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
-from cosim_opt.execution.robust import robust_runner, sampled
+from cosim_opt.execution.robust import band_names, robust_runner, sampled, sampled_responses
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
 from cosim_opt.execution.termination import resumable
@@ -105,7 +105,7 @@ def resume(run_dir: str | Path, *, fmu: str | Path | None = None, study: Study |
                             run.meta.converged, 0.0, 0.0, 0)
             with Evaluator.open(run.study, run.fmu) as evaluator:
                 summary = write_outputs(run.run_dir, run.store, run.study, evaluator,
-                                        SerialRunner(run.study, run.fmu, evaluator), result)
+                                        robust_runner(SerialRunner(run.study, run.fmu, evaluator), run.study), result)
             return RunOutcome(run.run_dir, result, summary, run.store.failures())
         n_workers = worker_count(run.study, workers)
         with Evaluator.open(run.study, run.fmu) as evaluator:
@@ -138,7 +138,8 @@ def rebuild(run_dir: str | Path, fmu: str | Path | None = None, out: str | Path 
         if target != run.run_dir:
             write_study(run.study, target / "study.toml")  # the outputs say what they are of
         with Evaluator.open(run.study, run.fmu) as evaluator:
-            return write_outputs(target, run.store, run.study, evaluator, SerialRunner(run.study, run.fmu, evaluator))
+            return write_outputs(target, run.store, run.study, evaluator,
+                                 robust_runner(SerialRunner(run.study, run.fmu, evaluator), run.study))
 
 
 def front_rows(run_dir: str | Path) -> list[dict[str, str | float]]:
@@ -221,12 +222,16 @@ def write_outputs(run_dir: Path, store: RunStore, study: Study, evaluator: Evalu
                                         responses=reference.responses)
     if not reference.ok:
         raise CosimOptError(f"the reference design (the FMU's start values) fails: {reference.error}")
-    if store.writable and reference.responses is not None:  # simulated here: not once more on a worker
+    if store.writable and reference.responses is not None and study.robust is None:  # not once more on a worker
         store.add_responses(reference_x, reference.responses, case_outputs(study))
-    # every front design's time responses, stored once (the explorer shows them all, the figures E's)
+    # every front design's time responses (a robust run's: their bands), stored once (the explorer
+    # shows them all, the figures E's)
     explorer_responses = front_responses(store, runner, evaluator, np.vstack([front.X, reference_x]))
     responses = {case: {"times": r["times"], "trade_off": r["designs"][front.picks.trade_off],
-                        "reference": r["reference"]} for case, r in explorer_responses["cases"].items()}
+                        "reference": r["reference"],
+                        **({"trade_off_band": r["bands"][front.picks.trade_off], "samples": r["samples"]}
+                           if "bands" in r else {})}
+                 for case, r in explorer_responses["cases"].items()}
     outputs = list(dict.fromkeys(n for case in evaluator.cases for n in evaluator.outputs_of(case.name)))
     units, descriptions = evaluator.describe(outputs)
     history = store.history()
@@ -262,8 +267,15 @@ def front_responses(store: RunStore, runner: Runner, evaluator: Evaluator, X: np
     """The time responses of the front designs (X's rows but the last) and of the reference
     design (the last), per load case, for the explorer: those the store holds, the others
     simulated on the runner's workers, each stored as it arrives (a writable store then drops
-    those of designs no longer on the front: it holds one front's)."""
-    outputs = case_outputs(evaluator.study)
+    those of designs no longer on the front: it holds one front's).
+
+    A robust study's are their bands over the samples (the runner a RobustRunner: execution.robust),
+    stored as their rows (band_names): "designs" and "reference" hold the medians, "bands" each
+    front design's {output: (5 %, 95 %)}, "samples" their number."""
+    study = evaluator.study
+    plain = case_outputs(study)
+    outputs = plain if study.robust is None else {case: band_names(names) for case, names in plain.items()}
+    simulated = simulated_responses if study.robust is None else sampled_responses
     found: dict[int, DesignResponses] = store.responses(X, outputs)
     missing = [i for i in range(len(X)) if i not in found]
 
@@ -276,15 +288,19 @@ def front_responses(store: RunStore, runner: Runner, evaluator: Evaluator, X: np
         runner.responses(X[missing], lambda j, responses: None if responses is None else keep(missing[j], responses))
     for i in missing:
         if i not in found:  # lost on a worker (a timeout): once more here, where its error is seen
-            keep(i, simulated_responses(evaluator, X[i]))
+            keep(i, simulated(evaluator, X[i]))
     if store.writable:
         store.keep_responses(X)
-    cases = {}
+    cases: dict[str, dict[str, Any]] = {}
     for case in evaluator.cases:
-        names = outputs[case.name]
-        series = [dict(zip(names, found[i][case.name])) for i in range(len(X))]
+        names, k = plain[case.name], len(plain[case.name])
+        series = [dict(zip(names, found[i][case.name][:k])) for i in range(len(X))]
         cases[case.name] = {"times": grid_of(case).output_times, "outputs": names,
                             "designs": series[:-1], "reference": series[-1]}
+        if study.robust is not None:  # rows: the medians, the 5 % and the 95 % percentiles
+            cases[case.name]["bands"] = [{name: (found[i][case.name][k + j], found[i][case.name][2 * k + j])
+                                          for j, name in enumerate(names)} for i in range(len(X) - 1)]
+            cases[case.name]["samples"] = study.robust.samples
     return {"cases": cases}
 
 

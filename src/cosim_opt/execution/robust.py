@@ -7,6 +7,12 @@ does): `evaluate(X, on_result)` expands each design into its rows [x..., s], ser
 samples journal the samples it holds (a killed run simulates no finished sample twice), sends
 the others to `inner`, and calls on_result(design, its summary) when the design's last sample
 arrives. Every campaign gets a robust study's runner from `robust_runner`.
+
+`responses(X, on_result)` gives each design's time responses over its samples as their band
+(problem.statistics.response_band): per load case, one row per (band row, output), the medians
+first, then the 5 % and the 95 % percentiles (`band_names` names them). The samples' responses
+are reduced as each design's last arrives, a few designs at a time: at most BAND_ROWS_AT_ONCE
+sample responses are held (the paper's 32 samples x 4 outputs x 451 times: 3.7 MB).
 """
 from __future__ import annotations
 
@@ -14,13 +20,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cosim_opt.execution.protocol import OnResponses, OnResult, Propose, Runner
+from cosim_opt.execution.protocol import DesignResponses, OnResponses, OnResult, Propose, Runner, \
+    simulated_responses
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
-from cosim_opt.problem.statistics import summarise
+from cosim_opt.problem.statistics import BAND, response_band, summarise
 from cosim_opt.problem.study import Study
 from cosim_opt.problem.uncertainty import sample_rows
 
+BAND_ROWS_AT_ONCE = 256  # sample rows whose responses are simulated (and held) together
 
 class SamplesJournal(Protocol):
     """Where each sample's evaluation is kept the moment it arrives (campaigns.samples)."""
@@ -93,8 +101,25 @@ class RobustRunner:
         getattr(self.inner, "stream")(more, gather.arrived, False)
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
-        """The designs' time responses in the nominal world (no parameter scattered, the study's seeds)."""
-        self.inner.responses(X, on_result)
+        """Each design's band over its samples (see the module's docstring), None if a sample fails."""
+        X = np.asarray(X, dtype=float).reshape(len(X), -1)
+        per_batch = max(1, BAND_ROWS_AT_ONCE // self.samples)
+        for start in range(0, len(X), per_batch):
+            self._bands(X[start:start + per_batch], start, on_result)
+
+    def _bands(self, X: np.ndarray, first: int, on_result: OnResponses) -> None:
+        """The bands of designs X, numbered from `first`."""
+        n = self.samples
+        held: list[list[DesignResponses | None]] = [[] for _ in X]
+
+        def arrived(j: int, responses: DesignResponses | None) -> None:
+            design = j // n
+            held[design].append(responses)
+            if len(held[design]) == n:
+                samples, held[design] = held[design], []
+                on_result(first + design, None if any(r is None for r in samples) else band_of(samples))
+
+        self.inner.responses(sample_rows(X, n), arrived)
 
     def close(self) -> None:
         self.inner.close()
@@ -161,3 +186,23 @@ def sampled(evaluator: Evaluator, x: np.ndarray, fixed: dict[str, float] | None 
                 journal.add_sample(e)
         samples.append(e)
     return summarise(study, x, samples), samples
+
+
+def band_names(outputs: list[str]) -> list[str]:
+    """The rows of a band's responses (RobustRunner.responses): 'acc (median)', ..., 'acc (q95)'."""
+    return [f"{name} ({row})" for row, _ in BAND for name in outputs]
+
+
+def band_of(samples: list[DesignResponses | None]) -> DesignResponses:
+    """The band of one design's samples' responses (load case -> a row per output each)."""
+    assert all(r is not None for r in samples)
+    cases = samples[0] or {}
+    return {case: response_band(np.array([r[case] for r in samples if r is not None])).reshape(
+        -1, cases[case].shape[-1]) for case in cases}
+
+
+def sampled_responses(evaluator: Evaluator, x: np.ndarray) -> DesignResponses:
+    """Design x's band, its samples simulated in this process; raises as Evaluator.response does."""
+    study = evaluator.study
+    assert study.robust is not None
+    return band_of([simulated_responses(evaluator, np.append(x, float(s))) for s in range(study.robust.samples)])

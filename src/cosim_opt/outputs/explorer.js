@@ -76,11 +76,15 @@
     return Math.sqrt(j.reduce((s, v) => s + v * v, 0));
   }
 
+  // a robust run's: each objective's and constraint's statistic, its standard errors, the bands
+  const R0 = D.robust || null;
+  const stat = (k) => (R0 ? R0.statistics[k] : undefined);
   const columns = [
-    ...D.objectives.map((o, k) => ({ name: o.name, unit: o.unit, value: (i) => D.F[i][k],
+    ...D.objectives.map((o, k) => ({ name: o.name, unit: o.unit, value: (i) => D.F[i][k], stat: stat(k),
                                      note: o.sense === "max" ? " (max)" : "" })),
     ...D.variables.map((v, k) => ({ name: v.name, unit: v.unit, value: (i) => D.X[i][k] })),
-    ...D.constraints.map((c, k) => ({ name: c.name, unit: c.unit, value: (i) => D.C[i][k] })),
+    ...D.constraints.map((c, k) => ({ name: c.name, unit: c.unit, value: (i) => D.C[i][k],
+                                      stat: stat(D.objectives.length + k) })),
   ];
 
   // -- Level Diagram panels -------------------------------------------------------------
@@ -92,7 +96,8 @@
                             "data-x-domain": x.domain.join(","), class: "panel" }, parent);
     el("rect", { class: "plot-area", x: M.l, y: M.t, width: W - M.l - M.r, height: H - M.t - M.b }, svg);
     const title = el("text", { x: (M.l + W - M.r) / 2, y: H - 5, "text-anchor": "middle", class: "axis-title" }, svg);
-    title.textContent = (col.unit ? `${col.name} [${col.unit}]` : col.name) + (col.note || "");
+    const named = col.stat ? `${col.name} (${col.stat})` : col.name;
+    title.textContent = (col.unit ? `${named} [${col.unit}]` : named) + (col.note || "");
     // the y-axis title horizontal, over the axis: legible without turning one's head
     const ylab = el("text", { x: 4, y: 14, class: "axis-title y-title" }, svg);
     const ticks = el("g", { class: "ticks" }, svg);
@@ -285,10 +290,11 @@
             `<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="${esc(D.study + " " + (D.labels[i] || "row" + i))}">`,
             "  <ssv:Parameters>", ...rows, "  </ssv:Parameters>", "</ssv:ParameterSet>", ""].join("\n");
   }
-  function chart(parent, title, times, design, reference, unit) {
+  // band: a robust run's [5 %, 95 %] of the design's samples, shaded under its median
+  function chart(parent, title, times, design, reference, unit, band) {
     const CW = 420, CH = 166, m = { l: 56, r: 14, t: 20, b: 34 };
     const svg = el("svg", { width: CW, height: CH, class: "response" }, parent);
-    const all = design.concat(reference);
+    const all = band ? design.concat(reference, band[0], band[1]) : design.concat(reference);
     const y = niceAxis(Math.min(...all), Math.max(...all), 4), x = niceAxis(times[0], times[times.length - 1], 8);
     const [yd, xd] = [y.domain, x.domain];
     const px = (t) => m.l + (t - xd[0]) / (xd[1] - xd[0]) * (CW - m.l - m.r);
@@ -305,6 +311,10 @@
       l.textContent = tickText(v, x);
     }
     const path = (ys) => ys.map((v, k) => `${px(times[k]).toFixed(1)},${py(v).toFixed(1)}`).join(" ");
+    if (band) {  // up along the 95 % line, back along the 5 % one
+      const back = band[0].map((v, k) => `${px(times[k]).toFixed(1)},${py(v).toFixed(1)}`).reverse().join(" ");
+      el("polygon", { points: `${path(band[1])} ${back}`, class: "band", "data-output": title }, svg);
+    }
     el("polyline", { points: path(reference), class: "reference-line" }, svg);
     el("polyline", { points: path(design), class: "design-line" }, svg);
     const t = el("text", { x: m.l, y: 13, class: "axis-title" }, svg);
@@ -321,20 +331,33 @@
     h.textContent = `Design ${i} (row ${i} of pareto.csv)` + (D.labels[i] ? `: Table-2 design ${D.labels[i]}` : "");
     box.appendChild(h);
     const table = document.createElement("table");
+    const se = (k) => (R0 ? R0.errors[i][k] : undefined);
     const rows = [...D.variables.map((v, k) => ["design variable", v.name, D.X[i][k], v.unit]),
-                  ...D.objectives.map((o, k) => ["objective", o.name, D.F[i][k], o.unit]),
-                  ...D.constraints.map((c, k) => ["constraint", c.name, D.C[i][k], c.unit])];
-    table.innerHTML = "<thead><tr><th>kind</th><th>name</th><th>value</th><th>unit</th></tr></thead>";
+                  ...D.objectives.map((o, k) => ["objective", o.name, D.F[i][k], o.unit, se(k), stat(k)]),
+                  ...D.constraints.map((c, k) => ["constraint", c.name, D.C[i][k], c.unit, se(D.objectives.length + k),
+                                                  stat(D.objectives.length + k)])];
+    table.innerHTML = R0 ? "<thead><tr><th>kind</th><th>name</th><th>statistic</th><th>value</th><th>± se</th><th>unit</th></tr></thead>"
+                         : "<thead><tr><th>kind</th><th>name</th><th>value</th><th>unit</th></tr></thead>";
     const body = document.createElement("tbody");
-    for (const [kind, name, value, unit] of rows) {
+    for (const [kind, name, value, unit, error, statistic] of rows) {
       const tr = document.createElement("tr");
-      for (const cell of [kind, name, fmt(value), unit || ""]) { const td = document.createElement("td"); td.textContent = cell; tr.appendChild(td); }
+      const cells = R0 ? [kind, name, statistic || "", fmt(value), error === undefined ? "" : "± " + fmt(error), unit || ""]
+                       : [kind, name, fmt(value), unit || ""];
+      for (const cell of cells) { const td = document.createElement("td"); td.textContent = cell; tr.appendChild(td); }
       tr.setAttribute("data-name", name);
       tr.setAttribute("data-value", String(value));
+      if (error !== undefined) tr.setAttribute("data-se", String(error));
       body.appendChild(tr);
     }
     table.appendChild(body);
     box.appendChild(table);
+    if (R0) {
+      const p = document.createElement("p");
+      p.className = "note";
+      p.id = "samples-note";
+      p.textContent = `Each objective and constraint is a statistic over ${R0.samples} samples, ± its standard error.`;
+      box.appendChild(p);
+    }
     const a = document.createElement("a");
     a.id = "download-ssv";
     a.textContent = "download this design as an SSP parameter set (.ssv)";
@@ -345,9 +368,13 @@
     for (const c of R.cases) {
       if (!R.outputs[c].length) continue;  // a load case whose objectives are all derived
       const head = document.createElement("h4");
-      head.textContent = `load case ${c}: this design (solid) against the reference design (dashed)`;
+      head.textContent = R0 ? `load case ${c}: this design's median (solid) and 5–95 % band over ${R0.samples} `
+                              + "samples (shaded) against the reference design's median (dashed)"
+                            : `load case ${c}: this design (solid) against the reference design (dashed)`;
       box.appendChild(head);
-      for (const o of R.outputs[c]) chart(box, o, R.times[c], R.designs[i][c][o], R.reference[c][o], R.units[o]);
+      for (const o of R.outputs[c]) {
+        chart(box, o, R.times[c], R.designs[i][c][o], R.reference[c][o], R.units[o], R0 ? R0.bands[i][c][o] : undefined);
+      }
     }
   }
 

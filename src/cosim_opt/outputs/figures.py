@@ -15,15 +15,21 @@ from cosim_opt.files import atomic_path
 
 
 def time_responses(times: np.ndarray, series: dict[str, dict[str, np.ndarray]],
-                   units: dict[str, str], title: str, descriptions: dict[str, str] | None = None) -> Figure:
-    """One panel per variable; series maps a design label to {variable: samples}."""
+                   units: dict[str, str], title: str, descriptions: dict[str, str] | None = None,
+                   bands: dict[str, tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]] | None = None) -> Figure:
+    """One panel per variable; series maps a design label to {variable: samples}; bands a series'
+    label to (the band's label, {variable: (lower, upper)}), shaded in the series' colour."""
     names = list(next(iter(series.values())))
     fig = Figure(figsize=(9, 2.6 * len(names)))
     axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
     styles = ["-", "--", ":", "-."]
     for ax, name in zip(axes[:, 0], names):
         for i, (label, values) in enumerate(series.items()):
-            ax.plot(times, values[name], styles[i % len(styles)], lw=1.4, label=label)
+            line, = ax.plot(times, values[name], styles[i % len(styles)], lw=1.4, label=label)
+            if bands and label in bands:
+                band_label, band = bands[label]
+                ax.fill_between(times, band[name][0], band[name][1], color=line.get_color(), alpha=0.2, lw=0,
+                                label=band_label)
         unit = units.get(name) or "-"
         ax.set_ylabel(f"{name} [{unit}]")
         if descriptions and descriptions.get(name):

@@ -7,20 +7,19 @@ import io
 import json
 import math
 import platform
-from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from cosim_opt.files import write_atomic
-from cosim_opt.optimisers.pareto import Picks, normalise, pick
 from cosim_opt.outputs import page
 from cosim_opt.outputs.drawing import Plot, draw_all
+from cosim_opt.outputs.front import Front as Front  # re-exported: report.Front is the run's front
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.fmi.system import is_system
-from cosim_opt.problem.statistics import backing
+from cosim_opt.problem.statistics import backing, short
 from cosim_opt.problem.study import DesignVariable, Study, paper_study
 
 # the paper's Table-2: J1, J2, J3, J4, ||Jbar||_2 of its designs A-E
@@ -42,51 +41,6 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def _own(F: np.ndarray) -> np.ndarray:
-    return np.asarray(F, dtype=float)
-
-
-@dataclass(frozen=True)
-class Front:
-    """The final non-dominated designs, with their Level-Diagram picks.
-
-    F holds each objective's own value; the picks and the normalisation (0 best, 1 worst)
-    rank the minimisation view (Study.minimisation_view: a maximised objective negated)."""
-
-    X: np.ndarray
-    F: np.ndarray
-    picks: Picks
-    C: np.ndarray  # each constraint's worst value (n x n_constraints)
-    G: np.ndarray  # and its normalised violation (<= 0)
-    minimisation_view: Callable[[np.ndarray], np.ndarray] = _own
-    errors: np.ndarray | None = None  # a robust study's: each objective's, then constraint's standard error
-
-    @classmethod
-    def of(cls, X: np.ndarray, F: np.ndarray, C: np.ndarray | None = None, G: np.ndarray | None = None, *,
-           minimisation_view: Callable[[np.ndarray], np.ndarray] = _own, errors: np.ndarray | None = None) -> "Front":
-        """The front ordered best trade-off first (ties by position), with its picks."""
-        C = np.empty((len(F), 0)) if C is None else C
-        G = np.empty((len(F), 0)) if G is None else G
-        minimised = minimisation_view(F)
-        norm = np.linalg.norm(normalise(minimised), axis=1)
-        order = np.lexsort((np.arange(len(F)), norm))
-        return cls(X[order], F[order], pick(minimised[order]), C[order], G[order], minimisation_view,
-                   None if errors is None else errors[order])
-
-    def active(self, tolerance: float = 0.01) -> list[int]:
-        """How many front designs hold each constraint at its limit (within 1 % of its scale)."""
-        return [int(np.sum(self.G[:, j] > -tolerance)) for j in range(self.G.shape[1])]
-
-    def normalised(self) -> np.ndarray:
-        """Jbar of every front design: 0 the front's best value of an objective, 1 its worst."""
-        return normalise(self.minimisation_view(self.F), self.picks.lower, self.picks.upper)
-
-    def norm_of(self, f: np.ndarray) -> float:
-        """||Jbar||_2 of any design (own values), normalised over this front (may exceed the front's)."""
-        return float(np.linalg.norm(normalise(self.minimisation_view(f[None, :]), self.picks.lower,
-                                              self.picks.upper)[0]))
 
 
 def write_pareto_csv(path: Path, study: Study, front: Front) -> str:
@@ -221,7 +175,7 @@ def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[G
     """The run's PNG figures (those whose data changed since the last report of run_dir);
     returns their file names."""
     labels = front.picks.labels()
-    obj_cols = [((f"{o.name} [{o.unit}]" if o.unit else o.name) + (" (max)" if o.sense == "max" else ""), front.F[:, i])
+    obj_cols = [(_axis_name(study, o.name, o.unit, short(o)) + (" (max)" if o.sense == "max" else ""), front.F[:, i])
                 for i, o in enumerate(study.objectives)]
     dv_cols = [(f"{d.parameter} [{d.unit}]" if d.unit else d.parameter, front.X[:, i])
                for i, d in enumerate(study.design_variables)]
@@ -244,11 +198,25 @@ def write_figures(run_dir: Path, study: Study, front: Front, history: Sequence[G
             continue
         name = "responses_trade_off_vs_reference" + (f"_{case}" if study.load_cases else "") + ".png"
         where = f", load case {case}" if study.load_cases else ""
+        if "trade_off_band" not in r:
+            plots.append(Plot(name, "time_responses", (
+                r["times"], {f"design {trade_off} (trade-off)": r["trade_off"], "reference design": r["reference"]},
+                units, f"{study.name}: time responses of design {trade_off} against the reference design{where}",
+                descriptions)))
+            continue
+        design = f"design {trade_off} (trade-off), median"  # a robust run's: over its samples
         plots.append(Plot(name, "time_responses", (
-            r["times"], {f"design {trade_off} (trade-off)": r["trade_off"], "reference design": r["reference"]},
-            units, f"{study.name}: time responses of design {trade_off} against the reference design{where}",
-            descriptions)))
+            r["times"], {design: r["trade_off"], "reference design, median": r["reference"]}, units,
+            f"{study.name}: time responses of design {trade_off} against the reference design{where}, "
+            f"over {r['samples']} samples", descriptions,
+            {design: (f"design {trade_off}, 5-95 % of {r['samples']} samples", r["trade_off_band"])})))
     return draw_all(run_dir, plots)
+
+
+def _axis_name(study: Study, name: str, unit: str, statistic: str) -> str:
+    """An objective's axis label: 'J1 [m/s2]'; a robust study's says which statistic, 'J1 (mean) [m/s2]'."""
+    named = name if study.robust is None else f"{name} ({statistic})"
+    return f"{named} [{unit}]" if unit else named
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
@@ -284,7 +252,9 @@ def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict[
     (explorer.js), inside report.html; no library, no network.
 
     responses: {"cases": {case: {"times", "outputs": [...], "designs": [per front design
-    {output: samples}], "reference": {output: samples}}}}."""
+    {output: samples}], "reference": {output: samples}}}}; a robust run's (campaigns.optimisation
+    front_responses) medians, with "bands": [per front design {output: (5 %, 95 %)}] and "samples".
+    A robust run's data adds each objective's statistic, the standard errors and the bands."""
     from importlib import resources
     lines = pareto_text.rstrip("\r\n").split("\r\n")
     cases = responses["cases"]
@@ -307,6 +277,12 @@ def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict[
             "reference": {c: {o: _resampled(r["times"], r["reference"][o]) for o in r["outputs"]}
                           for c, r in cases.items()}},
     }
+    if study.robust is not None and front.errors is not None:
+        data["robust"] = {
+            "samples": study.robust.samples, "errors": front.errors.tolist(),
+            "statistics": [*map(short, study.objectives), *map(short, study.constraints)],
+            "bands": [{c: {o: [_resampled(r["times"], side) for side in r["bands"][i][o]] for o in r["outputs"]}
+                       for c, r in cases.items() if "bands" in r} for i in range(len(front.F))]}
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     script = resources.files("cosim_opt.outputs").joinpath("explorer.js").read_text(encoding="utf-8")
     return f"""<h2>Explore the front</h2>
@@ -341,6 +317,7 @@ svg text { font-size: 10px; fill: #333; pointer-events: none; } .grid { stroke: 
 .pick-label { font-size: 11px; font-weight: bold; paint-order: stroke; stroke: #fff; stroke-width: 3px; }
 .axis-title { font-size: 11px; } .y-title { font-size: 13px; } .design-line { fill: none; stroke: #d62728; stroke-width: 1.3; }
 .reference-line { fill: none; stroke: #555; stroke-dasharray: 4 3; }
+.band { fill: #d62728; fill-opacity: 0.18; stroke: none; }
 #design-detail { border: 1px solid #ddd; padding: 0.5rem 1rem; margin: 1rem 0; }
 .controls select, .controls button { margin-right: 0.8rem; } .note { color: #555; font-size: 0.9rem; }
 """

@@ -227,10 +227,15 @@ class Evaluator:
     def response(self, x: np.ndarray | None, outputs: list[str] | None = None, case: str | None = None,
                  fixed: dict[str, float] | None = None) -> Response:
         """Simulate design x in a load case (default: the first) and return the named variables
-        (default: those its objectives and constraints read)."""
+        (default: those its objectives and constraints read). A robust study's row [x..., s]: in sample s's world."""
         load_case = self.case(case)
         names = list(outputs or self.outputs_of(load_case.name))
-        samples = self._simulate(self.parameters(x, fixed), names, load_case)
+        if x is not None:
+            x, self._sample = split_row(self.study.robust, len(self.study.design_variables), x)
+        try:
+            samples = self._simulate(self.parameters(x, fixed), names, load_case)
+        finally:
+            self._sample = None
         return Response(self._grids[load_case.name].output_times, {n: samples[:, i] for i, n in enumerate(names)})
 
     def _simulate(self, params: dict[str, float], outputs: list[str], case: LoadCase) -> np.ndarray:

@@ -16,6 +16,9 @@ An objective's or constraint's `statistic` (default "mean"), over the N samples'
   (not zero when no sample is outside).
 The bad side of an objective is its sense's; of a constraint with one bound, beyond that bound
 (robust_checks refuses the tail statistics on a constraint with two).
+
+A design's time responses over its samples are shown as a band (`response_band`): at every output
+and time, the median and the 5 % and 95 % percentiles of the samples (numpy's linear quantiles).
 """
 from __future__ import annotations
 
@@ -35,6 +38,7 @@ DEFAULT_K = 2.0
 BOOTSTRAP_RESAMPLES = 1000
 BOOTSTRAP_SEED = 1
 Z95 = 1.959963984540054  # the normal distribution's 97.5 % point
+BAND = (("median", 0.5), ("q05", 0.05), ("q95", 0.95))  # a response band's rows: (name, quantile)
 
 
 def high_is_bad(item: Item) -> bool:
@@ -159,6 +163,24 @@ def described(item: Item) -> str:
     if isinstance(item, Constraint) and name == PROBABILITY:
         return f"P(outside its bounds) <= {item.max_probability:g}"
     return name
+
+
+def response_band(samples: np.ndarray) -> np.ndarray:
+    """The band of a design's responses: samples (N samples x outputs x times) -> (3 x outputs x
+    times), the median, then the 5 % and the 95 % percentile of each output at each time (BAND)."""
+    return np.quantile(np.asarray(samples, dtype=float), [q for _, q in BAND], axis=0)
+
+
+def short(item: Item) -> str:
+    """An item's statistic in a few characters, for an axis label: 'mean', 'std', 'mean+2std',
+    'q95', 'worst', 'CVaR95', 'P'."""
+    name = item.statistic or "mean"
+    if name == "mean_plus_std":
+        k = DEFAULT_K if item.k is None else item.k
+        return f"mean{'+' if high_is_bad(item) else '-'}{k:g}std"
+    if name in ("quantile", "cvar"):
+        return f"{'q' if name == 'quantile' else 'CVaR'}{100 * (item.q or 0.0):g}"
+    return "P" if name == PROBABILITY else name
 
 
 def backing(study: Study) -> str:
