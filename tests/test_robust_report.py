@@ -221,3 +221,114 @@ def test_the_trade_off_figure_shades_the_band_under_its_median():
         ys = shaded.get_paths()[0].vertices[:, 1]
         assert ys.min() == pytest.approx(band[1][name][0].min()) and ys.max() == pytest.approx(band[1][name][1].max())
         assert band[0] in [text.get_text() for text in ax.get_legend().get_texts()]
+
+
+# -- through the real stack: the native C FMU (y = p q t), worker processes, the explorer in chromium --
+
+NATIVE_STUDY = """name = "robust_band"
+[simulation]
+stop_time_s = 1.0
+step_s = 0.01
+output_interval_s = 0.01
+[[inputs]]
+input = "u"
+signal = "constant"
+value = 0.0
+[[design_variables]]
+parameter = "p"
+low = 0.9
+high = 1.0
+[[objectives]]
+name = "J"
+output = "y"
+metric = "final"
+[[objectives]]
+name = "Jq"
+output = "y"
+metric = "final"
+statistic = "quantile"
+q = 0.9
+[robust]
+samples = 8
+[[robust.uncertain]]
+parameter = "q"
+distribution = "normal"
+mean = 1.0
+std = 0.2
+"""
+
+
+@pytest.fixture(scope="module")
+def native_run(native_fmu, tmp_path_factory):
+    """A robust run of the native FMU on two worker processes (its bands simulated on them)."""
+    from cosim_opt.cli import main
+    folder = tmp_path_factory.mktemp("robust_band")
+    (folder / "study.toml").write_text(NATIVE_STUDY)
+    assert main(["run", "--fmu", str(native_fmu), "--study", str(folder / "study.toml"), "--out", str(folder / "run"),
+                 "--pop-size", "4", "--generations", "2", "--workers", "2"]) == 0
+    return folder / "run"
+
+
+@pytest.mark.slow
+def test_a_robust_runs_report_html_holds_each_designs_band_over_the_samples_it_stored(native_run):
+    from cosim_opt.campaigns.samples import design_key
+    data = explorer_data(native_run)
+    assert data["robust"]["samples"] == 8 and data["robust"]["statistics"] == ["mean", "q90"]
+    with sqlite3.connect(native_run / "run.sqlite") as db:
+        stored = {(key, s): json.loads(f)[0] for key, s, f in db.execute("SELECT x_key, sample, f FROM samples")}
+    t = np.array(data["responses"]["times"]["default"])
+    for i, x in enumerate(data["X"]):
+        finals = np.array([stored[(design_key(np.array(x)), s)] for s in range(8)])  # y(1 s) = p q of each sample
+        low, high = data["robust"]["bands"][i]["default"]["y"]
+        median = data["responses"]["designs"][i]["default"]["y"]
+        assert t[-1] == pytest.approx(1.0)
+        assert [low[-1], median[-1], high[-1]] == pytest.approx(list(np.quantile(finals, [0.05, 0.5, 0.95])), rel=1e-5)
+        assert np.all(np.array(low) <= np.array(median)) and np.all(np.array(median) <= np.array(high))
+    html = (native_run / "report.html").read_text()
+    assert "over 8 samples" in html  # the trade-off figure's title, and the explorer's note
+
+
+@pytest.fixture
+def page(native_run):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("no chromium on this machine (.ci/run installs Debian's chromium)")
+    with sync_api.sync_playwright() as p:  # Debian's chromium: nothing downloads a browser
+        browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                    args=["--no-sandbox", "--disable-gpu", "--no-first-run",
+                                          "--disable-background-networking", "--disable-component-update"])
+        context = browser.new_context(viewport={"width": 1400, "height": 1000})
+        page = context.new_page()
+        page.problems = []
+        page.on("console", lambda m: page.problems.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: page.problems.append(str(e)))
+        page.goto((native_run / "report.html").as_uri())
+        page.wait_for_selector("body[data-explorer='ready']")
+        yield page
+        assert page.problems == [], page.problems
+        context.close()
+        browser.close()
+
+
+@pytest.mark.slow
+def test_clicking_a_design_of_a_robust_run_draws_its_band_and_lists_its_statistics_with_their_errors(
+        page, native_run):
+    data = explorer_data(native_run)
+    page.locator("svg[data-panel='J'] circle.mark[data-design='0']").click()
+    detail = page.locator("#design-detail")
+    band = detail.locator("svg.response polygon.band")
+    assert band.count() == 1 and band.get_attribute("data-output") == "y"
+    # the band's outline lies around the median's: above and below it at every time shown
+    ys = lambda points: np.array([float(p.split(",")[1]) for p in points.split()])  # noqa: E731
+    outline = ys(band.get_attribute("points"))
+    median = ys(detail.locator("svg.response polyline.design-line").get_attribute("points"))
+    upper, lower = outline[:len(median)], outline[len(median):][::-1]  # pixels: up is smaller
+    assert np.all(upper <= median + 0.05) and np.all(median <= lower + 0.05) and np.any(lower - upper > 1)
+    for k, name in enumerate(("J", "Jq")):
+        row = detail.locator(f"tr[data-name='{name}']")
+        assert float(row.get_attribute("data-se")) == pytest.approx(data["robust"]["errors"][0][k])
+        assert "± " in row.inner_text() and ("mean" if k == 0 else "q90") in row.inner_text()
+    assert "over 8 samples" in detail.locator("#samples-note").inner_text()
+    assert page.locator("svg[data-panel='Jq'] .axis-title").first.text_content() == "Jq (q90)"
+    detail.screenshot(path="/tmp/i31/explorer_robust_detail.png")

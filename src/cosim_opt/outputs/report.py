@@ -341,6 +341,9 @@ def write_html(run_dir: Path, study: Study, summary_md: str, provenance_data: di
                 f"{name[len('responses_trade_off_vs_reference_'):-4]}"
                 for name in figures if name.startswith("responses_trade_off_vs_reference_")}
     captions |= FIGURE_CAPTIONS
+    if study.robust is not None:  # the figures show each design's band, the Level Diagrams its statistics
+        captions = {name: text + (f": the median and the 5-95 % band over {study.robust.samples} samples"
+                                  if name.startswith("responses_") else "") for name, text in captions.items()}
     failed_rows = "".join(f"<tr><td>{n}</td><td>{html.escape(s)}</td><td>{html.escape(r)}</td></tr>"
                           for s, r, n in failures)
     failed = (f"<table><thead><tr><th>designs</th><th>status</th><th>reason</th></tr></thead>"
