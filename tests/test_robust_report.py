@@ -315,7 +315,7 @@ def page(native_run):
 def test_clicking_a_design_of_a_robust_run_draws_its_band_and_lists_its_statistics_with_their_errors(
         page, native_run):
     data = explorer_data(native_run)
-    page.locator("svg[data-panel='J'] circle.mark[data-design='0']").click()
+    page.locator("svg[data-panel='J'] circle.mark[data-design='0']").dispatch_event("click")  # marks may overlap
     detail = page.locator("#design-detail")
     band = detail.locator("svg.response polygon.band")
     assert band.count() == 1 and band.get_attribute("data-output") == "y"

@@ -79,11 +79,12 @@
   // a robust run's: each objective's and constraint's statistic, its standard errors, the bands
   const R0 = D.robust || null;
   const stat = (k) => (R0 ? R0.statistics[k] : undefined);
+  const unitOf = (c, k) => (stat(D.objectives.length + k) === "P" ? "" : c.unit);  // a chance constraint's: a share
   const columns = [
     ...D.objectives.map((o, k) => ({ name: o.name, unit: o.unit, value: (i) => D.F[i][k], stat: stat(k),
                                      note: o.sense === "max" ? " (max)" : "" })),
     ...D.variables.map((v, k) => ({ name: v.name, unit: v.unit, value: (i) => D.X[i][k] })),
-    ...D.constraints.map((c, k) => ({ name: c.name, unit: c.unit, value: (i) => D.C[i][k],
+    ...D.constraints.map((c, k) => ({ name: c.name, unit: unitOf(c, k), value: (i) => D.C[i][k],
                                       stat: stat(D.objectives.length + k) })),
   ];
 
@@ -334,7 +335,7 @@
     const se = (k) => (R0 ? R0.errors[i][k] : undefined);
     const rows = [...D.variables.map((v, k) => ["design variable", v.name, D.X[i][k], v.unit]),
                   ...D.objectives.map((o, k) => ["objective", o.name, D.F[i][k], o.unit, se(k), stat(k)]),
-                  ...D.constraints.map((c, k) => ["constraint", c.name, D.C[i][k], c.unit, se(D.objectives.length + k),
+                  ...D.constraints.map((c, k) => ["constraint", c.name, D.C[i][k], unitOf(c, k), se(D.objectives.length + k),
                                                   stat(D.objectives.length + k)])];
     table.innerHTML = R0 ? "<thead><tr><th>kind</th><th>name</th><th>statistic</th><th>value</th><th>± se</th><th>unit</th></tr></thead>"
                          : "<thead><tr><th>kind</th><th>name</th><th>value</th><th>unit</th></tr></thead>";

@@ -239,10 +239,11 @@ def constraints_html(study: Study, front: Front) -> str:
 
 
 MAX_SAMPLES = 600  # per time response in the explorer: keeps report.html small at any grid
+MAX_BAND_SAMPLES = 300  # a robust run's: its bands triple what each design shows
 
 
-def _resampled(times: np.ndarray, values: np.ndarray) -> list[float]:
-    step = max(1, -(-len(times) // MAX_SAMPLES))
+def _resampled(times: np.ndarray, values: np.ndarray, most: int = MAX_SAMPLES) -> list[float]:
+    step = max(1, -(-len(times) // most))
     return [float(f"{v:.6g}") for v in values[::step]]
 
 
@@ -258,6 +259,7 @@ def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict[
     from importlib import resources
     lines = pareto_text.rstrip("\r\n").split("\r\n")
     cases = responses["cases"]
+    most = MAX_SAMPLES if study.robust is None else MAX_BAND_SAMPLES
     data = {
         "study": study.name,
         "objectives": [{"name": o.name, "unit": o.unit, "sense": o.sense} for o in study.objectives],
@@ -271,17 +273,17 @@ def explorer_html(study: Study, front: Front, pareto_text: str, responses: dict[
         "responses": {
             "cases": list(cases), "units": units,
             "outputs": {c: r["outputs"] for c, r in cases.items()},
-            "times": {c: _resampled(r["times"], r["times"]) for c, r in cases.items()},
-            "designs": [{c: {o: _resampled(r["times"], r["designs"][i][o]) for o in r["outputs"]}
+            "times": {c: _resampled(r["times"], r["times"], most) for c, r in cases.items()},
+            "designs": [{c: {o: _resampled(r["times"], r["designs"][i][o], most) for o in r["outputs"]}
                          for c, r in cases.items()} for i in range(len(front.F))],
-            "reference": {c: {o: _resampled(r["times"], r["reference"][o]) for o in r["outputs"]}
+            "reference": {c: {o: _resampled(r["times"], r["reference"][o], most) for o in r["outputs"]}
                           for c, r in cases.items()}},
     }
     if study.robust is not None and front.errors is not None:
         data["robust"] = {
             "samples": study.robust.samples, "errors": front.errors.tolist(),
             "statistics": [*map(short, study.objectives), *map(short, study.constraints)],
-            "bands": [{c: {o: [_resampled(r["times"], side) for side in r["bands"][i][o]] for o in r["outputs"]}
+            "bands": [{c: {o: [_resampled(r["times"], side, most) for side in r["bands"][i][o]] for o in r["outputs"]}
                        for c, r in cases.items() if "bands" in r} for i in range(len(front.F))]}
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     script = resources.files("cosim_opt.outputs").joinpath("explorer.js").read_text(encoding="utf-8")
