@@ -41,6 +41,9 @@ class FakeStore:
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
         self.rows.append((generation, e))
 
+    def add_evaluations(self, generation: int, evaluations) -> None:
+        self.rows.extend((generation, e) for e in evaluations)
+
     def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes | None) -> None:
         self.records.append(record)
         self.population = population
@@ -109,7 +112,7 @@ class FakeRunner:
         self.kill_after = kill_after
         self.simulated: list[np.ndarray] = []
 
-    def evaluate(self, X: np.ndarray, on_result) -> None:
+    def evaluate(self, X: np.ndarray, on_result, settle=None) -> None:
         problem = self.problem
         F = problem.evaluate(X, return_values_of=["F"]) if isinstance(problem, Problem) else problem(X)
         for i, (x, f) in enumerate(zip(X, F)):

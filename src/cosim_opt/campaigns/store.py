@@ -1,10 +1,9 @@
-"""The run store: every evaluation saved the moment it completes, in SQLite (WAL).
-
-A run directory holds `run.sqlite`, whose tables, versions and migrations campaigns.schema
-defines. The store writes there, and reads back, the run's RunMeta (campaigns.meta), each
-evaluation, each generation's record and population and the optimiser's state (every few
-seconds: optimisers.loop), the report's time responses, so that a report simulates nothing
-again, and the asynchronous surrogate's proposals (campaigns.proposals).
+"""The run store: every evaluation saved as it arrives, in SQLite (WAL), those that arrive
+together in one transaction (execution.protocol.Arrivals). A run directory's `run.sqlite`
+(tables, versions and migrations: campaigns.schema) holds the run's RunMeta (campaigns.meta),
+each evaluation, each generation's record and population and the optimiser's state (every few
+seconds: optimisers.loop), the report's time responses (a report simulates nothing again) and
+the asynchronous surrogate's proposals (campaigns.proposals).
 
 A store opened to read (report, runs, export) is never written: an old version is read
 through a migrated copy in memory; it is migrated in place when a run is resumed.
@@ -68,7 +67,7 @@ def _why_not_written() -> str:
 
 
 class RunStore:
-    """One run's database. Writes commit at once: a killed process loses nothing finished.
+    """One run's database. Each write commits at once: a killed process loses nothing written.
 
     RunStore(run_dir) reads (never writing, a read-only directory too); write=True opens it for
     resuming (migrating an older schema); create=True makes a new one."""
@@ -193,13 +192,14 @@ class RunStore:
 
     # -- evaluations -------------------------------------------------------------------
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
-        self._write(lambda: [(
-            "INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, "
-            "fmi_time, fmi_log, status, error, seconds, worker, finished_at) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
-             json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
-             e.seconds, e.worker, time.time()))])
+        self.add_evaluations(generation, [e])
+
+    def add_evaluations(self, generation: int, evaluations: Sequence[Evaluation]) -> None:
+        """The evaluations, in their order, in one transaction (a commit costs more than a row)."""
+        self._write(lambda: [(_INSERT_EVALUATION, (
+            generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
+            json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
+            e.seconds, e.worker, time.time())) for e in evaluations])
 
     def known(self, X: np.ndarray) -> dict[int, Evaluation]:
         """Row index -> stored Evaluation for the designs of X simulated before."""
@@ -346,6 +346,8 @@ class RunStore:
 
 _EVALUATION = ("id, x, f, g, c, cases, status, error, seconds, worker, "
                "fmi_function, fmi_status, fmi_time, fmi_log")
+_INSERT_EVALUATION = ("INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, "
+                      f"fmi_time, fmi_log, status, error, seconds, worker, finished_at) VALUES ({', '.join('?' * 16)})")
 
 
 def _samples(row: tuple[str, bytes] | None, names: list[str]) -> np.ndarray | None:

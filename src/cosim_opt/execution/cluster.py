@@ -27,7 +27,7 @@ from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.execution.local import ProcessRunner
 from cosim_opt.execution.termination import raise_if_interrupted
-from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, lost_result
+from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, Settle, lost_result
 from cosim_opt.problem.study import Study
 
 try:
@@ -154,13 +154,14 @@ class DaskRunner:
         return self.client.submit(_dask_evaluate, job, batch, self.study, self.sha256, self.key, self.timeout_s,
                                   pure=False)
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
-        self._run("evaluate", X, on_result)
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
+        self._run("evaluate", X, on_result, settle)
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         self._run("responses", X, on_result)
 
-    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None]) -> None:
+    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None],
+             settle: Settle | None = None) -> None:
         X = np.asarray(X, dtype=float)
         workers = max(1, self.live_workers)
         # fewer, larger tasks than locally: each one costs a scheduler round trip
@@ -170,10 +171,14 @@ class DaskRunner:
         without_workers_since = None
         while pending:
             raise_if_interrupted()
-            try:
-                done, _ = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
-            except (DaskTimeout, TimeoutError):
-                done = set()
+            done = {f for f in pending if f.done()}  # arrived while the last were handed on: no wait
+            if not done:
+                if settle is not None:
+                    settle()  # about to block: what was handed on is committed
+                try:
+                    done, _ = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
+                except (DaskTimeout, TimeoutError):
+                    done = set()
             if not done:
                 if self.live_workers:
                     without_workers_since = None

@@ -37,8 +37,8 @@ from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import remove_own_folder, remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.execution.termination import deferred, raise_if_interrupted
-from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, design_responses, lost_result, \
-    run_job
+from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, Settle, design_responses, \
+    lost_result, run_job
 from cosim_opt.problem.study import Study
 
 STREAM_DEPTH = 2  # designs a streaming worker holds: the one it simulates and its next
@@ -62,7 +62,8 @@ class SerialRunner:
         """fmi.loop_info.loop_info_for: the loop this process simulates with."""
         return self.evaluator.runner.loop_info
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
+        """settle is never called: this process simulates, it never waits (protocol.Arrivals)."""
         for i, x in enumerate(X):
             raise_if_interrupted()
             evaluation = self.evaluator.evaluate(x, "main")
@@ -187,13 +188,14 @@ class ProcessRunner:
         self._workers[position] = self._start()
         self.replaced += 1
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
-        self._run("evaluate", X, on_result)
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
+        self._run("evaluate", X, on_result, settle=settle)
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         self._run("responses", X, on_result)
 
-    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False,
+               settle: Settle | None = None) -> None:
         """protocol.Streaming: each worker holds STREAM_DEPTH designs, the one it simulates and
         its next, so it goes on at once when one finishes while propose works out another."""
         given = [0]
@@ -204,12 +206,14 @@ class ProcessRunner:
             return [(start + i, x) for i, x in enumerate(X)]
 
         self._run("evaluate_responses" if keep_responses else "evaluate", np.empty((0, 0)), on_result, more,
-                  STREAM_DEPTH)
+                  STREAM_DEPTH, settle)
 
     def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None],
-             more: Callable[[int], list[tuple[int, np.ndarray]]] | None = None, depth: int = 1) -> None:
+             more: Callable[[int], list[tuple[int, np.ndarray]]] | None = None, depth: int = 1,
+             settle: Settle | None = None) -> None:
         """X's designs over the workers, at most `depth` queued on each; with `more`, asked for
-        more (up to the room left) whenever none is waiting, until it gives none and none is in flight."""
+        more (up to the room left) whenever none is waiting, until it gives none and none is in flight.
+        Every message waiting on the pipes is read before settle() and a wait that blocks."""
         X = np.asarray(X, dtype=float)
         # small batches: a worker that finishes early soon gets more, so none idles long
         size = self.batch_size or max(1, -(-len(X) // (6 * self.n_workers)))
@@ -220,6 +224,8 @@ class ProcessRunner:
             raise_if_interrupted()
             # results already waiting are read first: a proposal sees every design that has finished
             if more is not None and not pending and not wait([w.conn for w in self._workers if w.batch], 0):
+                if settle is not None:
+                    settle()  # before the proposal, which may take a while
                 room = sum(depth - len(w.batch) for w in self._workers if w.ready)  # 0 until one is ready
                 new = more(room) if room > 0 else []
                 if room > 0 and not new and not remaining:
@@ -237,7 +243,12 @@ class ProcessRunner:
             deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
             handles: dict[Any, _Worker] = {w.conn: w for w in self._workers} | \
                 {w.process.sentinel: w for w in self._workers}
-            for handle in wait(list(handles), timeout=max(0.0, deadline - time.monotonic())):
+            ready = wait(list(handles), timeout=0)  # what has arrived meanwhile, read before any commit
+            if not ready:
+                if settle is not None:
+                    settle()  # about to block: what was handed on is committed
+                ready = wait(list(handles), timeout=max(0.0, deadline - time.monotonic()))
+            for handle in ready:
                 w = handles[handle]
                 if not any(w is x for x in self._workers):
                     continue  # replaced earlier in this round
@@ -259,6 +270,8 @@ class ProcessRunner:
                     on_result(index, evaluation)
                     remaining -= 1
                 elif kind == "died":
+                    if settle is not None:
+                        settle()  # what arrived before: the replacement takes a while
                     if not w.ready:
                         self._failed_starts += 1
                         if self._failed_starts >= 3:  # not a design's fault: workers cannot start at all
@@ -275,6 +288,8 @@ class ProcessRunner:
                     if w.batch:
                         pending.insert(0, w.batch)
                     w.batch = []
+                    if settle is not None:
+                        settle()  # the timeout too, before the replacement takes a while
                     self._replace(w)
 
     def _recover(self, job: Job, w: _Worker, pending: list[list[tuple[int, np.ndarray]]], crashes: dict[int, int],

@@ -1,9 +1,12 @@
 """The seam between what asks for designs to be evaluated and what evaluates them.
 
 A `Runner` turns a batch of design vectors into Evaluations, reporting each one through
-`on_result(index, evaluation)` the moment it is done (in any order), so that it can be
-stored at once. An `EvaluationJournal` is what remembers evaluations (the run store);
-`evaluate_missing` serves a batch from it, simulating only what it does not hold.
+`on_result(index, evaluation)` the moment it is done (in any order), and calling `settle()`
+whenever it is about to block waiting for more (every result that has arrived handed on): the
+caller then stores what it has been handed in one transaction. An `EvaluationJournal` is what
+remembers evaluations (the run store); `evaluate_missing` serves a batch from it, simulating
+only what it does not hold, its results committed in groups (`Arrivals`) that lose none that
+had arrived when the head node blocked again.
 `Runner.responses` simulates designs again for the report's time responses (`design_responses`).
 
 `stream(runner, propose, on_result)` keeps workers busy without rounds: the runner asks
@@ -13,7 +16,8 @@ be), so a model-based optimiser proposes while the workers simulate. A runner th
 """
 from __future__ import annotations
 
-from typing import Any, Callable, Literal, Protocol
+import time
+from typing import Any, Callable, Literal, Protocol, Sequence
 
 import numpy as np
 
@@ -22,6 +26,9 @@ from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import Study
 
 OnResult = Callable[[int, Evaluation], None]
+# called by a runner that is about to block waiting for results, having handed every result that
+# has arrived to on_result: what it was handed can be committed now, in one transaction
+Settle = Callable[[], None]
 # load case -> the samples of the outputs its objectives and constraints read (Evaluator.outputs_of),
 # one row per output, float64 as simulated
 DesignResponses = dict[str, np.ndarray]
@@ -47,8 +54,11 @@ class Runner(Protocol):
         """Which co-simulation loop simulates, and why (fmi.loop_info.loop_info_for)."""
         ...
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
-        """Evaluate every row of X, calling on_result(row, evaluation) once for each, as it finishes."""
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
+        """Evaluate every row of X, calling on_result(row, evaluation) once for each, as it finishes,
+        and settle() (when given) each time before it blocks waiting for results: whatever arrived
+        while it was busy is handed on first. A runner that never blocks (the serial one: it
+        simulates itself) need not call it; the caller commits at least every Arrivals.WITHIN_S."""
         ...
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
@@ -63,57 +73,103 @@ class Runner(Protocol):
 class Streaming(Protocol):
     """A runner that takes designs as they are proposed (execution.local.ProcessRunner)."""
 
-    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False,
+               settle: Settle | None = None) -> None:
         """Ask propose(room) whenever it has room, start what it returns at once, and call
         on_result(n, evaluation) for the n-th design it was given (counting from 0, over the
         whole stream) as each finishes; return when propose gives none and none is in flight.
-        keep_responses: each Evaluation with its outputs' samples (Evaluation.responses)."""
+        keep_responses: each Evaluation with its outputs' samples (Evaluation.responses).
+        settle: as Runner.evaluate's, before it blocks (and before it asks propose)."""
         ...
 
 
-def stream(runner: Runner, propose: Propose, on_result: OnResult, batch: int, keep_responses: bool = False) -> None:
+def stream(runner: Runner, propose: Propose, on_result: OnResult, batch: int, keep_responses: bool = False,
+           settle: Settle | None = None) -> None:
     """Evaluate what `propose` gives until it gives nothing with nothing in flight: through the
     runner's own `stream` when it has one (keep_responses passed on); else in blocking batches of
     `propose(batch)` (the serial and Dask runners: each proposal sees every design before it
-    evaluated; no responses kept, the report simulates them)."""
+    evaluated; no responses kept, the report simulates them). settle: as Runner.evaluate's, and
+    after each batch."""
     own = getattr(runner, "stream", None)
     if own is not None:
-        own(propose, on_result, keep_responses)
+        if settle is None:
+            own(propose, on_result, keep_responses)
+        else:
+            own(propose, on_result, keep_responses, settle)
         return
     given = 0
     while len(X := np.asarray(propose(batch), dtype=float)):
         start = given
         given += len(X)
-        runner.evaluate(X, lambda i, e: on_result(start + i, e))
+        if settle is None:
+            runner.evaluate(X, lambda i, e: on_result(start + i, e))
+        else:
+            runner.evaluate(X, lambda i, e: on_result(start + i, e), settle)
+            settle()
 
 
 class EvaluationJournal(Protocol):
-    """Where evaluations are kept the moment they arrive (the run store)."""
+    """Where evaluations are kept as they arrive (the run store)."""
 
     def known(self, X: np.ndarray) -> dict[int, Evaluation]:
         """Row index of X -> its stored Evaluation, for the rows evaluated before."""
         ...
 
-    def add_evaluation(self, generation: int, evaluation: Evaluation) -> None:
+    def add_evaluations(self, generation: int, evaluations: Sequence[Evaluation]) -> None:
+        """The evaluations, in their order, in one transaction."""
         ...
+
+
+class Arrivals:
+    """The results a runner has handed on and the journal does not hold yet, committed in one
+    transaction when the runner settles (it is about to block: nothing else in hand), when
+    MOST of them wait, or on the first arrival WITHIN_S after the last commit (a runner that
+    never blocks: the serial one loses at most that much of its simulations to a kill), and when
+    the batch ends, however it ends (`settle` in a finally). So a SIGKILL loses no result that
+    had arrived before the head node blocked again."""
+
+    MOST = 500
+    WITHIN_S = 0.1
+
+    def __init__(self, journal: EvaluationJournal, generation: int) -> None:
+        self.journal, self.generation = journal, generation
+        self.waiting: list[Evaluation] = []
+        self.commits = 0
+        self._since = time.monotonic()
+
+    def add(self, evaluation: Evaluation) -> None:
+        self.waiting.append(evaluation)
+        if len(self.waiting) >= self.MOST or time.monotonic() - self._since >= self.WITHIN_S:
+            self.settle()
+
+    def settle(self) -> None:
+        if self.waiting:
+            group, self.waiting = self.waiting, []  # not written twice if the write fails
+            self.journal.add_evaluations(self.generation, group)
+            self.commits += 1
+        self._since = time.monotonic()
 
 
 def evaluate_missing(journal: EvaluationJournal, runner: Runner, X: np.ndarray,
                      generation: int) -> tuple[list[Evaluation], int]:
-    """X's Evaluations, in order: those the journal holds from it, the others from `runner`, each
-    added to the journal the moment it arrives (a killed process loses none); and how many
-    were simulated."""
+    """X's Evaluations, in order: those the journal holds from it, the others from `runner`,
+    added to the journal in groups as they arrive (Arrivals: a killed process loses none that
+    had arrived when it blocked again); and how many were simulated."""
     evaluations: list[Evaluation | None] = [None] * len(X)
     for i, e in journal.known(X).items():
         evaluations[i] = e
     missing = [i for i, e in enumerate(evaluations) if e is None]
+    arrivals = Arrivals(journal, generation)
 
     def on_result(j: int, e: Evaluation) -> None:
         evaluations[missing[j]] = e
-        journal.add_evaluation(generation, e)
+        arrivals.add(e)
 
     if missing:
-        runner.evaluate(X[missing], on_result)
+        try:
+            runner.evaluate(X[missing], on_result, arrivals.settle)
+        finally:
+            arrivals.settle()
     done = [e for e in evaluations if e is not None]
     if len(done) != len(X):
         raise RuntimeError(f"the {runner.name} runner left {len(X) - len(done)} of {len(X)} designs unevaluated")

@@ -6,7 +6,7 @@ through it, is saved every few seconds and resumed from its state.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -67,6 +67,10 @@ class Store(Protocol):
         ...
 
     def add_evaluation(self, generation: int, e: Evaluation) -> None:
+        ...
+
+    def add_evaluations(self, generation: int, evaluations: Sequence[Evaluation]) -> None:
+        """In their order, in one transaction (execution.protocol.Arrivals commits in groups)."""
         ...
 
     def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes | None) -> None:

@@ -13,6 +13,8 @@ there a design 1e-13 away is another design.
 """
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 from cosim_opt.optimisers.protocol import Store
@@ -66,5 +68,5 @@ class Recorded:
                 found[i] = self._evaluations[j]
         return found
 
-    def add_evaluation(self, generation: int, evaluation: Evaluation) -> None:
-        self.store.add_evaluation(generation, evaluation)
+    def add_evaluations(self, generation: int, evaluations: Sequence[Evaluation]) -> None:
+        self.store.add_evaluations(generation, evaluations)
