@@ -54,7 +54,8 @@ def test_a_run_killed_mid_generation_resumes_to_the_same_front_without_resimulat
     from cosim_opt.execution.local import SerialRunner
     simulated = []
     real = SerialRunner.evaluate
-    monkeypatch.setattr(SerialRunner, "evaluate", lambda self, X, on_result: (simulated.extend(X), real(self, X, on_result)))
+    monkeypatch.setattr(SerialRunner, "evaluate", lambda self, X, on_result, settle=None: (
+        simulated.extend(X), real(self, X, on_result, settle)))
     assert cli("resume", str(out), "--workers", "0") == 0
     assert len(simulated) == 180 - before  # only what the killed run had not stored
     # every simulation ran exactly once over both sessions, as many as uninterrupted

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -72,13 +72,14 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
     # the generation a killed session left unfinished holds designs asked for there: found to
     # within a few ulps, as a replay finds them (recorded.py); every later one by exact bytes
     unfinished: Recorded | None = Recorded(store)
+    candidates = Candidates(study, settings.pop_size, store.evaluations())
     while (allowance := rule.allowance(history)) > 0:
         X = algorithm.ask(None if math.isinf(allowance) else int(allowance))
         if len(X) == 0:
             break  # its next generation would pass the budget
         generation = len(history) + 1
         t0 = time.perf_counter()
-        done, simulated_now = evaluate_missing(unfinished or store, runner, X, generation)
+        done, simulated_now = evaluate_missing(Noted(unfinished or store, candidates.add), runner, X, generation)
         unfinished = None
         waited += time.perf_counter() - t0
         simulated += simulated_now
@@ -104,8 +105,53 @@ def optimise(study: Study, runner: Runner, settings: Settings, store: Store, *,
         if failed == len(done):  # the next generation would fail the same way: stop and say why
             raise AllDesignsFailed(f"every one of the {len(X)} designs of generation {generation} failed, "
                                    "so the optimiser has nothing to work with; the reasons:")
-    return Result(result_set(study, store, settings.pop_size), history, rule.converged(history),
-                  time.perf_counter() - start, waited, simulated)
+    return Result(candidates.result(), history, rule.converged(history), time.perf_counter() - start, waited,
+                  simulated)
+
+
+class Noted:
+    """A journal (the store) that also hands what it adds, in the order it adds it, to `also`."""
+
+    def __init__(self, journal: Recorded | Store, also: Callable[[Sequence[Evaluation]], None]) -> None:
+        self.journal, self.also = journal, also
+
+    def known(self, X: np.ndarray) -> dict[int, Evaluation]:
+        return self.journal.known(X)
+
+    def add_evaluations(self, generation: int, evaluations: Sequence[Evaluation]) -> None:
+        self.journal.add_evaluations(generation, evaluations)
+        self.also(evaluations)
+
+
+class Candidates:
+    """What result_set would read back from the store at the end, kept as the evaluations are
+    stored: the feasible ones, in the order stored, those dominated by others dropped now and
+    then (a design dominated in a subset is dominated in the whole, and the non-dominated rows
+    of a subset holding every non-dominated one are the same, in the same order), so that
+    `result()` is result_set's, without reading every evaluation back."""
+
+    REDUCE_AT = 1000  # kept beyond twice those of the last reduction: reduced again
+
+    def __init__(self, study: Study, size: int, stored: Sequence[Evaluation]) -> None:
+        self.study, self.size = study, size
+        self.kept: list[Evaluation] = []
+        self._reduced = 0  # len(kept) after the last reduction
+        self.add(stored)
+
+    def add(self, evaluations: Sequence[Evaluation]) -> None:
+        self.kept += [e for e in evaluations if feasible(e)]
+        if len(self.kept) > 2 * self._reduced + self.REDUCE_AT:
+            self.kept = _non_dominated(self.study, self.kept)
+            self._reduced = len(self.kept)
+
+    def result(self) -> list[Evaluation]:
+        return best_of(self.study, self.kept, self.size)
+
+
+def _non_dominated(study: Study, evaluations: list[Evaluation]) -> list[Evaluation]:
+    """The non-dominated ones (minimisation view), in their order."""
+    F = study.minimisation_view(np.array([e.f for e in evaluations]))
+    return [evaluations[i] for i in non_dominated(F)]
 
 
 def generation_record(study: Study, store: Store, scale: np.ndarray | None, number: int, evaluations: int,
@@ -141,7 +187,12 @@ def result_set(study: Study, store: Store, size: int) -> list[Evaluation]:
     """The run's result: the non-dominated feasible designs of every evaluation it stored, at
     most `size` of them chosen by hypervolume (each objective's best always among them), in
     the order of the first objective (best first); their own values."""
-    evaluations = [e for e in store.evaluations() if feasible(e)]
+    return best_of(study, store.evaluations(), size)
+
+
+def best_of(study: Study, stored: Sequence[Evaluation], size: int) -> list[Evaluation]:
+    """result_set of these evaluations, in the order stored."""
+    evaluations = [e for e in stored if feasible(e)]
     if not evaluations:
         return []
     F = study.minimisation_view(np.array([e.f for e in evaluations]))
