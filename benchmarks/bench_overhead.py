@@ -16,7 +16,12 @@ Then a cProfile of one run's optimisation, its time outside the FMU grouped by l
 design and per generation. The compiled loop's call (ctypes into master.c, which calls the
 FMU) is the FMU's own time plus master.c's few per-step operations.
 
-    python benchmarks/bench_overhead.py [--rounds 5] [--pop 20] [--generations 10]
+With --workers N (N > 0): also the head node's own CPU time per evaluation of a run on N local
+worker processes over an FMU that costs nearly nothing (the same half car, 2 steps of 10 ms):
+this process's CPU seconds from the first ask to the last commit over the designs simulated,
+what caps how many evaluations a second any number of workers can deliver.
+
+    python benchmarks/bench_overhead.py [--rounds 5] [--pop 20] [--generations 10] [--workers 2]
 """
 from __future__ import annotations
 
@@ -50,8 +55,14 @@ def study() -> Study:
         for v in base.design_variables))
 
 
-def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile | None = None
-            ) -> tuple[float, float, int]:
+def zero_cost_study() -> Study:
+    """study(), simulated for two communication steps: the FMU costs next to nothing."""
+    base = study()
+    return dataclasses.replace(base, simulation=dataclasses.replace(base.simulation, stop_time_s=0.02))
+
+
+def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile | None = None,
+            workers: int = 0, of: Study | None = None) -> tuple[float, float, int]:
     """(wall seconds of optimisation (Result.seconds), CPU seconds of this process from the first
     ask to the last generation's commit, designs simulated) of one serial run into `out`."""
     cpu: list[float] = []
@@ -67,7 +78,8 @@ def one_run(fmu: Path, out: Path, settings: Settings, profile: cProfile.Profile 
                 profile.disable()
             cpu.append(time.process_time())
 
-    outcome = start(study(), fmu, settings, out, workers=0, on_start=on_start, on_generation=on_generation)
+    outcome = start(of or study(), fmu, settings, out, workers=workers, on_start=on_start,
+                    on_generation=on_generation)
     return outcome.result.seconds, cpu[-1] - cpu[0], outcome.result.simulated
 
 
@@ -76,6 +88,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--pop", type=int, default=20)
     parser.add_argument("--generations", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=0, help="also the head node's CPU per evaluation on N workers")
     args = parser.parse_args()
     settings = Settings(pop_size=args.pop, generations=args.generations, seed=1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -100,6 +113,11 @@ def main() -> None:
             run_wall.append(wall / simulated)
             run_cpu.append(cpu / simulated)
             c_round(simulated)
+        head_cpu: list[float] = []
+        for r in range(args.rounds if args.workers > 0 else 0):
+            _, cpu, evaluations = one_run(fmu, folder / f"head{r}", settings, workers=args.workers,
+                                          of=zero_cost_study())
+            head_cpu.append(cpu / evaluations)
         profile = cProfile.Profile()
         _, _, simulated = one_run(fmu, folder / "profiled", settings, profile)
     print(f"per design, a serial run (workers=0) of {args.pop} x {args.generations} generations ({simulated} designs), "
@@ -110,6 +128,9 @@ def main() -> None:
     print(f"  (a) C master loop, CPU (process start included) {spread(c_cpu)}")
     print(f"  (b) serial optimisation, CPU from first ask to last commit {spread(run_cpu)}")
     print(f"  (b)/(a) CPU  = {ratio_spread(run_cpu, c_cpu)} (the load-proof figure on a busy machine)")
+    if head_cpu:
+        print(f"  head node's CPU per evaluation on {args.workers} local workers, a zero-cost FMU: "
+              f"{spread(head_cpu)} (goal <= 0.1 ms)")
 
     by_layer, by_function = profile_by_layer(profile)
     total = sum(by_layer.values())

@@ -250,3 +250,38 @@ def test_a_run_killed_as_it_blocks_keeps_every_result_that_had_arrived_and_resum
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 if str(BENCHMARKS) not in sys.path:
     sys.path.insert(0, str(BENCHMARKS))
+
+
+# -- what the head node does per result, made cheaper: the same answers ---------------------------
+WIRED = [
+    Evaluation(np.array([0.1, -0.0, 5e-324, 1e300]), np.array([1.5, np.nextafter(2.0, 3.0)]), "ok", None, 0.25,
+               "pid 7", np.array([-0.5]), np.array([3.25]), {"a": {"J1": 1.5}}),
+    Evaluation.failure(np.array([1.0, 2.0]), 2, 1, "timeout", "no result after 1 s", 1.0, "pid 8"),
+    Evaluation(np.array([1.0]), np.array([np.inf, np.nan]), "ok", None, 0.0, "w", responses={"a": np.ones((2, 3))}),
+]
+
+
+@pytest.mark.parametrize("e", WIRED)
+def test_an_evaluation_crosses_the_pipe_bit_for_bit(e):
+    import pickle
+    from cosim_opt.execution.local import from_wire, to_wire
+    back = from_wire(pickle.loads(pickle.dumps(to_wire(e))))
+    for name in ("x", "f", "g", "c"):
+        assert getattr(back, name).tobytes() == getattr(e, name).tobytes()
+        assert getattr(back, name).flags.writeable
+    assert (back.status, back.error, back.seconds, back.worker, back.cases, back.fmi) == \
+        (e.status, e.error, e.seconds, e.worker, e.cases, e.fmi)
+    assert (back.responses is None) == (e.responses is None)
+    assert from_wire(to_wire({"case": np.ones(2)}))["case"].tolist() == [1.0, 1.0]  # responses pass as they are
+
+
+def test_succeeded_and_feasible_say_what_numpy_says():
+    from cosim_opt.optimisers.pareto import feasible, succeeded
+    values = [0.0, -1.0, 1.0, np.nan, np.inf, -np.inf, -0.0, 1e-320]
+    rng = np.random.default_rng(9)
+    for _ in range(300):
+        f, g = rng.choice(values, rng.integers(1, 4)), rng.choice(values, rng.integers(0, 3))
+        e = Evaluation(np.zeros(1), f, rng.choice(["ok", "failed"]), None, 0.0, "", g, g)
+        expected = e.ok and bool(np.isfinite(f).all()) and bool(np.isfinite(g).all())
+        assert succeeded(e) == expected
+        assert feasible(e) == (expected and bool(np.all(g <= 0)))

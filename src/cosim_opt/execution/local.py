@@ -36,6 +36,7 @@ from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import remove_own_folder, remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.records import Evaluation
 from cosim_opt.execution.termination import deferred, raise_if_interrupted
 from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, Settle, design_responses, \
     lost_result, run_job
@@ -103,12 +104,40 @@ def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
                 break
             job, batch = message
             for index, x in batch:
-                conn.send(("result", index, run_job(job, evaluator, x, name)))
+                conn.send(("result", index, to_wire(run_job(job, evaluator, x, name))))
     except (EOFError, OSError):
         pass  # the parent went away (a broken pipe): nobody is left to tell
     finally:
         if evaluator is not None:
             evaluator.close()
+
+
+def to_wire(answer: Any) -> Any:
+    """An Evaluation as its fields, each vector as its float64 bytes: a tenth of the pickling in
+    the worker and half the unpickling in the parent, which takes every result; anything else
+    (time responses) as it is."""
+    if not isinstance(answer, Evaluation) or \
+            any(v.dtype != np.float64 or v.ndim != 1 for v in (answer.x, answer.f, answer.g, answer.c)):
+        return answer
+    e = answer
+    return (_WIRE, e.x.tobytes(), e.f.tobytes(), e.status, e.error, e.seconds, e.worker, e.g.tobytes(),
+            e.c.tobytes(), e.cases, e.fmi, e.responses)
+
+
+def from_wire(answer: Any) -> Any:
+    """to_wire's answer again: the Evaluation bit for bit."""
+    if not (isinstance(answer, tuple) and answer and answer[0] == _WIRE):
+        return answer
+    _, x, f, status, error, seconds, worker, g, c, cases, fmi, responses = answer
+    return Evaluation(_vector(x), _vector(f), status, error, seconds, worker, _vector(g), _vector(c), cases, fmi,
+                      responses)
+
+
+_WIRE = "evaluation"
+
+
+def _vector(data: bytes) -> np.ndarray:
+    return np.frombuffer(data, dtype=np.float64).copy()  # writable, as every Evaluation's
 
 
 ORPHAN_GRACE_S = 2.0  # how long a worker whose parent is gone may take to end as usual
@@ -264,10 +293,10 @@ class ProcessRunner:
                 elif kind == "broken":
                     raise CosimOptError(f"a worker cannot open the FMU: {message[1]}")
                 elif kind == "result":
-                    _, index, evaluation = message
+                    _, index, answer = message
                     w.batch.pop(0)
                     w.started = time.monotonic()
-                    on_result(index, evaluation)
+                    on_result(index, from_wire(answer))
                     remaining -= 1
                 elif kind == "died":
                     if settle is not None:

@@ -12,6 +12,7 @@ its status says.
 from __future__ import annotations
 
 import dataclasses
+import math
 import string
 from dataclasses import dataclass
 
@@ -30,13 +31,16 @@ def minimised(study: Study, evaluations: list[Evaluation]) -> list[Evaluation]:
 
 
 def succeeded(e: Evaluation) -> bool:
-    """Simulated, with finite objectives and constraints: something an optimiser may learn from."""
-    return e.ok and bool(np.isfinite(e.f).all()) and bool(np.isfinite(e.g).all())
+    """Simulated, with finite objectives and constraints: something an optimiser may learn from.
+    (math over the few values as Python floats: several times faster than numpy's calls on them,
+    and it is asked of every evaluation several times.)"""
+    return e.ok and all(map(math.isfinite, np.asarray(e.f).tolist())) and \
+        all(map(math.isfinite, np.asarray(e.g).tolist()))
 
 
 def feasible(e: Evaluation) -> bool:
     """Succeeded and within every constraint."""
-    return succeeded(e) and bool(np.all(e.g <= 0))
+    return succeeded(e) and all(v <= 0 for v in np.asarray(e.g).tolist())
 
 
 def feasible_front(evaluations: list[Evaluation]) -> np.ndarray:
