@@ -131,6 +131,24 @@ def test_a_runner_that_never_blocks_has_its_results_committed_at_least_every_wit
     assert transactions == [4, 4, 1, 1, 1]
 
 
+def test_the_time_a_runner_spends_blocked_does_not_split_the_results_that_end_it(store, transactions,
+                                                                                 monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(protocol.time, "monotonic", lambda: clock[0])
+
+    def blocking(X, on_result, settle):  # as local processes and Dask: results come in drains, then a wait
+        for start in range(0, len(X), 3):
+            settle()
+            clock[0] += 10 * Arrivals.WITHIN_S  # blocked until the next drain
+            for i in range(start, start + 3):
+                on_result(i, evaluation(X[i]))
+
+    runner = FakeRunner(ZDT1)
+    monkeypatch.setattr(runner, "evaluate", blocking)
+    evaluate_missing(store, runner, np.random.default_rng(6).random((9, 6)), 1)
+    assert transactions == [3, 3, 3]
+
+
 def test_at_most_MOST_results_wait_for_a_commit(store, transactions, monkeypatch):
     monkeypatch.setattr(Arrivals, "MOST", 8)
     evaluate_missing(store, BurstRunner(burst=20), np.random.default_rng(5).random((20, 6)), 1)
@@ -285,3 +303,18 @@ def test_succeeded_and_feasible_say_what_numpy_says():
         expected = e.ok and bool(np.isfinite(f).all()) and bool(np.isfinite(g).all())
         assert succeeded(e) == expected
         assert feasible(e) == (expected and bool(np.all(g <= 0)))
+
+
+@pytest.mark.slow
+def test_the_dask_runner_hands_on_a_finished_task_s_results_together(halfcar_native_fmu, store, transactions):
+    from bench_native import designs, study
+    from processes import local_cluster
+    with local_cluster(2) as cluster:
+        from cosim_opt.execution.cluster import DaskRunner
+        runner = DaskRunner(study(), halfcar_native_fmu, cluster.scheduler_address, batch_size=3)
+        try:
+            done, simulated = evaluate_missing(store, runner, designs(12), 1)
+        finally:
+            runner.close()
+    assert simulated == 12 and all(e.ok for e in done) and store.evaluation_count() == 12
+    assert sum(transactions) == 12 and len(transactions) <= 4  # a commit per task (of 3) at most

@@ -123,8 +123,9 @@ class EvaluationJournal(Protocol):
 class Arrivals:
     """The results a runner has handed on and the journal does not hold yet, committed in one
     transaction when the runner settles (it is about to block: nothing else in hand), when
-    MOST of them wait, or on the first arrival WITHIN_S after the last commit (a runner that
-    never blocks: the serial one loses at most that much of its simulations to a kill), and when
+    MOST of them wait, WITHIN_S after the first that arrived since the runner last settled or
+    after the last commit (a runner that never blocks: the serial one loses at most that much
+    of its simulations to a kill; the time a runner spends blocked does not count), and when
     the batch ends, however it ends (`settle` in a finally). So a SIGKILL loses no result that
     had arrived before the head node blocked again."""
 
@@ -134,20 +135,26 @@ class Arrivals:
     def __init__(self, journal: EvaluationJournal, generation: int) -> None:
         self.journal, self.generation = journal, generation
         self.waiting: list[Evaluation] = []
-        self.commits = 0
-        self._since = time.monotonic()
+        self._since: float | None = time.monotonic()  # None: the runner has settled since
 
     def add(self, evaluation: Evaluation) -> None:
+        now = time.monotonic()
+        if self._since is None:  # the first result after the runner blocked
+            self._since = now
         self.waiting.append(evaluation)
-        if len(self.waiting) >= self.MOST or time.monotonic() - self._since >= self.WITHIN_S:
-            self.settle()
+        if len(self.waiting) >= self.MOST or now - self._since >= self.WITHIN_S:
+            self._commit()
+            self._since = now
 
     def settle(self) -> None:
+        """The runner's: it is about to block (or done)."""
+        self._commit()
+        self._since = None
+
+    def _commit(self) -> None:
         if self.waiting:
             group, self.waiting = self.waiting, []  # not written twice if the write fails
             self.journal.add_evaluations(self.generation, group)
-            self.commits += 1
-        self._since = time.monotonic()
 
 
 def evaluate_missing(journal: EvaluationJournal, runner: Runner, X: np.ndarray,
