@@ -92,7 +92,7 @@ def stream(runner: Runner, propose: Propose, on_result: OnResult, batch: int, ke
     after each batch."""
     own = getattr(runner, "stream", None)
     if own is not None:
-        if settle is None:
+        if settle is None:  # as before settle was: a runner written without it still streams
             own(propose, on_result, keep_responses)
         else:
             own(propose, on_result, keep_responses, settle)
