@@ -25,7 +25,7 @@ from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.records import Evaluation
-from cosim_opt.execution.local import ProcessRunner
+from cosim_opt.execution.local import ProcessRunner, from_wire, to_wire
 from cosim_opt.execution.termination import raise_if_interrupted
 from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, Settle, lost_result
 from cosim_opt.problem.study import Study
@@ -84,7 +84,7 @@ class FmuPlugin(WorkerPlugin):
 
 
 def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, sha256: str, key: str,
-                   timeout_s: float) -> list[tuple[int, Evaluation | DesignResponses | None]]:
+                   timeout_s: float) -> list[tuple[int, Any]]:
     with _dask_lock:
         runner = _dask_runners.get((sha256, key, timeout_s))
         if runner is None:
@@ -102,7 +102,7 @@ def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, 
         except BaseException:
             _dask_runners.pop((sha256, key, timeout_s)).close()  # a child that cannot start: none kept
             raise
-        return list(answers.items())
+        return [(index, to_wire(answer)) for index, answer in answers.items()]  # half the head node's unpickling
 
 
 class DaskRunner:
@@ -194,8 +194,8 @@ class DaskRunner:
             for future in done:
                 batch = pending.pop(future)
                 if future.status == "finished":
-                    for index, evaluation in future.result():
-                        on_result(index, evaluation)
+                    for index, answer in future.result():
+                        on_result(index, from_wire(answer))
                     continue
                 error = future.exception() if future.status == "error" else None
                 if error is not None and not isinstance(error, KilledWorker):
