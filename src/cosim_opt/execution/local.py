@@ -36,9 +36,10 @@ from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
 from cosim_opt.fmi.scratch import remove_own_folder, remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
+from cosim_opt.problem.records import Evaluation
 from cosim_opt.execution.termination import deferred, raise_if_interrupted
-from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, design_responses, lost_result, \
-    run_job
+from cosim_opt.execution.protocol import Job, OnResponses, OnResult, Propose, Settle, design_responses, \
+    lost_result, run_job
 from cosim_opt.problem.study import Study
 
 STREAM_DEPTH = 2  # designs a streaming worker holds: the one it simulates and its next
@@ -62,7 +63,8 @@ class SerialRunner:
         """fmi.loop_info.loop_info_for: the loop this process simulates with."""
         return self.evaluator.runner.loop_info
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
+        """settle is never called: this process simulates, it never waits (protocol.Arrivals)."""
         for i, x in enumerate(X):
             raise_if_interrupted()
             evaluation = self.evaluator.evaluate(x, "main")
@@ -102,12 +104,40 @@ def _worker_main(conn: Connection, study: Study, fmu: str) -> None:
                 break
             job, batch = message
             for index, x in batch:
-                conn.send(("result", index, run_job(job, evaluator, x, name)))
+                conn.send(("result", index, to_wire(run_job(job, evaluator, x, name))))
     except (EOFError, OSError):
         pass  # the parent went away (a broken pipe): nobody is left to tell
     finally:
         if evaluator is not None:
             evaluator.close()
+
+
+def to_wire(answer: Any) -> Any:
+    """An Evaluation as its fields, each vector as its float64 bytes: a tenth of the pickling in
+    the worker and half the unpickling in the parent, which takes every result; anything else
+    (time responses) as it is."""
+    if not isinstance(answer, Evaluation) or \
+            any(v.dtype != np.float64 or v.ndim != 1 for v in (answer.x, answer.f, answer.g, answer.c)):
+        return answer
+    e = answer
+    return (_WIRE, e.x.tobytes(), e.f.tobytes(), e.status, e.error, e.seconds, e.worker, e.g.tobytes(),
+            e.c.tobytes(), e.cases, e.fmi, e.responses)
+
+
+def from_wire(answer: Any) -> Any:
+    """to_wire's answer again: the Evaluation bit for bit."""
+    if not (isinstance(answer, tuple) and answer and answer[0] == _WIRE):
+        return answer
+    _, x, f, status, error, seconds, worker, g, c, cases, fmi, responses = answer
+    return Evaluation(_vector(x), _vector(f), status, error, seconds, worker, _vector(g), _vector(c), cases, fmi,
+                      responses)
+
+
+_WIRE = "evaluation"
+
+
+def _vector(data: bytes) -> np.ndarray:
+    return np.frombuffer(data, dtype=np.float64).copy()  # writable, as every Evaluation's
 
 
 ORPHAN_GRACE_S = 2.0  # how long a worker whose parent is gone may take to end as usual
@@ -187,13 +217,14 @@ class ProcessRunner:
         self._workers[position] = self._start()
         self.replaced += 1
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
-        self._run("evaluate", X, on_result)
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
+        self._run("evaluate", X, on_result, settle=settle)
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         self._run("responses", X, on_result)
 
-    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False,
+               settle: Settle | None = None) -> None:
         """protocol.Streaming: each worker holds STREAM_DEPTH designs, the one it simulates and
         its next, so it goes on at once when one finishes while propose works out another."""
         given = [0]
@@ -204,12 +235,14 @@ class ProcessRunner:
             return [(start + i, x) for i, x in enumerate(X)]
 
         self._run("evaluate_responses" if keep_responses else "evaluate", np.empty((0, 0)), on_result, more,
-                  STREAM_DEPTH)
+                  STREAM_DEPTH, settle)
 
     def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None],
-             more: Callable[[int], list[tuple[int, np.ndarray]]] | None = None, depth: int = 1) -> None:
+             more: Callable[[int], list[tuple[int, np.ndarray]]] | None = None, depth: int = 1,
+             settle: Settle | None = None) -> None:
         """X's designs over the workers, at most `depth` queued on each; with `more`, asked for
-        more (up to the room left) whenever none is waiting, until it gives none and none is in flight."""
+        more (up to the room left) whenever none is waiting, until it gives none and none is in flight.
+        Every message waiting on the pipes is read before settle() and a wait that blocks."""
         X = np.asarray(X, dtype=float)
         # small batches: a worker that finishes early soon gets more, so none idles long
         size = self.batch_size or max(1, -(-len(X) // (6 * self.n_workers)))
@@ -220,6 +253,8 @@ class ProcessRunner:
             raise_if_interrupted()
             # results already waiting are read first: a proposal sees every design that has finished
             if more is not None and not pending and not wait([w.conn for w in self._workers if w.batch], 0):
+                if settle is not None:
+                    settle()  # before the proposal, which may take a while
                 room = sum(depth - len(w.batch) for w in self._workers if w.ready)  # 0 until one is ready
                 new = more(room) if room > 0 else []
                 if room > 0 and not new and not remaining:
@@ -237,7 +272,12 @@ class ProcessRunner:
             deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
             handles: dict[Any, _Worker] = {w.conn: w for w in self._workers} | \
                 {w.process.sentinel: w for w in self._workers}
-            for handle in wait(list(handles), timeout=max(0.0, deadline - time.monotonic())):
+            ready = wait(list(handles), timeout=0)  # what has arrived meanwhile, read before any commit
+            if not ready:
+                if settle is not None:
+                    settle()  # about to block: what was handed on is committed
+                ready = wait(list(handles), timeout=max(0.0, deadline - time.monotonic()))
+            for handle in ready:
                 w = handles[handle]
                 if not any(w is x for x in self._workers):
                     continue  # replaced earlier in this round
@@ -253,12 +293,14 @@ class ProcessRunner:
                 elif kind == "broken":
                     raise CosimOptError(f"a worker cannot open the FMU: {message[1]}")
                 elif kind == "result":
-                    _, index, evaluation = message
+                    _, index, answer = message
                     w.batch.pop(0)
                     w.started = time.monotonic()
-                    on_result(index, evaluation)
+                    on_result(index, from_wire(answer))
                     remaining -= 1
                 elif kind == "died":
+                    if settle is not None:
+                        settle()  # what arrived before: the replacement takes a while
                     if not w.ready:
                         self._failed_starts += 1
                         if self._failed_starts >= 3:  # not a design's fault: workers cannot start at all
@@ -275,6 +317,8 @@ class ProcessRunner:
                     if w.batch:
                         pending.insert(0, w.batch)
                     w.batch = []
+                    if settle is not None:
+                        settle()  # the timeout too, before the replacement takes a while
                     self._replace(w)
 
     def _recover(self, job: Job, w: _Worker, pending: list[list[tuple[int, np.ndarray]]], crashes: dict[int, int],

@@ -20,7 +20,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cosim_opt.execution.protocol import DesignResponses, OnResponses, OnResult, Propose, Runner, \
+from cosim_opt.execution.protocol import DesignResponses, OnResponses, OnResult, Propose, Runner, Settle, \
     simulated_responses
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
@@ -77,13 +77,14 @@ class RobustRunner:
     def loop_info(self) -> dict[str, Any]:
         return self.inner.loop_info
 
-    def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
+    def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
         gather = _Gathering(self, on_result)
         rows = gather.add(np.asarray(X, dtype=float))
         if rows:
-            self.inner.evaluate(np.array(rows), gather.arrived)
+            self.inner.evaluate(np.array(rows), gather.arrived, settle)
 
-    def _stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+    def _stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False,
+                settle: Settle | None = None) -> None:
         """Designs as `propose` gives them, their samples streamed to the inner runner (no
         responses kept: a robust design's responses are the report's nominal simulation)."""
         gather = _Gathering(self, on_result)
@@ -98,7 +99,11 @@ class RobustRunner:
             rows, queue[:] = queue[:room], queue[room:]
             return np.array(rows) if rows else np.empty((0, len(self.study.design_variables) + 1))
 
-        getattr(self.inner, "stream")(more, gather.arrived, False)
+        own = getattr(self.inner, "stream")
+        if settle is None:  # as protocol.stream: a streaming runner written without settle still streams
+            own(more, gather.arrived, False)
+        else:
+            own(more, gather.arrived, False, settle)
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         """Each design's band over its samples (see the module's docstring), None if a sample fails."""
