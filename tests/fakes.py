@@ -23,7 +23,9 @@ class FakeStore:
         self.state: bytes | None = None
         self.state_generation = 0  # the generation `state` is of
         self.population = np.empty(0)
+        self.populations: dict[int, np.ndarray] = {}  # generation -> its members
         self.scale: np.ndarray | None = None
+        self.ties_from: int | None = None
 
     def history(self) -> list[Generation]:
         return list(self.records)
@@ -43,7 +45,7 @@ class FakeStore:
 
     def save_generation(self, record: Generation, population: np.ndarray, algorithm: bytes | None) -> None:
         self.records.append(record)
-        self.population = population
+        self.population = self.populations[record.number] = population
         if algorithm is not None:
             self.state, self.state_generation = algorithm, record.number
 
@@ -52,6 +54,15 @@ class FakeStore:
 
     def set_hv_scale(self, scale: np.ndarray) -> None:
         self.scale = scale
+
+    def population_of(self, generation: int) -> np.ndarray:
+        return self.populations.get(generation, np.empty((0, 0)))
+
+    def stable_ties_from(self) -> int | None:
+        return self.ties_from
+
+    def set_stable_ties_from(self, generation: int) -> None:
+        self.ties_from = generation
 
 
 class FakeProposalStore(FakeStore):

@@ -4,6 +4,7 @@ with an in-memory store and runner (no FMU): every algorithm of the table runs a
 seed when that state cannot be read; the stopping rules; non-finite objectives."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -22,6 +23,7 @@ from cosim_opt.optimisers.algorithms import ALGORITHMS, problems_with
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
+from cosim_opt.optimisers.ties import order_ties
 from fakes import FakeRunner, FakeStore, Killed, killed_after
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.objectives import Constraint, Objective
@@ -41,13 +43,16 @@ def study_of(problem: Problem) -> Study:
 
 
 def pymoo_reference(problem: Problem, settings: Settings) -> np.ndarray:
-    """The final population of pymoo's own minimize: the table's algorithm, same operators and seed."""
+    """The final population of pymoo's own run (as minimize runs it): the table's algorithm, same
+    operators and seed, its ties ordered stably as every run's are (optimisers.ties)."""
     info = ALGORITHMS[settings.algorithm]
     operators = dict(pop_size=settings.pop_size, crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
     ref_dirs = algorithms.reference_directions(problem.n_obj, settings) if info.reference_directions else None
-    result = minimize(problem, info.build(ref_dirs, operators), ("n_gen", settings.generations), seed=settings.seed)
-    return result.pop.get("X")
+    algorithm = copy.deepcopy(info.build(ref_dirs, operators))  # as minimize copies: defaults are shared
+    algorithm.setup(problem, termination=("n_gen", settings.generations), seed=settings.seed)
+    order_ties(algorithm, stable=True)
+    return algorithm.run().pop.get("X")
 
 
 def problem_for(name: str) -> Problem:

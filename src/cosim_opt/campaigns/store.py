@@ -188,6 +188,12 @@ class RunStore:
     def set_hv_scale(self, scale: np.ndarray) -> None:
         self.set_meta(hv_scale=np.asarray(scale, dtype=float).tolist())
 
+    def stable_ties_from(self) -> int | None:
+        return self.meta().stable_ties_from
+
+    def set_stable_ties_from(self, generation: int) -> None:
+        self.set_meta(stable_ties_from=generation)
+
     def mark_running(self) -> None:
         self.set_meta(state="running", heartbeat=time.time())
 
@@ -272,6 +278,12 @@ class RunStore:
               for i, x in enumerate(population)],
             *(state if algorithm is not None else []),
             *[("INSERT OR REPLACE INTO meta VALUES (?, ?)", row) for row in heartbeat]])
+
+    def population_of(self, generation: int) -> np.ndarray:
+        """The members kept after that generation (rows, in order; a run that keeps none: no rows)."""
+        keys = [key for (key,) in self._read("SELECT x_key FROM population WHERE generation = ? ORDER BY position",
+                                             (generation,))]
+        return np.array([np.frombuffer(bytes.fromhex(key), dtype="<f8") for key in keys]).reshape(len(keys), -1)
 
     def last_algorithm(self) -> tuple[int, bytes] | None:
         """(generation, the optimiser's state after it) of the last state saved."""

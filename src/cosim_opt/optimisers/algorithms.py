@@ -148,8 +148,10 @@ def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
     return problems
 
 
-def new_algorithm(study: Study, settings: Settings) -> Algorithm:
-    """The settings' algorithm, set up for the study, with the ask/tell of the optimise loop."""
+def new_algorithm(study: Study, settings: Settings, stable_ties: bool = True) -> Algorithm:
+    """The settings' algorithm, set up for the study, with the ask/tell of the optimise loop;
+    a genetic one orders tied designs stably (ties.py) unless `stable_ties` is False (pymoo's
+    own order, for the replay of a run stored before the order was recorded)."""
     from pymoo.operators.crossover.sbx import SBX
     from pymoo.operators.mutation.pm import PM
 
@@ -178,7 +180,10 @@ def new_algorithm(study: Study, settings: Settings) -> Algorithm:
     algorithm = copy.deepcopy(built)
     algorithm.setup(pymoo_problem(study, constrained=info.constraints), seed=settings.seed,
                     termination=("n_gen", settings.generations or settings.max_generations))
-    return PymooAlgorithm(algorithm, n_obj, n_constr)
+    wrapped = PymooAlgorithm(algorithm, n_obj, n_constr)
+    if stable_ties:
+        wrapped.order_ties(True)
+    return wrapped
 
 
 def reference_directions(n_objectives: int, settings: Settings) -> np.ndarray:
@@ -205,36 +210,53 @@ def continued(study: Study, settings: Settings, store: Store) -> Algorithm:
     """The run's algorithm as its last generation left it: a new one for a new run; else its
     last saved state (loop.optimise saves one every few seconds) brought up to the last stored
     generation by replaying those since; else, when none loads, every stored generation
-    replayed from the seed."""
+    replayed from the seed.
+
+    A genetic algorithm orders tied designs stably from the generation the store records
+    (store.stable_ties_from: 1 for every run since the order was recorded). A store without
+    the record was made by pymoo's own order: its generations are replayed with it, and it
+    goes on with the stable one from its next generation, which is recorded, so that every
+    later resume replays it the same way."""
     history = store.history()
     saved = store.last_algorithm()
     if not history:
+        store.set_stable_ties_from(1)
         return new_algorithm(study, settings)  # a state without generations (deleted: damaged) is not used
+    recorded_from = store.stable_ties_from()
+    stable_from = len(history) + 1 if recorded_from is None else recorded_from
     if saved is None or saved[0] > len(history):
-        return replay(study, settings, store, "none saved")
-    generation, state = saved
-    try:
-        algorithm = restore(state, study)
-    except Exception as error:  # another pymoo or cosim-opt wrote it: rebuild it from the evaluations
-        return replay(study, settings, store, f"{type(error).__name__}: {error}")
-    algorithm.resumed(minimised(study, store.evaluations(before_generation=generation + 1)))
-    return replayed(algorithm, generation, study, settings, store,
-                    f"replaying {settings.algorithm} from its state saved after generation {generation}")
+        algorithm = replay(study, settings, store, "none saved", stable_from)
+    else:
+        generation, state = saved
+        try:
+            restored = restore(state, study)
+        except Exception as error:  # another pymoo or cosim-opt wrote it: rebuild it from the evaluations
+            algorithm = replay(study, settings, store, f"{type(error).__name__}: {error}", stable_from)
+        else:
+            restored.resumed(minimised(study, store.evaluations(before_generation=generation + 1)))
+            algorithm = replayed(restored, generation, study, settings, store, stable_from,
+                                 f"replaying {settings.algorithm} from its state saved after generation "
+                                 f"{generation}")
+    if recorded_from is None:
+        store.set_stable_ties_from(stable_from)
+    return algorithm
 
 
-def replay(study: Study, settings: Settings, store: Store, why: str) -> Algorithm:
+def replay(study: Study, settings: Settings, store: Store, why: str, stable_from: int) -> Algorithm:
     """The algorithm from its seed, asked and told every stored generation again."""
-    return replayed(new_algorithm(study, settings), 0, study, settings, store,
-                    f"the optimiser's saved state cannot be read ({why}), and replaying {settings.algorithm} "
-                    f"from seed {settings.seed}")
+    return replayed(new_algorithm(study, settings, stable_ties=stable_from <= 1), 0, study, settings, store,
+                    stable_from, f"the optimiser's saved state cannot be read ({why}), and replaying "
+                    f"{settings.algorithm} from seed {settings.seed}")
 
 
 def replayed(algorithm: Algorithm, after: int, study: Study, settings: Settings, store: Store,
-             replaying: str) -> Algorithm:
+             stable_from: int, replaying: str) -> Algorithm:
     """The algorithm as it was after generation `after`, asked and told the stored generations
     since: what it asks is deterministic, so every design is in the store (to within a few
     ulps on another CPU: recorded.py) and none is simulated again (`replaying`: how it came to
-    be, for the message when one is missing)."""
+    be, for the message when one is missing). A genetic algorithm orders ties as each
+    generation was made (stably from `stable_from`) and keeps the members the store holds for
+    it: on another CPU pymoo's own order may keep others of equally crowded designs."""
     history = store.history()
     rule = stopping.rule_for(settings)
     recorded = Recorded(store)  # another CPU asks for designs a few ulps off the stored ones
@@ -245,7 +267,18 @@ def replayed(algorithm: Algorithm, after: int, study: Study, settings: Settings,
         if len(X) == 0 or len(found) < len(X):
             raise CosimOptError(
                 f"{replaying} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "
-                "the store does not hold, so the run cannot continue as it began: resume it with the pymoo "
-                "and cosim-opt versions it was started with, or start a new run")
+                f"the store does not hold, {_CANNOT_CONTINUE}")
+        if isinstance(algorithm, PymooAlgorithm):
+            algorithm.order_ties(stable=g + 1 >= stable_from)
         algorithm.tell(minimised(study, [found[i] for i in range(len(X))]))
+        members = store.population_of(g + 1)
+        if isinstance(algorithm, PymooAlgorithm) and len(members) and not algorithm.take_members(members):
+            raise CosimOptError(f"{replaying} keeps in generation {g + 1} designs other than the members the "
+                                f"store holds, {_CANNOT_CONTINUE}")
+    if isinstance(algorithm, PymooAlgorithm):
+        algorithm.order_ties(stable=True)
     return algorithm
+
+
+_CANNOT_CONTINUE = ("so the run cannot continue as it began: resume it with the pymoo and cosim-opt versions it "
+                    "was started with, or start a new run")

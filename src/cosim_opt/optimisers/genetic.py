@@ -74,6 +74,13 @@ class PymooAlgorithm:
     def __init__(self, algorithm: Any, n_objectives: int, n_constraints: int):
         self.algorithm, self.n_objectives, self.n_constraints = algorithm, n_objectives, n_constraints
         self._asked: Any = None
+        self._candidates: Any = None  # the last tell's members and offspring, for take_members
+
+    def order_ties(self, stable: bool) -> None:
+        """Order tied designs by stable sorts from now on (the same on every CPU: ties.py), or
+        as pymoo does (a run stored before the tie order was recorded)."""
+        from cosim_opt.optimisers.ties import order_ties
+        order_ties(self.algorithm, stable)
 
     def ask(self, limit: int | None = None) -> np.ndarray:
         """The next generation's designs; none when it would pass `limit` (a budget is not split)."""
@@ -95,14 +102,44 @@ class PymooAlgorithm:
         if not np.array_equal(stored, self._asked.get("X")):  # a replay on another CPU (recorded.py)
             self._asked.set("X", stored)
         PymooEvaluator().eval(static, self._asked)
+        from pymoo.core.population import Population
+        self._candidates = self._asked if self.algorithm.pop is None else \
+            Population.merge(self.algorithm.pop, self._asked)
         self.algorithm.tell(infills=self._asked)
         self._asked = None
+
+    def take_members(self, X: np.ndarray) -> bool:
+        """After a replayed tell: make the members the run stored for that generation (rows, in
+        their order) its own, from the members and offspring it was told of; False when one of
+        them is neither (the replay went elsewhere). Another CPU's survival, ordering ties as
+        pymoo does, may keep others of equally crowded designs, or the same in another order;
+        the stored ones are what the run went on from. Their rank and crowding are set: the
+        survival set them on every design of the fronts it looked at."""
+        by_design: dict[bytes, list[Any]] = {}
+        for individual in self._candidates:
+            by_design.setdefault(np.asarray(individual.X, dtype=float).tobytes(), []).append(individual)
+        members, taken = [], {}  # type: ignore[var-annotated]
+        for x in np.asarray(X, dtype=float):
+            key = x.tobytes()
+            same = by_design.get(key)
+            if not same:
+                return False
+            # equal designs in turn; more members than candidates of one design are one individual
+            # several times (MOEA/D puts one offspring in every neighbourhood it improves)
+            members.append(same[min(taken.get(key, 0), len(same) - 1)])
+            taken[key] = taken.get(key, 0) + 1
+        from pymoo.core.population import Population
+        self.algorithm.pop = Population.create(*members)
+        return True
 
     def members(self, known: Known) -> list[Evaluation]:
         """The population (every member of it is in the store by now)."""
         X = self.algorithm.pop.get("X")
         found = known(X)
         return [found[i] for i in range(len(X))]
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_candidates": None}  # a replay's only, never part of a saved state
 
     def state(self) -> bytes:
         buffer = io.BytesIO()

@@ -79,6 +79,18 @@ class Store(Protocol):
     def set_hv_scale(self, scale: np.ndarray) -> None:
         ...
 
+    def population_of(self, generation: int) -> np.ndarray:
+        """The members kept after that generation (rows, in the algorithm's order; none stored: no rows)."""
+        ...
+
+    def stable_ties_from(self) -> int | None:
+        """The first generation whose survival ordered tied designs stably (optimisers.ties);
+        None: a run stored before that was recorded, made by pymoo's own order."""
+        ...
+
+    def set_stable_ties_from(self, generation: int) -> None:
+        ...
+
 
 @dataclass(frozen=True)
 class Proposal:
