@@ -53,9 +53,10 @@ class RunMeta:
     converged: bool = False
     heartbeat: float | None = None
     hv_scale: list[float] | None = None  # the hypervolume's fixed normalisation, once set
-    # the first generation whose survival ordered tied designs stably, the same on every CPU
-    # (optimisers.ties): 1 for a run since; None for a store from before, made by pymoo's own
-    # order, until its first resume records the generation it went on from
+    # the first generation (a proposal's number, for the asynchronous surrogate) whose survival
+    # ordered tied designs stably, the same on every CPU (optimisers.ties): 1 for a run since;
+    # None for a store from before, made by pymoo's own order, until its first resume records
+    # the generation it went on from
     stable_ties_from: int | None = None
     loop: dict[str, Any] | None = None  # the co-simulation loop of the last session (fmi.loop_info.loop_info_for)
     # the run's result as it finished (campaigns.optimisation.run_result): the digest of the

@@ -17,7 +17,6 @@ import math
 import os
 import sqlite3
 import time
-import zlib
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
 from cosim_opt.campaigns.proposals import Proposals, Statements
+from cosim_opt.campaigns.responses import Responses
 from cosim_opt.campaigns.schema import SCHEMA_VERSION, create_tables, migrate
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers.protocol import Proposal
@@ -80,6 +80,7 @@ class RunStore:
             raise CosimOptError(f"{self.run_dir} is not a cosim-opt run directory (no {DATABASE})")
         self.writable = create or write
         self.proposal_records = Proposals(self._read, self._write, path)
+        self.response_records = Responses(self._read, self._write)
         try:
             self.db = self._connect()
         except sqlite3.Error as e:
@@ -304,46 +305,16 @@ class RunStore:
     def generation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM generations")[0][0])
 
-    # -- time responses ----------------------------------------------------------------
+    # -- time responses (campaigns.responses) ---------------------------------------------
     def add_responses(self, x: np.ndarray, responses: dict[str, np.ndarray],
                       outputs: dict[str, list[str]]) -> None:
-        """Design x's time responses: load case -> one row of samples per name in outputs[case]."""
-        key = design_key(x)
-        self._write(lambda: [
-            ("INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?)",
-             (key, case, json.dumps(outputs[case]), zlib.compress(np.asarray(rows, "<f8").tobytes(), 6)))
-            for case, rows in responses.items()])
+        self.response_records.add(design_key(x), responses, outputs)
 
     def responses(self, X: np.ndarray, outputs: dict[str, list[str]]) -> dict[int, dict[str, np.ndarray]]:
-        """Row index of X -> its stored time responses in every load case of outputs (a design
-        that lacks one, or holds other outputs or a damaged cell, is not found: simulate it again)."""
-        keys = [design_key(x) for x in X]
-        rows: dict[tuple[str, str], tuple[str, bytes]] = {}
-        wanted = list(dict.fromkeys(keys))
-        for start in range(0, len(wanted), 500):
-            chunk = wanted[start:start + 500]
-            for key, case, names, blob in self._read(
-                    f"SELECT x_key, load_case, outputs, samples FROM responses "
-                    f"WHERE x_key IN ({','.join('?' * len(chunk))})", chunk):
-                rows[(key, case)] = (names, blob)
-        found = {}
-        for i, key in enumerate(keys):
-            design = {}
-            for case, names in outputs.items():
-                samples = _samples(rows.get((key, case)), names)
-                if samples is None:
-                    break
-                design[case] = samples
-            else:
-                found[i] = design
-        return found
+        return self.response_records.of([design_key(x) for x in X], outputs)
 
     def keep_responses(self, X: np.ndarray) -> None:
-        """Drop the time responses of every design but X's (the front has moved on): the table
-        holds one front's."""
-        keys = [design_key(x) for x in X]
-        self._write(lambda: [(f"DELETE FROM responses WHERE x_key NOT IN ({','.join('?' * len(keys))})",
-                              keys)])
+        self.response_records.keep([design_key(x) for x in X])
 
     # -- the asynchronous surrogate's proposals ---------------------------------------------
     def add_proposal(self, proposal: Proposal, state: bytes | None) -> None:
@@ -358,21 +329,6 @@ class RunStore:
 
 _EVALUATION = ("id, x, f, g, c, cases, status, error, seconds, worker, "
                "fmi_function, fmi_status, fmi_time, fmi_log")
-
-
-def _samples(row: tuple[str, bytes] | None, names: list[str]) -> np.ndarray | None:
-    """One stored response's samples (rows: names), None if absent, of other outputs or damaged."""
-    if row is None or row[0] != json.dumps(names):
-        return None
-    try:
-        values = np.frombuffer(zlib.decompress(row[1]), dtype="<f8")
-    except (zlib.error, TypeError, ValueError):
-        return None
-    if not names:
-        return np.zeros((0, 0)) if values.size == 0 else None
-    if values.size % len(names):
-        return None
-    return values.reshape(len(names), -1).astype(float)
 
 
 def _reason(error: str, log: list[str]) -> str:

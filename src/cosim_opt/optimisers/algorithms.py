@@ -150,8 +150,9 @@ def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
 
 def new_algorithm(study: Study, settings: Settings, stable_ties: bool = True) -> Algorithm:
     """The settings' algorithm, set up for the study, with the ask/tell of the optimise loop;
-    a genetic one orders tied designs stably (ties.py) unless `stable_ties` is False (pymoo's
-    own order, for the replay of a run stored before the order was recorded)."""
+    a genetic one (the surrogate's inner NSGA-II) orders tied designs stably (ties.py) unless
+    `stable_ties` is False (pymoo's own order, for the replay of a run stored before the order
+    was recorded)."""
     from pymoo.operators.crossover.sbx import SBX
     from pymoo.operators.mutation.pm import PM
 
@@ -167,7 +168,7 @@ def new_algorithm(study: Study, settings: Settings, stable_ties: bool = True) ->
         return Surrogate(xl, xu, n_obj, n_constr, settings.seed,
                          SurrogateSettings(batch_size=settings.batch_size or batch_size_for(1),
                                            initial_designs=settings.initial_designs,
-                                           confidence=settings.confidence))
+                                           confidence=settings.confidence), stable_ties=stable_ties)
     operators = dict(pop_size=settings.pop_size,
                      crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
@@ -262,21 +263,19 @@ def replayed(algorithm: Algorithm, after: int, study: Study, settings: Settings,
     recorded = Recorded(store)  # another CPU asks for designs a few ulps off the stored ones
     for g in range(after, len(history)):
         allowance = rule.allowance(history[:g])
+        algorithm.order_ties(stable=g + 1 >= stable_from)  # before the ask: the surrogate's inner search is in it
         X = algorithm.ask(None if np.isinf(allowance) else int(allowance))
         found = recorded.known(X)
         if len(X) == 0 or len(found) < len(X):
             raise CosimOptError(
                 f"{replaying} asks in generation {g + 1} for {len(X) - len(found)} of {len(X)} designs "
                 f"the store does not hold, {_CANNOT_CONTINUE}")
-        if isinstance(algorithm, PymooAlgorithm):
-            algorithm.order_ties(stable=g + 1 >= stable_from)
         algorithm.tell(minimised(study, [found[i] for i in range(len(X))]))
         members = store.population_of(g + 1)
         if isinstance(algorithm, PymooAlgorithm) and len(members) and not algorithm.take_members(members):
             raise CosimOptError(f"{replaying} keeps in generation {g + 1} designs other than the members the "
                                 f"store holds, {_CANNOT_CONTINUE}")
-    if isinstance(algorithm, PymooAlgorithm):
-        algorithm.order_ties(stable=True)
+    algorithm.order_ties(stable=True)
     return algorithm
 
 

@@ -120,10 +120,15 @@ class _Driver:
                     surrogate, after, how = restored, saved[0], f"from its state saved after proposal {saved[0]}"
             except Exception:
                 pass  # another cosim-opt or scikit-learn wrote it: replayed from the seed
+        # a store from before the tie order was recorded: its proposals were made with pymoo's own
+        # order (optimisers.ties), and it goes on with the stable one from the next
+        recorded_from = self.store.stable_ties_from()
+        stable_from = (proposals[-1].number + 1 if proposals else 1) if recorded_from is None else recorded_from
         for p in proposals:
             if p.number <= after:
                 continue
             surrogate.evaluations = self.told[:p.told]
+            surrogate.order_ties(p.number >= stable_from)
             X, predicted = surrogate.propose(len(p.designs), p.pending)
             if not same_designs(X, p.designs):  # to within a few ulps: recorded there, replayed here
                 raise CosimOptError(
@@ -133,6 +138,9 @@ class _Driver:
                     "scikit-learn and pymoo versions it was started with, or start a new run")
             self._remember(p.designs, predicted)
         surrogate.evaluations = self.told
+        surrogate.order_ties(True)
+        if recorded_from is None:
+            self.store.set_stable_ties_from(stable_from)
         stored = {_key(e.x) for e in self.told}
         resend = [x for p in proposals for x in p.designs if _key(x) not in stored]
         return surrogate, resend

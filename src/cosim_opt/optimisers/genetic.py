@@ -110,26 +110,22 @@ class PymooAlgorithm:
 
     def take_members(self, X: np.ndarray) -> bool:
         """After a replayed tell: make the members the run stored for that generation (rows, in
-        their order) its own, from the members and offspring it was told of; False when one of
-        them is neither (the replay went elsewhere). Another CPU's survival, ordering ties as
-        pymoo does, may keep others of equally crowded designs, or the same in another order;
-        the stored ones are what the run went on from. Their rank and crowding are set: the
+        their order) its own, from the members and offspring it was told of (each the nearest
+        within REPLAY_RTOL, as a replay finds designs: recorded.py); False when one of them is
+        neither (the replay went elsewhere). Another CPU's survival, ordering ties as pymoo
+        does, may keep others of equally crowded designs, or the same in another order; the
+        stored ones are what the run went on from. Their rank and crowding are set: the
         survival set them on every design of the fronts it looked at."""
-        by_design: dict[bytes, list[Any]] = {}
-        for individual in self._candidates:
-            by_design.setdefault(np.asarray(individual.X, dtype=float).tobytes(), []).append(individual)
-        members, taken = [], {}  # type: ignore[var-annotated]
-        for x in np.asarray(X, dtype=float):
-            key = x.tobytes()
-            same = by_design.get(key)
-            if not same:
-                return False
-            # equal designs in turn; more members than candidates of one design are one individual
-            # several times (MOEA/D puts one offspring in every neighbourhood it improves)
-            members.append(same[min(taken.get(key, 0), len(same) - 1)])
-            taken[key] = taken.get(key, 0) + 1
         from pymoo.core.population import Population
-        self.algorithm.pop = Population.create(*members)
+
+        from cosim_opt.optimisers.recorded import nearest
+        told = np.array([individual.X for individual in self._candidates], dtype=float)
+        chosen = [nearest(told, x) for x in np.asarray(X, dtype=float)]
+        if any(j is None for j in chosen):
+            return False
+        # one design twice is one individual twice (MOEA/D puts an offspring in every
+        # neighbourhood it improves)
+        self.algorithm.pop = Population.create(*(self._candidates[j] for j in chosen))
         return True
 
     def members(self, known: Known) -> list[Evaluation]:

@@ -49,6 +49,11 @@ class Algorithm(Protocol):
         """After it was restored from its state: every evaluation told before (the store's)."""
         ...
 
+    def order_ties(self, stable: bool) -> None:
+        """Whether it orders tied designs by stable sorts from now on, the same on every CPU
+        (optimisers.ties), or as pymoo does (a run stored before the order was recorded)."""
+        ...
+
 
 class Store(Protocol):
     """What the loop needs of the run store (campaigns.store.RunStore), and nothing more."""

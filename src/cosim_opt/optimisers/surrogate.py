@@ -75,6 +75,12 @@ class Surrogate:
     model_error: float | None = None  # of the last batch told: median |simulated - predicted| / |simulated|
     pending: _Pending | None = None
     started: int = 0  # of the Sobol start, the designs `propose` has handed out
+    # the inner NSGA-II orders tied designs stably (optimisers.ties); False: as pymoo does, for
+    # the replay of a run stored before the order was recorded (a state saved then lacks it: True)
+    stable_ties: bool = True
+
+    def order_ties(self, stable: bool) -> None:
+        self.stable_ties = stable
 
     def __getstate__(self) -> dict[str, Any]:
         # what it saves between rounds: the evaluations are the store's, handed back on resume
@@ -223,7 +229,11 @@ class Surrogate:
         start = np.vstack([start, rng.random((s.inner_pop_size - len(start), len(self.xl)))])
         d = len(self.xl)
         problem = Predicted(n_var=d, n_obj=n_obj, n_ieq_constr=n_constr, xl=np.zeros(d), xu=np.ones(d))
-        result = minimize(problem, NSGA2(pop_size=s.inner_pop_size, sampling=start),
+        from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
+
+        from cosim_opt.optimisers.ties import StableRankAndCrowding
+        survival = StableRankAndCrowding() if self.stable_ties else RankAndCrowding()
+        result = minimize(problem, NSGA2(pop_size=s.inner_pop_size, sampling=start, survival=survival),
                           ("n_gen", generations), seed=int(rng.integers(2 ** 31)), verbose=False)
         self.inner_population = result.pop.get("X")
         return self.inner_population
