@@ -161,13 +161,26 @@ def full_car_rhs(t: float, x: np.ndarray, p: dict[str, float], road: Callable[[f
     return dx
 
 
+def integrated(rhs: Callable[..., np.ndarray], t: np.ndarray, x0: np.ndarray, args: tuple[Any, ...]) -> np.ndarray:
+    """The states at t from solve_ivp (DOP853, rtol 1e-11), restarted at every t: the FMU's road
+    is one quadratic across each step, its slope and curvature jumping at the step's end, and
+    an 8th-order method that steps across such a jump is only as accurate as where its steps
+    happen to fall. Integrated in one go, that moved with the last bits of the error estimate:
+    OpenBLAS's kernels for another CPU (OPENBLAS_CORETYPE=Sandybridge) made the reference, not
+    the FMU (1e-13 apart between kernels), 1.8e-7 off in the half car's acc_pitch instead of
+    3e-10. Within a step the right-hand side is smooth and the reference good to its rtol."""
+    X = [np.asarray(x0, dtype=float)]
+    for t0, t1 in zip(t[:-1], t[1:]):
+        sol = solve_ivp(rhs, (t0, t1), X[-1], args=args, method="DOP853", rtol=1e-11, atol=1e-13, max_step=0.005)
+        assert sol.success
+        X.append(sol.y[:, -1])
+    return np.array(X)
+
+
 def reference(p: dict[str, float], road: Callable[[float], np.ndarray], t: np.ndarray,
               x0: np.ndarray | None = None) -> np.ndarray:
-    """The COMPARED outputs at t, from solve_ivp (DOP853, rtol 1e-11)."""
-    sol = solve_ivp(full_car_rhs, (0.0, t[-1]), np.zeros(14) if x0 is None else x0, args=(p, road),
-                    method="DOP853", rtol=1e-11, atol=1e-13, t_eval=t, max_step=0.005)
-    assert sol.success
-    X = sol.y.T
+    """The COMPARED outputs at t, integrated (DOP853, rtol 1e-11, restarted at every t)."""
+    X = integrated(full_car_rhs, t, np.zeros(14) if x0 is None else x0, (p, road))
     acc = np.array([full_car_rhs(tk, xk, p, road)[7:10] for tk, xk in zip(t, X)])
     travel = np.column_stack([X[:, 3 + i] - X[:, 0] - l * X[:, 1] - y * X[:, 2]
                               for i, (l, y, *_) in enumerate(corners(p))])
@@ -264,15 +277,16 @@ def test_interface_names_units_and_start_values(fullcar_fmu: Path) -> None:
 # -- accuracy ------------------------------------------------------------------------------
 @pytest.mark.parametrize("design", DESIGNS, ids=list(DESIGNS))
 def test_the_fmu_matches_an_independent_integration_over_a_bump_road(in_worker: Worker, design: str) -> None:
-    # measured: at most 7.7e-9 of an output's peak, the dense reference's own error (the FMU, against a
-    # reference restarted at every step with rtol 1e-13, is within 9e-13)
+    # the FMU's step is exact (a matrix exponential): what is left is the reference's own error at
+    # rtol 1e-11, measured at most 1.2e-10 of an output's peak (the undamped design's rear tyre;
+    # 5e-12 for the others), the same with OpenBLAS's and numpy's kernels for an older CPU
     p = {**SPEC, **DESIGNS[design]}
     t, inputs = quadratic_inputs(wheel_roads(p))
     fmu = run(in_worker, DESIGNS[design], inputs)
     ref = reference(p, piecewise_quadratic(t, inputs), t)
     assert np.abs(ref[:, 2]).max() > 0.5 and np.abs(ref[:, 1]).max() > 0.5  # the road rolls and pitches the car
     worst = worst_error(fmu, ref)
-    assert np.all(worst < 5e-8), dict(zip(COMPARED, worst))
+    assert np.all(worst < 1e-9), dict(zip(COMPARED, worst))
 
 
 def test_the_quadratic_road_is_close_to_the_exact_road(in_worker: Worker) -> None:
@@ -288,7 +302,7 @@ def test_long_communication_steps_are_as_exact(in_worker: Worker) -> None:
     t, inputs = quadratic_inputs(wheel_roads(SPEC), step_s=0.05)
     fmu = run(in_worker, {}, inputs, step_s=0.05)
     ref = reference(SPEC, piecewise_quadratic(t, inputs), t)
-    assert np.all(worst_error(fmu, ref) < 5e-8)  # measured 5e-10: no sub-steps needed, the step is exact
+    assert np.all(worst_error(fmu, ref) < 1e-9)  # measured 8e-12: no sub-steps needed, the step is exact
 
 
 def test_a_free_roll_and_pitch_decay_from_an_initial_state(in_worker: Worker) -> None:
@@ -297,7 +311,7 @@ def test_a_free_roll_and_pitch_decay_from_an_initial_state(in_worker: Worker) ->
     x0[1], x0[2], x0[5] = 0.01, -0.03, 0.004  # pitch, roll, rear-left wheel
     fmu = run(in_worker, {"pitch_0": 0.01, "roll_0": -0.03, "zu_rl_0": 0.004}, None, stop_s=2.0)
     ref = reference(SPEC, lambda tt: np.zeros(4), t, x0)
-    assert np.all(worst_error(fmu, ref) < 1e-9)  # measured 2.7e-11
+    assert np.all(worst_error(fmu, ref) < 1e-9)  # measured 5.5e-12
 
 
 # -- the half-car limit --------------------------------------------------------------------
@@ -335,15 +349,13 @@ def test_equal_left_and_right_roads_keep_the_roll_zero_and_make_a_linear_half_ca
     np.testing.assert_allclose(mirrored[:, 3:], fmu[:, 4:], rtol=0, atol=1e-12 * np.abs(fmu[:, 4:]).max())
     half = doubled_half_car(p)
     road = piecewise_quadratic(t, inputs)
-    sol = solve_ivp(linear_half_car_rhs, (0.0, t[-1]), np.zeros(8), args=(half, lambda tt: road(tt)[[0, 2]]),
-                    method="DOP853", rtol=1e-11, atol=1e-13, t_eval=t, max_step=0.005)
-    X = sol.y.T
+    X = integrated(linear_half_car_rhs, t, np.zeros(8), (half, lambda tt: road(tt)[[0, 2]]))
     acc = np.array([linear_half_car_rhs(tk, xk, half, lambda tt: road(tt)[[0, 2]])[4:6] for tk, xk in zip(t, X)])
     ref = np.column_stack([X[:, 0], X[:, 1], acc, X[:, 2] - X[:, 0] - p["a"] * X[:, 1],
                            X[:, 3] - X[:, 0] + p["b"] * X[:, 1], X[:, 2] - road_heights(t, road, 0),
                            X[:, 3] - road_heights(t, road, 2)])
     worst = worst_error(fmu, ref)
-    assert np.all(worst < 5e-8), dict(zip(SYMMETRIC, worst))  # measured 5.6e-10
+    assert np.all(worst < 1e-9), dict(zip(SYMMETRIC, worst))  # measured 5.1e-12, on every kernel (integrated)
 
 
 def road_heights(t: np.ndarray, road: Callable[[float], np.ndarray], corner: int) -> np.ndarray:
