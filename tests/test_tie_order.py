@@ -126,9 +126,10 @@ def test_moeads_neighbourhoods_are_the_same_whatever_sort_numpy_uses(monkeypatch
 
 # -- a run stored before the tie order was recorded -----------------------------------------
 
-def legacy_store(problem, settings: Settings, killed_at: int) -> FakeStore:
-    """A store as a run of pymoo's own tie order left it: no record of the order, and no state
-    that loads (another cosim-opt wrote it), killed after `killed_at` generations."""
+def legacy_store(problem, settings: Settings, killed_at: int, state_loads: bool) -> FakeStore:
+    """A store as a run of pymoo's own tie order left it: no record of the order, killed after
+    `killed_at` generations, its state saved after generation 1 (with pymoo's own survival), or
+    one that does not load (another cosim-opt wrote it)."""
     store = FakeStore()
     original = algorithms.new_algorithm
     algorithms.new_algorithm = lambda study, settings, stable_ties=True: original(study, settings, False)
@@ -137,7 +138,9 @@ def legacy_store(problem, settings: Settings, killed_at: int) -> FakeStore:
             optimise(study_of(problem), FakeRunner(problem), settings, store, on_generation=killed_after(killed_at))
     finally:
         algorithms.new_algorithm = original
-    store.ties_from, store.state = None, b"not a state"
+    store.ties_from = None
+    if not state_loads:
+        store.state = b"not a state"
     return store
 
 
@@ -154,12 +157,15 @@ def test_a_new_run_records_the_stable_order_from_its_first_generation():
     assert store.stable_ties_from() == 1
 
 
-def test_a_legacy_store_replays_with_pymoos_order_on_any_cpu_and_goes_on_stably_as_it_records(monkeypatch):
+@pytest.mark.parametrize("state_loads", [False, True], ids=["replayed from the seed", "from its saved state"])
+def test_a_legacy_store_replays_with_pymoos_order_on_any_cpu_and_goes_on_stably_as_it_records(state_loads,
+                                                                                             monkeypatch):
     problem = get_problem("dtlz2", n_var=6, n_obj=4)  # four objectives: many extremes, tied at infinity
     settings = Settings(pop_size=12, generations=6, seed=3)
     fronts = []
     for sort in (None, *OTHER_SORTS):  # this CPU, then two others
-        store = legacy_store(problem, settings, killed_at=3)
+        store = legacy_store(problem, settings, killed_at=3, state_loads=state_loads)
+        assert store.state_generation == 1
         stored = [e.x.tolist() for _, e in store.rows]
         if sort is not None:
             monkeypatch.setattr(np, "argsort", unstable_as(sort))
@@ -172,3 +178,37 @@ def test_a_legacy_store_replays_with_pymoos_order_on_any_cpu_and_goes_on_stably_
         assert store.stable_ties_from() == 4  # recorded: every later resume replays it alike
         fronts.append([e.x.tolist() for _, e in store.rows])
     assert fronts[0] == fronts[1] == fronts[2]  # its continuation, too, is the same on every CPU
+
+
+@pytest.mark.slow
+def test_the_old_codes_killed_store_resumes_with_its_recorded_order_and_says_so(halfcar_fmu, tmp_path):
+    """The golden killed store (pymoo's order, no record): its resume records that generation 3,
+    the one its kill left unfinished, is the first ordered stably (test_golden.py shows its
+    front, on this CPU's kernels and on older ones)."""
+    from contextlib import closing
+
+    from cosim_opt import cli
+    from cosim_opt.campaigns.store import RunStore
+    from tables import table_differences
+    from test_golden import GOLDEN, old_store
+    run_dir = old_store("killed", tmp_path, halfcar_fmu)
+    with closing(RunStore(run_dir)) as store:
+        assert store.meta().stable_ties_from is None
+    assert cli.main(["resume", str(run_dir), "--workers", "0"]) == 0
+    with closing(RunStore(run_dir)) as store:
+        assert store.meta().stable_ties_from == 3
+    assert table_differences(run_dir / "pareto.csv", GOLDEN / "resumed" / "pareto.csv") == []
+
+
+def test_a_legacy_store_without_populations_replays_with_pymoos_own_order_on_the_cpu_that_made_it():
+    """A store of schema 1 holds no population to take: its replay must make the survival's own
+    choices again, with the order that made them (on another CPU it may not: a replay then
+    stops and says why, as before)."""
+    problem = get_problem("dtlz2", n_var=6, n_obj=4)
+    settings = Settings(pop_size=12, generations=6, seed=3)
+    store = legacy_store(problem, settings, killed_at=3, state_loads=False)
+    store.populations = {}
+    runner = FakeRunner(problem)
+    optimise(study_of(problem), runner, settings, store)
+    assert len(runner.simulated) == 3 * settings.pop_size
+    assert store.stable_ties_from() == 4

@@ -21,6 +21,11 @@ since again (`continued`); a state that cannot be loaded (another pymoo, another
 is rebuilt by `replay`: the algorithm from its seed, told the stored evaluations of every
 generation again.
 
+Tied designs are ordered by stable sorts, the same on every CPU (ties.py: pymoo's quicksort
+is unstable and numpy runs it with the CPU's SIMD kernels); a run stored before that order
+was recorded replays its generations with pymoo's order and its stored members, and goes on
+with the stable one (`continued`).
+
 Every algorithm minimises: it is told the study's minimisation view (pareto.minimised).
 """
 from __future__ import annotations

@@ -37,7 +37,7 @@ from scipy.spatial.distance import cdist
 
 def randomized_argsort(A: np.ndarray, order: str, random_state: Any) -> np.ndarray:
     """pymoo's randomized_argsort (method "numpy"), stable: ties in the permutation's order."""
-    P = random_state.permutation(len(A))
+    P: np.ndarray = random_state.permutation(len(A))
     I = P[np.argsort(A[P], kind="stable")]  # noqa: E741  # pymoo's name
     return I if order == "ascending" else np.flip(I, axis=0)
 
@@ -45,14 +45,14 @@ def randomized_argsort(A: np.ndarray, order: str, random_state: Any) -> np.ndarr
 def split_by_feasibility(pop: Any) -> tuple[np.ndarray, np.ndarray]:
     """pymoo's split_by_feasibility (infeasible by violation), stable: ties in population order."""
     CV, feasible = pop.get("CV", "FEAS")
-    infeasible = np.where(~feasible)[0]
+    infeasible: np.ndarray = np.where(~feasible)[0]
     return np.where(feasible)[0], infeasible[np.argsort(CV[infeasible, 0], kind="stable")]
 
 
-class StableSplit(Survival):
+class StableSplit(Survival):  # type: ignore[misc]  # pymoo has no type hints
     """pymoo's Survival.do with the feasibility split made stable (survival.py in pymoo 0.6.2)."""
 
-    @default_random_state
+    @default_random_state  # type: ignore[untyped-decorator]  # pymoo's: fills in random_state
     def do(self, problem: Any, pop: Any, *args: Any, n_survive: int | None = None, random_state: Any = None,
            return_indices: bool = False, **kwargs: Any) -> Any:
         if len(pop) == 0:
@@ -74,13 +74,14 @@ class StableSplit(Survival):
         return survivors
 
 
-class StableRankAndCrowding(StableSplit, RankAndCrowding):
+class StableRankAndCrowding(StableSplit, RankAndCrowding):  # type: ignore[misc]
     """NSGA-II's survival: rank, then crowding distance, ties of crowding in the permutation's
     order (pymoo 0.6.2's RankAndCrowding._do with the stable randomized_argsort)."""
 
     def _do(self, problem: Any, pop: Any, *args: Any, random_state: Any = None, n_survive: int | None = None,
             **kwargs: Any) -> Any:
         F = pop.get("F").astype(float, copy=False)
+        n_survive = len(pop) if n_survive is None else n_survive
         survivors: list[int] = []
         for k, front in enumerate(self.nds.do(F, n_stop_if_ranked=n_survive)):
             I = np.arange(len(front))  # noqa: E741
@@ -97,19 +98,19 @@ class StableRankAndCrowding(StableSplit, RankAndCrowding):
         return pop[survivors]
 
 
-class StableReferenceDirectionSurvival(StableSplit, ReferenceDirectionSurvival):
+class StableReferenceDirectionSurvival(StableSplit, ReferenceDirectionSurvival):  # type: ignore[misc]
     """NSGA-III's and U-NSGA-III's (niching draws at random and takes the first minimum: no sort)."""
 
 
-class StableLeastHypervolumeContributionSurvival(StableSplit, LeastHypervolumeContributionSurvival):
+class StableLeastHypervolumeContributionSurvival(StableSplit, LeastHypervolumeContributionSurvival):  # type: ignore[misc]
     """SMS-EMOA's (the least contribution: the first minimum, no sort)."""
 
 
-class StableAPDSurvival(StableSplit, APDSurvival):
+class StableAPDSurvival(StableSplit, APDSurvival):  # type: ignore[misc]
     """RVEA's (the least angle-penalised distance: the first minimum, no sort)."""
 
 
-class StableSPEA2Survival(StableSplit, SPEA2Survival):
+class StableSPEA2Survival(StableSplit, SPEA2Survival):  # type: ignore[misc]
     """SPEA2's: when the non-dominated designs are too few, the rest are added by fitness, ties
     in population order. pymoo's _do does everything else and leaves each design's fitness and
     raw fitness (SPEA_F, SPEA_R) set; only its unstable sort of the rest is done again here."""
@@ -125,7 +126,7 @@ class StableSPEA2Survival(StableSplit, SPEA2Survival):
         return pop[[*non_dominated, *by_fitness[:n_survive - len(non_dominated)]]]
 
 
-class StableAGEMOEASurvival(StableSplit, AGEMOEASurvival):
+class StableAGEMOEASurvival(StableSplit, AGEMOEASurvival):  # type: ignore[misc]
     """AGE-MOEA's: the last front kept by crowding, ties in population order reversed (pymoo
     sorts ascending and reads it backwards). pymoo's _do leaves every design's front ("rank")
     and crowding set; only its unstable sort of the last front is done again here."""
