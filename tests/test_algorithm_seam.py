@@ -167,7 +167,12 @@ def test_the_surrogate_is_replayed_too():
 @pytest.mark.parametrize("name", ["nsga2", "moead", pytest.param("surrogate", marks=pytest.mark.slow)])
 def test_designs_whose_objectives_are_not_finite_count_as_failed(name):
     problem = get_problem("zdt1", n_var=6)
-    broken = lambda x: x[1] < 0.3  # noqa: E731
+    broken = lambda x: x[1] < 0.3  # noqa: E731  # where ZDT1's front is (x1 = 0): the GAs must keep out
+    if name == "surrogate":
+        # it learns nothing from a failed design, so with the failures over its front a whole
+        # batch of 4 could fail, which ends a run as designed (AllDesignsFailed): it did for 5 seeds
+        # of 8 here, the luck of each CPU's last bits. A band off the front: 2 of its 8 Sobol designs
+        broken = lambda x: 0.25 <= x[1] < 0.5  # noqa: E731
     settings = settings_for(name) if name != "surrogate" else \
         Settings(algorithm=name, max_evaluations=16, initial_designs=8, batch_size=4, seed=1)
     store = FakeStore()
