@@ -20,6 +20,7 @@ import numpy as np
 
 from cosim_opt.optimisers.pareto import succeeded
 from cosim_opt.optimisers.protocol import Known
+from cosim_opt.optimisers.recorded import nearest
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import Study
 
@@ -117,8 +118,6 @@ class PymooAlgorithm:
         stored ones are what the run went on from. Their rank and crowding are set: the
         survival set them on every design of the fronts it looked at."""
         from pymoo.core.population import Population
-
-        from cosim_opt.optimisers.recorded import nearest
         told = np.array([individual.X for individual in self._candidates], dtype=float)
         chosen = [nearest(told, x) for x in np.asarray(X, dtype=float)]
         if any(j is None for j in chosen):
