@@ -4,6 +4,7 @@ with an in-memory store and runner (no FMU): every algorithm of the table runs a
 seed when that state cannot be read; the stopping rules; non-finite objectives."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -22,6 +23,7 @@ from cosim_opt.optimisers.algorithms import ALGORITHMS, problems_with
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.pareto import non_dominated
 from cosim_opt.optimisers.settings import Settings
+from cosim_opt.optimisers.ties import order_ties
 from fakes import FakeRunner, FakeStore, Killed, killed_after
 from cosim_opt.problem.records import Evaluation, Generation
 from cosim_opt.problem.objectives import Constraint, Objective
@@ -41,13 +43,16 @@ def study_of(problem: Problem) -> Study:
 
 
 def pymoo_reference(problem: Problem, settings: Settings) -> np.ndarray:
-    """The final population of pymoo's own minimize: the table's algorithm, same operators and seed."""
+    """The final population of pymoo's own run (as minimize runs it): the table's algorithm, same
+    operators and seed, its ties ordered stably as every run's are (optimisers.ties)."""
     info = ALGORITHMS[settings.algorithm]
     operators = dict(pop_size=settings.pop_size, crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
     ref_dirs = algorithms.reference_directions(problem.n_obj, settings) if info.reference_directions else None
-    result = minimize(problem, info.build(ref_dirs, operators), ("n_gen", settings.generations), seed=settings.seed)
-    return result.pop.get("X")
+    algorithm = copy.deepcopy(info.build(ref_dirs, operators))  # as minimize copies: defaults are shared
+    algorithm.setup(problem, termination=("n_gen", settings.generations), seed=settings.seed)
+    order_ties(algorithm, stable=True)
+    return algorithm.run().pop.get("X")
 
 
 def problem_for(name: str) -> Problem:
@@ -162,7 +167,12 @@ def test_the_surrogate_is_replayed_too():
 @pytest.mark.parametrize("name", ["nsga2", "moead", pytest.param("surrogate", marks=pytest.mark.slow)])
 def test_designs_whose_objectives_are_not_finite_count_as_failed(name):
     problem = get_problem("zdt1", n_var=6)
-    broken = lambda x: x[1] < 0.3  # noqa: E731
+    broken = lambda x: x[1] < 0.3  # noqa: E731  # where ZDT1's front is (x1 = 0): the GAs must keep out
+    if name == "surrogate":
+        # it learns nothing from a failed design, so with the failures over its front a whole
+        # batch of 4 could fail, which ends a run as designed (AllDesignsFailed): it did for 5 seeds
+        # of 8 here, the luck of each CPU's last bits. A band off the front: 2 of its 8 Sobol designs
+        broken = lambda x: 0.25 <= x[1] < 0.5  # noqa: E731
     settings = settings_for(name) if name != "surrogate" else \
         Settings(algorithm=name, max_evaluations=16, initial_designs=8, batch_size=4, seed=1)
     store = FakeStore()

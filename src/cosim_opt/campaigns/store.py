@@ -13,7 +13,6 @@ import math
 import os
 import sqlite3
 import time
-import zlib
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,6 +20,7 @@ import numpy as np
 
 from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
 from cosim_opt.campaigns.proposals import Proposals, Statements
+from cosim_opt.campaigns.responses import Responses
 from cosim_opt.campaigns.samples import SampleRecords
 from cosim_opt.campaigns.schema import SCHEMA_VERSION, create_tables, migrate
 from cosim_opt.errors import CosimOptError
@@ -76,6 +76,7 @@ class RunStore:
             raise CosimOptError(f"{self.run_dir} is not a cosim-opt run directory (no {DATABASE})")
         self.writable = create or write
         self.proposal_records = Proposals(self._read, self._write, path)
+        self.response_records = Responses(self._read, self._write)
         self.samples = SampleRecords(self._read, self._write, path)
         try:
             self.db = self._connect()
@@ -185,6 +186,12 @@ class RunStore:
     def set_hv_scale(self, scale: np.ndarray) -> None:
         self.set_meta(hv_scale=np.asarray(scale, dtype=float).tolist())
 
+    def stable_ties_from(self) -> int | None:
+        return self.meta().stable_ties_from
+
+    def set_stable_ties_from(self, generation: int) -> None:
+        self.set_meta(stable_ties_from=generation)
+
     def mark_running(self) -> None:
         self.set_meta(state="running", heartbeat=time.time())
 
@@ -272,6 +279,12 @@ class RunStore:
             *(state if algorithm is not None else []),
             *[("INSERT OR REPLACE INTO meta VALUES (?, ?)", row) for row in heartbeat]])
 
+    def population_of(self, generation: int) -> np.ndarray:
+        """The members kept after that generation (rows, in order; a run that keeps none: no rows)."""
+        keys = [key for (key,) in self._read("SELECT x_key FROM population WHERE generation = ? ORDER BY position",
+                                             (generation,))]
+        return np.array([np.frombuffer(bytes.fromhex(key), dtype="<f8") for key in keys]).reshape(len(keys), -1)
+
     def last_algorithm(self) -> tuple[int, bytes] | None:
         """(generation, the optimiser's state after it) of the last state saved."""
         rows = self._read("SELECT generation, state FROM optimiser ORDER BY generation DESC LIMIT 1")
@@ -291,46 +304,16 @@ class RunStore:
     def generation_count(self) -> int:
         return int(self._read("SELECT COUNT(*) FROM generations")[0][0])
 
-    # -- time responses ----------------------------------------------------------------
+    # -- time responses (campaigns.responses) ---------------------------------------------
     def add_responses(self, x: np.ndarray, responses: dict[str, np.ndarray],
                       outputs: dict[str, list[str]]) -> None:
-        """Design x's time responses: load case -> one row of samples per name in outputs[case]."""
-        key = design_key(x)
-        self._write(lambda: [
-            ("INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?)",
-             (key, case, json.dumps(outputs[case]), zlib.compress(np.asarray(rows, "<f8").tobytes(), 6)))
-            for case, rows in responses.items()])
+        self.response_records.add(design_key(x), responses, outputs)
 
     def responses(self, X: np.ndarray, outputs: dict[str, list[str]]) -> dict[int, dict[str, np.ndarray]]:
-        """Row index of X -> its stored time responses in every load case of outputs (a design
-        that lacks one, or holds other outputs or a damaged cell, is not found: simulate it again)."""
-        keys = [design_key(x) for x in X]
-        rows: dict[tuple[str, str], tuple[str, bytes]] = {}
-        wanted = list(dict.fromkeys(keys))
-        for start in range(0, len(wanted), 500):
-            chunk = wanted[start:start + 500]
-            for key, case, names, blob in self._read(
-                    f"SELECT x_key, load_case, outputs, samples FROM responses "
-                    f"WHERE x_key IN ({','.join('?' * len(chunk))})", chunk):
-                rows[(key, case)] = (names, blob)
-        found = {}
-        for i, key in enumerate(keys):
-            design = {}
-            for case, names in outputs.items():
-                samples = _samples(rows.get((key, case)), names)
-                if samples is None:
-                    break
-                design[case] = samples
-            else:
-                found[i] = design
-        return found
+        return self.response_records.of([design_key(x) for x in X], outputs)
 
     def keep_responses(self, X: np.ndarray) -> None:
-        """Drop the time responses of every design but X's (the front has moved on): the table
-        holds one front's."""
-        keys = [design_key(x) for x in X]
-        self._write(lambda: [(f"DELETE FROM responses WHERE x_key NOT IN ({','.join('?' * len(keys))})",
-                              keys)])
+        self.response_records.keep([design_key(x) for x in X])
 
     # -- the asynchronous surrogate's proposals ---------------------------------------------
     def add_proposal(self, proposal: Proposal, state: bytes | None) -> None:
@@ -348,21 +331,6 @@ _EVALUATION = ("id, x, f, g, c, cases, status, error, seconds, worker, f_se, c_s
 _INSERT_EVALUATION = ("INSERT INTO evaluations (generation, x_key, x, f, g, c, cases, fmi_function, fmi_status, "
                       "fmi_time, fmi_log, status, error, seconds, worker, finished_at, f_se, c_se) "
                       f"VALUES ({', '.join('?' * 18)})")
-
-
-def _samples(row: tuple[str, bytes] | None, names: list[str]) -> np.ndarray | None:
-    """One stored response's samples (rows: names), None if absent, of other outputs or damaged."""
-    if row is None or row[0] != json.dumps(names):
-        return None
-    try:
-        values = np.frombuffer(zlib.decompress(row[1]), dtype="<f8")
-    except (zlib.error, TypeError, ValueError):
-        return None
-    if not names:
-        return np.zeros((0, 0)) if values.size == 0 else None
-    if values.size % len(names):
-        return None
-    return values.reshape(len(names), -1).astype(float)
 
 
 def _reason(error: str, log: list[str]) -> str:

@@ -20,6 +20,7 @@ import numpy as np
 
 from cosim_opt.optimisers.pareto import succeeded
 from cosim_opt.optimisers.protocol import Known
+from cosim_opt.optimisers.recorded import nearest
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import Study
 
@@ -74,6 +75,13 @@ class PymooAlgorithm:
     def __init__(self, algorithm: Any, n_objectives: int, n_constraints: int):
         self.algorithm, self.n_objectives, self.n_constraints = algorithm, n_objectives, n_constraints
         self._asked: Any = None
+        self._candidates: Any = None  # the last tell's members and offspring, for take_members
+
+    def order_ties(self, stable: bool) -> None:
+        """Order tied designs by stable sorts from now on (the same on every CPU: ties.py), or
+        as pymoo does (a run stored before the tie order was recorded)."""
+        from cosim_opt.optimisers.ties import order_ties
+        order_ties(self.algorithm, stable)
 
     def ask(self, limit: int | None = None) -> np.ndarray:
         """The next generation's designs; none when it would pass `limit` (a budget is not split)."""
@@ -95,14 +103,38 @@ class PymooAlgorithm:
         if not np.array_equal(stored, self._asked.get("X")):  # a replay on another CPU (recorded.py)
             self._asked.set("X", stored)
         PymooEvaluator().eval(static, self._asked)
+        from pymoo.core.population import Population
+        self._candidates = self._asked if self.algorithm.pop is None else \
+            Population.merge(self.algorithm.pop, self._asked)
         self.algorithm.tell(infills=self._asked)
         self._asked = None
+
+    def take_members(self, X: np.ndarray) -> bool:
+        """After a replayed tell: make the members the run stored for that generation (rows, in
+        their order) its own, from the members and offspring it was told of (each the nearest
+        within REPLAY_RTOL, as a replay finds designs: recorded.py); False when one of them is
+        neither (the replay went elsewhere). Another CPU's survival, ordering ties as pymoo
+        does, may keep others of equally crowded designs, or the same in another order; the
+        stored ones are what the run went on from. Their rank and crowding are set: the
+        survival set them on every design of the fronts it looked at."""
+        from pymoo.core.population import Population
+        told = np.array([individual.X for individual in self._candidates], dtype=float)
+        chosen = [nearest(told, x) for x in np.asarray(X, dtype=float)]
+        if any(j is None for j in chosen):
+            return False
+        # one design twice is one individual twice (MOEA/D puts an offspring in every
+        # neighbourhood it improves)
+        self.algorithm.pop = Population.create(*(self._candidates[j] for j in chosen))
+        return True
 
     def members(self, known: Known) -> list[Evaluation]:
         """The population (every member of it is in the store by now)."""
         X = self.algorithm.pop.get("X")
         found = known(X)
         return [found[i] for i in range(len(X))]
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_candidates": None}  # a replay's only, never part of a saved state
 
     def state(self) -> bytes:
         buffer = io.BytesIO()

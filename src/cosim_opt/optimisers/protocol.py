@@ -49,6 +49,11 @@ class Algorithm(Protocol):
         """After it was restored from its state: every evaluation told before (the store's)."""
         ...
 
+    def order_ties(self, stable: bool) -> None:
+        """Whether it orders tied designs by stable sorts from now on, the same on every CPU
+        (optimisers.ties), or as pymoo does (a run stored before the order was recorded)."""
+        ...
+
 
 class Store(Protocol):
     """What the loop needs of the run store (campaigns.store.RunStore), and nothing more."""
@@ -81,6 +86,18 @@ class Store(Protocol):
         ...
 
     def set_hv_scale(self, scale: np.ndarray) -> None:
+        ...
+
+    def population_of(self, generation: int) -> np.ndarray:
+        """The members kept after that generation (rows, in the algorithm's order; none stored: no rows)."""
+        ...
+
+    def stable_ties_from(self) -> int | None:
+        """The first generation whose survival ordered tied designs stably (optimisers.ties);
+        None: a run stored before that was recorded, made by pymoo's own order."""
+        ...
+
+    def set_stable_ties_from(self, generation: int) -> None:
         ...
 
 
