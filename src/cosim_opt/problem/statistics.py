@@ -19,6 +19,7 @@ The bad side of an objective is its sense's; of a constraint with one bound, bey
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -85,8 +86,16 @@ def standard_error(values: np.ndarray, item: Item) -> float:
     if name == "mean_plus_std":
         k = DEFAULT_K if item.k is None else item.k
         return s * math.sqrt(1.0 / n + k * k / (2.0 * (n - 1)))
+    return float(np.std(_statistic(v[bootstrap_resamples(n)], item), ddof=1))
+
+
+@functools.cache
+def bootstrap_resamples(n: int) -> np.ndarray:
+    """The bootstrap's resamples of n values (a row of indices each): drawn once per n, as
+    every design and statistic draws them alike (default_rng(BOOTSTRAP_SEED))."""
     resamples = np.random.default_rng(BOOTSTRAP_SEED).integers(0, n, size=(BOOTSTRAP_RESAMPLES, n))
-    return float(np.std(_statistic(v[resamples], item), ddof=1))
+    resamples.flags.writeable = False
+    return resamples
 
 
 def outside(values: np.ndarray, constraint: Constraint) -> np.ndarray:
@@ -106,11 +115,18 @@ def wilson_error(p: float, n: int) -> float:
     return math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / (1.0 + z2 / n)
 
 
-def _value_and_error(values: np.ndarray, item: Item) -> tuple[float, float]:
+def _value(values: np.ndarray, item: Item) -> float:
+    """The item's statistic, a chance constraint's the share of samples outside its bounds."""
     if isinstance(item, Constraint) and item.statistic == PROBABILITY:
-        p = float(outside(values, item).mean())
-        return p, wilson_error(p, len(values))
-    return statistic(values, item), standard_error(values, item)
+        return float(outside(values, item).mean())
+    return statistic(values, item)
+
+
+def _value_and_error(values: np.ndarray, item: Item) -> tuple[float, float]:
+    value = _value(values, item)
+    if isinstance(item, Constraint) and item.statistic == PROBABILITY:
+        return value, wilson_error(value, len(values))
+    return value, standard_error(values, item)
 
 
 def violation(constraint: Constraint, value: float) -> float:
@@ -140,7 +156,8 @@ def summarise(study: Study, x: np.ndarray, samples: Sequence[Evaluation]) -> Eva
         if study.constraints else ((), ())
     g = [violation(k, value) for k, value in zip(study.constraints, c)]
     items: dict[str, Item] = {**{o.name: o for o in study.objectives}, **{k.name: k for k in study.constraints}}
-    cases = {case: {name: _value_and_error(np.array([e.cases[case][name] for e in samples]), items[name])[0]
+    # a load case's values are the statistics alone: their errors (a bootstrap each) are not reported
+    cases = {case: {name: _value(np.array([e.cases[case][name] for e in samples]), items[name])
                     for name in values if name in items}
              for case, values in samples[0].cases.items()}
     return Evaluation(np.array(x, dtype=float), np.array(f, dtype=float), "ok", None, seconds, worker,
