@@ -112,11 +112,13 @@ class _Gathering:
     def add(self, X: np.ndarray) -> list[np.ndarray]:
         """Take designs (numbered on from those before); the rows their samples still need."""
         n, first = self.runner.samples, len(self.designs)
-        known = self.runner.journal.known_samples(X, n)
+        known: dict[int, dict[int, Evaluation]] = {}  # by design: a resumed generation's are many
+        for (j, s), e in self.runner.journal.known_samples(X, n).items():
+            known.setdefault(j, {})[s] = e
         rows = []
         for i, x in enumerate(X):
             self.designs.append(x)
-            self.found.append({s: e for (j, s), e in known.items() if j == i})
+            self.found.append(known.get(i, {}))
             missing = [s for s in range(n) if s not in self.found[-1]]
             self.sent += [(first + i, s) for s in missing]
             rows += [np.append(x, float(s)) for s in missing]
