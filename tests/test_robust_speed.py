@@ -157,3 +157,19 @@ def test_a_worlds_input_series_is_built_once_for_every_design_when_nothing_moves
     monkeypatch.setattr(signals, "fmu_inputs", lambda *a, **k: built.append(1) or real(*a, **k))
     evaluations(s, [[0.1], [0.5], [0.9]])
     assert len(built) == 1  # the mass and the tyres scatter; the road under the wheels does not
+
+
+def test_a_samples_evaluation_is_the_plain_simulation_of_its_worlds_parameters_recorded_under_its_row():
+    s = study()
+    evaluator = Evaluator(s, FakeModel(VARIABLES, law))
+    x = np.array([0.4])
+    for sample in (0, 7, SAMPLES - 1):
+        row = np.append(x, float(sample))
+        e = evaluator.evaluate(row, "w")
+        plain = evaluator.evaluate(x, "w", evaluator.sample_parameters(x, sample))
+        assert e.x.tolist() == row.tolist() and plain.x.tolist() == x.tolist() and e.x is not row
+        assert (e.f.tolist(), e.c.tolist(), e.g.tolist(), e.cases) == (plain.f.tolist(), plain.c.tolist(),
+                                                                       plain.g.tolist(), plain.cases)
+    failing = Evaluator(s, FakeModel(VARIABLES, lambda t, p, o: np.full((len(t), len(o)), np.inf)))
+    failed = failing.evaluate(np.append(x, 3.0))
+    assert not failed.ok and failed.x.tolist() == [0.4, 3.0]

@@ -2,7 +2,6 @@
 case -> objectives (aggregated over their load cases) and constraints."""
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -297,27 +296,27 @@ class Evaluator:
         row = np.array(x, dtype=float)
         x, self._sample = split_row(self.study.robust, len(self.study.design_variables), row)
         try:
-            evaluation = self._evaluate(x, worker, fixed, keep_responses)
+            return self._evaluate(x, worker, fixed, keep_responses, row)
         finally:
             self._sample = None
-        return evaluation if len(row) == len(x) else dataclasses.replace(evaluation, x=row)
 
-    def _evaluate(self, x: np.ndarray, worker: str, fixed: dict[str, float] | None, keep_responses: bool
-                  ) -> Evaluation:
+    def _evaluate(self, x: np.ndarray, worker: str, fixed: dict[str, float] | None, keep_responses: bool,
+                  row: np.ndarray) -> Evaluation:
+        """Design x's Evaluation, its x `row` (a copy of x, or a robust study's [x..., s]: made
+        with it rather than replaced after, a sample's Evaluation being a robust design's unit of work)."""
         t0 = time.perf_counter()
         try:
             kept: dict[str, np.ndarray] | None = {} if keep_responses else None
             cases = self.case_values(x, fixed, kept)
             f, c, g = combine(self.study, cases, self.design_values(x, fixed) if self._derived else None)
-            return Evaluation(np.array(x, dtype=float), f, "ok", None, time.perf_counter() - t0, worker, g, c, cases,
-                              responses=kept)
+            return Evaluation(row, f, "ok", None, time.perf_counter() - t0, worker, g, c, cases, responses=kept)
         except SimulationError as e:
             error, fmi = str(e), FmiFailure(e.function, e.status, e.time_s, tuple(e.log))
         except CosimOptError as e:
             error, fmi = str(e), None
         except Exception as e:  # an FMU's own crash must not end the run
             error, fmi = f"{type(e).__name__}: {e}", None
-        return Evaluation.failure(x, len(self.study.objectives), len(self.study.constraints), "failed", error,
+        return Evaluation.failure(row, len(self.study.objectives), len(self.study.constraints), "failed", error,
                                   time.perf_counter() - t0, worker, fmi)
 
     def objectives(self, x: np.ndarray | None) -> np.ndarray:
