@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import dataclasses
+import json
 import statistics
 import sys
 import tempfile
@@ -159,8 +159,10 @@ def one_run(study: Study, fmu: Path, out: Path, settings: Settings, workers: int
     store.close()
     simulating = sum(e.seconds for _, _, e in samples)
     optimising = outcome.result.seconds
-    return {"wall": wall, "optimising": optimising, "designs": designs, "simulations": len(samples),
-            "per_s": len(samples) / optimising, "inside": simulating / (workers * optimising),
+    reporting = json.loads((outcome.run_dir / "provenance.json").read_text())["seconds_reporting"]
+    return {"wall": wall, "optimising": optimising, "reporting": reporting, "designs": designs,
+            "simulations": len(samples),
+            "per_s": len(samples) / optimising, "inside": simulating / (workers * optimising), "inside_wall": simulating / (workers * wall),
             "front": len(outcome.result.front)}
 
 
@@ -180,15 +182,17 @@ def runs(fmu: Path, folder: Path, args: Any) -> None:
                   flush=True)
     print(f"\n2. examples/robust.toml (32 worlds a design, ISO 8608 class C) on {args.workers} workers, "
           f"median of {args.runs} runs:")
-    print("| run | designs (simulations) | wall of the run, reports included | optimisation | simulations/s "
-          "| workers' time inside simulations |")
-    print("|---|---|---|---|---|---|")
+    print("| run | designs (simulations) | wall of the run | optimisation | report | simulations/s "
+          "| workers' time inside simulations: of the optimisation, of the wall |")
+    print("|---|---|---|---|---|---|---|")
     for name, rs in results.items():
         def med(key: str) -> float:
             return statistics.median(r[key] for r in rs)
         print(f"| {name} | {med('designs'):.0f} ({med('simulations'):.0f}) | {med('wall'):.1f} s "
               f"({min(r['wall'] for r in rs):.1f}-{max(r['wall'] for r in rs):.1f}) | {med('optimising'):.1f} s | "
-              f"{med('per_s'):.0f} | {med('inside'):.0%} |")
+              f"{med('reporting'):.1f} s | {med('per_s'):.1f} | {med('inside'):.0%}, {med('inside_wall'):.0%} |")
+    print("simulations/s: those of the optimisation (the reference design's 32 worlds included) over its time; "
+          "inside: the simulations' own seconds over workers x the optimisation's time")
 
 
 def main() -> None:
