@@ -16,11 +16,12 @@ paper-scale run on worker processes.
    simulations); (a) <= 0.211 s, a tenth of the peer's.
 2. examples/robust.toml (ISO 8608 class C, a fresh road per world, mass +-12 %, tyres +-5 %,
    32 worlds, eight statistics and a chance constraint) run end to end on worker processes,
-   NSGA-II (population 40, 10 generations: 400 designs) and the surrogate (60 designs): wall
+   NSGA-II (population 20, 5 generations: 100 designs) and the surrogate (40 designs), a budget
+   that fits in a few minutes each on a loaded 2-core machine: wall
    time, simulations a second, and the share of the workers' time inside the simulations.
 
-    python benchmarks/bench_robust.py [--repeats 15] [--runs 3] [--workers 2] [--pop 40]
-                                      [--generations 10] [--surrogate 60] [--no-runs]
+    python benchmarks/bench_robust.py [--repeats 20] [--runs 3] [--workers 2] [--pop 20]
+                                      [--generations 5] [--surrogate 40] [--no-runs]
 """
 from __future__ import annotations
 
@@ -197,12 +198,12 @@ def runs(fmu: Path, folder: Path, args: Any) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--pop", type=int, default=40)
-    parser.add_argument("--generations", type=int, default=10)
-    parser.add_argument("--surrogate", type=int, default=60)
+    parser.add_argument("--pop", type=int, default=20)
+    parser.add_argument("--generations", type=int, default=5)
+    parser.add_argument("--surrogate", type=int, default=40)
     parser.add_argument("--no-runs", action="store_true", help="part 1 only")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
