@@ -40,13 +40,13 @@ class SampleRecords:
     def __init__(self, read: Read, write: Write, path: Path) -> None:
         self.read, self.write, self.path = read, write, path
 
-    def add_sample(self, e: Evaluation) -> None:
-        x, sample = e.x[:-1], int(e.x[-1])
+    def add_samples(self, evaluations: list[Evaluation]) -> None:
+        """Samples' Evaluations (each x the row [x..., s]), in one transaction."""
         self.write(lambda: [(
             "INSERT OR REPLACE INTO samples (x_key, sample, status, error, seconds, worker, f, g, c, cases, "
             "finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (design_key(x), sample, e.status, e.error, e.seconds, e.worker, _json(e.f), _json(e.g), _json(e.c),
-             json.dumps(e.cases) if e.cases else None, time.time()))])
+            (design_key(e.x[:-1]), int(e.x[-1]), e.status, e.error, e.seconds, e.worker, _json(e.f), _json(e.g),
+             _json(e.c), json.dumps(e.cases) if e.cases else None, time.time())) for e in evaluations])
 
     def known_samples(self, X: np.ndarray, samples: int) -> dict[tuple[int, int], Evaluation]:
         """(row of X, sample) -> the sample's stored Evaluation, for the samples < `samples` stored."""

@@ -132,8 +132,8 @@ class Arrivals:
     MOST = 500
     WITHIN_S = 0.1
 
-    def __init__(self, journal: EvaluationJournal, generation: int) -> None:
-        self.journal, self.generation = journal, generation
+    def __init__(self, write: Callable[[list[Evaluation]], None]) -> None:
+        self.write = write  # one group, in one transaction
         self.waiting: list[Evaluation] = []
         self._since: float | None = time.monotonic()  # None: the runner has settled since
 
@@ -154,7 +154,7 @@ class Arrivals:
     def _commit(self) -> None:
         if self.waiting:
             group, self.waiting = self.waiting, []  # not written twice if the write fails
-            self.journal.add_evaluations(self.generation, group)
+            self.write(group)
 
 
 def evaluate_missing(journal: EvaluationJournal, runner: Runner, X: np.ndarray,
@@ -166,7 +166,7 @@ def evaluate_missing(journal: EvaluationJournal, runner: Runner, X: np.ndarray,
     for i, e in journal.known(X).items():
         evaluations[i] = e
     missing = [i for i, e in enumerate(evaluations) if e is None]
-    arrivals = Arrivals(journal, generation)
+    arrivals = Arrivals(lambda group: journal.add_evaluations(generation, group))
 
     def on_result(j: int, e: Evaluation) -> None:
         evaluations[missing[j]] = e

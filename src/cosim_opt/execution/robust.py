@@ -20,8 +20,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cosim_opt.execution.protocol import DesignResponses, OnResponses, OnResult, Propose, Runner, Settle, \
-    simulated_responses
+from cosim_opt.execution.protocol import Arrivals, DesignResponses, OnResponses, OnResult, Propose, Runner, \
+    Settle, simulated_responses
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.statistics import BAND, response_band, summarise
@@ -37,8 +37,8 @@ class SamplesJournal(Protocol):
         """(row of X, sample) -> the sample's stored Evaluation (its x the row [x..., s])."""
         ...
 
-    def add_sample(self, evaluation: Evaluation) -> None:
-        """One sample's Evaluation, its x the row [x..., s]."""
+    def add_samples(self, evaluations: list[Evaluation]) -> None:
+        """Samples' Evaluations (each x the row [x..., s]), in one transaction."""
         ...
 
 
@@ -53,8 +53,9 @@ class MemorySamples:
         return {(j // samples, j % samples): self.rows[row.tobytes()] for j, row in enumerate(rows)
                 if row.tobytes() in self.rows}
 
-    def add_sample(self, evaluation: Evaluation) -> None:
-        self.rows[np.asarray(evaluation.x, dtype=float).tobytes()] = evaluation
+    def add_samples(self, evaluations: list[Evaluation]) -> None:
+        for e in evaluations:
+            self.rows[np.asarray(e.x, dtype=float).tobytes()] = e
 
 
 class RobustRunner:
@@ -78,16 +79,19 @@ class RobustRunner:
         return self.inner.loop_info
 
     def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:
-        gather = _Gathering(self, on_result)
+        gather = _Gathering(self, on_result, settle)
         rows = gather.add(np.asarray(X, dtype=float))
-        if rows:
-            self.inner.evaluate(np.array(rows), gather.arrived, settle)
+        try:
+            if rows:
+                self.inner.evaluate(np.array(rows), gather.arrived, gather.settle)
+        finally:
+            gather.arrivals.settle()
 
     def _stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False,
                 settle: Settle | None = None) -> None:
         """Designs as `propose` gives them, their samples streamed to the inner runner (no
         responses kept: a robust design's responses are the report's nominal simulation)."""
-        gather = _Gathering(self, on_result)
+        gather = _Gathering(self, on_result, settle)
         queue: list[np.ndarray] = []
 
         def more(room: int) -> np.ndarray:
@@ -100,10 +104,13 @@ class RobustRunner:
             return np.array(rows) if rows else np.empty((0, len(self.study.design_variables) + 1))
 
         own = getattr(self.inner, "stream")
-        if settle is None:  # as protocol.stream: a streaming runner written without settle still streams
-            own(more, gather.arrived, False)
-        else:
-            own(more, gather.arrived, False, settle)
+        try:
+            if settle is None:  # as protocol.stream: a streaming runner written without settle still streams
+                own(more, gather.arrived, False)
+            else:
+                own(more, gather.arrived, False, gather.settle)
+        finally:
+            gather.arrivals.settle()
 
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         """Each design's band over its samples (see the module's docstring), None if a sample fails."""
@@ -131,10 +138,14 @@ class RobustRunner:
 
 
 class _Gathering:
-    """The samples of the designs given so far, until each design's are all in."""
+    """The samples of the designs given so far, until each design's are all in. The samples that
+    arrive go to the journal in groups (protocol.Arrivals: committed before the runner blocks,
+    before a design they complete is told, and at the end), so a kill loses none that had
+    arrived, and a design is never stored without its samples."""
 
-    def __init__(self, runner: RobustRunner, on_result: OnResult) -> None:
-        self.runner, self.on_result = runner, on_result
+    def __init__(self, runner: RobustRunner, on_result: OnResult, settle: Settle | None = None) -> None:
+        self.runner, self.on_result, self.outer_settle = runner, on_result, settle
+        self.arrivals = Arrivals(runner.journal.add_samples)
         self.designs: list[np.ndarray] = []
         self.found: list[dict[int, Evaluation]] = []
         self.sent: list[tuple[int, int]] = []  # (design, sample) of each row sent to the inner runner
@@ -156,9 +167,15 @@ class _Gathering:
             self._told_if_complete(i)
         return rows
 
+    def settle(self) -> None:
+        """The inner runner is about to block: the samples that arrived first, then the designs."""
+        self.arrivals.settle()
+        if self.outer_settle is not None:
+            self.outer_settle()
+
     def arrived(self, j: int, evaluation: Evaluation) -> None:
         design, sample = self.sent[j]
-        self.runner.journal.add_sample(evaluation)
+        self.arrivals.add(evaluation)
         self.runner.simulated += 1
         self.found[design][sample] = evaluation
         self._told_if_complete(design)
@@ -166,6 +183,7 @@ class _Gathering:
     def _told_if_complete(self, i: int) -> None:
         n = self.runner.samples
         if len(self.found[i]) == n:
+            self.arrivals.settle()  # its samples stored before the design can be
             evaluations = [self.found[i][s] for s in range(n)]
             self.found[i] = {}  # told once; its samples are in the journal
             self.on_result(i, summarise(self.runner.study, self.designs[i], evaluations))
@@ -190,7 +208,7 @@ def sampled(evaluator: Evaluator, x: np.ndarray, fixed: dict[str, float] | None 
         if e is None:
             e = evaluator.evaluate(np.append(x, float(s)), "main", fixed)
             if journal is not None and keep:
-                journal.add_sample(e)
+                journal.add_samples([e])
         samples.append(e)
     return summarise(study, x, samples), samples
 
