@@ -37,7 +37,7 @@ def main() -> None:
     span = high - low
     print("| objective | NSGA-II extreme | global minimum | gap | minimiser |")
     print("|---|---|---|---|---|")
-    with Evaluator(study, args.fmu) as evaluator:
+    with Evaluator.open(study, args.fmu) as evaluator:
         for i, objective in enumerate(study.objectives):
             letter = chr(ord("A") + i)
             row = next(r for r in rows if letter in r["label"].split(";"))

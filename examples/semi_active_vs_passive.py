@@ -100,7 +100,7 @@ def run_case(case: Case, study: Study, settings: Settings, out: Path, workers: i
         outcome = start(study, case.model, settings, run_dir, workers=workers)
     wall_s = time.perf_counter() - t0 if outcome.result.simulated else None
     history = outcome.result.history
-    with Evaluator(study, case.model) as problem:
+    with Evaluator.open(study, case.model) as problem:
         reference_x = problem.reference_design
         reference_f = problem.evaluate(reference_x).f
     front = outcome.result.front

@@ -69,3 +69,18 @@ def test_no_test_builds_an_evaluator_around_its_constructor():
               for number, line in enumerate(path.read_text().splitlines(), 1)
               if re.search(r"(Evaluator\.__new__|object\.__new__\(Evaluator\))", line)]
     assert not around, around
+
+
+def test_an_evaluator_built_around_a_path_says_to_open_it():
+    with pytest.raises(TypeError, match=r"not the path 'car.fmu'.*Evaluator.open\(study, path\)"):
+        Evaluator(paper_study(), "car.fmu")
+    with pytest.raises(TypeError, match="Evaluator.open"):
+        Evaluator(paper_study(), Path("car.fmu"))
+
+
+def test_the_examples_open_their_evaluators_from_a_path():
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    around = [f"{path.name}:{number}" for path in sorted(examples.glob("*.py"))
+              for number, line in enumerate(path.read_text().splitlines(), 1)
+              if re.search(r"\bEvaluator\((?!study, model)", line)]
+    assert not around, around

@@ -13,8 +13,8 @@ import pytest
 from cosim_opt.execution.robust import MemorySamples, RobustRunner
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
-from tests.fakes import FakeModel, Killed
-from tests.test_robust_design import VARIABLES, analytic, robust_study
+from fakes import FakeModel, Killed
+from test_robust_design import VARIABLES, analytic, robust_study
 
 
 class CountingSamples(MemorySamples):

@@ -103,6 +103,9 @@ class Evaluator:
     the study against it: the way to build one from a file."""
 
     def __init__(self, study: Study, runner: ModelRunner):
+        if isinstance(runner, (str, Path)):  # the constructor took a path before Evaluator.open
+            raise TypeError(f"Evaluator(study, runner) takes an opened model runner, not the path {str(runner)!r}: "
+                            "open an FMU or a system with Evaluator.open(study, path)")
         self.runner = runner
         self.study = study
 
