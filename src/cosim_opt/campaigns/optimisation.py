@@ -21,7 +21,8 @@ from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
 from cosim_opt.execution.termination import resumable
 from cosim_opt.optimisers import asynchronous
-from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, problems_with, proposes_generations
+from cosim_opt.optimisers.algorithms import NAMES as ALGORITHMS, evolves_population, problems_with, \
+    proposes_generations, streams_only
 from cosim_opt.optimisers.loop import Result, optimise, result_set
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.outputs import drawing, export, report
@@ -54,11 +55,13 @@ def check_settings(settings: Settings, study: Study | None = None) -> None:
                         f"choose one of {', '.join(ALGORITHMS)} ([optimiser] algorithm or --algorithm)")
     if settings.max_evaluations is not None and settings.max_evaluations < 1:
         problems.append(f"max_evaluations = {settings.max_evaluations}: must be an integer >= 1")
-    elif proposes_generations(settings.algorithm) and \
+    elif evolves_population(settings.algorithm) and \
             (settings.max_evaluations or settings.pop_size) < settings.pop_size:
         problems.append(f"max_evaluations = {settings.max_evaluations} is less than one generation of "
                         f"{settings.algorithm} ({settings.pop_size} designs): raise it, lower --pop-size, "
                         "or use --algorithm surrogate")
+    if streams_only(settings.algorithm) and settings.confidence:
+        problems.append(f"confidence is the surrogate's: {settings.algorithm} has no model (leave it out)")
     if settings.batch_size is not None and settings.batch_size < 1:
         problems.append(f"batch_size = {settings.batch_size}: must be an integer >= 1")
     if not (settings.confidence >= 0 and np.isfinite(settings.confidence)):

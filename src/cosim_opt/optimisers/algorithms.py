@@ -10,6 +10,9 @@ line's choices, the settings check and the loop read.
   that simulated, so the first successful offspring in its neighbourhood replaces it).
 - surrogate: Gaussian-process models propose each batch (surrogate.py); it handles
   constraints and failed designs itself.
+- nsga2-async: the asynchronous steady-state NSGA-II (steady_state.py), pymoo's operators and
+  survival one offspring at a time, run by the asynchronous driver on every runner; constraints
+  and failed designs as the genetic algorithms.
 
 nsga3, unsga3, rvea and moead need reference directions: pop_size of them, spread by Riesz
 energy (seeded), so their population is pop_size for any number of objectives; rvea and moead
@@ -40,6 +43,7 @@ from cosim_opt.optimisers.pareto import MAX_OBJECTIVES, minimised
 from cosim_opt.optimisers.protocol import Algorithm, Store
 from cosim_opt.optimisers.recorded import Recorded
 from cosim_opt.optimisers.settings import Settings, batch_size_for
+from cosim_opt.optimisers.steady_state import SteadyStateNSGA2
 from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
 from cosim_opt.problem.study import Study
 
@@ -52,6 +56,8 @@ class AlgorithmInfo:
     constraints: bool = True  # handles constraints (else: studies with constraints are refused)
     min_objectives: int = 1
     requires: str | None = None  # a package pymoo needs for it, not installed with cosim-opt
+    discrete: bool = True  # keeps discrete design variables on their grid (else: such studies are refused)
+    streams_only: bool = False  # proposes a design whenever a worker frees, on every runner (asynchronous.py)
 
 
 def _nsga2(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
@@ -108,7 +114,10 @@ ALGORITHMS: dict[str, AlgorithmInfo] = {
     "moead": AlgorithmInfo("MOEA/D, decomposition (no constraints; at least 2 objectives)", _moead,
                            reference_directions=True, constraints=False, min_objectives=2),
     "surrogate": AlgorithmInfo("Gaussian-process models propose each batch, for FMUs costing seconds a "
-                               "simulation", None),
+                               "simulation", None, discrete=False),
+    "nsga2-async": AlgorithmInfo("asynchronous steady-state NSGA-II: an offspring the moment a worker frees, "
+                                 "each result inserted as it arrives (many workers, uneven simulation times)",
+                                 None, streams_only=True),
 }
 NAMES = tuple(ALGORITHMS)
 
@@ -116,6 +125,17 @@ NAMES = tuple(ALGORITHMS)
 def proposes_generations(name: str) -> bool:
     """Whether the algorithm asks whole generations of pop_size (the GAs), not batches."""
     return name in ALGORITHMS and ALGORITHMS[name].build is not None
+
+
+def streams_only(name: str) -> bool:
+    """Whether the algorithm proposes a design at a time whenever a worker frees, on every
+    runner (the asynchronous driver runs it from its first design on)."""
+    return name in ALGORITHMS and ALGORITHMS[name].streams_only
+
+
+def evolves_population(name: str) -> bool:
+    """Whether the algorithm evolves a population of pop_size (a budget below it is refused)."""
+    return proposes_generations(name) or streams_only(name)
 
 
 def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
@@ -132,7 +152,7 @@ def problems_with(settings: Settings, study: Study | None = None) -> list[str]:
         problems.append(f"algorithm = {settings.algorithm!r} handles no constraints and the study has "
                         f"{len(study.constraints)}: choose one that does ({can})")
     discrete = [d.parameter for d in study.design_variables if d.discrete] if study is not None else []
-    if discrete and info.build is None:
+    if discrete and not info.discrete:
         problems.append(f"algorithm = {settings.algorithm!r} models a continuous design box and the study's "
                         f"{', '.join(discrete)} take whole numbers only: choose nsga2 (or another genetic "
                         "algorithm), which keeps every design on their grid")
@@ -159,6 +179,8 @@ def new_algorithm(study: Study, settings: Settings) -> Algorithm:
     problems = problems_with(settings, study)
     if problems:
         raise CosimOptError("; ".join(problems))
+    if info.streams_only:
+        raise TypeError(f"{settings.algorithm} has no ask/tell: the asynchronous driver runs it (new_steady_state)")
     n_obj, n_constr = len(study.objectives), len(study.constraints)
     if info.build is None:
         xl, xu = study.bounds()
@@ -179,6 +201,14 @@ def new_algorithm(study: Study, settings: Settings) -> Algorithm:
     algorithm.setup(pymoo_problem(study, constrained=info.constraints), seed=settings.seed,
                     termination=("n_gen", settings.generations or settings.max_generations))
     return PymooAlgorithm(algorithm, n_obj, n_constr)
+
+
+def new_steady_state(study: Study, settings: Settings) -> SteadyStateNSGA2:
+    """The steady-state NSGA-II (nsga2-async), set up for the study."""
+    problems = problems_with(settings, study)
+    if problems:
+        raise CosimOptError("; ".join(problems))
+    return SteadyStateNSGA2(study, settings)
 
 
 def reference_directions(n_objectives: int, settings: Settings) -> np.ndarray:

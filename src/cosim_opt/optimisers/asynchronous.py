@@ -1,5 +1,8 @@
-"""The asynchronous surrogate: a new design the moment a worker frees, proposed while the
-others simulate, every design in flight believed (surrogate.Surrogate.propose).
+"""The asynchronous algorithms (protocol.Asynchronous): a new design the moment a worker
+frees, proposed while the others simulate, each result told the moment it arrives. Two run
+here: the asynchronous surrogate (every design in flight believed: surrogate.Surrogate.propose)
+and the steady-state NSGA-II (`nsga2-async`: an offspring per free worker, each result
+inserted into the population by non-dominated rank and crowding: steady_state.py).
 
 The runner streams (execution.protocol.stream): whenever it has room it asks for designs;
 local worker processes hold two each (the one simulating and the next), so a worker goes on
@@ -11,15 +14,18 @@ The workers send each evaluation's time responses with it, and those of the desi
 evaluated front are stored as they arrive (the table holds the front's only), so the report
 simulates none of them again.
 
-Every `batch_size` evaluations told make a generation record (the history, the progress line,
-the stopping rules, as the synchronous rounds do); the budget counts the designs in flight.
+Every `record_size` evaluations told (the surrogate's batch_size; the GA's pop_size, a
+generation's worth) make a generation record (the history, the progress line, the stopping
+rules, as the synchronous rounds and the generational loop do) of the front of the
+algorithm's members; the budget counts the designs in flight.
 
 Resume: a proposal depends on when results arrived, so each one is recorded before its designs
 go out (the store's proposals: how many evaluations it had been told, in the order stored,
 which designs were pending, what it proposed), with the optimiser's state after it every few
-seconds. A resume replays the proposals since the last saved state from those records, checks
-that each gives the designs recorded, simulates the designs that were in flight when the run
-stopped, and goes on: the designs of an interrupted and resumed run are those of an
+seconds. A resume replays the proposals since the last saved state from those records, each
+told the results stored before it in their order (and writes the generation records a stop
+left unwritten as it passes them), checks that each gives the designs recorded, simulates the
+designs that were in flight when the run stopped, and goes on: the designs of an interrupted and resumed run are those of an
 uninterrupted run whose results arrived in the same order.
 """
 from __future__ import annotations
@@ -36,10 +42,10 @@ import numpy as np
 from cosim_opt.errors import AllDesignsFailed, CosimOptError
 from cosim_opt.execution.protocol import Runner, stream
 from cosim_opt.optimisers import stopping
-from cosim_opt.optimisers.algorithms import new_algorithm, proposes_generations
+from cosim_opt.optimisers.algorithms import new_algorithm, new_steady_state, proposes_generations, streams_only
 from cosim_opt.optimisers.loop import STATE_EVERY_S, Result, generation_record, result_set
 from cosim_opt.optimisers.pareto import feasible_front, minimised, succeeded
-from cosim_opt.optimisers.protocol import Proposal, ProposalStore
+from cosim_opt.optimisers.protocol import Asynchronous, Proposal, ProposalStore
 from cosim_opt.optimisers.recorded import same_designs
 from cosim_opt.optimisers.settings import Settings, batch_size_for
 from cosim_opt.optimisers.surrogate import Surrogate, model_error
@@ -49,8 +55,11 @@ from cosim_opt.problem.study import Study
 
 
 def applies(settings: Settings, store: ProposalStore) -> bool:
-    """Whether the run goes through this driver: a surrogate run that is new or that this driver
-    began (one the synchronous rounds began, with evaluations but no proposals, stays in rounds)."""
+    """Whether the run goes through this driver: a steady-state NSGA-II run; a surrogate run that
+    is new or that this driver began (one the synchronous rounds began, with evaluations but no
+    proposals, stays in rounds)."""
+    if streams_only(settings.algorithm):
+        return True
     return not proposes_generations(settings.algorithm) and (bool(store.proposals()) or not store.evaluations())
 
 
@@ -77,12 +86,10 @@ class _Driver:
                  on_generation: Callable[[Generation, Settings], None] | None, state_every_s: float,
                  rounds: bool) -> None:
         self.study, self.settings, self.store = study, settings, store
-        self.rounds = rounds  # the runner does not stream: blocking batches of q
+        self.rounds = rounds  # the runner does not stream: blocking batches
         self.on_generation, self.state_every_s = on_generation, state_every_s
-        self.q = settings.batch_size or batch_size_for(1)
+        self.batch = settings.batch_size or batch_size_for(1)  # designs per batch when it does not stream
         self.rule = stopping.rule_for(settings)
-        limits = [settings.max_evaluations or math.inf, (settings.generations or settings.max_generations) * self.q]
-        self.budget = min(limits)  # evaluations in all
         self.history = store.history()
         self.scale = store.hv_scale()
         self.start = time.perf_counter()
@@ -90,56 +97,81 @@ class _Driver:
         self.own = 0.0  # seconds proposing and recording (the rest of the stream is waiting)
         self.simulated = 0
         self.state_saved = -math.inf
-        self.told = minimised(study, store.evaluations())  # in the order they arrived
+        self.stored = minimised(study, store.evaluations())  # in the order they arrived
+        self.told: list[Evaluation] = []  # of those, what the algorithm has been told, then every new one
         self.recorded = self.history[-1].evaluations if self.history else 0
         self.flight: dict[int, np.ndarray] = {}  # the stream's index -> design
         self.given = 0
         self.predicted: dict[bytes, np.ndarray] = {}
         self.outputs = case_outputs(study)
-        self.surrogate, self.resend = self._resumed()
-        while len(self.told) - self.recorded >= self.q:  # stopped between an evaluation and its record
-            self.record(self.recorded + self.q)
+        self.algorithm = self._new()
+        self.q = self.algorithm.record_size  # evaluations per generation record
+        limits = [settings.max_evaluations or math.inf, (settings.generations or settings.max_generations) * self.q]
+        self.budget = min(limits)  # evaluations in all
+        self.front: list[Evaluation] = []  # the feasible front of every evaluation recorded
+        self.resend = self._resumed()
 
     # -- resume ------------------------------------------------------------------------
-    def _new(self) -> Surrogate:
+    def _new(self) -> Asynchronous:
+        """The settings' algorithm from its seed: the steady-state NSGA-II, or the surrogate."""
+        if streams_only(self.settings.algorithm):
+            return new_steady_state(self.study, self.settings)
         algorithm = new_algorithm(self.study, self.settings)
         if not isinstance(algorithm, Surrogate):
-            raise TypeError(f"the asynchronous driver runs the surrogate, not {self.settings.algorithm}")
+            raise TypeError(f"the asynchronous driver runs no {self.settings.algorithm}")
         return algorithm
 
-    def _resumed(self) -> tuple[Surrogate, list[np.ndarray]]:
-        """The surrogate after the last recorded proposal (its saved state, the proposals since
-        replayed), and the designs proposed that the store does not hold (in flight when it stopped)."""
+    def _resumed(self) -> list[np.ndarray]:
+        """Bring the algorithm to where the stored run stopped: its saved state, the proposals
+        since replayed from their records, each told the results stored before it (and the
+        generation records a stop left unwritten written); and the designs proposed that the
+        store does not hold (in flight when it stopped), to be simulated first."""
         proposals = self.store.proposals()
-        surrogate, after, how = self._new(), 0, "from its seed"
+        after, how = 0, "from its seed"
         saved = self.store.last_proposal_state()
         if saved is not None:
             try:
                 restored = pickle.loads(saved[1])
-                if isinstance(restored, Surrogate):
-                    surrogate, after, how = restored, saved[0], f"from its state saved after proposal {saved[0]}"
+                if type(restored) is type(self.algorithm):
+                    told = next(p.told for p in proposals if p.number == saved[0])
+                    self.algorithm, after = restored, saved[0]
+                    how = f"from its state saved after proposal {after}"
+                    self.told = self.stored[:told]
+                    self.algorithm.resumed(self.told)
             except Exception:
-                pass  # another cosim-opt or scikit-learn wrote it: replayed from the seed
+                pass  # another cosim-opt, pymoo or scikit-learn wrote it: replayed from the seed
+        recorded = self.stored[:self.recorded]
+        self.front = [recorded[i] for i in feasible_front(recorded)]
         for p in proposals:
             if p.number <= after:
                 continue
-            surrogate.evaluations = self.told[:p.told]
-            X, predicted = surrogate.propose(len(p.designs), p.pending)
+            self._tell_stored(p.told)
+            X, predicted = self.algorithm.propose(len(p.designs), p.pending)
             if not same_designs(X, p.designs):  # to within a few ulps: recorded there, replayed here
                 raise CosimOptError(
-                    f"replaying the surrogate {how} proposes other designs than proposal {p.number} recorded "
-                    "(further off than the last bits another CPU changes: its models fit otherwise here), so the "
-                    "run cannot continue as it began: resume it on the machine and with the cosim-opt, "
-                    "scikit-learn and pymoo versions it was started with, or start a new run")
+                    f"replaying {self.settings.algorithm} {how} proposes other designs than proposal {p.number} "
+                    "recorded (further off than the last bits another CPU changes), so the run cannot continue "
+                    "as it began: resume it on the machine and with the cosim-opt, pymoo and scikit-learn "
+                    "versions it was started with, or start a new run")
             self._remember(p.designs, predicted)
-        surrogate.evaluations = self.told
-        stored = {_key(e.x) for e in self.told}
-        resend = [x for p in proposals for x in p.designs if _key(x) not in stored]
-        return surrogate, resend
+        self._tell_stored(len(self.stored))
+        stored = {_key(e.x) for e in self.stored}
+        return [x for p in proposals for x in p.designs if _key(x) not in stored]
+
+    def _tell_stored(self, upto: int) -> None:
+        for e in self.stored[len(self.told):upto]:
+            self._tell(e)
 
     def _remember(self, X: np.ndarray, predicted: np.ndarray | None) -> None:
         if predicted is not None:
             self.predicted.update((_key(x), f) for x, f in zip(X, predicted))
+
+    def _tell(self, e: Evaluation) -> None:
+        """One result to the algorithm; a generation record when it completes one."""
+        self.told.append(e)
+        self.algorithm.told(e)
+        if len(self.told) - self.recorded >= self.q:
+            self.record()
 
     # -- the stream's two callbacks ----------------------------------------------------
     def propose(self, room: int) -> np.ndarray:
@@ -168,16 +200,15 @@ class _Driver:
         if left <= 0 or self.rule.allowance(self.history) <= 0:
             return np.empty((0, d))
         pending = np.array(list(self.flight.values())).reshape(-1, d)
-        self.surrogate.evaluations = self.told
-        X, predicted = self.surrogate.propose(int(min(room, left)), pending)
+        X, predicted = self.algorithm.propose(int(min(room, left)), pending)
         if len(X) == 0:
             return X
         self._remember(X, predicted)
         state = None
         if time.perf_counter() - self.state_saved >= self.state_every_s:
-            state, self.state_saved = self.surrogate.state(), time.perf_counter()
+            state, self.state_saved = self.algorithm.state(), time.perf_counter()
         # recorded before the designs go out: a resume replays it
-        self.store.add_proposal(Proposal(self.surrogate.round, len(self.told), pending, X), state)
+        self.store.add_proposal(Proposal(self.algorithm.proposals, len(self.told), pending, X), state)
         return X
 
     def on_result(self, index: int, e: Evaluation) -> None:
@@ -188,35 +219,36 @@ class _Driver:
             self.store.add_evaluation(len(self.history) + 1, e)
             if responses is not None and e.feasible:  # the report's, should it stay on the front
                 self.store.add_responses(e.x, responses, self.outputs)
-            self.told.append(minimised(self.study, [e])[0])
             self.simulated += 1
-            if len(self.told) - self.recorded >= self.q:
-                self.record()
+            self._tell(minimised(self.study, [e])[0])
         finally:
             self.own += time.perf_counter() - t0
 
     # -- generation records --------------------------------------------------------------
-    def record(self, upto: int | None = None) -> None:
-        """A generation record of the evaluations told since the last, up to `upto` (the loop's, for rounds)."""
-        told = self.told[:upto]
-        batch = told[self.recorded:]
+    def record(self) -> None:
+        """A generation record of the results told since the last: the front of the
+        algorithm's members (of every result, for the surrogate)."""
+        batch = self.told[self.recorded:]
         if not batch:
             return
-        front = feasible_front(told)
-        front_F = np.array([told[i].f for i in front]).reshape(-1, len(self.study.objectives))
-        record, self.scale = generation_record(self.study, self.store, self.scale, len(self.history) + 1, len(told),
-                                               sum(not succeeded(e) for e in batch),
+        members = self.algorithm.members()
+        front_F = np.array([members[i].f for i in feasible_front(members)]).reshape(-1, len(self.study.objectives))
+        record, self.scale = generation_record(self.study, self.store, self.scale, len(self.history) + 1,
+                                               len(self.told), sum(not succeeded(e) for e in batch),
                                                self.elapsed_before + time.perf_counter() - self.start, front_F,
                                                self._model_error(batch))
-        self.recorded = len(told)
-        front_X = np.array([told[i].x for i in front])
-        self.store.keep_responses(front_X.reshape(-1, len(self.study.design_variables)))  # the front's only
+        self.recorded = len(self.told)
+        self.front = [*self.front, *batch]
+        self.front = [self.front[i] for i in feasible_front(self.front)]
+        d = len(self.study.design_variables)
+        self.store.keep_responses(np.array([e.x for e in self.front]).reshape(-1, d))  # the front's only
         self.history.append(record)
-        self.store.save_generation(record, np.empty((0, len(self.study.design_variables))), None)
+        population = np.array([e.x for e in members]) if self.algorithm.keeps_population else np.empty((0, d))
+        self.store.save_generation(record, population.reshape(-1, d), None)
         if self.on_generation is not None:
             self.on_generation(record, self.settings)
-        if not any(succeeded(e) for e in told) and len(told) >= self.settings.initial_designs:
-            raise AllDesignsFailed(f"every one of the {len(told)} designs simulated so far failed, so the "
+        if not any(succeeded(e) for e in self.told) and len(self.told) >= self.algorithm.start_size:
+            raise AllDesignsFailed(f"every one of the {len(self.told)} designs simulated so far failed, so the "
                                    "optimiser has nothing to work with; the reasons:")
 
     def _model_error(self, batch: list[Evaluation]) -> float | None:
@@ -230,12 +262,12 @@ class _Driver:
 def optimise(study: Study, runner: Runner, settings: Settings, store: ProposalStore, *,
              on_generation: Callable[[Generation, Settings], None] | None = None,
              state_every_s: float = STATE_EVERY_S) -> Result:
-    """Run (or continue) the asynchronous surrogate on the study (loop.optimise's contract)."""
+    """Run (or continue) the settings' asynchronous algorithm on the study (loop.optimise's contract)."""
     t0 = time.perf_counter()
     with one_blas_thread():
         driver = _Driver(study, settings, store, on_generation, state_every_s,
                          rounds=getattr(runner, "stream", None) is None)
-        stream(runner, driver.propose, driver.on_result, driver.q, keep_responses=True)
+        stream(runner, driver.propose, driver.on_result, driver.batch, keep_responses=True)
         driver.record()  # what arrived after the last full generation
     seconds = time.perf_counter() - t0
     return Result(result_set(study, store, settings.pop_size), driver.history, driver.rule.converged(driver.history),

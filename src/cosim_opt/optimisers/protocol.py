@@ -50,6 +50,54 @@ class Algorithm(Protocol):
         ...
 
 
+class Asynchronous(Protocol):
+    """An optimiser the asynchronous driver runs (optimisers.asynchronous): asked for designs
+    whenever a worker frees, told each result the moment it arrives (the asynchronous
+    surrogate, the steady-state NSGA-II). What it proposes is a function of its seed, the
+    proposal's number, the designs pending and the results told before, in their order, so
+    the driver's records replay it."""
+
+    @property
+    def proposals(self) -> int:
+        """Proposals made so far: the last one's number."""
+        ...
+
+    @property
+    def keeps_population(self) -> bool:
+        """Whether the store saves its members' designs with each generation record (a GA's)."""
+        ...
+
+    @property
+    def record_size(self) -> int:
+        """Results told per generation record (the history, the progress line, the stopping rules)."""
+        ...
+
+    @property
+    def start_size(self) -> int:
+        """The designs of its start: all of them failed, it has nothing to learn from."""
+        ...
+
+    def propose(self, q: int, pending: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The next q designs (rows) while the rows of `pending` simulate, and their predicted
+        objectives (None: it predicts none)."""
+        ...
+
+    def told(self, evaluation: Evaluation) -> None:
+        """One result, as it arrived (the study's minimisation view: pareto.minimised)."""
+        ...
+
+    def members(self) -> list[Evaluation]:
+        """The designs it holds now, whose front a generation record reports."""
+        ...
+
+    def state(self) -> bytes:
+        ...
+
+    def resumed(self, told: list[Evaluation]) -> None:
+        """After it was restored from its state: every result told before it was saved."""
+        ...
+
+
 class Store(Protocol):
     """What the loop needs of the run store (campaigns.store.RunStore), and nothing more."""
 
@@ -82,7 +130,7 @@ class Store(Protocol):
 
 @dataclass(frozen=True)
 class Proposal:
-    """What one proposal of the asynchronous surrogate saw and gave (optimisers.asynchronous)."""
+    """What one proposal of an asynchronous algorithm saw and gave (optimisers.asynchronous)."""
 
     number: int  # from 1
     told: int  # evaluations it had been told: the store's first, in the order they arrived

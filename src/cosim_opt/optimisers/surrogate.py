@@ -86,6 +86,22 @@ class Surrogate:
     def resumed(self, told: list[Evaluation]) -> None:
         self.evaluations = list(told)
 
+    # -- the asynchronous driver's (protocol.Asynchronous) --------------------------------
+    @property
+    def proposals(self) -> int:
+        return self.round  # a proposal is a round of its own
+
+    @property
+    def record_size(self) -> int:
+        return self.settings.batch_size
+
+    @property
+    def start_size(self) -> int:
+        return self.settings.initial_designs
+
+    def told(self, evaluation: Evaluation) -> None:
+        self.evaluations.append(evaluation)
+
     def members(self, known: Known | None = None) -> list[Evaluation]:
         """What it holds: the evaluated feasible non-dominated designs."""
         return self.population
