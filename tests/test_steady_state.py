@@ -243,3 +243,34 @@ def test_its_settings_are_checked_before_a_run():
         check_settings(Settings(algorithm="nsga2-async", confidence=1.0))
     with pytest.raises(StudyError, match="less than one generation of nsga2-async"):
         check_settings(Settings(algorithm="nsga2-async", max_evaluations=50))
+
+
+# -- on a real FMU, through the command line: serial, local worker processes, a Dask cluster ----------
+@pytest.mark.slow
+@pytest.mark.parametrize("runner", ["serial", "processes", "dask"])
+def test_it_runs_on_every_runner(halfcar_native_fmu, tmp_path, runner):
+    from contextlib import closing
+    from pathlib import Path
+
+    from cosim_opt.campaigns.store import RunStore
+    from cosim_opt.cli import main
+    from processes import local_cluster
+    study = Path(__file__).parent / "fmus" / "halfcar_native.toml"
+    args = ["run", "--fmu", str(halfcar_native_fmu), "--study", str(study), "--out", str(tmp_path / "run"),
+            "--algorithm", "nsga2-async", "--pop-size", "10", "--max-evaluations", "60", "--seed", "3"]
+    if runner == "dask":
+        with local_cluster(2) as cluster:
+            assert main([*args, "--dask", cluster.scheduler_address]) == 0
+    else:
+        assert main([*args, "--workers", "0" if runner == "serial" else "2"]) == 0
+    with closing(RunStore(tmp_path / "run")) as store:
+        X = np.array([e.x for e in store.evaluations()])
+        proposals = store.proposals()
+        assert len(X) == 60 and len(np.unique(X, axis=0)) == 60 and all(e.ok for e in store.evaluations())
+        assert [g.evaluations for g in store.history()] == [10, 20, 30, 40, 50, 60]
+        assert sum(len(p.designs) for p in proposals) == 60
+        if runner == "processes":  # streamed: offspring proposed while others simulated
+            assert any(len(p.pending) for p in proposals[10:])
+        else:  # in rounds of --batch-size (4 for one worker, two per Dask worker), each seeing all before it
+            assert all(len(p.pending) == 0 for p in proposals) and len(proposals[0].designs) == 4
+    assert (tmp_path / "run" / "pareto.csv").exists()

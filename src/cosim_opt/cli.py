@@ -275,7 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-evaluations", type=_positive_int, default=None,
                      help="evaluate at most this many designs (next to the convergence rule)")
     run.add_argument("--batch-size", type=_positive_int, default=None,
-                     help="surrogate: designs per round (default: twice the workers, at least 4)")
+                     help="surrogate and nsga2-async: designs per round where the runner does not stream "
+                          "(--workers 0, --dask), and the surrogate's per generation record (default: twice "
+                          "the workers, at least 4)")
     run.add_argument("--confidence", type=float, default=0.0, metavar="K",
                      help="surrogate: minimise the models' lower bound mean - K std instead of their mean "
                           "(default 0; try 1-2 for a rough or noisy FMU)")

@@ -20,6 +20,8 @@ class Settings:
     proposes a design whenever one frees (optimisers.asynchronous), the evaluations of one
     generation record and the unit of its inner search's work), initial_designs its Sobol start,
     confidence > 0 makes it minimise the lower bound mean - confidence x std (rough FMUs).
+    nsga2-async (the steady-state NSGA-II) takes batch_size as its designs per round on the
+    runners that do not stream, and makes a generation record every pop_size evaluations.
     """
 
     pop_size: int = 120

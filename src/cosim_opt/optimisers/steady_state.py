@@ -42,7 +42,8 @@ MAX_DRAWS = 100  # pymoo's mating tries as often to replace a duplicate offsprin
 
 def _key(x: np.ndarray) -> bytes:
     """A design's bytes, -0.0 as 0.0 (rounding a discrete variable's -0.4 gives -0.0: the same design)."""
-    return (np.asarray(x, dtype=float) + 0.0).tobytes()
+    key: bytes = (np.asarray(x, dtype=float) + 0.0).tobytes()
+    return key
 
 
 class SteadyStateNSGA2:

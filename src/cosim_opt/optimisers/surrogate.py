@@ -86,18 +86,10 @@ class Surrogate:
     def resumed(self, told: list[Evaluation]) -> None:
         self.evaluations = list(told)
 
-    # -- the asynchronous driver's (protocol.Asynchronous) --------------------------------
-    @property
-    def proposals(self) -> int:
-        return self.round  # a proposal is a round of its own
-
-    @property
-    def record_size(self) -> int:
-        return self.settings.batch_size
-
-    @property
-    def start_size(self) -> int:
-        return self.settings.initial_designs
+    # -- the asynchronous driver's (protocol.Asynchronous): a proposal is a round of its own
+    proposals = property(lambda self: int(self.round))
+    record_size = property(lambda self: int(self.settings.batch_size))
+    start_size = property(lambda self: int(self.settings.initial_designs))
 
     def told(self, evaluation: Evaluation) -> None:
         self.evaluations.append(evaluation)
