@@ -94,7 +94,9 @@ def run(study: Study, fmu: Path, settings: Settings, out: Path, workers: int, ca
               "evaluations": len(rows), "failed": len(rows) - len(ok),
               "records": [(g.number, g.evaluations) for g in outcome.result.history],
               "populations": {g: np.array([F_of[k] for k in keys if k in F_of]) for g, keys in populations.items()},
-              "history": outcome.result.history, "seconds": seconds, "converged": outcome.result.converged}
+              "history": outcome.result.history, "seconds": seconds, "converged": outcome.result.converged,
+              # the optimiser's own time: proposing, telling, recording (the rest is waiting for simulations)
+              "own_seconds": outcome.result.seconds - outcome.result.evaluation_seconds}
     cache.write_bytes(pickle.dumps(result))
     return result
 
@@ -201,7 +203,9 @@ def main() -> None:
                      "ratio_population": n_pop / n_g if n_pop else None, "ratio_result": n_res / n_g if n_res else None,
                      "async_own_stop": stop,
                      "async_population_hv_at_own_stop": front_hv(a["populations"][at_stop], nadir) if at_stop else None,
-                     "nsga2_seconds": g["seconds"], "async_seconds": a["seconds"], "async_evaluations": a["evaluations"]})
+                     "nsga2_seconds": g["seconds"], "async_seconds": a["seconds"], "async_evaluations": a["evaluations"],
+                     "nsga2_own_ms": 1e3 * g["own_seconds"] / n_g if "own_seconds" in g else None,
+                     "async_own_ms": 1e3 * a["own_seconds"] / a["evaluations"] if "own_seconds" in a else None})
 
     print(f"\n{label}; hypervolume on the paper's normalisation (minima, common nadir {np.round(nadir, 4).tolist()}, "
           "ref 1.1)\n")
@@ -220,6 +224,10 @@ def main() -> None:
         print(f"median ratio ({measure}): {statistics.median(ratios):.3f} (goal <= 1.1)")
     print(f"seconds a run, median: nsga2 {statistics.median(r['nsga2_seconds'] for r in rows):.0f}, nsga2-async "
           f"{statistics.median(r['async_seconds'] for r in rows):.0f} (to {args.cap:g}x the evaluations)")
+    own = [(r["nsga2_own_ms"], r["async_own_ms"]) for r in rows if r["nsga2_own_ms"] is not None]
+    if own:
+        print(f"the optimiser's own time per evaluation, median: nsga2 {statistics.median(g for g, _ in own):.2f} ms, "
+              f"nsga2-async {statistics.median(a for _, a in own):.2f} ms")
     (args.out / f"{label}.json").write_text(json.dumps({"nadir": nadir.tolist(), "rows": rows}, indent=1))
 
 
