@@ -203,7 +203,8 @@ def main() -> None:
                      "ratio_population": n_pop / n_g if n_pop else None, "ratio_result": n_res / n_g if n_res else None,
                      "async_own_stop": stop,
                      "async_population_hv_at_own_stop": front_hv(a["populations"][at_stop], nadir) if at_stop else None,
-                     "nsga2_seconds": g["seconds"], "async_seconds": a["seconds"], "async_evaluations": a["evaluations"],
+                     "nsga2_seconds": g["seconds"], "async_seconds": a["seconds"],
+                     "async_evaluations": a["evaluations"],
                      "nsga2_own_ms": 1e3 * g["own_seconds"] / n_g if "own_seconds" in g else None,
                      "async_own_ms": 1e3 * a["own_seconds"] / a["evaluations"] if "own_seconds" in a else None})
 

@@ -23,10 +23,10 @@ Resume: a proposal depends on when results arrived, so each one is recorded befo
 go out (the store's proposals: how many evaluations it had been told, in the order stored,
 which designs were pending, what it proposed), with the optimiser's state after it every few
 seconds. A resume replays the proposals since the last saved state from those records, each
-told the results stored before it in their order (and writes the generation records a stop
-left unwritten as it passes them), checks that each gives the designs recorded, simulates the
-designs that were in flight when the run stopped, and goes on: the designs of an interrupted and resumed run are those of an
-uninterrupted run whose results arrived in the same order.
+told the results stored before it in their order (and writes the generation records a stop left
+unwritten as it passes them), checks that each gives the designs recorded, simulates the
+designs that were in flight when the run stopped, and goes on: the designs of an interrupted
+and resumed run are those of an uninterrupted run whose results arrived in the same order.
 """
 from __future__ import annotations
 

@@ -68,7 +68,8 @@ class SteadyStateNSGA2:
         self.crossover = SBX(prob=settings.crossover_prob, eta=settings.crossover_eta, n_offsprings=1)
         self.mutation = PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta)
         self.survival = RankAndCrowding()
-        start = FloatRandomSampling().do(self.problem, self.pop_size, random_state=np.random.default_rng([self.seed, 0]))
+        start = FloatRandomSampling().do(self.problem, self.pop_size,
+                                         random_state=np.random.default_rng([self.seed, 0]))
         self.start = study.on_grid(np.asarray(start.get("X"), dtype=float))
         self.population = Population.empty()
         self.proposals = 0  # made so far
