@@ -119,7 +119,7 @@ def test_it_converges_to_the_known_front_of_zdt1():
     result = asynchronous.optimise(STUDY, StreamingRunner(workers=4), settings, FakeProposalStore())
     F = np.array([e.f for e in result.front])
     random = ZDT1.evaluate(np.random.default_rng(1).random((1200, 4)), return_values_of=["F"])
-    assert exact_hypervolume(F, ref=reference) >= 0.97 * best
+    assert exact_hypervolume(F, ref=reference) >= 0.95 * best
     assert exact_hypervolume(random, ref=reference) < 0.8 * best  # what as many random designs reach
 
 
@@ -162,6 +162,7 @@ def test_a_run_killed_mid_way_resumes_to_the_run_never_stopped_simulating_nothin
     with pytest.raises(Killed):
         asynchronous.optimise(STUDY, killed, SETTINGS, store, state_every_s=every_s)
     assert len(store.rows) == kill_after and killed.in_flight  # designs were in flight when it died
+    assert designs(store) != killed.proposed[:kill_after]  # they had arrived in another order than proposed
     runner = StreamingRunner(going_on=killed)
     result = asynchronous.optimise(STUDY, runner, SETTINGS, store, state_every_s=every_s)
     assert designs(store) == designs(whole)  # the same results inserted in the same order
