@@ -224,6 +224,14 @@ def test_failed_designs_leave_the_population_and_constraints_are_kept():
     assert sum(g.failed for g in store.records) == sum(broken(e.x) for _, e in store.rows) > 0
 
 
+def test_a_run_whose_whole_start_failed_stops_and_says_why():
+    from cosim_opt.errors import AllDesignsFailed
+    runner = FakeRunner(ZDT1, broken=lambda x: True)
+    with pytest.raises(AllDesignsFailed, match="every one of the 12 designs simulated so far failed"):
+        asynchronous.optimise(STUDY, runner, dataclasses.replace(SETTINGS, batch_size=4), FakeProposalStore())
+    assert len(runner.simulated) == 12  # the random start, no more
+
+
 def test_discrete_variables_stay_on_their_grid_and_no_design_is_proposed_twice():
     from test_discrete import Mixed, mixed_study, on_grid
     assert problems_with(Settings(algorithm="nsga2-async"), mixed_study()) == []
