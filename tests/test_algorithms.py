@@ -15,7 +15,8 @@ from cosim_opt.optimisers.pareto import hypervolume_subset, non_dominated
 from cosim_opt.optimisers.algorithms import restore
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.study import paper_study
-from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
+from cosim_opt.optimisers.settings import SurrogateSettings
+from cosim_opt.optimisers.surrogate import Surrogate
 from processes import kill_when, rows
 
 TRUE_DTLZ2_HV = 1.1 ** 4 - np.pi ** 2 / 32  # the dominated volume above the unit sphere's orthant, ref 1.1

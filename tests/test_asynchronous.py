@@ -16,7 +16,8 @@ from cosim_opt.errors import CosimOptError
 from cosim_opt.execution.protocol import stream
 from cosim_opt.optimisers import asynchronous
 from cosim_opt.optimisers.settings import Settings
-from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
+from cosim_opt.optimisers.settings import SurrogateSettings
+from cosim_opt.optimisers.surrogate import Surrogate
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, paper_study

@@ -17,7 +17,8 @@ from pymoo.problems import get_problem
 from cosim_opt.optimisers import algorithms, asynchronous
 from cosim_opt.optimisers.loop import optimise
 from cosim_opt.optimisers.settings import Settings
-from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
+from cosim_opt.optimisers.settings import SurrogateSettings
+from cosim_opt.optimisers.surrogate import Surrogate
 from cosim_opt.problem.objectives import Objective
 from cosim_opt.problem.study import DesignVariable, paper_study
 from fakes import FakeProposalStore, FakeRunner, FakeStore, Killed, killed_after

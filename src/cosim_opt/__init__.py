@@ -30,8 +30,8 @@ _EXPORTS = {
     **dict.fromkeys(("Robustness", "Uncertain"), "problem.uncertainty"),
     **dict.fromkeys(("Evaluation", "FmiFailure", "Generation", "Response"), "problem.records"),
     "Evaluator": "problem.evaluator",
-    "Settings": "optimisers.settings",
-    **dict.fromkeys(("Surrogate", "SurrogateSettings"), "optimisers.surrogate"),
+    **dict.fromkeys(("Settings", "SurrogateSettings"), "optimisers.settings"),
+    "Surrogate": "optimisers.surrogate",
     **dict.fromkeys(("start", "resume", "rebuild", "front_rows", "RunOutcome"), "campaigns.optimisation"),
     "RunStore": "campaigns.store",
     **dict.fromkeys(("CosimOptError", "StudyError", "FmuError", "SimulationError", "AllDesignsFailed"), "errors"),
@@ -50,7 +50,8 @@ if TYPE_CHECKING:
     from cosim_opt.problem.study import DesignVariable, Execution, LoadCase, Optimiser, Simulation, Study, paper_study
     from cosim_opt.problem.study_file import load_study, write_study
     from cosim_opt.problem.uncertainty import Robustness, Uncertain
-    from cosim_opt.optimisers.surrogate import Surrogate, SurrogateSettings
+    from cosim_opt.optimisers.settings import SurrogateSettings
+    from cosim_opt.optimisers.surrogate import Surrogate
 
 
 def __getattr__(name: str) -> Any:

@@ -20,6 +20,8 @@ class Settings:
     proposes a design whenever one frees (optimisers.asynchronous), the evaluations of one
     generation record and the unit of its inner search's work), initial_designs its Sobol start,
     confidence > 0 makes it minimise the lower bound mean - confidence x std (rough FMUs).
+    nsga2-async (the steady-state NSGA-II) takes batch_size as its designs per round on the
+    runners that do not stream, and makes a generation record every pop_size evaluations.
     """
 
     pop_size: int = 120
@@ -43,3 +45,17 @@ def batch_size_for(workers: int) -> int:
     """The surrogate's batch: two designs per worker keep every worker busy while the slowest
     finishes; smaller batches need fewer simulations for the same front."""
     return max(4, 2 * workers)
+
+
+@dataclass(frozen=True)
+class SurrogateSettings:
+    """The surrogate's own settings (optimisers.surrogate)."""
+
+    batch_size: int = 8  # designs proposed per round
+    initial_designs: int = 32  # the Sobol start
+    inner_generations: int = 30  # of NSGA-II on the prediction, per round
+    inner_pop_size: int = 100
+    confidence: float = 0.0  # > 0: minimise the lower bound mean - confidence * std (rough FMUs)
+    min_distance: float = 1e-3  # to any evaluated design, in the unit box
+    max_conditioning: int = 1000
+    max_fitting: int = 200

@@ -32,19 +32,8 @@ import numpy as np
 
 from cosim_opt.optimisers.pareto import feasible_front, non_dominated, succeeded
 from cosim_opt.optimisers.protocol import Known
+from cosim_opt.optimisers.settings import SurrogateSettings
 from cosim_opt.problem.records import Evaluation
-
-
-@dataclass(frozen=True)
-class SurrogateSettings:
-    batch_size: int = 8  # designs proposed per round
-    initial_designs: int = 32  # the Sobol start
-    inner_generations: int = 30  # of NSGA-II on the prediction, per round
-    inner_pop_size: int = 100
-    confidence: float = 0.0  # > 0: minimise the lower bound mean - confidence * std (rough FMUs)
-    min_distance: float = 1e-3  # to any evaluated design, in the unit box
-    max_conditioning: int = 1000
-    max_fitting: int = 200
 
 
 @dataclass
@@ -91,6 +80,14 @@ class Surrogate:
 
     def resumed(self, told: list[Evaluation]) -> None:
         self.evaluations = list(told)
+
+    # -- the asynchronous driver's (protocol.Asynchronous): a proposal is a round of its own
+    proposals = property(lambda self: int(self.round))
+    record_size = property(lambda self: int(self.settings.batch_size))
+    start_size = property(lambda self: int(self.settings.initial_designs))
+
+    def told(self, evaluation: Evaluation) -> None:
+        self.evaluations.append(evaluation)
 
     def members(self, known: Known | None = None) -> list[Evaluation]:
         """What it holds: the evaluated feasible non-dominated designs."""
