@@ -283,3 +283,14 @@ def test_it_runs_on_every_runner(halfcar_native_fmu, tmp_path, runner):
         else:  # in rounds of --batch-size (4 for one worker, two per Dask worker), each seeing all before it
             assert all(len(p.pending) == 0 for p in proposals) and len(proposals[0].designs) == 4
     assert (tmp_path / "run" / "pareto.csv").exists()
+
+
+def test_the_same_run_whatever_sort_numpy_uses_for_tied_designs(uninterrupted, monkeypatch):
+    """Its survival orders ties stably (optimisers.ties), so another CPU's sort kernels change nothing."""
+    from test_tie_order import OTHER_SORTS, unstable_as
+    store, runner, _ = uninterrupted
+    for other in OTHER_SORTS:
+        monkeypatch.setattr(np, "argsort", unstable_as(other))
+        elsewhere, elsewhere_runner = FakeProposalStore(), StreamingRunner()
+        asynchronous.optimise(STUDY, elsewhere_runner, SETTINGS, elsewhere)
+        assert designs(elsewhere) == designs(store), other
