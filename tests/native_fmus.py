@@ -210,3 +210,63 @@ def write_ssp(dest: Path, components: dict[str, Path], connections: list[tuple[s
         for fmu in dict.fromkeys(components.values()):
             z.write(fmu, f"resources/{fmu.name}")
     return dest
+
+
+def sleepy_xml(median_s: float, step_s: float = 0.1) -> str:
+    """tests/fmus/sleepy_fmi2.c: sleeps a lognormal duration per design, drawn from its parameters."""
+    rows = [("p", "parameter", "tunable", "0.5"), ("q", "parameter", "tunable", "0.5"),
+            ("median_s", "parameter", "tunable", repr(median_s)), ("sigma", "parameter", "tunable", "0.6931471805599453"),
+            ("f1", "output", "continuous", "0"), ("f2", "output", "continuous", "0"),
+            ("duration_s", "output", "continuous", "0")]
+    variables = "".join(
+        f'<ScalarVariable name="{n}" valueReference="{i}" causality="{c}" variability="{v}"'
+        + (' initial="exact"' if c == "output" else "") + ">"
+        + f'<Real start="{s}"/></ScalarVariable>\n'
+        for i, (n, c, v, s) in enumerate(rows))
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="sleepy" guid="{{sleepy-test}}" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="sleepy" canHandleVariableCommunicationStepSize="true"/>
+  <DefaultExperiment startTime="0" stopTime="1" stepSize="{step_s}"/>
+  <ModelVariables>
+{variables}  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="5"/><Unknown index="6"/><Unknown index="7"/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+SLEEPY_STUDY = """# tests/fmus/sleepy_fmi2.c: ZDT1 in two variables, each design sleeping its own lognormal time
+name = "sleepy"
+
+[simulation]
+stop_time_s = 1.0
+step_s = {step_s}
+output_interval_s = {step_s}
+
+[[design_variables]]
+parameter = "p"
+low = 0.0
+high = 1.0
+
+[[design_variables]]
+parameter = "q"
+low = 0.0
+high = 1.0
+
+[[objectives]]
+name = "f1"
+output = "f1"
+metric = "final"
+
+[[objectives]]
+name = "f2"
+output = "f2"
+metric = "final"
+"""
+
+
+def build_sleepy_fmu(dest: Path, median_s: float = 0.05) -> Path:
+    """tests/fmus/sleepy_fmi2.c built with its median duration per design (0: it costs nothing),
+    with a study beside it (dest with .toml): `sleepy.toml`, 10 steps a simulation."""
+    source = Path(__file__).resolve().parent / "fmus" / "sleepy_fmi2.c"
+    dest.with_suffix(".toml").write_text(SLEEPY_STUDY.format(step_s=0.1))
+    return build_native_fmu(source, sleepy_xml(median_s), "sleepy", dest, (f"MEDIAN_S={median_s!r}",))

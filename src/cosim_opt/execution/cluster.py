@@ -7,12 +7,19 @@ that it supervises as a local run does: a design that takes longer than the stud
 has its child killed and replaced and is stored as a timeout; the rest of its batch goes on. Dask
 itself cannot stop a running task, and restarting the whole Dask worker would lose its batch's
 finished designs with it.
+
+A Dask task evaluates a chunk of designs and its results come back together (chunk_size): on
+many workers and fast FMUs the head node would otherwise spend its time on the round trip of a
+task per design. The runner streams (protocol.Streaming) as local workers do, so an asynchronous
+algorithm proposes a design the moment a worker frees.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import multiprocessing
+import pickle
 import shutil
 import threading
 import time
@@ -25,9 +32,9 @@ from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.records import Evaluation
-from cosim_opt.execution.local import ProcessRunner
+from cosim_opt.execution.local import STREAM_DEPTH, ProcessRunner
 from cosim_opt.execution.termination import raise_if_interrupted
-from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, lost_result
+from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, Propose, lost_result
 from cosim_opt.problem.study import Study
 
 try:
@@ -83,8 +90,28 @@ class FmuPlugin(WorkerPlugin):
             shutil.rmtree(path.parent, ignore_errors=True)
 
 
-def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, sha256: str, key: str,
-                   timeout_s: float) -> list[tuple[int, Evaluation | DesignResponses | None]]:
+Chunk = list[tuple[int, np.ndarray]]  # (index, design) for the designs of one Dask task
+Answer = Evaluation | DesignResponses | None
+
+TASK_S = 0.05  # a task lasts at least this long when its designs allow: its ~1 ms round trip then costs <= 2 %
+WORKERS_EVERY_S = 1.0  # how often the runner asks the scheduler how many workers it has
+
+
+def chunk_size(designs: int, workers: int, seconds_per_design: float | None) -> int:
+    """Designs per Dask task for `designs` to go out over `workers`: never so many that a worker
+    is left without work (at most designs / workers), and one each when designs are costly (the
+    best balance for simulation times that vary) but enough for a task to last about TASK_S when
+    they are fast. Before any design has been timed: two tasks per worker."""
+    spread = max(1, -(-designs // max(1, workers)))
+    if seconds_per_design is None:
+        return max(1, -(-designs // (2 * max(1, workers))))
+    return max(1, min(spread, math.ceil(TASK_S / max(seconds_per_design, 1e-6))))
+
+
+def _dask_evaluate(job: Job, chunk: Chunk, study: bytes, sha256: str, key: str,
+                   timeout_s: float) -> list[tuple[int, Answer]]:
+    """A Dask task: a chunk's designs through this worker's simulating child, the answers
+    together. `study` pickled once by the head node (unpickled here only for a new child)."""
     with _dask_lock:
         runner = _dask_runners.get((sha256, key, timeout_s))
         if runner is None:
@@ -94,15 +121,31 @@ def _dask_evaluate(job: Job, batch: list[tuple[int, np.ndarray]], study: Study, 
             # a nanny starts its worker as a daemonic process, which multiprocessing forbids to have
             # children; this one's child is daemonic and ends with it, however it ends (local._worker_main)
             multiprocessing.current_process().daemon = False
-            runner = _dask_runners[(sha256, key, timeout_s)] = ProcessRunner(study, path, 1, timeout_s=timeout_s)
-        answers: dict[int, Evaluation | DesignResponses | None] = {}
-        run = runner.responses if job == "responses" else runner.evaluate  # the Dask runner does not stream
+            runner = _dask_runners[(sha256, key, timeout_s)] = ProcessRunner(pickle.loads(study), path, 1,
+                                                                             timeout_s=timeout_s)
+        answers: dict[int, Answer] = {}
         try:
-            run(np.array([x for _, x in batch]), lambda row, answer: answers.__setitem__(batch[row][0], answer))
+            _run_on(runner, job, np.array([x for _, x in chunk]),
+                    lambda row, answer: answers.__setitem__(chunk[row][0], answer))
         except BaseException:
             _dask_runners.pop((sha256, key, timeout_s)).close()  # a child that cannot start: none kept
             raise
         return list(answers.items())
+
+
+def _run_on(runner: ProcessRunner, job: Job, X: np.ndarray, on_answer: Callable[[int, Any], None]) -> None:
+    if job == "evaluate":
+        runner.evaluate(X, on_answer)
+    elif job == "responses":
+        runner.responses(X, on_answer)
+    else:  # each evaluation with its responses: the child's stream, given the chunk's designs in turn
+        rest = [X]
+
+        def propose(room: int) -> np.ndarray:
+            given, rest[0] = rest[0][:room], rest[0][room:]
+            return given
+
+        runner.stream(propose, on_answer, keep_responses=True)
 
 
 class DaskRunner:
@@ -128,6 +171,9 @@ class DaskRunner:
         self.study, self.address = study, address
         self.sha256, self.key = hashlib.sha256(data).hexdigest(), problem_key(study)
         self.timeout_s, self.batch_size, self.no_worker_timeout_s = timeout_s, batch_size, no_worker_timeout_s
+        self._study = pickle.dumps(study)  # once, not with every task
+        self._seconds: float | None = None  # a design's simulation, as the workers report it (chunk_size)
+        self._workers_seen, self._workers_at = 0, -math.inf
         try:
             self.client = Client(address, timeout="20s")
         except Exception as e:
@@ -150,9 +196,27 @@ class DaskRunner:
         except Exception:
             return 0
 
-    def _submit(self, job: Job, batch: list[tuple[int, np.ndarray]]) -> Any:
-        return self.client.submit(_dask_evaluate, job, batch, self.study, self.sha256, self.key, self.timeout_s,
+    def _workers(self) -> int:
+        """live_workers, asked of the scheduler at most every WORKERS_EVERY_S (a round trip each time)."""
+        now = time.monotonic()
+        if now - self._workers_at >= WORKERS_EVERY_S:
+            self._workers_seen, self._workers_at = self.live_workers, now
+        return self._workers_seen
+
+    def _submit(self, job: Job, chunk: Chunk) -> Any:
+        return self.client.submit(_dask_evaluate, job, chunk, self._study, self.sha256, self.key, self.timeout_s,
                                   pure=False)
+
+    def _chunks(self, items: Chunk) -> list[Chunk]:
+        size = self.batch_size or chunk_size(len(items), max(1, self._workers()), self._seconds)
+        return [items[s:s + size] for s in range(0, len(items), size)]
+
+    def _timed(self, answers: list[tuple[int, Answer]]) -> None:
+        """The cost of a design as the workers report it, for the next chunks' size."""
+        seconds = [a.seconds for _, a in answers if isinstance(a, Evaluation) and a.ok]
+        if seconds:
+            mean = sum(seconds) / len(seconds)
+            self._seconds = mean if self._seconds is None else 0.8 * self._seconds + 0.2 * mean
 
     def evaluate(self, X: np.ndarray, on_result: OnResult) -> None:
         self._run("evaluate", X, on_result)
@@ -160,16 +224,35 @@ class DaskRunner:
     def responses(self, X: np.ndarray, on_result: OnResponses) -> None:
         self._run("responses", X, on_result)
 
-    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None]) -> None:
+    def stream(self, propose: Propose, on_result: OnResult, keep_responses: bool = False) -> None:
+        """protocol.Streaming: designs in flight up to STREAM_DEPTH per worker (the scheduler holds
+        the next task of each), `propose` asked for more whenever results have come in."""
+        given = [0]
+
+        def more(room: int) -> Chunk:
+            X = np.asarray(propose(room), dtype=float)
+            start, given[0] = given[0], given[0] + len(X)
+            return [(start + i, x) for i, x in enumerate(X)]
+
+        self._run("evaluate_responses" if keep_responses else "evaluate", np.empty((0, 0)), on_result, more)
+
+    def _run(self, job: Job, X: np.ndarray, on_result: Callable[[int, Any], None],
+             more: Callable[[int], Chunk] | None = None) -> None:
+        """X's designs in chunks over the workers; with `more`, asked for more (up to the room
+        left) after each arrival, until it gives none and none is in flight."""
         X = np.asarray(X, dtype=float)
-        workers = max(1, self.live_workers)
-        # fewer, larger tasks than locally: each one costs a scheduler round trip
-        size = self.batch_size or max(1, -(-len(X) // (2 * workers)))
-        batches = [[(i, X[i]) for i in range(s, min(s + size, len(X)))] for s in range(0, len(X), size)]
-        pending = {self._submit(job, b): b for b in batches}
+        pending = {self._submit(job, c): c for c in self._chunks([(i, X[i]) for i in range(len(X))])}
+        in_flight = len(X)
         without_workers_since = None
-        while pending:
+        while pending or more is not None:
             raise_if_interrupted()
+            if more is not None:
+                room = STREAM_DEPTH * max(1, self._workers()) - in_flight
+                new = more(room) if room > 0 else []
+                if room > 0 and not new and not pending:
+                    break  # nothing more to give and nothing in flight
+                pending.update({self._submit(job, c): c for c in self._chunks(new)})
+                in_flight += len(new)
             try:
                 done, _ = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
             except (DaskTimeout, TimeoutError):
@@ -186,22 +269,29 @@ class DaskRunner:
                                         f"{self.no_worker_timeout_s:g} s; what was simulated is stored: start "
                                         "workers, then resume the run")
                 continue
+            finished = [f for f in done if f.status == "finished"]
+            # the finished chunks' answers in one round trip to the workers that hold them
+            for future, answers in zip(finished, self.client.gather(finished)):
+                pending.pop(future)
+                self._timed(answers)
+                for index, answer in answers:
+                    on_result(index, answer)
+                in_flight -= len(answers)
             for future in done:
-                batch = pending.pop(future)
-                if future.status == "finished":
-                    for index, evaluation in future.result():
-                        on_result(index, evaluation)
+                if future not in pending:
                     continue
+                chunk = pending.pop(future)
                 error = future.exception() if future.status == "error" else None
                 if error is not None and not isinstance(error, KilledWorker):
                     raise CosimOptError(f"a Dask task failed: {type(error).__name__}: {error}")
-                if error is not None and len(batch) == 1:  # it killed workers on its own
-                    index, x = batch[0]
+                if error is not None and len(chunk) == 1:  # it killed workers on its own
+                    index, x = chunk[0]
                     on_result(index, lost_result(job, self.study, x, "failed",
                                                  f"the Dask workers died simulating it ({error})", 0.0, "dask"))
+                    in_flight -= 1
                     continue
-                # lost with its worker (cancelled) or a suspect batch: again, split if suspect
-                parts = [batch] if error is None else [[item] for item in batch]
+                # lost with its worker (cancelled) or a suspect chunk: again, split if suspect
+                parts = [chunk] if error is None else [[item] for item in chunk]
                 pending.update({self._submit(job, p): p for p in parts})
 
     def close(self) -> None:
