@@ -32,14 +32,14 @@ from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.scratch import process_folder
 from cosim_opt.problem.records import Evaluation
+from cosim_opt.execution.chunks import chunk_size, pack, per_task, unpack
 from cosim_opt.execution.local import STREAM_DEPTH, ProcessRunner
 from cosim_opt.execution.termination import raise_if_interrupted
 from cosim_opt.execution.protocol import DesignResponses, Job, OnResponses, OnResult, Propose, lost_result
 from cosim_opt.problem.study import Study
 
 try:
-    from distributed import Client, KilledWorker, wait
-    from distributed import TimeoutError as DaskTimeout
+    from distributed import Client, KilledWorker, as_completed
     from distributed.diagnostics.plugin import WorkerPlugin
 except ImportError:
     raise CosimOptError("--dask needs the 'distributed' package: pip install 'cosim-opt[dask]'") from None
@@ -93,25 +93,15 @@ class FmuPlugin(WorkerPlugin):
 Chunk = list[tuple[int, np.ndarray]]  # (index, design) for the designs of one Dask task
 Answer = Evaluation | DesignResponses | None
 
-TASK_S = 0.05  # a task lasts at least this long when its designs allow: its ~1 ms round trip then costs <= 2 %
 WORKERS_EVERY_S = 1.0  # how often the runner asks the scheduler how many workers it has
+MAX_STREAM_CHUNK = 16  # designs a streamed task holds at most: an asynchronous algorithm's proposals stay fresh
 
 
-def chunk_size(designs: int, workers: int, seconds_per_design: float | None) -> int:
-    """Designs per Dask task for `designs` to go out over `workers`: never so many that a worker
-    is left without work (at most designs / workers), and one each when designs are costly (the
-    best balance for simulation times that vary) but enough for a task to last about TASK_S when
-    they are fast. Before any design has been timed: two tasks per worker."""
-    spread = max(1, -(-designs // max(1, workers)))
-    if seconds_per_design is None:
-        return max(1, -(-designs // (2 * max(1, workers))))
-    return max(1, min(spread, math.ceil(TASK_S / max(seconds_per_design, 1e-6))))
-
-
-def _dask_evaluate(job: Job, chunk: Chunk, study: bytes, sha256: str, key: str,
-                   timeout_s: float) -> list[tuple[int, Answer]]:
-    """A Dask task: a chunk's designs through this worker's simulating child, the answers
-    together. `study` pickled once by the head node (unpickled here only for a new child)."""
+def _dask_evaluate(job: Job, index: np.ndarray, X: np.ndarray, study: bytes, sha256: str, key: str,
+                   timeout_s: float) -> tuple[Any, ...]:
+    """A Dask task: a chunk's designs (X's rows, the run's `index` for each) through this worker's
+    simulating child, the answers packed together (chunks.pack). `study` pickled once by the head
+    node, unpickled here only for a new child."""
     with _dask_lock:
         runner = _dask_runners.get((sha256, key, timeout_s))
         if runner is None:
@@ -125,12 +115,11 @@ def _dask_evaluate(job: Job, chunk: Chunk, study: bytes, sha256: str, key: str,
                                                                              timeout_s=timeout_s)
         answers: dict[int, Answer] = {}
         try:
-            _run_on(runner, job, np.array([x for _, x in chunk]),
-                    lambda row, answer: answers.__setitem__(chunk[row][0], answer))
+            _run_on(runner, job, X, lambda row, answer: answers.__setitem__(int(index[row]), answer))
         except BaseException:
             _dask_runners.pop((sha256, key, timeout_s)).close()  # a child that cannot start: none kept
             raise
-        return list(answers.items())
+        return pack(list(answers.items()))
 
 
 def _run_on(runner: ProcessRunner, job: Job, X: np.ndarray, on_answer: Callable[[int, Any], None]) -> None:
@@ -203,12 +192,24 @@ class DaskRunner:
             self._workers_seen, self._workers_at = self.live_workers, now
         return self._workers_seen
 
-    def _submit(self, job: Job, chunk: Chunk) -> Any:
-        return self.client.submit(_dask_evaluate, job, chunk, self._study, self.sha256, self.key, self.timeout_s,
-                                  pure=False)
+    def _submit(self, job: Job, chunks: list[Chunk]) -> list[Any]:
+        """A task per chunk, submitted together (one message to the scheduler)."""
+        if not chunks:
+            return []
+        # arrays, not lists of pairs: Dask walks a task's arguments looking for its own objects
+        indices = [np.array([i for i, _ in c], dtype=np.int64) for c in chunks]
+        designs = [np.array([x for _, x in c]) for c in chunks]
+        n = len(chunks)
+        return self.client.map(_dask_evaluate, [job] * n, indices, designs, [self._study] * n, [self.sha256] * n,
+                               [self.key] * n, [self.timeout_s] * n, pure=False)
 
-    def _chunks(self, items: Chunk) -> list[Chunk]:
-        size = self.batch_size or chunk_size(len(items), max(1, self._workers()), self._seconds)
+    def _chunks(self, items: Chunk, streamed: bool = False) -> list[Chunk]:
+        if self.batch_size:
+            size = self.batch_size
+        elif streamed:  # room for whole tasks only is asked for: this many designs make one
+            size = min(per_task(self._seconds), MAX_STREAM_CHUNK)
+        else:
+            size = chunk_size(len(items), self._workers(), self._seconds)
         return [items[s:s + size] for s in range(0, len(items), size)]
 
     def _timed(self, answers: list[tuple[int, Answer]]) -> None:
@@ -241,22 +242,32 @@ class DaskRunner:
         """X's designs in chunks over the workers; with `more`, asked for more (up to the room
         left) after each arrival, until it gives none and none is in flight."""
         X = np.asarray(X, dtype=float)
-        pending = {self._submit(job, c): c for c in self._chunks([(i, X[i]) for i in range(len(X))])}
+        pending: dict[Any, Chunk] = {}
+        # one watcher per task for the whole run (distributed.wait would start one per task it waits on, each time)
+        arrivals = as_completed(loop=self.client.loop)
+
+        def submit(chunks: list[Chunk]) -> None:
+            futures = dict(zip(self._submit(job, chunks), chunks))
+            pending.update(futures)
+            arrivals.update(futures)
+
+        submit(self._chunks([(i, X[i]) for i in range(len(X))]))
         in_flight = len(X)
         without_workers_since = None
         while pending or more is not None:
             raise_if_interrupted()
             if more is not None:
-                room = STREAM_DEPTH * max(1, self._workers()) - in_flight
-                new = more(room) if room > 0 else []
-                if room > 0 and not new and not pending:
+                task = self.batch_size or min(per_task(self._seconds), MAX_STREAM_CHUNK)
+                room = STREAM_DEPTH * max(1, self._workers()) * task - in_flight
+                new = more(room) if room >= task or not pending else []
+                if not new and not pending:
                     break  # nothing more to give and nothing in flight
-                pending.update({self._submit(job, c): c for c in self._chunks(new)})
+                submit(self._chunks(new, streamed=True))
                 in_flight += len(new)
-            try:
-                done, _ = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
-            except (DaskTimeout, TimeoutError):
-                done = set()
+            with arrivals.thread_condition:  # held while looking: an arrival's notice cannot slip in between
+                if not arrivals.has_ready():
+                    arrivals.thread_condition.wait(timeout=2.0)
+            done = [f for f in arrivals.next_batch(block=False) if f in pending]
             if not done:
                 if self.live_workers:
                     without_workers_since = None
@@ -271,8 +282,9 @@ class DaskRunner:
                 continue
             finished = [f for f in done if f.status == "finished"]
             # the finished chunks' answers in one round trip to the workers that hold them
-            for future, answers in zip(finished, self.client.gather(finished)):
+            for future, packed in zip(finished, self.client.gather(finished)):
                 pending.pop(future)
+                answers = unpack(packed)
                 self._timed(answers)
                 for index, answer in answers:
                     on_result(index, answer)
@@ -291,8 +303,7 @@ class DaskRunner:
                     in_flight -= 1
                     continue
                 # lost with its worker (cancelled) or a suspect chunk: again, split if suspect
-                parts = [chunk] if error is None else [[item] for item in chunk]
-                pending.update({self._submit(job, p): p for p in parts})
+                submit([chunk] if error is None else [[item] for item in chunk])
 
     def close(self) -> None:
         try:
