@@ -26,13 +26,13 @@ _PACKS = tuple(f.name for f in dataclasses.fields(Evaluation)) == _COLUMNS
 
 def chunk_size(designs: int, workers: int, seconds_per_design: float | None) -> int:
     """Designs per Dask task for `designs` to go out over `workers`: never so many that a worker
-    is left without work (at most designs / workers), and one each when designs are costly (the
+    is left without work (at most designs // workers), and one each when designs are costly (the
     best balance for simulation times that vary) but enough for a task to last about TASK_S when
     they are fast. Before any design has been timed: two tasks per worker."""
     workers = max(1, workers)
     if seconds_per_design is None:
         return max(1, -(-designs // (2 * workers)))
-    spread = max(1, -(-designs // workers))
+    spread = max(1, designs // workers)  # the most for as many tasks as workers
     return max(1, min(spread, per_task(seconds_per_design)))
 
 
