@@ -135,7 +135,9 @@ def run_study(address: str, fmu: Path, algorithm: str, evaluations: int, pop_siz
     marks: dict[str, Any] = {}
 
     def on_start(run_dir: Path, runner: Any) -> None:
+        print(f"  {algorithm}: warming up ({time.strftime('%H:%M:%S')}, load {os.getloadavg()[0]:.1f})", flush=True)
         warm_up(runner, study, n_workers)
+        print(f"  {algorithm}: running ({time.strftime('%H:%M:%S')}, load {os.getloadavg()[0]:.1f})", flush=True)
         if memory_of is not None:
             marks["memory"] = memory(memory_of)
         marks["start"] = (time.perf_counter(), time.process_time())

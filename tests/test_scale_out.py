@@ -52,7 +52,9 @@ def test_a_dask_cluster_gives_the_serial_answer(halfcar_fmu, serial_front, clust
     assert "[dask, 2 live]" in capsys.readouterr().err
 
 
-def test_a_surrogate_run_on_dask_batches_for_the_cluster_and_gives_the_serial_answer(halfcar_fmu, cluster, tmp_path):
+def test_a_surrogate_run_on_dask_streams_with_batches_for_the_cluster(halfcar_fmu, cluster, tmp_path):
+    """The Dask runner streams (as local workers do): the surrogate proposes while designs are in
+    flight, so its designs depend on when results arrive and no serial run gives them."""
     import json
     import sqlite3
     surrogate = ["--algorithm", "surrogate", "--max-evaluations", "44", "--seed", "2"]
@@ -60,10 +62,11 @@ def test_a_surrogate_run_on_dask_batches_for_the_cluster_and_gives_the_serial_an
                  "--dask", cluster.scheduler_address]) == 0
     with closing(sqlite3.connect(tmp_path / "d" / "run.sqlite")) as db, db:
         settings = json.loads(db.execute("SELECT value FROM meta WHERE key = 'settings'").fetchone()[0])
+        pending = [json.loads(p) for (p,) in db.execute("SELECT pending FROM proposals")]
+        evaluations = db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
     assert settings["batch_size"] == 4  # two designs per cluster worker, at least 4
-    assert main(["run", "--fmu", str(halfcar_fmu), "--out", str(tmp_path / "s"), *surrogate, "--workers", "0",
-                 "--batch-size", "4"]) == 0
-    assert (tmp_path / "d" / "pareto.csv").read_bytes() == (tmp_path / "s" / "pareto.csv").read_bytes()
+    assert evaluations == 44
+    assert any(len(p) > 0 for p in pending), "no proposal was made while designs were in flight"
 
 
 def worker_pids(address: str) -> dict[str, int]:
