@@ -12,7 +12,7 @@ had arrived when the head node blocked again.
 `stream(runner, propose, on_result)` keeps workers busy without rounds: the runner asks
 `propose(room)` for more designs whenever it has room for them (a worker free, or about to
 be), so a model-based optimiser proposes while the workers simulate. A runner that streams
-(local processes) says so with a `stream` method; the others are driven in batches.
+(local processes, Dask) says so with a `stream` method; the serial one is driven in batches.
 """
 from __future__ import annotations
 
@@ -87,7 +87,7 @@ def stream(runner: Runner, propose: Propose, on_result: OnResult, batch: int, ke
            settle: Settle | None = None) -> None:
     """Evaluate what `propose` gives until it gives nothing with nothing in flight: through the
     runner's own `stream` when it has one (keep_responses passed on); else in blocking batches of
-    `propose(batch)` (the serial and Dask runners: each proposal sees every design before it
+    `propose(batch)` (the serial runner: each proposal sees every design before it
     evaluated; no responses kept, the report simulates them). settle: as Runner.evaluate's, and
     after each batch."""
     own = getattr(runner, "stream", None)

@@ -5,9 +5,9 @@ and the steady-state NSGA-II (`nsga2-async`: an offspring per free worker, each 
 inserted into the population by non-dominated rank and crowding: steady_state.py).
 
 The runner streams (execution.protocol.stream): whenever it has room it asks for designs;
-local worker processes hold two each (the one simulating and the next), so a worker goes on
+local worker processes hold two each (the one simulating and the next; a Dask worker two tasks), so a worker goes on
 at once when it finishes and the model's fitting and search overlap the simulations. Runners
-that do not stream (this process, Dask) are asked for blocking batches of `batch_size`: the
+that do not stream (this process) are asked for blocking batches of `batch_size`: the
 synchronous rounds, each proposal seeing every design before it evaluated.
 
 The workers send each evaluation's time responses with it, and those of the designs on the
