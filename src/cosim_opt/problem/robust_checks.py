@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+import numpy as np
+
 from cosim_opt.fmi.model import Variable
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objectives import Constraint, Item, Objective
@@ -15,6 +17,9 @@ from cosim_opt.problem.study import Study
 from cosim_opt.problem.uncertainty import DISTRIBUTIONS, METHODS, ROAD, Uncertain
 
 _NUMBERS = ("mean", "std", "low", "high", "mode", "median", "sigma")
+# samples per design: each design's worlds are drawn (and bootstrapped: 1000 resamples of N) in
+# memory, so 2**16 (a 0.5 GB bootstrap) is the most a design's statistics are computed from
+MAX_SAMPLES = 2 ** 16
 
 
 def robust_problems(study: Study) -> list[str]:
@@ -27,6 +32,11 @@ def robust_problems(study: Study) -> list[str]:
     p = [f"{item.KIND} {item.name}: {problem}" for item in items for problem in _statistic_problems(item)]
     if robust.samples < 2:
         p.append(f"[robust] samples = {robust.samples}: a statistic needs at least 2 samples")
+    elif robust.samples > MAX_SAMPLES:
+        p.append(f"[robust] samples = {robust.samples}: at most {MAX_SAMPLES} per design (their draws and the "
+                 "bootstrap of the statistics are held in memory; every design is simulated that many times)")
+    if robust.seed < 0:
+        p.append(f"[robust] seed = {robust.seed} must be a whole number >= 0 (numpy's SeedSequence)")
     if robust.method not in METHODS:
         p.append(f"[robust] method = {robust.method!r} must be one of {', '.join(METHODS)}{suggest(robust.method, METHODS)}")
     elif robust.method == "sobol" and robust.samples >= 2 and robust.samples & (robust.samples - 1):
@@ -52,9 +62,13 @@ def robust_problems(study: Study) -> list[str]:
                          "per load case, with load_cases)")
                 break
     iso = {s.input for case in study.cases() for s in case.signals() if s.signal == "iso8608"}
-    road = any(s.signal == "iso8608" for case in study.cases() for s in road_signals(case.road))
+    wheels = {s.input for case in study.cases() for s in road_signals(case.road) if s.signal == "iso8608"}
+    road = bool(wheels)
     for name in robust.seeds:
-        if name == ROAD and not road:
+        if name in wheels:
+            p.append(f"[robust] seeds names {name!r}, one wheel of the [road]: give \"road\" (its wheels share one "
+                     "realisation; drawing one wheel's afresh would part it from the other's)")
+        elif name == ROAD and not road:
             p.append("[robust] seeds names \"road\", but the study's [road] is no iso8608 road (kind = \"iso8608\")")
         elif name != ROAD and name not in iso:
             p.append(f"[robust] seeds names {name!r}, which no iso8608 signal feeds: give \"road\" or the input of "
@@ -87,6 +101,11 @@ def uncertain_problems(entry: Uncertain) -> list[str]:
         p.append(f"mode = {given['mode']} must lie within [low, high] = [{given['low']}, {given['high']}]")
     if entry.relative and entry.distribution != "lognormal" and "low" in given and given["low"] <= -1:
         p.append(f"low = {given['low']}: a relative deviation of -1 or less makes the parameter zero or negative")
+    elif entry.relative and entry.distribution == "normal" and not p:
+        lowest = float(entry.frozen().ppf(np.finfo(float).eps))  # the lowest a world draws (uncertainty.unit_points)
+        if lowest <= -1:
+            p.append(f"a relative deviation reaches {lowest:.3g} in some world, which makes the parameter zero or "
+                     "negative: a smaller std, or a truncnormal (low > -1) or a lognormal")
     return p
 
 
@@ -134,9 +153,23 @@ def robust_fmu_problems(study: Study, variables: Mapping[str, Variable], fmu_nam
             p.append(f"{where}: {fmu_name} has no variable '{entry.parameter}'{suggest(entry.parameter, candidates)}")
         elif v.type not in ("Real", "Float64", "Float32"):
             p.append(f"{where}: '{entry.parameter}' is {v.type} in {fmu_name}: only a real parameter scatters")
-        elif v.causality != "parameter" and v.initial != "exact":
+        elif v.variability == "constant":
+            p.append(f"{where}: '{entry.parameter}' is a constant in {fmu_name}: no start value can set it")
+        elif v.causality not in ("parameter", "local", "output") or (v.causality != "parameter" and v.initial != "exact"):
             p.append(f"{where}: '{entry.parameter}' is {v.causality!r} in {fmu_name}, not a parameter")
         elif entry.relative and entry.parameter not in given and not v.start:
             p.append(f"{where}: relative, but it has no nominal: it is no design variable or fixed parameter "
                      f"and {fmu_name} gives it no start value; add it to [fixed_parameters]")
+        elif entry.relative and _zero(study.fixed_parameters.get(entry.parameter, v.start)) \
+                and entry.parameter not in {dv.parameter for dv in study.design_variables}:
+            p.append(f"{where}: relative to a nominal of 0, so it never scatters (0 x (1 + d) = 0); give it an "
+                     "absolute distribution (relative = false) or a non-zero nominal in [fixed_parameters]")
     return p
+
+
+def _zero(nominal: object) -> bool:
+    """Whether a fixed value or start value (a string in a model description) is zero."""
+    try:
+        return float(nominal) == 0.0  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return False

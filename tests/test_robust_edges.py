@@ -1,0 +1,70 @@
+"""A robust study as a hostile user writes it: every mistake that would exhaust the memory,
+crash in numpy, part a road's wheels, scatter what a start value cannot set, or scatter nothing
+at all is refused at load with a message naming it and how to mend it."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from cosim_opt.errors import StudyError
+from cosim_opt.problem.robust_checks import robust_fmu_problems
+from cosim_opt.problem.study_file import load_study
+from cosim_opt.problem.uncertainty import Robustness, Uncertain
+from test_robust_design import VARIABLES, robust_study, study_text
+
+ROAD = """[road]
+kind = "iso8608"
+iso_class = "C"
+speed_m_s = 20.0
+wheelbase_m = 2.5
+front_input = "zf"
+rear_input = "zr"
+"""
+
+
+@pytest.mark.parametrize("robust, message", [
+    # 10**9 samples would draw (and bootstrap) gigabytes before the first simulation
+    ('samples = 1000000000\nmethod = "lhs"', "samples = 1000000000: at most 65536 per design"),
+    ("samples = 1073741824", "samples = 1073741824: at most 65536 per design"),
+    ("seed = -3", "seed = -3 must be a whole number >= 0"),  # numpy's SeedSequence raised
+])
+def test_samples_beyond_memory_and_a_negative_seed_are_refused_at_load(tmp_path, robust, message):
+    with pytest.raises(StudyError) as raised:
+        load_study(study_text(tmp_path, 'statistic = "mean"', robust))
+    assert message in str(raised.value), str(raised.value)
+
+
+def test_seeds_naming_one_wheel_of_the_road_is_refused_for_it_would_part_the_wheels(tmp_path):
+    path = study_text(tmp_path, 'statistic = "mean"', 'seeds = ["zf"]')
+    name, rest = path.read_text().split("\n", 1)
+    path.write_text(f"{name}\n{ROAD}{rest}")
+    with pytest.raises(StudyError, match="seeds names 'zf', one wheel of the \\[road\\]: give \"road\""):
+        load_study(path)
+    path.write_text(path.read_text().replace('seeds = ["zf"]', 'seeds = ["road"]'))
+    assert load_study(path).robust.seeds == ("road",)
+
+
+def test_a_relative_normal_that_reaches_a_negative_parameter_is_refused(tmp_path):
+    uncertain = '[[robust.uncertain]]\nparameter = "a"\ndistribution = "normal"\nmean = 0.0\nstd = {}\nrelative = true'
+    with pytest.raises(StudyError, match="a relative deviation reaches -[0-9.]+ in some world"):
+        load_study(study_text(tmp_path, 'statistic = "mean"', "", uncertain.format(0.5)))
+    assert load_study(study_text(tmp_path, 'statistic = "mean"', "", uncertain.format(0.05))).robust
+
+
+def test_an_input_a_constant_and_a_relative_scatter_of_a_zero_nominal_are_refused():
+    variables = {**VARIABLES,
+                 "z": dataclasses.replace(VARIABLES["m"], name="z", causality="input", initial="exact"),
+                 "g": dataclasses.replace(VARIABLES["m"], name="g", variability="constant", initial="exact"),
+                 "c": dataclasses.replace(VARIABLES["m"], name="c", start="0"),
+                 "d": dataclasses.replace(VARIABLES["m"], name="d", start="2.0")}
+    study = dataclasses.replace(robust_study(), fixed_parameters={"d": 0.0}, robust=Robustness(32, uncertain=(
+        Uncertain("z", "uniform", low=-0.1, high=0.1), Uncertain("g", "uniform", low=0.0, high=1.0),
+        Uncertain("c", "uniform", low=-0.1, high=0.1, relative=True),
+        Uncertain("d", "uniform", low=-0.1, high=0.1, relative=True),
+        Uncertain("a", "uniform", low=-0.1, high=0.1, relative=True))))  # a design variable: its own value
+    problems = robust_fmu_problems(study, variables, "car.fmu")
+    assert len(problems) == 4, problems
+    assert "'z' is 'input' in car.fmu, not a parameter" in problems[0]
+    assert "'g' is a constant in car.fmu" in problems[1]
+    assert all("relative to a nominal of 0, so it never scatters" in p for p in problems[2:])
