@@ -7,10 +7,12 @@ import dataclasses
 
 import pytest
 
+from cosim_opt.campaigns import optimisation
 from cosim_opt.errors import StudyError
 from cosim_opt.problem.robust_checks import robust_fmu_problems
 from cosim_opt.problem.study_file import load_study
 from cosim_opt.problem.uncertainty import Robustness, Uncertain
+from test_robust_campaigns import SETTINGS, STUDY, Kill, models  # noqa: F401 (models: a fixture)
 from test_robust_design import VARIABLES, robust_study, study_text
 
 ROAD = """[road]
@@ -68,3 +70,15 @@ def test_an_input_a_constant_and_a_relative_scatter_of_a_zero_nominal_are_refuse
     assert "'z' is 'input' in car.fmu, not a parameter" in problems[0]
     assert "'g' is a constant in car.fmu" in problems[1]
     assert all("relative to a nominal of 0, so it never scatters" in p for p in problems[2:])
+
+
+def test_a_killed_run_resumed_with_other_robust_settings_is_refused_naming_each_change(models, tmp_path):
+    models["kill_at"] = 20
+    with pytest.raises(Kill):
+        optimisation.start(STUDY, tmp_path / "fake.fmu", SETTINGS, tmp_path / "run", workers=0)
+    models["kill_at"] = None
+    other = dataclasses.replace(STUDY, robust=dataclasses.replace(STUDY.robust, samples=16, seed=4))
+    with pytest.raises(StudyError) as raised:
+        optimisation.resume(tmp_path / "run", study=other, workers=0)
+    assert "robust.samples: 8 in the run, 16 now; robust.seed: 3 in the run, 4 now" in str(raised.value)
+    assert models["done"] == 20  # nothing simulated in the other worlds

@@ -253,13 +253,27 @@ def opened_run(run_dir: str | Path, command: str, fmu: str | Path | None = None,
             meta, recorded = _recorded(run_dir, store)
             # as plain data: a study built in Python with lists where the recorded one has tuples is the same study
             if expected is not None and expected.problem().to_dict() != recorded.problem().to_dict():
-                raise StudyError([f"the study differs from the one {run_dir} was run with "
-                                  f"(see {run_dir / 'study.toml'}); resume with that study or start a new run"])
+                changed = "; ".join(differences(recorded.problem().to_dict(), expected.problem().to_dict()))
+                raise StudyError([f"the study differs from the one {run_dir} was run with ({changed}; see "
+                                  f"{run_dir / 'study.toml'}); resume with that study or start a new run"])
             if check is not None:
                 check(store)
             yield Opened(run_dir, store, meta, recorded, _checked_inputs(meta, recorded, fmu))
         finally:
             store.close()
+
+
+def differences(recorded: Any, given: Any, where: str = "", at_most: int = 5) -> list[str]:
+    """What differs between two studies as plain data, a line per key: 'robust.seed: 1 in the run, 2 now'."""
+    if isinstance(recorded, dict) and isinstance(given, dict):
+        found = []
+        for key in [*recorded, *(k for k in given if k not in recorded)]:
+            found += differences(recorded.get(key), given.get(key), f"{where}.{key}" if where else str(key))
+        return found[:at_most]
+    if isinstance(recorded, list) and isinstance(given, list) and len(recorded) == len(given):
+        return [d for i, (a, b) in enumerate(zip(recorded, given))
+                for d in differences(a, b, f"{where}[{i + 1}]")][:at_most]
+    return [] if recorded == given else [f"{where or 'the study'}: {recorded!r} in the run, {given!r} now"]
 
 
 def _recorded(run_dir: Path, store: RunStore) -> tuple[RunMeta, Study]:
