@@ -3,13 +3,16 @@ crash in numpy, part a road's wheels, scatter what a start value cannot set, or 
 at all is refused at load with a message naming it and how to mend it."""
 from __future__ import annotations
 
+import csv
 import dataclasses
 
+import numpy as np
 import pytest
 
-from cosim_opt.campaigns import optimisation
+from cosim_opt.campaigns import optimisation, simulation
 from cosim_opt.errors import StudyError
 from cosim_opt.problem.robust_checks import robust_fmu_problems
+from cosim_opt.problem.study import LoadCase
 from cosim_opt.problem.study_file import load_study
 from cosim_opt.problem.uncertainty import Robustness, Uncertain
 from test_robust_campaigns import SETTINGS, STUDY, Kill, models  # noqa: F401 (models: a fixture)
@@ -82,3 +85,19 @@ def test_a_killed_run_resumed_with_other_robust_settings_is_refused_naming_each_
         optimisation.resume(tmp_path / "run", study=other, workers=0)
     assert "robust.samples: 8 in the run, 16 now; robust.seed: 3 in the run, 4 now" in str(raised.value)
     assert models["done"] == 20  # nothing simulated in the other worlds
+
+
+def test_samples_csv_gives_a_load_cases_own_uncertain_parameter_and_each_cases_values(models, tmp_path):
+    cases = (LoadCase("rough", None, STUDY.simulation), LoadCase("smooth", None, STUDY.simulation))
+    own = Uncertain("a", "uniform", low=-0.1, high=0.1, relative=True, load_cases=("rough",))
+    study = dataclasses.replace(STUDY, load_cases=cases, robust=dataclasses.replace(
+        STUDY.robust, uncertain=(*STUDY.robust.uncertain, own)))
+    simulation.simulate(study, str(tmp_path / "fake.fmu"), assignments={"a": 0.4}, out=tmp_path / "sim")
+    with open(tmp_path / "sim" / "samples.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 8 and {"m", "u", "a (rough)", "J1 (rough)", "J1 (smooth)"} <= set(rows[0])
+    a = np.array([float(r["a (rough)"]) for r in rows])
+    assert np.all(np.abs(a / 0.4 - 1.0) <= 0.1) and len(set(a)) == 8  # scattered around the design's 0.4
+    m, u = (np.array([float(r[k]) for r in rows]) for k in ("m", "u"))
+    np.testing.assert_allclose([float(r["J1 (rough)"]) for r in rows], (a - 0.2) ** 2 + m + u)
+    np.testing.assert_allclose([float(r["J1 (smooth)"]) for r in rows], (0.4 - 0.2) ** 2 + m + u)

@@ -103,7 +103,7 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
         if study.robust is not None and evaluation.ok:
             robust, samples = sampled(evaluator, x, fixed)
             evaluation = dataclasses.replace(robust, responses=evaluation.responses)
-            worlds = [evaluator.sample_parameters(x, s, fixed) for s in range(len(samples))]
+            worlds = [_world(evaluator, study, x, s, fixed) for s in range(len(samples))]
         if not evaluation.ok:
             raise DesignFailed(study, str(evaluation.error))
         kept = evaluation.responses or {}
@@ -131,12 +131,26 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
                      {c.name: c.max_probability for c in study.constraints if c.max_probability is not None})
 
 
+def _world(evaluator: Evaluator, study: Study, x: np.ndarray, sample: int, fixed: dict[str, float]
+           ) -> dict[str, float]:
+    """A sample's uncertain parameters: those of every load case by name, a load case's own as
+    'name (case)'."""
+    every = evaluator.sample_parameters(x, sample, fixed)
+    own = {f"{name} ({case.name})": value for case in study.load_cases
+           for name, value in evaluator.sample_parameters(x, sample, fixed, case.name).items() if name not in every}
+    return {**every, **own}
+
+
 def _write_samples(path: Path, study: Study, samples: list[Evaluation], worlds: list[dict[str, float]]) -> Path:
-    """samples.csv: a row per sample (numbered from 1): its uncertain parameters' values (those of
-    every load case), each objective's and constraint's value."""
+    """samples.csv: a row per sample (numbered from 1): its uncertain parameters' values (a load
+    case's own as 'name (case)'), each objective's and constraint's value, and with load cases
+    their values in each, 'name (case)'."""
     parameters = list(dict.fromkeys(name for world in worlds for name in world))
-    header = ["sample", *parameters, *(o.name for o in study.objectives), *(c.name for c in study.constraints)]
-    rows = [[s + 1, *(world[p] for p in parameters), *e.f.tolist(), *e.c.tolist()]
+    items = [*(o.name for o in study.objectives), *(c.name for c in study.constraints)]
+    per_case = [(case.name, name) for case in study.load_cases for name in items]
+    header = ["sample", *parameters, *items, *(f"{name} ({case})" for case, name in per_case)]
+    rows = [[s + 1, *(world[p] for p in parameters), *e.f.tolist(), *e.c.tolist(),
+             *(e.cases.get(case, {}).get(name, np.nan) for case, name in per_case)]
             for s, (e, world) in enumerate(zip(samples, worlds))]
     np.savetxt(path, np.array(rows, dtype=float).reshape(len(rows), len(header)), delimiter=",",
                header=",".join(header), comments="", fmt="%.10g")

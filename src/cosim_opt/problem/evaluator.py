@@ -274,12 +274,13 @@ class Evaluator:
                            zip(self.study.design_variables, self.reference_design, strict=True)})
         return {**values, **self._world(None, values)}
 
-    def sample_parameters(self, x: np.ndarray, sample: int, fixed: dict[str, float] | None = None
-                          ) -> dict[str, float]:
-        """The uncertain parameters' values (those of every load case) in sample `sample` of design x."""
+    def sample_parameters(self, x: np.ndarray, sample: int, fixed: dict[str, float] | None = None,
+                          case: str | None = None) -> dict[str, float]:
+        """The uncertain parameters' values in sample `sample` of design x, in load case `case`
+        (None: those that scatter in every load case)."""
         self._sample = sample
         try:
-            return self._world(None, self.parameters(x, fixed))
+            return self._world(case, self.parameters(x, fixed))
         finally:
             self._sample = None
 
