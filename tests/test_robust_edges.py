@@ -101,3 +101,18 @@ def test_samples_csv_gives_a_load_cases_own_uncertain_parameter_and_each_cases_v
     m, u = (np.array([float(r[k]) for r in rows]) for k in ("m", "u"))
     np.testing.assert_allclose([float(r["J1 (rough)"]) for r in rows], (a - 0.2) ** 2 + m + u)
     np.testing.assert_allclose([float(r["J1 (smooth)"]) for r in rows], (0.4 - 0.2) ** 2 + m + u)
+
+
+def test_a_scatter_beyond_the_fmus_declared_range_is_refused_before_every_design_fails_on_it():
+    variables = {**VARIABLES, "mass": dataclasses.replace(VARIABLES["m"], name="mass", start="580", min="0.0"),
+                 "a": dataclasses.replace(VARIABLES["a"], max="1.05")}
+    study = dataclasses.replace(robust_study(), robust=Robustness(32, uncertain=(
+        Uncertain("mass", "uniform", low=-10.0, high=-5.0),  # absolute: every world's mass negative
+        Uncertain("a", "uniform", low=-0.1, high=0.1, relative=True))))  # 1.1 at the design's high end
+    problems = robust_fmu_problems(study, variables, "car.fmu")
+    assert len(problems) == 2, problems
+    assert "below its declared min 0.0 in car.fmu" in problems[0] and "above its declared max 1.05" in problems[1]
+    within = dataclasses.replace(study, robust=Robustness(32, uncertain=(
+        Uncertain("mass", "uniform", low=-0.1, high=0.1, relative=True),
+        Uncertain("a", "uniform", low=-0.04, high=0.04, relative=True))))
+    assert robust_fmu_problems(within, variables, "car.fmu") == []

@@ -145,7 +145,8 @@ def robust_fmu_problems(study: Study, variables: Mapping[str, Variable], fmu_nam
         return []
     p = []
     given = {*(dv.parameter for dv in study.design_variables), *study.fixed_parameters}
-    for entry in study.robust.uncertain:
+    drawn = study.robust.drawn() if not robust_problems(study) else None  # robust_problems: samples bounded
+    for j, entry in enumerate(study.robust.uncertain):
         where = f"[[robust.uncertain]] {entry.parameter}"
         v = variables.get(entry.parameter)
         if v is None:
@@ -164,6 +165,8 @@ def robust_fmu_problems(study: Study, variables: Mapping[str, Variable], fmu_nam
                 and entry.parameter not in {dv.parameter for dv in study.design_variables}:
             p.append(f"{where}: relative to a nominal of 0, so it never scatters (0 x (1 + d) = 0); give it an "
                      "absolute distribution (relative = false) or a non-zero nominal in [fixed_parameters]")
+        elif drawn is not None:
+            p += [f"{where}: {problem}" for problem in _range_problems(study, entry, drawn[:, j], v, fmu_name)]
     return p
 
 
@@ -173,3 +176,29 @@ def _zero(nominal: object) -> bool:
         return float(nominal) == 0.0  # type: ignore[arg-type]
     except (TypeError, ValueError):
         return False
+
+
+def _range_problems(study: Study, entry: Uncertain, drawn: np.ndarray, v: Variable, fmu_name: str) -> list[str]:
+    """The worlds' values of an entry beyond the FMU variable's declared min or max (those worlds
+    would fail every design): a relative one's at each end of its design variable's range."""
+    dv = next((dv for dv in study.design_variables if dv.parameter == entry.parameter), None)
+    if not entry.relative:
+        nominals = [0.0]
+    elif dv is not None:
+        nominals = [dv.low, dv.high]
+    else:
+        try:
+            nominals = [float(study.fixed_parameters.get(entry.parameter, v.start))]  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            return []
+    values = np.concatenate([[entry.value(float(d), lambda _: nominal) for d in (drawn.min(), drawn.max())]
+                             for nominal in nominals])
+    lowest, highest = float(values.min()), float(values.max())
+    p = []
+    if v.min is not None and lowest < float(v.min):
+        p.append(f"some world sets it to {lowest:.6g}, below its declared min {v.min} in {fmu_name}: the "
+                 "simulations there would fail; narrow the distribution (or a truncnormal within the range)")
+    if v.max is not None and highest > float(v.max):
+        p.append(f"some world sets it to {highest:.6g}, above its declared max {v.max} in {fmu_name}: the "
+                 "simulations there would fail; narrow the distribution (or a truncnormal within the range)")
+    return p
