@@ -116,3 +116,13 @@ def test_a_scatter_beyond_the_fmus_declared_range_is_refused_before_every_design
         Uncertain("mass", "uniform", low=-0.1, high=0.1, relative=True),
         Uncertain("a", "uniform", low=-0.04, high=0.04, relative=True))))
     assert robust_fmu_problems(within, variables, "car.fmu") == []
+
+
+def test_a_value_an_absolute_scatter_would_silently_replace_is_refused(models, tmp_path):
+    with pytest.raises(StudyError, match="--set m: it scatters with an absolute distribution"):
+        simulation.simulate(STUDY, str(tmp_path / "fake.fmu"), assignments={"m": 3.0}, out=tmp_path / "sim")
+    assert models["done"] == 0
+    path = study_text(tmp_path, 'statistic = "mean"')  # m ~ N(0, 1), absolute
+    path.write_text(path.read_text() + "[fixed_parameters]\nm = 3.0\n")
+    with pytest.raises(StudyError, match="m is a fixed parameter: an absolute distribution would replace its value"):
+        load_study(path)

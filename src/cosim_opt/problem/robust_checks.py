@@ -51,6 +51,9 @@ def robust_problems(study: Study) -> list[str]:
         if entry.parameter in names and not entry.relative:
             p.append(f"{where}: {entry.parameter} is a design variable: an absolute distribution would replace the "
                      "optimiser's value; give its scatter relative to the design (relative = true)")
+        elif entry.parameter in study.fixed_parameters and not entry.relative:
+            p.append(f"{where}: {entry.parameter} is a fixed parameter: an absolute distribution would replace its "
+                     "value in [fixed_parameters]; give its scatter relative to it (relative = true), or drop it there")
         p += [f"{where}: load_cases names {c!r}, which the study does not have{suggest(c, cases)}"
               for c in entry.load_cases if study.load_cases and c not in cases]
         if entry.load_cases and not study.load_cases:
