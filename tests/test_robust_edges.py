@@ -126,3 +126,22 @@ def test_a_value_an_absolute_scatter_would_silently_replace_is_refused(models, t
     path.write_text(path.read_text() + "[fixed_parameters]\nm = 3.0\n")
     with pytest.raises(StudyError, match="m is a fixed parameter: an absolute distribution would replace its value"):
         load_study(path)
+
+
+INPUTS = "".join(f"""[[inputs]]
+input = "{name}"
+signal = "iso8608"
+iso_class = "C"
+speed_m_s = 20.0
+seed = 1
+position_m = {position}
+""" for name, position in (("zf", 0.0), ("zr", 2.5)))
+
+
+def test_seeds_naming_one_of_the_inputs_that_share_a_realisation_is_refused(tmp_path):
+    path = study_text(tmp_path, 'statistic = "mean"', 'seeds = ["zf"]')
+    path.write_text(path.read_text().replace("[robust]", INPUTS + "[robust]"))
+    with pytest.raises(StudyError, match="seeds names zf but not zr, which sees the same realisation"):
+        load_study(path)
+    path.write_text(path.read_text().replace('seeds = ["zf"]', 'seeds = ["zf", "zr"]'))
+    assert load_study(path).robust.seeds == ("zf", "zr")

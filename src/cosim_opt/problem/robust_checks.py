@@ -11,7 +11,7 @@ import numpy as np
 from cosim_opt.fmi.model import Variable
 from cosim_opt.problem.names import suggest
 from cosim_opt.problem.objectives import Constraint, Item, Objective
-from cosim_opt.problem.signals import road_signals
+from cosim_opt.problem.signals import realisation, road_signals
 from cosim_opt.problem.statistics import PROBABILITY, STATISTICS
 from cosim_opt.problem.study import Study
 from cosim_opt.problem.uncertainty import DISTRIBUTIONS, METHODS, ROAD, Uncertain
@@ -76,6 +76,17 @@ def robust_problems(study: Study) -> list[str]:
         elif name != ROAD and name not in iso:
             p.append(f"[robust] seeds names {name!r}, which no iso8608 signal feeds: give \"road\" or the input of "
                      f"an [[inputs]] entry with signal = \"iso8608\"{suggest(name, sorted(iso))}")
+    shared: dict[tuple[object, ...], set[str]] = {}  # the [[inputs]] that see one realisation (signals.realisation)
+    for case in study.cases():
+        for s in case.inputs:
+            if s.signal == "iso8608":
+                shared.setdefault(realisation(s), set()).add(s.input)
+    for road_inputs in shared.values():
+        named = road_inputs & set(robust.seeds)
+        if named and named != road_inputs:
+            p.append(f"[robust] seeds names {', '.join(sorted(named))} but not {', '.join(sorted(road_inputs - named))}, "
+                     "which sees the same realisation (the same class, seed, track, speed and length): name them all, "
+                     "or a world would part them")
     if not robust.uncertain and not robust.seeds:
         p.append("[robust] varies nothing: give [[robust.uncertain]] entries or seeds")
     return p
