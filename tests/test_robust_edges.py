@@ -32,12 +32,14 @@ rear_input = "zr"
     # 10**9 samples would draw (and bootstrap) gigabytes before the first simulation
     ('samples = 1000000000\nmethod = "lhs"', "samples = 1000000000: at most 65536 per design"),
     ("samples = 1073741824", "samples = 1073741824: at most 65536 per design"),
+    ("samples = 100000", "samples = 100000: at most 65536 per design"),
     ("seed = -3", "seed = -3 must be a whole number >= 0"),  # numpy's SeedSequence raised
 ])
 def test_samples_beyond_memory_and_a_negative_seed_are_refused_at_load(tmp_path, robust, message):
     with pytest.raises(StudyError) as raised:
         load_study(study_text(tmp_path, 'statistic = "mean"', robust))
     assert message in str(raised.value), str(raised.value)
+    assert "131072" not in str(raised.value)  # no advice beyond the limit (Sobol's next power of 2)
 
 
 def test_seeds_naming_one_wheel_of_the_road_is_refused_for_it_would_part_the_wheels(tmp_path):

@@ -39,7 +39,7 @@ def robust_problems(study: Study) -> list[str]:
         p.append(f"[robust] seed = {robust.seed} must be a whole number >= 0 (numpy's SeedSequence)")
     if robust.method not in METHODS:
         p.append(f"[robust] method = {robust.method!r} must be one of {', '.join(METHODS)}{suggest(robust.method, METHODS)}")
-    elif robust.method == "sobol" and robust.samples >= 2 and robust.samples & (robust.samples - 1):
+    elif robust.method == "sobol" and 2 <= robust.samples <= MAX_SAMPLES and robust.samples & (robust.samples - 1):
         below = 1 << (robust.samples.bit_length() - 1)
         p.append(f"[robust] samples = {robust.samples} with method = \"sobol\": Sobol' points are balanced in "
                  f"powers of 2 only; use samples = {below} or {2 * below}, or method = \"lhs\"")
