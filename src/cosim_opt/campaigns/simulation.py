@@ -90,9 +90,9 @@ def simulate(study: Study, fmu: str, *, parameter_sets: Sequence[ParameterSet] =
         overrides.update(assignments)
         problems = override_problems(overrides, assignments, variables, Path(fmu).name)
         scattered = {e.parameter for e in study.robust.uncertain if not e.relative} if study.robust else set()
-        problems += [f"{'--set' if name in assignments else '--parameters'} {name}: it scatters with an absolute distribution in [[robust.uncertain]], which "
-                     "gives it its value in every sample; make its scatter relative (to this value) or set it "
-                     "there" for name in overrides if name in scattered]
+        problems += [f"{'--set' if name in assignments else '--parameters'} {name}: it scatters with an absolute "
+                     "distribution in [[robust.uncertain]], which gives it its value in every sample; make its "
+                     "scatter relative (to this value) or set it there" for name in overrides if name in scattered]
         if problems:
             raise StudyError(problems)
         names = [d.parameter for d in study.design_variables]

@@ -84,7 +84,8 @@ def robust_problems(study: Study) -> list[str]:
     for road_inputs in shared.values():
         named = road_inputs & set(robust.seeds)
         if named and named != road_inputs:
-            p.append(f"[robust] seeds names {', '.join(sorted(named))} but not {', '.join(sorted(road_inputs - named))}, "
+            unnamed = ", ".join(sorted(road_inputs - named))
+            p.append(f"[robust] seeds names {', '.join(sorted(named))} but not {unnamed}, "
                      "which sees the same realisation (the same class, seed, track, speed and length): name them all, "
                      "or a world would part them")
     if not robust.uncertain and not robust.seeds:
@@ -170,7 +171,8 @@ def robust_fmu_problems(study: Study, variables: Mapping[str, Variable], fmu_nam
             p.append(f"{where}: '{entry.parameter}' is {v.type} in {fmu_name}: only a real parameter scatters")
         elif v.variability == "constant":
             p.append(f"{where}: '{entry.parameter}' is a constant in {fmu_name}: no start value can set it")
-        elif v.causality not in ("parameter", "local", "output") or (v.causality != "parameter" and v.initial != "exact"):
+        elif v.causality not in ("parameter", "local", "output") or (
+                v.causality != "parameter" and v.initial != "exact"):
             p.append(f"{where}: '{entry.parameter}' is {v.causality!r} in {fmu_name}, not a parameter")
         elif entry.relative and entry.parameter not in given and not v.start:
             p.append(f"{where}: relative, but it has no nominal: it is no design variable or fixed parameter "
