@@ -117,6 +117,20 @@ def main() -> int:
                   for row, e in zip(rob_rows, fresh["robust"]) if e.ok] for n in MEANS}
     q95_within = {n: [abs(e.f[index[n + "_q95"]] - float(row[n + "_q95"])) <= 1.96 * float(row[n + "_q95_se"])
                       for row, e in zip(rob_rows, fresh["robust"]) if e.ok] for n in MEANS}
+    z = {n: [abs(e.f[index[n]] - float(row[n])) / float(row[n + "_se"])
+             for row, e in zip(rob_rows, fresh["robust"]) if e.ok] for n in MEANS}
+    # the two fronts in the fresh worlds' means of J1..J4: hypervolume on one normalisation, and
+    # how many of each front's designs a design of the other dominates there
+    means = {name: np.array([[e.f[index[n]] for n in MEANS] for e in fresh[name] if e.ok]) for name in runs}
+    low = np.min(np.vstack(list(means.values())), axis=0)
+    high = np.max(np.vstack(list(means.values())), axis=0)
+    scaled = {name: (F - low) / (high - low) for name, F in means.items()}
+    from pymoo.indicators.hv import HV
+    hypervolume = {name: float(HV(ref_point=np.full(len(MEANS), 1.1))(F)) for name, F in scaled.items()}
+
+    def dominated_by(F: np.ndarray, G: np.ndarray) -> int:
+        return int(sum(np.any(np.all(G <= f, axis=1) & np.any(G < f, axis=1)) for f in F))
+
     result = {
         "settings": {"pop_size": args.pop_size, "evaluations": args.evaluations, "fresh_worlds": args.fresh,
                      "fresh_seed": args.fresh_seed, "robust_worlds": robust.robust.samples if robust.robust else 0},
@@ -124,6 +138,13 @@ def main() -> int:
         "deterministic_loss_percent_range": {n: [float(np.min(v)), float(np.max(v))] for n, v in loss.items()},
         "robust_mean_within_95_interval": {n: f"{sum(v)} of {len(v)}" for n, v in within.items()},
         "robust_q95_within_95_interval": {n: f"{sum(v)} of {len(v)}" for n, v in q95_within.items()},
+        "robust_mean_error_in_standard_errors_median": {n: float(np.median(v)) for n, v in z.items()},
+        "robust_mean_error_in_standard_errors_max": {n: float(np.max(v)) for n, v in z.items()},
+        "fresh_means_hypervolume": hypervolume,
+        "fresh_means_dominated": {"robust designs dominated by a deterministic one":
+                                  dominated_by(means["robust"], means["deterministic"]),
+                                  "deterministic designs dominated by a robust one":
+                                  dominated_by(means["deterministic"], means["robust"])},
         "fresh": {name: summary(runs[name][1], fresh[name], fresh_study) for name in runs},
     }
     (args.out / "compare.json").write_text(json.dumps(result, indent=2) + "\n")
