@@ -280,8 +280,11 @@ def test_it_runs_on_every_runner(halfcar_native_fmu, tmp_path, runner):
         assert sum(len(p.designs) for p in proposals) == 60
         if runner == "processes":  # streamed: offspring proposed while others simulated
             assert any(len(p.pending) for p in proposals[10:])
-        else:  # in rounds of --batch-size (4 for one worker, two per Dask worker), each seeing all before it
+        elif runner == "serial":  # in rounds of --batch-size (4 for one worker), each seeing all before it
             assert all(len(p.pending) == 0 for p in proposals) and len(proposals[0].designs) == 4
+        # Dask streams too, in tasks of as many designs as last about 50 ms (execution.chunks): this
+        # FMU's take a millisecond, so a task's designs come back together and whether a proposal
+        # meets designs in flight depends on the timing (tests/test_cluster_batches.py: it streams)
     assert (tmp_path / "run" / "pareto.csv").exists()
 
 

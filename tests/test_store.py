@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from cosim_opt.cli import main
+from cosim_opt.execution.protocol import Arrivals
 from processes import kill_when, rows
 
 ARGS = ["--pop-size", "30", "--generations", "6", "--seed", "5", "--workers", "2"]
@@ -133,13 +134,15 @@ def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfc
     real = store_module._floats
     calls = []
 
-    def disk_full_after_ten_evaluations(values):  # four calls per stored evaluation (x, f, g, c)
+    def disk_full_after_ten_evaluations(values):  # six calls per stored evaluation (x, f, g, c, f_se, c_se)
         calls.append(1)
-        if len(calls) > 40:
+        if len(calls) > 60:
             raise sqlite3.OperationalError("database or disk is full")
         return real(values)
 
     monkeypatch.setattr(store_module, "_floats", disk_full_after_ten_evaluations)
+    # each evaluation committed as it arrives (a group of one): the failing write is the 11th's alone
+    monkeypatch.setattr(Arrivals, "WITHIN_S", 0.0)
     out = tmp_path / "full"
     assert cli("run", "--fmu", str(halfcar_fmu), "--out", str(out), "--pop-size", "16", "--generations", "2",
                "--workers", "0") == 1
