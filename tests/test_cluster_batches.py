@@ -69,6 +69,20 @@ def test_a_chunks_answers_packed_by_column_are_the_same_answers():
         assert all(same(answer, back[i]) for i, answer in chunk)
 
 
+def test_plain_evaluations_travel_by_column_and_one_with_standard_errors_whole():
+    """A field the columns do not carry must not be dropped on the wire, nor turn the columns off."""
+    import dataclasses
+
+    from cosim_opt.execution.local import from_wire, to_wire
+    robust = dataclasses.replace(evaluation(6), f_se=np.array([0.1, 0.2]), c_se=np.array([0.3]))
+    columns, rest = pack([(1, evaluation(1)), (2, robust)])
+    assert len(columns) and [i for i, _ in rest] == [2]  # the plain one by column, the other as it is
+    back = dict(unpack(pickle.loads(pickle.dumps((columns, rest)))))
+    assert back[2].f_se.tolist() == [0.1, 0.2] and back[2].c_se.tolist() == [0.3]
+    wired = from_wire(pickle.loads(pickle.dumps(to_wire(robust))))
+    assert wired.f_se.tolist() == [0.1, 0.2] and wired.c_se.tolist() == [0.3]
+
+
 # -- on a local cluster --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def sleepy(tmp_path_factory):

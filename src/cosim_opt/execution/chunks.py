@@ -19,8 +19,9 @@ from cosim_opt.problem.records import Evaluation
 
 TASK_S = 0.05  # a task lasts at least this long when its designs allow: its ~1 ms round trip then costs <= 2 %
 
-# the fields pack writes by column; an Evaluation with others (a field added later) goes as it is
-_COLUMNS = ("x", "f", "status", "error", "seconds", "worker", "g", "c", "cases", "fmi", "responses")
+# the fields pack knows (a worker's answers carry no standard errors: a robust design's statistics
+# are made on the head node); an Evaluation with others (a field added later) goes as it is
+_COLUMNS = ("x", "f", "status", "error", "seconds", "worker", "g", "c", "cases", "fmi", "responses", "f_se", "c_se")
 _PACKS = tuple(f.name for f in dataclasses.fields(Evaluation)) == _COLUMNS
 
 
@@ -44,7 +45,7 @@ def per_task(seconds_per_design: float | None) -> int:
 
 
 def _columnar(a: Any, cases: tuple[tuple[str, tuple[str, ...]], ...] | None) -> bool:
-    return (type(a) is Evaluation and a.fmi is None and a.responses is None
+    return (type(a) is Evaluation and a.fmi is None and a.responses is None and not a.f_se.size and not a.c_se.size
             and (cases is None or _layout(a) == cases))
 
 

@@ -18,6 +18,7 @@ quietly when it goes away, even mid-simulation; each unpacks the FMU in its own 
 """
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import signal
@@ -116,9 +117,9 @@ def to_wire(answer: Any) -> Any:
     """An Evaluation as its fields, each vector as its float64 bytes: a tenth of the pickling in
     the worker and half the unpickling in the parent, which takes every result; anything else
     (time responses) as it is."""
-    if not isinstance(answer, Evaluation) or \
+    if not isinstance(answer, Evaluation) or not _WIRES or answer.f_se.size or answer.c_se.size or \
             any(v.dtype != np.float64 or v.ndim != 1 for v in (answer.x, answer.f, answer.g, answer.c)):
-        return answer
+        return answer  # as it is: nothing dropped
     e = answer
     return (_WIRE, e.x.tobytes(), e.f.tobytes(), e.status, e.error, e.seconds, e.worker, e.g.tobytes(),
             e.c.tobytes(), e.cases, e.fmi, e.responses)
@@ -134,6 +135,10 @@ def from_wire(answer: Any) -> Any:
 
 
 _WIRE = "evaluation"
+# the fields to_wire knows (standard errors: none in a worker's answers); an Evaluation with a field
+# added later goes as it is rather than without it
+_WIRES = tuple(f.name for f in dataclasses.fields(Evaluation)) == (
+    "x", "f", "status", "error", "seconds", "worker", "g", "c", "cases", "fmi", "responses", "f_se", "c_se")
 
 
 def _vector(data: bytes) -> np.ndarray:
