@@ -2,7 +2,7 @@
 cluster size, and the head node's own CPU time per evaluation.
 
     python benchmarks/bench_cluster.py [--workers 8,32,128] [--algorithms nsga2,surrogate,nsga2-async]
-        [--evaluations 1200] [--pop-size 120] [--median-ms-per-worker 8] [--head-workers 32]
+        [--evaluations N | --evaluations-per-worker 40] [--pop-size 120] [--median-ms-per-worker 8] [--head-workers 32]
         [--head-evaluations 24000] [--skip-utilisation] [--skip-head]
 
 The FMU is tests/fmus/sleepy_fmi2.c: each design sleeps (wall time, almost no CPU) for its own
@@ -178,7 +178,10 @@ def main() -> None:
     parser.add_argument("--workers", default="8,32,128", help="cluster sizes, comma-separated")
     parser.add_argument("--algorithms", default="nsga2,surrogate,nsga2-async",
                         help="comma-separated; those this cosim-opt does not know are skipped")
-    parser.add_argument("--evaluations", type=int, default=1200, help="per utilisation run")
+    parser.add_argument("--evaluations", type=int, default=None,
+                        help="per utilisation run (default: --evaluations-per-worker times the workers)")
+    parser.add_argument("--evaluations-per-worker", type=int, default=40,
+                        help="so that the drain at a run's end (its last, slowest designs) weighs the same at every size")
     parser.add_argument("--surrogate-evaluations", type=int, default=400, help="the surrogate's (its fits grow with them)")
     parser.add_argument("--pop-size", type=int, default=120)
     parser.add_argument("--median-ms-per-worker", type=float, default=8.0)
@@ -208,7 +211,8 @@ def main() -> None:
                 with cluster(n) as (address, host):
                     print(f"{n} workers, median {median_s * 1e3:.0f} ms per design:", flush=True)
                     for i, algorithm in enumerate(algorithms):
-                        e = args.surrogate_evaluations if algorithm == "surrogate" else args.evaluations
+                        e = args.surrogate_evaluations if algorithm == "surrogate" else (
+                            args.evaluations or args.evaluations_per_worker * n)
                         r = run_study(address, fmu, algorithm, e, args.pop_size, n, tmp / f"run-{n}-{algorithm}",
                                       memory_of=host if i == 0 else None)
                         if r["memory"]:

@@ -5,6 +5,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import weakref
 
 import numpy as np
@@ -72,8 +73,9 @@ def test_a_deferred_block_runs_to_its_end_and_then_ends_the_run():
     with pytest.raises(Terminated):
         with deferred():
             os.kill(os.getpid(), signal.SIGTERM)
-            for _ in range(1000):  # the handler has run by now (it runs between bytecodes)
-                pass
+            deadline = time.monotonic() + 5.0
+            while termination._State.pending is None and time.monotonic() < deadline:
+                time.sleep(0.001)  # the handler runs between bytecodes once the signal has come
             finished.append(True)
     assert finished == [True]
 
@@ -95,8 +97,12 @@ class EvaluatorCutShort:
     def evaluate(self, x: np.ndarray, worker: str) -> str:
         try:
             os.kill(os.getpid(), self.signum)
-            for _ in range(1000):  # the handler runs here, between bytecodes
-                pass
+            # the handler runs here, between bytecodes, once the signal has reached the process: at
+            # once as a rule, later when another thread takes it (a loop of a fixed length was not
+            # always long enough in a full suite on a busy machine)
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                time.sleep(0.001)
         except KeyboardInterrupt:
             pass  # what PythonFMU's C layer does with it
         return "failed: fmi2DoStep returned fmi2Fatal"
