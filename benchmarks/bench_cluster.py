@@ -3,7 +3,7 @@ cluster size, and the head node's own CPU time per evaluation.
 
     python benchmarks/bench_cluster.py [--workers 8,32,128] [--algorithms nsga2,surrogate,nsga2-async]
         [--evaluations N | --evaluations-per-worker 40] [--pop-size 120] [--median-ms-per-worker 8] [--head-workers 32]
-        [--head-evaluations 24000] [--skip-utilisation] [--skip-head]
+        [--head-evaluations 24000] [--skip-utilisation] [--skip-head] [--full-housekeeping]
 
 The FMU is tests/fmus/sleepy_fmi2.c: each design sleeps (wall time, almost no CPU) for its own
 duration, lognormal with a 2x spread (sigma = ln 2) and drawn from a hash of its parameters, so
@@ -17,7 +17,9 @@ started by this script with --serve; each worker a process of one thread, which 
 child process of its own: execution/cluster.py). This process is the head node and runs
 cosim-opt's real Dask runner (`--dask ADDRESS`): campaigns.optimisation.start, the run store,
 the report. The clock starts once every worker has its simulating child (a warm-up) and stops at
-the run's last generation record.
+the run's last generation record. The workers' own housekeeping (Dask's profiler, ticks and
+monitors) is slowed down (HOUSEKEEPING; --full-housekeeping keeps Dask's rates): on 2 cores, 64
+workers' housekeeping alone took most of the machine.
 
 - utilisation = the designs' simulation wall time as the workers report it (Evaluation.seconds),
   summed, over workers x the run's wall time;
@@ -48,6 +50,15 @@ from native_fmus import build_sleepy_fmu  # noqa: E402
 
 DASK_CONFIG = {"distributed.comm.timeouts.connect": "180s", "distributed.comm.timeouts.tcp": "180s",
                "distributed.scheduler.worker-ttl": "10 minutes"}
+# Each Dask worker keeps house on its own: a statistical profiler sampling its threads every 10 ms,
+# an event-loop tick every 20 ms, a memory check every 100 ms, a system monitor every 500 ms. A
+# real cluster gives each worker a core, where that is 1-2 % of it; 64 workers on this machine's 2
+# cores made it 1.4 cores of the 2 while every design only slept (measured with top, 2026-12-24).
+# Slowed down here, so that what is measured is the algorithms' waiting, not this housekeeping.
+HOUSEKEEPING = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                "distributed.worker.memory.monitor-interval": "1s",
+                "distributed.admin.system-monitor.interval": "5s",
+                "distributed.admin.system-monitor.gil.enabled": False}
 
 
 def serve(n_workers: int) -> None:
@@ -55,7 +66,7 @@ def serve(n_workers: int) -> None:
     when its standard input closes."""
     import dask
     from distributed import LocalCluster
-    dask.config.set(DASK_CONFIG)
+    dask.config.set({**DASK_CONFIG, **({} if os.environ.get("BENCH_CLUSTER_HOUSEKEEPING") else HOUSEKEEPING)})
     with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
                       silence_logs=50) as cluster:
         print(cluster.scheduler_address, flush=True)
@@ -190,10 +201,14 @@ def main() -> None:
     parser.add_argument("--head-pop-sizes", default="120,1200", help="generational nsga2 on the zero-cost FMU")
     parser.add_argument("--skip-utilisation", action="store_true")
     parser.add_argument("--skip-head", action="store_true")
+    parser.add_argument("--full-housekeeping", action="store_true",
+                        help="Dask workers keep house at Dask's default rates (HOUSEKEEPING)")
     args = parser.parse_args()
     if args.serve:
         serve(args.serve)
         return
+    if args.full_housekeeping:
+        os.environ["BENCH_CLUSTER_HOUSEKEEPING"] = "full"  # read by the --serve process
     import dask
     dask.config.set(DASK_CONFIG)
     from cosim_opt.optimisers.algorithms import ALGORITHMS

@@ -156,3 +156,23 @@ def test_the_architecture_page_lists_every_module_of_every_layer_and_no_other():
         present = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"} | {p.name for p in folder.glob("*.js")}
         assert names == present, f"docs/ARCHITECTURE.md, {package}/: missing {sorted(present - names)}, " \
                                  f"no such module {sorted(names - present)}"
+
+
+def top_level_imports(path: Path) -> list[tuple[str, int]]:
+    """(module, line) of every import a module makes as it loads (not those inside functions)."""
+    found = []
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            found += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            found += [(node.module, node.lineno)] + [(f"{node.module}.{a.name}", node.lineno) for a in node.names]
+    return found
+
+
+def test_no_module_loads_scipy_stats_with_itself():
+    """scipy.stats costs a process ~0.45 s and ~40 MB to import: every worker, and every Dask
+    worker's simulating child, loads the study's modules, robust or not. It is imported where
+    samples are drawn."""
+    loaded = [f"{module}:{line}" for module, path in modules().items() for name, line in top_level_imports(path)
+              if name == "scipy.stats" or name.startswith("scipy.stats.")]
+    assert loaded == []

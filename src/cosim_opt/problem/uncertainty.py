@@ -23,11 +23,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Callable, Sequence
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
-from scipy.stats import qmc
 
 from cosim_opt.problem.signals import Input
 
@@ -60,8 +59,10 @@ class Uncertain:
     relative: bool = False
     load_cases: tuple[str, ...] = ()
 
-    def frozen(self) -> "stats.rv_continuous":
-        """The scipy.stats distribution (of a checked entry)."""
+    def frozen(self) -> Any:
+        """The scipy.stats distribution (of a checked entry). scipy.stats imported here, not with
+        the module: it costs every process that loads a study ~0.45 s and ~40 MB, a robust one or not."""
+        from scipy import stats
         m, s, lo, hi = self.mean, self.std, self.low, self.high
         if self.distribution == "normal":
             return stats.norm(loc=m, scale=s)
@@ -116,6 +117,7 @@ def unit_points(samples: int, method: str, seed: int, dimensions: int) -> np.nda
     rng = np.random.default_rng(seed)
     if dimensions == 0:
         return np.empty((samples, 0))
+    from scipy.stats import qmc
     if method == "sobol":  # robust_checks: samples a power of 2, where Sobol' points balance
         u = qmc.Sobol(dimensions, scramble=True, rng=rng).random(samples)
     elif method == "lhs":
