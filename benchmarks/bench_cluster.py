@@ -198,6 +198,7 @@ def main() -> None:
     parser.add_argument("--median-ms-per-worker", type=float, default=8.0)
     parser.add_argument("--head-workers", type=int, default=32)
     parser.add_argument("--head-evaluations", type=int, default=24000)
+    parser.add_argument("--head-async-evaluations", type=int, default=4800, help="nsga2-async's (0: none)")
     parser.add_argument("--head-pop-sizes", default="120,1200", help="generational nsga2 on the zero-cost FMU")
     parser.add_argument("--skip-utilisation", action="store_true")
     parser.add_argument("--skip-head", action="store_true")
@@ -254,6 +255,12 @@ def main() -> None:
                     print(f"  cosim-opt run, nsga2 pop {pop}: {r['cpu'] / r['evaluations'] * 1e3:.3f} ms CPU per "
                           f"evaluation ({r['evaluations']} evaluations, {r['evaluations'] / r['wall']:.0f}/s, "
                           f"utilisation {r['utilisation']:.1%})", flush=True)
+                if args.head_async_evaluations and "nsga2-async" in ALGORITHMS:
+                    r = run_study(address, fmu, "nsga2-async", args.head_async_evaluations, args.pop_size,
+                                  args.head_workers, tmp / "head-async")
+                    print(f"  cosim-opt run, nsga2-async pop {args.pop_size}: {r['cpu'] / r['evaluations'] * 1e3:.3f} "
+                          f"ms CPU per evaluation ({r['evaluations']} evaluations, {r['evaluations'] / r['wall']:.0f}/s)",
+                          flush=True)
 
 
 if __name__ == "__main__":
