@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -212,3 +213,39 @@ def test_a_legacy_store_without_populations_replays_with_pymoos_own_order_on_the
     optimise(study_of(problem), runner, settings, store)
     assert len(runner.simulated) == 3 * settings.pop_size
     assert store.stable_ties_from() == 4
+
+
+# -- the split by feasibility left out while every design is feasible ------------------------
+
+def failing_from(design: int):
+    """broken(x) for FakeRunner: from the `design`-th simulated on, one design in five fails."""
+    count = itertools.count()
+    return lambda x: (n := next(count)) >= design and (n - design) % 5 == 0
+
+
+@pytest.mark.parametrize("first_failure, splits_then", [(None, 0), (0, 6), (40, 4)],
+                         ids=["every design feasible", "failures from the first generation",
+                              "failures from the third"])
+def test_a_run_without_the_split_by_feasibility_is_the_run_with_it(monkeypatch, first_failure, splits_then):
+    """genetic.PymooAlgorithm tells the survival when every design so far is feasible, and the
+    survival then skips the split (ties.StableSplit.all_feasible): the same designs, generation
+    after generation, as with the split done every time; from the first failure on it splits."""
+    from cosim_opt.optimisers import ties
+    problem, settings = get_problem("dtlz2", n_var=6, n_obj=3), Settings(pop_size=16, generations=6, seed=5)
+    splits = []
+    original = ties.split_by_feasibility
+    monkeypatch.setattr(ties, "split_by_feasibility", lambda pop: splits.append(1) or original(pop))
+
+    def run() -> tuple[list[np.ndarray], int]:
+        store, before = FakeStore(), len(splits)
+        broken = None if first_failure is None else failing_from(first_failure)
+        optimise(study_of(problem), FakeRunner(problem, broken=broken), settings, store)
+        return [e.x for e in store.evaluations()], len(splits) - before
+
+    shortcut, split_in_shortcut = run()
+    monkeypatch.setattr(ties.StableSplit, "all_feasible", property(lambda self: False, lambda self, value: None))
+    split, split_every_time = run()
+    assert len(split) == len(shortcut) == 16 * 6
+    assert all(np.array_equal(a, b) for a, b in zip(split, shortcut))
+    assert split_every_time == 6  # one survival a generation
+    assert split_in_shortcut == splits_then  # none while every design is feasible, every time from a failure on

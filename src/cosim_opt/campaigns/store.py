@@ -8,6 +8,7 @@ through a migrated copy in memory; it is migrated in place when a run is resumed
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -162,8 +163,8 @@ class RunStore:
                 rows = statements()
                 if len(rows) > 1:  # autocommit would make each its own transaction
                     self.db.execute("BEGIN")
-                for sql, args in rows:
-                    self.db.execute(sql, args)
+                for sql, group in itertools.groupby(rows, key=lambda row: row[0]):  # a generation's rows at once
+                    self.db.executemany(sql, [args for _, args in group])
         except sqlite3.Error as error:
             raise CosimOptError(f"cannot write to the run store {self.path}: {error} "
                                 f"({_why_not_written()}); what was stored is kept: free space, then "

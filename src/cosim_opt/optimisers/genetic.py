@@ -103,6 +103,11 @@ class PymooAlgorithm:
         if not np.array_equal(stored, self._asked.get("X")):  # a replay on another CPU (recorded.py)
             self._asked.set("X", stored)
         PymooEvaluator().eval(static, self._asked)
+        survival = getattr(self.algorithm, "survival", None)
+        if survival is not None:  # ties.StableSplit: no split while every design told is feasible (pymoo's
+            # violation, with its default eps of 0: the sum of the positive G); a state saved before it: split
+            survival.all_feasible = vars(survival).get("all_feasible", not self.algorithm.is_initialized) and \
+                not np.any(G > 0)
         from pymoo.core.population import Population
         self._candidates = self._asked if self.algorithm.pop is None else \
             Population.merge(self.algorithm.pop, self._asked)

@@ -50,7 +50,14 @@ def split_by_feasibility(pop: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 class StableSplit(Survival):  # type: ignore[misc]  # pymoo has no type hints
-    """pymoo's Survival.do with the feasibility split made stable (survival.py in pymoo 0.6.2)."""
+    """pymoo's Survival.do with the feasibility split made stable (survival.py in pymoo 0.6.2).
+
+    `all_feasible`: set by whoever tells the algorithm (genetic.PymooAlgorithm) while every
+    design it was ever told is feasible. The split would then keep every design, in its order,
+    and it costs about as much as the ranking (each design's violation and feasibility read
+    through pymoo's Individual): it is left out, the survivors are the same."""
+
+    all_feasible = False
 
     @default_random_state  # type: ignore[untyped-decorator]  # pymoo's: fills in random_state
     def do(self, problem: Any, pop: Any, *args: Any, n_survive: int | None = None, random_state: Any = None,
@@ -58,7 +65,7 @@ class StableSplit(Survival):  # type: ignore[misc]  # pymoo has no type hints
         if len(pop) == 0:
             return pop
         n_survive = len(pop) if n_survive is None else min(n_survive, len(pop))
-        if self.filter_infeasible and problem.has_constraints():
+        if self.filter_infeasible and problem.has_constraints() and not self.all_feasible:
             feasible, infeasible = split_by_feasibility(pop)
             survivors = Population() if len(feasible) == 0 else self._do(
                 problem, pop[feasible], *args, n_survive=min(len(feasible), n_survive),
