@@ -43,7 +43,7 @@ import numpy as np
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers import stopping
-from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, pymoo_problem
+from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, duplicate_elimination, pymoo_problem
 from cosim_opt.optimisers.pareto import MAX_OBJECTIVES, minimised
 from cosim_opt.optimisers.protocol import Algorithm, Store
 from cosim_opt.optimisers.recorded import Recorded
@@ -103,7 +103,8 @@ def _rvea(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
 
 def _moead(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
     from pymoo.algorithms.moo.moead import ParallelMOEAD
-    operators = {k: v for k, v in operators.items() if k != "pop_size"}  # one member per direction
+    # one member per direction; its own duplicate elimination (none: a neighbourhood may take a design twice)
+    operators = {k: v for k, v in operators.items() if k not in ("pop_size", "eliminate_duplicates")}
     return ParallelMOEAD(ref_dirs=ref_dirs, **operators)
 
 
@@ -199,7 +200,8 @@ def new_algorithm(study: Study, settings: Settings, stable_ties: bool = True) ->
                                            confidence=settings.confidence), stable_ties=stable_ties)
     operators = dict(pop_size=settings.pop_size,
                      crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
-                     mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta))
+                     mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta),
+                     eliminate_duplicates=duplicate_elimination())
     if study.discrete_columns().any():  # only then: an all-Real study's runs stay as they were
         operators["repair"] = discrete_repair(study)
     built = info.build(reference_directions(n_obj, settings) if info.reference_directions else None, operators)

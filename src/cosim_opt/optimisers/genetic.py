@@ -56,6 +56,19 @@ def discrete_repair(study: Study) -> Any:
     return OnGrid()
 
 
+def design_matrix(pop: Any) -> np.ndarray:
+    """pymoo's default_attr (pop.get("X"), the designs its duplicate elimination compares) read
+    through each Individual's X: the same matrix, without pymoo's lookup of the attribute by name
+    for each design (a third of a generation's asking at population 1,200)."""
+    return np.array([individual.X for individual in pop])
+
+
+def duplicate_elimination() -> Any:
+    """pymoo's default duplicate elimination (a design within 1e-16 of another), given design_matrix."""
+    from pymoo.core.duplicate import DefaultDuplicateElimination
+    return DefaultDuplicateElimination(func=design_matrix)
+
+
 def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
     """F and G for pymoo: a failure is NaN objectives and FAILED_VIOLATION in every column."""
     ok = [succeeded(e) for e in evaluations]
