@@ -12,7 +12,6 @@ its status says.
 from __future__ import annotations
 
 import dataclasses
-import math
 import string
 from dataclasses import dataclass
 
@@ -31,11 +30,8 @@ def minimised(study: Study, evaluations: list[Evaluation]) -> list[Evaluation]:
 
 
 def succeeded(e: Evaluation) -> bool:
-    """Simulated, with finite objectives and constraints: something an optimiser may learn from.
-    (math over the few values as Python floats: several times faster than numpy's calls on them,
-    and it is asked of every evaluation several times.)"""
-    return e.ok and all(map(math.isfinite, np.asarray(e.f).tolist())) and \
-        all(map(math.isfinite, np.asarray(e.g).tolist()))
+    """Simulated, with finite objectives and constraints: something an optimiser may learn from."""
+    return e.succeeded
 
 
 def feasible(e: Evaluation) -> bool:

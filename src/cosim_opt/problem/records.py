@@ -3,6 +3,8 @@ summary, one simulation's sampled outputs. Plain frozen data, imported by the pr
 the runners, the optimiser and the store alike."""
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +60,15 @@ class Evaluation:
     @property
     def feasible(self) -> bool:
         return self.ok and bool(np.all(self.g <= 0))
+
+    @functools.cached_property
+    def succeeded(self) -> bool:
+        """Simulated, with finite objectives and constraints: something an optimiser may learn
+        from (optimisers.pareto.succeeded). Asked of every evaluation four or five times in a
+        run's head node: computed once (math over Python floats, several times faster than
+        numpy's calls on a few values)."""
+        return self.ok and all(map(math.isfinite, np.asarray(self.f).tolist())) and \
+            all(map(math.isfinite, np.asarray(self.g).tolist()))
 
     @classmethod
     def failure(cls, x: np.ndarray, n_objectives: int, n_constraints: int, status: str, error: str,
