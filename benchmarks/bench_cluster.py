@@ -25,8 +25,9 @@ workers' housekeeping alone took most of the machine.
   summed, over workers x the run's wall time;
 - the head node's CPU per evaluation: time.process_time of this process (every thread: the Dask
   client's too; not the scheduler, which on a real cluster is not the user's process either)
-  over the evaluations, on the zero-cost build of the FMU (median 0: it returns at once), and
-  the same for the Dask runner alone (its evaluate over generation-sized batches, nothing stored).
+  over the evaluations, on the zero-cost build of the FMU (median 0: it returns at once); also
+  from the first generation record on (the ceiling of a long run: no start-up, which imports
+  pymoo and builds the optimiser once), and the same for the Dask runner alone (its evaluate over generation-sized batches, nothing stored).
 """
 from __future__ import annotations
 
@@ -141,6 +142,8 @@ def run_study(address: str, fmu: Path, algorithm: str, evaluations: int, pop_siz
     cluster host's pid) the cluster's memory once warm."""
     from cosim_opt import Settings, load_study, start
     study = load_study(fmu.with_suffix(".toml"))
+    if algorithm not in ("nsga2-async", "surrogate"):  # a generational budget is whole generations: rounded up
+        evaluations = -(-evaluations // pop_size) * pop_size
     settings = Settings(algorithm=algorithm, pop_size=pop_size, max_evaluations=evaluations, hv_tolerance=0.0,
                         max_generations=100_000, seed=3)
     marks: dict[str, Any] = {}
@@ -154,14 +157,17 @@ def run_study(address: str, fmu: Path, algorithm: str, evaluations: int, pop_siz
         marks["start"] = (time.perf_counter(), time.process_time())
 
     def on_generation(record: Any, settings: Any) -> None:
-        marks["end"] = (time.perf_counter(), time.process_time())
+        marks["end"] = (time.perf_counter(), time.process_time(), record.evaluations)
+        marks.setdefault("first", marks["end"])  # the steady state: from the first generation record on
 
     start(study, fmu, settings, out, dask=address, on_start=on_start, on_generation=on_generation)
     with closing(sqlite3.connect(out / "run.sqlite")) as db, db:
         n, busy = db.execute("SELECT COUNT(*), SUM(seconds) FROM evaluations").fetchone()
     wall, cpu = (marks["end"][i] - marks["start"][i] for i in (0, 1))
+    after_first = marks["end"][2] - marks["first"][2]
+    steady = (marks["end"][1] - marks["first"][1]) / after_first if after_first else float("nan")
     return {"evaluations": n, "busy": busy, "wall": wall, "cpu": cpu, "utilisation": busy / (n_workers * wall),
-            "memory": marks.get("memory")}
+            "memory": marks.get("memory"), "steady_cpu": steady}
 
 
 def runner_alone(address: str, fmu: Path, batch: int, evaluations: int) -> tuple[float, float]:
@@ -254,7 +260,8 @@ def main() -> None:
                                   tmp / f"head-{pop}")
                     print(f"  cosim-opt run, nsga2 pop {pop}: {r['cpu'] / r['evaluations'] * 1e3:.3f} ms CPU per "
                           f"evaluation ({r['evaluations']} evaluations, {r['evaluations'] / r['wall']:.0f}/s, "
-                          f"utilisation {r['utilisation']:.1%})", flush=True)
+                          f"utilisation {r['utilisation']:.1%}); after the first generation (no start-up: the "
+                          f"optimiser built, pymoo imported) {r['steady_cpu'] * 1e3:.3f} ms", flush=True)
                 if args.head_async_evaluations and "nsga2-async" in ALGORITHMS:
                     r = run_study(address, fmu, "nsga2-async", args.head_async_evaluations, args.pop_size,
                                   args.head_workers, tmp / "head-async")

@@ -16,15 +16,26 @@ from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.termination import Terminated, deferred, handle_signals
 
 
+FOUND: list[str] = []  # what the last sigterm_handled found before it set the handlers: said on a failure
+
+
 @pytest.fixture
 def sigterm_handled(monkeypatch):
+    """The run's handlers, as a command sets them, whatever an earlier test in this process left:
+    handle_signals keeps SIGINT as it finds it unless it is Python's default (a shell's ignore),
+    so the handler is set here too, and neither signal blocked."""
     monkeypatch.setattr(termination._State, "pending", None)
+    monkeypatch.setattr(termination._State, "deferring", 0)
     monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)
     previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    blocked = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    FOUND[:] = [f"found SIGINT's handler {previous[1]!r}, blocked {sorted(blocked)}"]
     handle_signals()
+    signal.signal(signal.SIGINT, termination._interrupt)
     yield
     signal.signal(signal.SIGTERM, previous[0])
     signal.signal(signal.SIGINT, previous[1])
+    signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 class Thing:
@@ -115,6 +126,7 @@ def test_a_design_cut_short_by_a_signal_is_not_stored_as_failed_and_the_run_ends
     runner = SerialRunner(study=None, fmu="unused", evaluator=EvaluatorCutShort(signum))  # type: ignore[arg-type]
     with pytest.raises(raised):
         runner.evaluate(np.zeros((3, 2)), lambda i, e: stored.append(e))
+        pytest.fail(f"no {raised.__name__}; the fixture {FOUND[0]}")
     assert stored == []
 
 
