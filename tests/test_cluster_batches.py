@@ -9,7 +9,7 @@ import pickle
 import signal
 import threading
 import time
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
@@ -42,7 +42,7 @@ def evaluation(i: int, **changes: Any) -> Evaluation:
     base = Evaluation(np.array([0.1 * i, 0.2]), np.array([i + 0.5, -i / 3]), "ok", None, 0.01 * i, f"pid {i % 2}",
                       np.array([0.25 * i]), np.array([1.5]), {"default": {"f1": i + 0.5, "f2": -i / 3, "g": 0.25 * i},
                                                                "gust": {"f1": 2.0 * i}})
-    return Evaluation(**{**base.__dict__, **changes})
+    return replace(base, **changes)
 
 
 def same(a: Any, b: Any) -> bool:
