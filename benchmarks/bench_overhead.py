@@ -5,12 +5,13 @@ process, interleaved rounds:
 
     (a) the C master loop, its own timing per design;
     (b) cosim_opt.campaigns.optimisation.start(..., workers=0): the Result's optimisation
-        time (Result.seconds: optimise() from the first ask to the last generation's commit,
-        the report writing excluded) divided by the designs it simulated.
+        time (Result.seconds: optimise() from building the optimiser to the run's result chosen
+        among its evaluations, the report writing excluded) divided by the designs it simulated.
 
-Both as wall time and as CPU time (this process's from the first ask to the last commit; the
-C master's from getrusage of its process): on a shared, busy machine the CPU ratio is the one
-that holds still.
+Both as wall time and as CPU time (this process's from on_start, before the optimiser is
+built, to the last generation's commit: the result's choice after it, by hypervolume, 25-40 ms
+a run at population 120 in 4 objectives, is in the wall time only; the C master's from
+getrusage of its process): on a shared, busy machine the CPU ratio is the one that holds still.
 
 Then a cProfile of one run's optimisation, its time outside the FMU grouped by layer, per
 design and per generation. The compiled loop's call (ctypes into master.c, which calls the
