@@ -148,8 +148,10 @@ def test_sigterm_ends_a_run_as_an_interrupt_resumable_quiet_and_clean(native_fmu
     assert "cosim-opt: terminated (SIGTERM)" in err and "Traceback" not in err and "BrokenPipe" not in err
     assert rows(out, "SELECT value FROM meta WHERE key = 'state'") == [('"interrupted"',)]  # JSON
     # the workers end on their own once their parent is gone, each removing its unpacked FMU:
-    # within their grace (local.ORPHAN_GRACE_S), not necessarily before the parent's own exit
-    deadline = time.monotonic() + ORPHAN_GRACE_S + 3.0
+    # within their grace (local.ORPHAN_GRACE_S) of seeing it gone, not necessarily before the
+    # parent's own exit; a worker still starting (spawned: importing numpy and the package) sees
+    # it only once started, which on a loaded machine took more than 3 s more (1 run in a full suite)
+    deadline = time.monotonic() + ORPHAN_GRACE_S + 15.0
     while list((tmp_path / "tmp").iterdir()) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert list((tmp_path / "tmp").iterdir()) == []
