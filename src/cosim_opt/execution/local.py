@@ -35,7 +35,7 @@ import numpy as np
 from cosim_opt.errors import CosimOptError
 from cosim_opt.fmi.models import loop_info_for
 from cosim_opt.fmi.preflight import contained_process
-from cosim_opt.fmi.scratch import remove_own_folder, remove_stale_folders
+from cosim_opt.fmi.scratch import remove_own_folder_at_end, remove_stale_folders
 from cosim_opt.problem.evaluator import Evaluator
 from cosim_opt.problem.records import Evaluation
 from cosim_opt.execution.termination import deferred, raise_if_interrupted
@@ -159,7 +159,7 @@ def _end_with_parent() -> None:
             # a worker between designs sees its pipe close and ends as usual (its unpacked FMU
             # removed at exit); one that is still busy (unpacking, or in a hanging FMU) is ended here
             time.sleep(ORPHAN_GRACE_S)
-            remove_own_folder()  # os._exit runs no atexit
+            remove_own_folder_at_end()  # os._exit runs no atexit; the main thread may be unpacking
             os._exit(0)
 
         threading.Thread(target=watch, name="end with parent", daemon=True).start()
@@ -189,18 +189,30 @@ class ProcessRunner:
         self.batch_size = batch_size
         self._context = multiprocessing.get_context("spawn")  # never fork a loaded PythonFMU
         self._loop_info: dict[str, Any] | None = None
-        self._workers: list[_Worker] = [self._start() for _ in range(workers)]
+        self._workers: list[_Worker] = []
         self.replaced = 0
         self._failed_starts = 0
+        try:
+            for _ in range(workers):
+                self._start()
+        except BaseException:  # Ctrl-C or SIGTERM while starting: the started ones end with their folders
+            self.close()
+            raise
 
-    def _start(self) -> _Worker:
+    def _start(self, at: int | None = None) -> None:
+        """A new worker in self._workers (at `at`, in place of a dead one, else appended), recorded
+        before a signal that came while it started takes effect: a run ended there still closes
+        it, and removes its unpacked FMU (an orphan left to end alone raced its own start-up)."""
         parent, child = self._context.Pipe()
         process = self._context.Process(target=_worker_main, args=(child, self.study, self.fmu),
                                         daemon=True)
         with deferred():  # a start cut short leaves a child that prints a traceback as it dies
             process.start()
             child.close()
-        return _Worker(process, parent)
+            if at is None:
+                self._workers.append(_Worker(process, parent))
+            else:
+                self._workers[at] = _Worker(process, parent)
 
     @property
     def live_workers(self) -> int:
@@ -218,8 +230,7 @@ class ProcessRunner:
             worker.process.kill()
         worker.process.join(5)
         worker.conn.close()
-        position = next(i for i, x in enumerate(self._workers) if x is worker)
-        self._workers[position] = self._start()
+        self._start(at=next(i for i, x in enumerate(self._workers) if x is worker))
         self.replaced += 1
 
     def evaluate(self, X: np.ndarray, on_result: OnResult, settle: Settle | None = None) -> None:

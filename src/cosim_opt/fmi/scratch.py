@@ -8,6 +8,7 @@ import os
 import re
 import shutil
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from cosim_opt.files import process_alive
 
 _FOLDER = re.compile(r"cosim-opt-(\d+)$")
 _mine: Path | None = None
+_ending = False  # set by remove_own_folder_at_end: nothing is unpacked any more
 
 
 def remove_stale_folders() -> None:
@@ -39,9 +41,25 @@ def remove_own_folder() -> None:
         _mine = None
 
 
+def remove_own_folder_at_end(tries: int = 10, every_s: float = 0.05) -> None:
+    """For a process about to end with os._exit from another thread than the one that unpacks
+    (atexit skipped): from now on nothing is unpacked, and its folder is removed, again a few
+    times, as an extraction already under way may write on for a moment (zipfile makes the
+    folders of what it writes)."""
+    global _ending
+    _ending = True
+    folder = Path(tempfile.gettempdir()) / f"cosim-opt-{os.getpid()}"
+    for _ in range(tries):
+        shutil.rmtree(folder, ignore_errors=True)
+        time.sleep(every_s)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
 def process_folder() -> Path:
     """This process's unpacking folder, made on first use (after removing stale ones)."""
     global _mine
+    if _ending:
+        raise FmuError("this process is ending (its parent is gone): it unpacks no FMU")
     folder = Path(tempfile.gettempdir()) / f"cosim-opt-{os.getpid()}"
     if _mine != folder:  # the first use in this process
         remove_stale_folders()
