@@ -4,7 +4,11 @@ module is over 400 lines, and no function is left untyped (mypy's disallow_untyp
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cosim_opt"
 # lowest first; the modules at the package's root: errors and files under everything, the
@@ -176,3 +180,14 @@ def test_no_module_loads_scipy_stats_with_itself():
     loaded = [f"{module}:{line}" for module, path in modules().items() for name, line in top_level_imports(path)
               if name == "scipy.stats" or name.startswith("scipy.stats.")]
     assert loaded == []
+
+
+@pytest.mark.slow
+def test_a_worker_process_loads_neither_scipy_nor_pymoo():
+    """What a local worker and a Dask worker's simulating child import to simulate a design
+    (execution.local, the evaluator) leaves out scipy (its stats: ~0.45 s and ~40 MB a process)
+    and pymoo: checked in a fresh interpreter, so that an import made indirectly counts too."""
+    code = ("import sys, cosim_opt.execution.local, cosim_opt.problem.evaluator; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'pymoo')))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]"
