@@ -77,7 +77,7 @@ class ScriptedRunner:
     def duration(x: np.ndarray) -> float:
         return 1.0 + float(np.modf(np.sum(x) * 7919.0)[0])  # 1-2 time units, a scrambled function of x
 
-    def stream(self, propose, on_result, keep_responses: bool = False) -> None:
+    def stream(self, propose, on_result, keep_responses: bool = False, settle=None) -> None:
         given = 0
         running: dict[int, tuple[float, float, int, np.ndarray]] = {}  # worker -> (starts, finishes, index, x)
         while True:
@@ -257,7 +257,7 @@ class RoundsRunner:
         self.batches: list[int] = []
         self.fail = fail
 
-    def evaluate(self, X: np.ndarray, on_result) -> None:
+    def evaluate(self, X: np.ndarray, on_result, settle=None) -> None:
         self.batches.append(len(X))
         for i, x in enumerate(X):
             e = evaluation(x)

@@ -270,7 +270,7 @@ class StreamingRunner(SerialRunner):
     """A runner that streams (as local worker processes do): asks for 3 rows whenever it has
     room, and finishes them last first."""
 
-    def stream(self, propose, on_result, keep_responses=False):
+    def stream(self, propose, on_result, keep_responses=False, settle=None):
         given, flight = 0, []
         while True:
             rows = np.asarray(propose(3), dtype=float)

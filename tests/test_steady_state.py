@@ -68,7 +68,7 @@ class StreamingRunner:
     def duration(x: np.ndarray) -> float:
         return 1.0 + 2.0 * float(np.modf(np.sum(x) * 7919.0)[0])
 
-    def stream(self, propose, on_result, keep_responses: bool = False) -> None:
+    def stream(self, propose, on_result, keep_responses: bool = False, settle=None) -> None:
         given = 0
         running: dict[int, tuple[float, np.ndarray]] = {}  # stream index -> (finishes, x)
         while True:

@@ -207,10 +207,14 @@ class DaskRunner:
         if self.batch_size:
             size = self.batch_size
         elif streamed:  # room for whole tasks only is asked for: this many designs make one
-            size = min(per_task(self._seconds), MAX_STREAM_CHUNK)
+            size = self._stream_chunk()
         else:
             size = chunk_size(len(items), self._workers(), self._seconds)
         return [items[s:s + size] for s in range(0, len(items), size)]
+
+    def _stream_chunk(self) -> int:
+        """Designs a streamed task holds: a task's worth of the designs' reported cost, fresh enough."""
+        return self.batch_size or min(per_task(self._seconds), MAX_STREAM_CHUNK)
 
     def _timed(self, answers: list[tuple[int, Answer]]) -> None:
         """The cost of a design as the workers report it, for the next chunks' size."""
@@ -257,16 +261,16 @@ class DaskRunner:
         without_workers_since = None
         while pending or more is not None:
             raise_if_interrupted()
+            if settle is not None and not arrivals.has_ready():
+                settle()  # about to block (and to ask for more): what was handed on is committed
             if more is not None:
-                task = self.batch_size or min(per_task(self._seconds), MAX_STREAM_CHUNK)
+                task = self._stream_chunk()
                 room = STREAM_DEPTH * max(1, self._workers()) * task - in_flight
                 new = more(room) if room >= task or not pending else []
                 if not new and not pending:
                     break  # nothing more to give and nothing in flight
                 submit(self._chunks(new, streamed=True))
                 in_flight += len(new)
-            if settle is not None and not arrivals.has_ready():
-                settle()  # about to block: what was handed on is committed
             with arrivals.thread_condition:  # held while looking: an arrival's notice cannot slip in between
                 if not arrivals.has_ready():
                     arrivals.thread_condition.wait(timeout=2.0)

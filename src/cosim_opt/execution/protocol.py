@@ -92,19 +92,14 @@ def stream(runner: Runner, propose: Propose, on_result: OnResult, batch: int, ke
     after each batch."""
     own = getattr(runner, "stream", None)
     if own is not None:
-        if settle is None:  # as before settle was: a runner written without it still streams
-            own(propose, on_result, keep_responses)
-        else:
-            own(propose, on_result, keep_responses, settle)
+        own(propose, on_result, keep_responses, settle)
         return
     given = 0
     while len(X := np.asarray(propose(batch), dtype=float)):
         start = given
         given += len(X)
-        if settle is None:
-            runner.evaluate(X, lambda i, e: on_result(start + i, e))
-        else:
-            runner.evaluate(X, lambda i, e: on_result(start + i, e), settle)
+        runner.evaluate(X, lambda i, e: on_result(start + i, e), settle)
+        if settle is not None:
             settle()
 
 

@@ -103,12 +103,8 @@ class RobustRunner:
             rows, queue[:] = queue[:room], queue[room:]
             return np.array(rows) if rows else np.empty((0, len(self.study.design_variables) + 1))
 
-        own = getattr(self.inner, "stream")
-        try:
-            if settle is None:  # as protocol.stream: a streaming runner written without settle still streams
-                own(more, gather.arrived, False)
-            else:
-                own(more, gather.arrived, False, gather.settle)
+        try:  # gather.settle: the samples that arrived are committed before the inner runner blocks
+            getattr(self.inner, "stream")(more, gather.arrived, False, gather.settle)
         finally:
             gather.arrivals.settle()
 
