@@ -288,7 +288,8 @@ class ProcessRunner:
             deadline = min((w.started + self.timeout_s for w in busy), default=time.monotonic() + 1.0)
             handles: dict[Any, _Worker] = {w.conn: w for w in self._workers} | \
                 {w.process.sentinel: w for w in self._workers}
-            ready = wait(list(handles), timeout=0)  # what has arrived meanwhile, read before any commit
+            # with settle: what has arrived meanwhile is read before any commit, else it is committed first
+            ready = wait(list(handles), timeout=0) if settle is not None else []
             if not ready:
                 if settle is not None:
                     settle()  # about to block: what was handed on is committed
