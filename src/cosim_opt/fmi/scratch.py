@@ -36,31 +36,36 @@ def remove_stale_folders() -> None:
 def remove_own_folder() -> None:
     """Delete this process's unpacking folder now (at exit it goes anyway; os._exit skips that)."""
     global _mine
-    if _mine is not None and _mine.name == f"cosim-opt-{os.getpid()}":  # not a forked child's copy
+    if _mine is not None and _mine.name == _own_folder().name:  # not a forked child's copy
         shutil.rmtree(_mine, ignore_errors=True)
         _mine = None
 
 
-def remove_own_folder_at_end(tries: int = 10, every_s: float = 0.05) -> None:
+def remove_own_folder_at_end() -> None:
     """For a process about to end with os._exit from another thread than the one that unpacks
-    (atexit skipped): from now on nothing is unpacked, and its folder is removed, again a few
-    times, as an extraction already under way may write on for a moment (zipfile makes the
-    folders of what it writes)."""
+    (atexit skipped): from now on nothing is unpacked (unpack stops before its next file), and
+    its folder is removed; again once the file being written when it stopped is done."""
     global _ending
     _ending = True
-    folder = Path(tempfile.gettempdir()) / f"cosim-opt-{os.getpid()}"
-    for _ in range(tries):
-        shutil.rmtree(folder, ignore_errors=True)
-        time.sleep(every_s)
-    shutil.rmtree(folder, ignore_errors=True)
+    for _ in range(2):
+        shutil.rmtree(_own_folder(), ignore_errors=True)
+        time.sleep(0.05)
+
+
+def _own_folder() -> Path:
+    return Path(tempfile.gettempdir()) / f"cosim-opt-{os.getpid()}"
+
+
+def _refuse_if_ending() -> None:
+    if _ending:
+        raise FmuError("this process is ending (its parent is gone): it unpacks no FMU")
 
 
 def process_folder() -> Path:
     """This process's unpacking folder, made on first use (after removing stale ones)."""
     global _mine
-    if _ending:
-        raise FmuError("this process is ending (its parent is gone): it unpacks no FMU")
-    folder = Path(tempfile.gettempdir()) / f"cosim-opt-{os.getpid()}"
+    _refuse_if_ending()
+    folder = _own_folder()
     if _mine != folder:  # the first use in this process
         remove_stale_folders()
         shutil.rmtree(folder, ignore_errors=True)  # a dead process's, whose pid this one reuses
@@ -80,6 +85,7 @@ def unpack(path: Path, into: Path | None = None) -> Path:
         folder = Path(tempfile.mkdtemp(prefix=f"{path.stem}-", dir=into or process_folder()))
     with zipfile.ZipFile(path) as archive:
         for member in archive.infolist():
+            _refuse_if_ending()
             try:
                 archive.extract(member, folder)
             except OSError as e:
@@ -99,7 +105,7 @@ def unpack(path: Path, into: Path | None = None) -> Path:
 def discard(folder: Path) -> None:
     """Delete an unpacked FMU, and this process's folder with it once that is empty."""
     shutil.rmtree(folder, ignore_errors=True)
-    if folder.parent.name == f"cosim-opt-{os.getpid()}":
+    if folder.parent.name == _own_folder().name:
         try:
             folder.parent.rmdir()
         except OSError:
