@@ -64,7 +64,6 @@ class SteadyStateNSGA2:
         self.study, self.seed, self.pop_size = study, settings.seed, settings.pop_size
         self.n_objectives, self.n_constraints = len(study.objectives), len(study.constraints)
         self.problem = pymoo_problem(study)
-        self.unconstrained = pymoo_problem(study, constrained=False)
         self.selection = TournamentSelection(func_comp=binary_tournament)
         self.crossover = SBX(prob=settings.crossover_prob, eta=settings.crossover_eta, n_offsprings=1)
         self.mutation = PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta)
@@ -117,10 +116,9 @@ class SteadyStateNSGA2:
             return  # the survival would drop it and leave the rest as they are
         self.infeasible += not feasible
         rng = np.random.default_rng([self.seed, self.results, 1])  # ties at the cut drawn by the result's number
-        # every design feasible: pymoo's survival as it runs on a problem without constraints
-        # (no split by feasibility, which costs more than the ranking)
-        problem = self.problem if self.infeasible else self.unconstrained
-        self.population = self.survival.do(problem, Population.merge(self.population, arrived),
+        # every design feasible: no split by feasibility, which costs more than the ranking (ties.StableSplit)
+        self.survival.all_feasible = not self.infeasible
+        self.population = self.survival.do(self.problem, Population.merge(self.population, arrived),
                                            n_survive=self.pop_size, random_state=rng)
         if self.infeasible:
             self.infeasible = int(np.sum(~self.population.get("FEAS")))
