@@ -38,12 +38,9 @@ def design_key(x: np.ndarray) -> str:
 
 def _floats(values: Any) -> str:
     """JSON of a float vector, as json.dumps writes it (float.__repr__, ", " between); NaN and
-    infinities (no JSON numbers) become null. Written by hand: six of these a design, most of
-    them empty (no constraints, no standard errors)."""
-    floats: list[float] = np.asarray(values, dtype=float).tolist()
-    if not floats:
-        return "[]"
-    return "[" + ", ".join(repr(v) if math.isfinite(v) else "null" for v in floats) + "]"
+    infinities (no JSON numbers) become null. Written by hand: six of these a design."""
+    return "[" + ", ".join(repr(v) if math.isfinite(v) else "null"
+                           for v in np.asarray(values, dtype=float).tolist()) + "]"
 
 
 class Damaged(CosimOptError):
