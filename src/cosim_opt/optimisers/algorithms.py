@@ -43,7 +43,7 @@ import numpy as np
 
 from cosim_opt.errors import CosimOptError
 from cosim_opt.optimisers import stopping
-from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, duplicate_elimination, pymoo_problem
+from cosim_opt.optimisers.genetic import PymooAlgorithm, discrete_repair, pymoo_problem
 from cosim_opt.optimisers.pareto import MAX_OBJECTIVES, minimised
 from cosim_opt.optimisers.protocol import Algorithm, Store
 from cosim_opt.optimisers.recorded import Recorded
@@ -183,6 +183,8 @@ def new_algorithm(study: Study, settings: Settings, stable_ties: bool = True) ->
     from pymoo.operators.crossover.sbx import SBX
     from pymoo.operators.mutation.pm import PM
 
+    from cosim_opt.optimisers.duplicates import SortedDuplicates
+
     info = ALGORITHMS.get(settings.algorithm)
     if info is None:
         raise CosimOptError(f"unknown algorithm {settings.algorithm!r}: choose one of {', '.join(NAMES)}")
@@ -201,7 +203,7 @@ def new_algorithm(study: Study, settings: Settings, stable_ties: bool = True) ->
     operators = dict(pop_size=settings.pop_size,
                      crossover=SBX(prob=settings.crossover_prob, eta=settings.crossover_eta),
                      mutation=PM(prob=1.0, prob_var=settings.mutation_prob_var, eta=settings.mutation_eta),
-                     eliminate_duplicates=duplicate_elimination())
+                     eliminate_duplicates=SortedDuplicates())
     if study.discrete_columns().any():  # only then: an all-Real study's runs stay as they were
         operators["repair"] = discrete_repair(study)
     built = info.build(reference_directions(n_obj, settings) if info.reference_directions else None, operators)

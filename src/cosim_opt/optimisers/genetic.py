@@ -59,14 +59,8 @@ def discrete_repair(study: Study) -> Any:
 def design_matrix(pop: Any) -> np.ndarray:
     """pymoo's default_attr (pop.get("X"), the designs its duplicate elimination compares) read
     through each Individual's X: the same matrix, without pymoo's lookup of the attribute by name
-    for each design (asking at population 1,200: 34.2 -> 32.7 ms a generation)."""
+    for each design."""
     return np.array([individual.X for individual in pop])
-
-
-def duplicate_elimination() -> Any:
-    """pymoo's default duplicate elimination (a design within 1e-16 of another), given design_matrix."""
-    from pymoo.core.duplicate import DefaultDuplicateElimination
-    return DefaultDuplicateElimination(func=design_matrix)
 
 
 def pymoo_values(evaluations: list[Evaluation], n_objectives: int, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:

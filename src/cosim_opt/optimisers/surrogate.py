@@ -228,9 +228,11 @@ class Surrogate:
         problem = Predicted(n_var=d, n_obj=n_obj, n_ieq_constr=n_constr, xl=np.zeros(d), xu=np.ones(d))
         from pymoo.operators.survival.rank_and_crowding import RankAndCrowding
 
+        from cosim_opt.optimisers.duplicates import SortedDuplicates
         from cosim_opt.optimisers.ties import StableRankAndCrowding
         survival = StableRankAndCrowding() if self.stable_ties else RankAndCrowding()
-        result = minimize(problem, NSGA2(pop_size=s.inner_pop_size, sampling=start, survival=survival),
+        inner = NSGA2(pop_size=s.inner_pop_size, sampling=start, survival=survival, eliminate_duplicates=SortedDuplicates())
+        result = minimize(problem, inner,
                           ("n_gen", generations), seed=int(rng.integers(2 ** 31)), verbose=False)
         self.inner_population = result.pop.get("X")
         return self.inner_population

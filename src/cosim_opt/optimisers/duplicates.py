@@ -1,0 +1,113 @@
+"""pymoo's default duplicate elimination, decided for the pairs of designs that can be duplicates only.
+
+pymoo's DefaultDuplicateElimination calls a design a duplicate when it lies within epsilon (1e-16,
+Euclidean) of an earlier design of its own population or of any design of the others it is
+given. It finds out from every pairwise distance: at population 1,200 that is 1.4 million
+distances, twice, for each of the five or so matings a generation takes to make enough new
+offspring (most of a design's coordinates can come through crossover and mutation unchanged, so
+a child is often its parent), about half of asking for a generation. `SortedDuplicates` gives
+the same answer from the few pairs that can be that close: designs whose weighted sums of
+coordinates, sorted, lie within the bound such a pair has (Cauchy-Schwarz, plus the rounding of
+the sums). Each such pair's distance is then computed as pymoo's cdist does (the square roots of
+the squared differences summed in coordinate order) and compared with epsilon; so the same
+designs are duplicates (tests/test_duplicates.py pins it against pymoo's, on exact and near
+duplicates, NaN, infinities, grids of equal sums).
+
+When too many pairs qualify (designs on a grid whose sums coincide), pymoo's own way is taken.
+
+Imported only by the code that builds a pymoo algorithm: pymoo is slow to import.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pymoo.core.duplicate import DefaultDuplicateElimination
+from scipy.spatial.distance import cdist
+
+from cosim_opt.optimisers.genetic import design_matrix
+
+# beyond this fraction of all pairs as candidates, the full distance matrix is as cheap
+DENSE_FRACTION = 0.05
+
+
+def close_pairs(X: np.ndarray, Y: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Row pairs (i, j) of X and Y, finite both, that may lie within epsilon of each other: every
+    pair that does, and few others; None when too many qualify (DENSE_FRACTION)."""
+    n_var = X.shape[1]
+    # weights in [1, 2), drawn once (the same on every machine: PCG64 and an exact conversion),
+    # so that designs on a grid of integers do not share their sums
+    weights = np.random.default_rng(20261224).random((n_var,)) + 1.0
+    finite_x, finite_y = np.flatnonzero(np.isfinite(X).all(axis=1)), np.flatnonzero(np.isfinite(Y).all(axis=1))
+    if len(finite_x) == 0 or len(finite_y) == 0:
+        return np.empty(0, dtype=int), np.empty(0, dtype=int)
+    sx, sy = X[finite_x] @ weights, Y[finite_y] @ weights
+    # |w.(x - y)| <= |w| |x - y| <= |w| epsilon (and the distance pymoo computes can be a few ulps
+    # below the true one); a sum of n_var products is within about n_var u sum|w x| of its true
+    # value in any order of summation, with or without FMA (u = eps / 2; four times that is taken)
+    magnitude = max(float(np.abs(X[finite_x]).max(initial=0.0)), float(np.abs(Y[finite_y]).max(initial=0.0)))
+    rounding = 2 * n_var * np.finfo(float).eps * float(weights.sum()) * magnitude
+    window = float(np.linalg.norm(weights)) * epsilon * (1 + 1e-6) + 2 * rounding + np.finfo(float).tiny
+    order = np.argsort(sy, kind="stable")
+    sorted_y = sy[order]
+    low = np.searchsorted(sorted_y, sx - window, side="left")
+    high = np.searchsorted(sorted_y, sx + window, side="right")
+    counts = high - low
+    if counts.sum() > DENSE_FRACTION * len(X) * len(Y) + 4 * len(X):
+        return None
+    before = np.cumsum(counts) - counts  # each design's first candidate among all of them
+    i = np.repeat(np.arange(len(finite_x)), counts)
+    j = order[np.repeat(low, counts) + np.arange(len(i)) - np.repeat(before, counts)]
+    return finite_x[i], finite_y[j]
+
+
+def distances(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """The distance of each row of X to the same row of Y, as scipy's cdist computes it."""
+    squares = np.zeros(len(X))
+    for k in range(X.shape[1]):
+        squares += (X[:, k] - Y[:, k]) ** 2
+    return np.sqrt(squares)
+
+
+def duplicates(X: np.ndarray, Y: np.ndarray | None, epsilon: float) -> np.ndarray:
+    """Which rows of X lie within epsilon of a row of Y, or (Y None) of an earlier row of X:
+    pymoo's DefaultDuplicateElimination._do over design matrices."""
+    others = X if Y is None else Y
+    pairs = close_pairs(X, others, epsilon)
+    if pairs is None:  # pymoo's way
+        D = cdist(X, others)
+        if Y is None:
+            D[np.triu_indices(len(X))] = np.inf
+        D[np.isnan(D)] = np.inf
+        return np.asarray(np.any(D <= epsilon, axis=1))
+    i, j = pairs
+    if Y is None:
+        i, j = i[j < i], j[j < i]
+    duplicate = np.zeros(len(X), dtype=bool)
+    duplicate[i[distances(X[i], others[j]) <= epsilon]] = True
+    return duplicate
+
+
+class SortedDuplicates(DefaultDuplicateElimination):  # type: ignore[misc]  # pymoo has no type hints
+    """pymoo's DefaultDuplicateElimination (a design within epsilon of another: the module's
+    docstring), each population's designs read once (design_matrix)."""
+
+    def __init__(self, epsilon: float = 1e-16) -> None:
+        super().__init__(epsilon=epsilon, func=design_matrix)
+
+    def do(self, pop: Any, *others: Any, return_indices: bool = False, to_itself: bool = True) -> Any:
+        """pop without its duplicates: of an earlier design of its own (to_itself), of any design
+        of the others (pymoo's DuplicateElimination.do, which filters pop step by step: a
+        design's being a duplicate of another population's does not depend on the rest of pop)."""
+        if len(pop) == 0:
+            return (pop, [], []) if return_indices else pop
+        X = self.func(pop)
+        duplicate = duplicates(X, None, self.epsilon) if to_itself else np.zeros(len(pop), dtype=bool)
+        for other in others:
+            if len(other) > 0 and not duplicate.all():
+                rest = np.flatnonzero(~duplicate)
+                duplicate[rest] = duplicates(X[rest], self.func(other), self.epsilon)
+        kept = pop[~duplicate]
+        if return_indices:
+            return kept, np.flatnonzero(~duplicate).tolist(), np.flatnonzero(duplicate).tolist()
+        return kept

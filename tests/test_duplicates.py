@@ -1,0 +1,106 @@
+"""The genetic algorithms' duplicate elimination (optimisers/duplicates.py) calls the same designs
+duplicates as pymoo's DefaultDuplicateElimination: a design within 1e-16 of an earlier design of
+its own population, or of any design of the others, found from the few pairs that can be that
+close instead of every pairwise distance; so a run asks for the same designs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pymoo.algorithms.moo.nsga2 import NSGA2
+from pymoo.core.duplicate import DefaultDuplicateElimination
+from pymoo.core.evaluator import Evaluator
+from pymoo.core.population import Population
+from pymoo.problems import get_problem
+
+from cosim_opt.optimisers.duplicates import SortedDuplicates, close_pairs
+
+EPSILON = 1e-16
+
+
+def pymoos(pop, *others, to_itself=True):
+    return DefaultDuplicateElimination().do(pop, *others, return_indices=True, to_itself=to_itself)[1:]
+
+
+def ours(pop, *others, to_itself=True):
+    return SortedDuplicates().do(pop, *others, return_indices=True, to_itself=to_itself)[1:]
+
+
+def population_with_duplicates(rng, n, n_var, scale, copies_of=None):
+    """Random designs, a third of them copies (of each other, or of `copies_of`), some nudged by
+    less or more than epsilon (at a scale where such a nudge is representable), some not finite."""
+    X = rng.random((n, n_var)) * scale
+    source = X if copies_of is None else copies_of
+    picked = rng.integers(0, len(source), n // 3)
+    X[: n // 3] = source[picked]
+    for row in rng.integers(0, n // 3, max(1, n // 10)):
+        X[row] += rng.choice([0.3, 0.9, 1.1, 3.0]) * EPSILON / np.sqrt(n_var) * rng.choice([-1, 1], n_var)
+    if rng.random() < 0.5:
+        X[rng.integers(0, n), rng.integers(0, n_var)] = rng.choice([np.nan, np.inf, -np.inf])
+    return X[rng.permutation(n)]
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_same_designs_are_duplicates_as_pymoos(seed):
+    rng = np.random.default_rng(seed)
+    n_var = int(rng.integers(1, 10))
+    scale = float(rng.choice([1e-15, 1e-3, 1.0, 2e4]))  # 1e-15: nudges of 1e-16 count
+    A = population_with_duplicates(rng, int(rng.integers(3, 80)), n_var, scale)
+    B = population_with_duplicates(rng, int(rng.integers(3, 80)), n_var, scale, copies_of=A)
+    C = population_with_duplicates(rng, int(rng.integers(3, 30)), n_var, scale, copies_of=B)
+    pop, other, another = (Population.new("X", M) for M in (A, B, C))
+    assert ours(pop) == pymoos(pop)
+    assert ours(pop, other, another) == pymoos(pop, other, another)
+    assert ours(pop, other, to_itself=False) == pymoos(pop, other, to_itself=False)
+    assert ours(pop, Population.create(), other) == pymoos(pop, Population.create(), other)
+
+
+def test_near_duplicates_on_either_side_of_epsilon():
+    x = np.full(3, 1e-15)
+    inside, outside = x + 0.9 * EPSILON / np.sqrt(3), x + 1.1 * EPSILON / np.sqrt(3)
+    pop = Population.new("X", np.array([x, outside, inside, x]))
+    assert ours(pop) == pymoos(pop) == ([0, 1], [2, 3])
+
+
+def test_designs_on_an_integer_grid_are_found_among_few_candidates():
+    """Integer designs share their plain sums by the hundred; the weighted sums keep them apart."""
+    grid = np.array(np.meshgrid(*[np.arange(6.0)] * 3)).reshape(3, -1).T  # 216 designs
+    rng = np.random.default_rng(1)
+    A = grid[rng.integers(0, len(grid), 300)]
+    i, j = close_pairs(A, grid, EPSILON)
+    assert len(i) == len(A)  # each design's one candidate: itself
+    pop, other = Population.new("X", A), Population.new("X", grid[:100])
+    assert ours(pop, other) == pymoos(pop, other)
+
+
+def test_where_most_pairs_are_candidates_the_full_distances_decide():
+    A = np.tile([[1.0, 2.0]], (50, 1))
+    A[::7] += [1e-3, -1e-3 / 1.6180339887498949]  # another design of (almost) the same weighted sum
+    assert close_pairs(A, A, EPSILON) is None
+    pop = Population.new("X", A)
+    assert ours(pop) == pymoos(pop)
+
+
+def test_an_nsga2_run_asks_for_the_same_designs_as_with_pymoos_elimination():
+    """Two variables: a child is often its parent, so duplicates are eliminated every generation."""
+    problem = get_problem("zdt1", n_var=2)
+    runs = [NSGA2(pop_size=200, eliminate_duplicates=elimination)
+            for elimination in (DefaultDuplicateElimination(), SortedDuplicates())]
+    for algorithm in runs:
+        algorithm.setup(problem, seed=5, termination=("n_gen", 30))
+    found = []
+    runs[1].eliminate_duplicates.do = _counting(runs[1].eliminate_duplicates.do, found)
+    for _ in range(30):
+        asked = [algorithm.ask() for algorithm in runs]
+        np.testing.assert_array_equal(asked[0].get("X"), asked[1].get("X"))
+        for algorithm, pop in zip(runs, asked):
+            Evaluator().eval(problem, pop)
+            algorithm.tell(infills=pop)
+    assert sum(found) > 100  # duplicates were there to eliminate
+
+
+def _counting(do, found):
+    def counted(pop, *others, **kwargs):
+        kept = do(pop, *others, **kwargs)
+        found.append(len(pop) - len(kept))
+        return kept
+    return counted
