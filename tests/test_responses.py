@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from cosim_opt.campaigns.optimisation import front_responses
-from cosim_opt.campaigns.store import SCHEMA_VERSION, RunStore, design_key
+from cosim_opt.campaigns.cells import design_key
+from cosim_opt.campaigns.store import SCHEMA_VERSION, RunStore
 from cosim_opt.cli import main
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import OnResponses

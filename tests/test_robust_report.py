@@ -271,7 +271,7 @@ def native_run(native_fmu, tmp_path_factory):
 
 @pytest.mark.slow
 def test_a_robust_runs_report_html_holds_each_designs_band_over_the_samples_it_stored(native_run):
-    from cosim_opt.campaigns.samples import design_key
+    from cosim_opt.campaigns.cells import design_key
     data = explorer_data(native_run)
     assert data["robust"]["samples"] == 8 and data["robust"]["statistics"] == ["mean", "q90"]
     with sqlite3.connect(native_run / "run.sqlite") as db:

@@ -163,18 +163,20 @@ def test_resuming_a_finished_run_simulates_nothing_and_rebuilds_its_outputs(unin
 
 
 def test_a_stored_float_vector_is_the_json_that_json_dumps_writes():
-    """The store writes its vectors by hand (cheaper, four a design): the text must stay what
-    json.dumps gave (old stores, byte-identical outputs), NaN and infinities as null."""
+    """The store writes its vectors by hand (cheaper, six a design): the text must stay what
+    json.dumps gave (old stores, byte-identical outputs), NaN and infinities as null, and read
+    back as the same floats."""
     import json
 
     import numpy as np
 
-    from cosim_opt.campaigns.store import _floats
+    from cosim_opt.campaigns.cells import floats_of, floats_text
     rng = np.random.default_rng(3)
     vectors = [np.array([]), np.array([0.0, -0.0, 1e-320, 5e-324, 1.7976931348623157e308, 1 / 3, 2.0, -7e22]),
                np.array([np.nan, np.inf, -np.inf, 1.5]), np.array([3, 4], dtype=np.int64)]
     vectors += [rng.standard_normal(6) * 10.0 ** rng.integers(-30, 30, 6) for _ in range(200)]
     for v in vectors:
         expected = json.dumps([float(x) if np.isfinite(x) else None for x in np.asarray(v, dtype=float)])
-        assert _floats(v) == expected
-        assert _floats(list(v)) == expected
+        assert floats_text(v) == expected
+        assert floats_text(list(v)) == expected
+        np.testing.assert_array_equal(floats_of(expected), np.where(np.isfinite(v), v, np.nan))

@@ -1,37 +1,21 @@
 """The run store's journal of a robust study's samples (execution.robust.SamplesJournal), table
 `samples` of campaigns.schema: one row per (design, sample) simulated, keyed by the design's
-exact bytes (store.design_key) and the sample's index, with its status, error, wall time,
+exact bytes (cells.design_key) and the sample's index, with its status, error, wall time,
 worker and values (objectives, constraints' values and violations, each load case's values, as
 JSON). A design's statistics are its row in `evaluations`, written once its samples are all in.
 """
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from cosim_opt.campaigns.cells import design_key, floats_of, floats_text
 from cosim_opt.campaigns.proposals import Read, Write
 from cosim_opt.errors import CosimOptError
 from cosim_opt.problem.records import Evaluation
-
-
-def design_key(x: np.ndarray) -> str:
-    """The exact identity of a design vector (its float64 bytes), as campaigns.store keys it."""
-    return np.asarray(x, dtype="<f8").tobytes().hex()
-
-
-def _json(values: np.ndarray) -> str:
-    return json.dumps([v if math.isfinite(v) else None for v in np.asarray(values, dtype=float).tolist()])
-
-
-def _floats(text: str | None) -> np.ndarray:
-    values = json.loads(text) if text else []
-    if not isinstance(values, list):
-        raise ValueError(f"{str(text)[:40]!r} is not a list of numbers")
-    return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
 
 
 class SampleRecords:
@@ -45,8 +29,8 @@ class SampleRecords:
         self.write(lambda: [(
             "INSERT OR REPLACE INTO samples (x_key, sample, status, error, seconds, worker, f, g, c, cases, "
             "finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (design_key(e.x[:-1]), int(e.x[-1]), e.status, e.error, e.seconds, e.worker, _json(e.f), _json(e.g),
-             _json(e.c), json.dumps(e.cases) if e.cases else None, time.time())) for e in evaluations])
+            (design_key(e.x[:-1]), int(e.x[-1]), e.status, e.error, e.seconds, e.worker, floats_text(e.f), floats_text(e.g),
+             floats_text(e.c), json.dumps(e.cases) if e.cases else None, time.time())) for e in evaluations])
 
     def known_samples(self, X: np.ndarray, samples: int) -> dict[tuple[int, int], Evaluation]:
         """(row of X, sample) -> the sample's stored Evaluation, for the samples < `samples` stored."""
@@ -63,8 +47,8 @@ class SampleRecords:
                 for i in keys[key]:
                     try:
                         found[(i, int(sample))] = Evaluation(
-                            np.append(np.asarray(X[i], dtype=float), float(sample)), _floats(f), status, error,
-                            float(seconds), worker or "", _floats(g), _floats(c), json.loads(cases) if cases else {})
+                            np.append(np.asarray(X[i], dtype=float), float(sample)), floats_of(f), status, error,
+                            float(seconds), worker or "", floats_of(g), floats_of(c), json.loads(cases) if cases else {})
                     except (TypeError, ValueError) as e:
                         raise CosimOptError(f"{self.path} is damaged: sample {sample} of a design ({e}); delete its row "
                                       f"(sqlite3 {self.path} \"DELETE FROM samples WHERE x_key = '{key}' AND "
@@ -75,6 +59,6 @@ class SampleRecords:
         """(design key, sample, its Evaluation without x) of every sample stored, in design and sample order."""
         rows = self.read("SELECT x_key, sample, status, error, seconds, worker, f, g, c, cases FROM samples "
                          "ORDER BY x_key, sample", ())
-        return [(key, int(sample), Evaluation(np.empty(0), _floats(f), status, error, float(seconds), worker or "",
-                                              _floats(g), _floats(c), json.loads(cases) if cases else {}))
+        return [(key, int(sample), Evaluation(np.empty(0), floats_of(f), status, error, float(seconds), worker or "",
+                                              floats_of(g), floats_of(c), json.loads(cases) if cases else {}))
                 for key, sample, status, error, seconds, worker, f, g, c, cases in rows]

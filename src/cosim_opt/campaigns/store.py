@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 import os
 import sqlite3
 import time
@@ -19,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from cosim_opt.campaigns.cells import design_key, floats_of, floats_text
 from cosim_opt.campaigns.meta import RunMeta, decode_rows, encode
 from cosim_opt.campaigns.proposals import Proposals, Statements
 from cosim_opt.campaigns.responses import Responses
@@ -31,29 +31,8 @@ from cosim_opt.problem.records import Evaluation, FmiFailure, Generation
 DATABASE = "run.sqlite"
 
 
-def design_key(x: np.ndarray) -> str:
-    """The exact identity of a design vector (its float64 bytes)."""
-    return np.asarray(x, dtype="<f8").tobytes().hex()
-
-
-def _floats(values: Any) -> str:
-    """JSON of a float vector, as json.dumps writes it (float.__repr__, ", " between); NaN and
-    infinities (no JSON numbers) become null. Written by hand: six of these a design."""
-    return "[" + ", ".join(repr(v) if math.isfinite(v) else "null"
-                           for v in np.asarray(values, dtype=float).tolist()) + "]"
-
-
 class Damaged(CosimOptError):
     """A cell of the store is not what cosim-opt wrote."""
-
-
-def _array(text: str | None) -> np.ndarray:
-    if not text:
-        return np.array([])
-    values = json.loads(text)
-    if not isinstance(values, list) or not all(v is None or isinstance(v, (int, float)) for v in values):
-        raise ValueError(f"{text[:40]!r} is not a list of numbers")
-    return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
 def _why_not_written() -> str:
@@ -202,10 +181,13 @@ class RunStore:
 
     def add_evaluations(self, generation: int, evaluations: Sequence[Evaluation]) -> None:
         """The evaluations, in their order, in one transaction (a commit costs more than a row)."""
-        self._write(lambda: [(_INSERT_EVALUATION, (
-            generation, design_key(e.x), _floats(e.x), _floats(e.f), _floats(e.g), _floats(e.c),
-            json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
-            e.seconds, e.worker, time.time(), _floats(e.f_se), _floats(e.c_se))) for e in evaluations])
+        def rows() -> list[tuple[str, Sequence[Any]]]:
+            now = time.time()  # stored together: finished by then
+            return [(_INSERT_EVALUATION, (
+                generation, design_key(e.x), floats_text(e.x), floats_text(e.f), floats_text(e.g), floats_text(e.c),
+                json.dumps(e.cases) if e.cases else None, *_fmi_columns(e.fmi), e.status, e.error,
+                e.seconds, e.worker, now, floats_text(e.f_se), floats_text(e.c_se))) for e in evaluations]
+        self._write(rows)
 
     def known(self, X: np.ndarray) -> dict[int, Evaluation]:
         """Row index -> stored Evaluation for the designs of X simulated before."""
@@ -231,12 +213,12 @@ class RunStore:
     def _evaluation(self, row: Sequence[Any]) -> Evaluation:
         row_id, x, f, g, c, cases, status, error, seconds, worker, f_se, c_se, *fmi = row
         try:
-            values = {name: _array(text) for name, text in (("x", x), ("f", f), ("g", g), ("c", c))}
+            values = {name: floats_of(text) for name, text in (("x", x), ("f", f), ("g", g), ("c", c))}
             if status == "ok" and (len(values["f"]) == 0 or np.isnan(values["f"]).any()):
                 raise ValueError("a design that simulated has no objective values")
             return Evaluation(values["x"], values["f"], status, error, seconds, worker or "", values["g"],
-                              values["c"], json.loads(cases) if cases else {}, _fmi_of(*fmi), f_se=_array(f_se),
-                              c_se=_array(c_se))
+                              values["c"], json.loads(cases) if cases else {}, _fmi_of(*fmi), f_se=floats_of(f_se),
+                              c_se=floats_of(c_se))
         except (TypeError, ValueError) as e:
             delete = f'sqlite3 {self.path} "DELETE FROM evaluations WHERE id = {row_id}"'
             raise Damaged(f"{self.path} is damaged: evaluation {row_id} ({e}); the other evaluations are "
@@ -273,7 +255,7 @@ class RunStore:
             ("INSERT OR REPLACE INTO generations (number, evaluations, failed, seconds, n_front, "
              "hypervolume, best, finished_at, model_error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
              (record.number, record.evaluations, record.failed, record.seconds, record.n_front,
-              record.hypervolume, _floats(record.best), time.time(), record.model_error)),
+              record.hypervolume, floats_text(record.best), time.time(), record.model_error)),
             ("DELETE FROM population WHERE generation = ?", (record.number,)),
             *[("INSERT INTO population VALUES (?, ?, ?)", (record.number, i, design_key(x)))
               for i, x in enumerate(population)],
@@ -295,7 +277,7 @@ class RunStore:
         rows = self._read("SELECT number, evaluations, failed, seconds, n_front, hypervolume, best, "
                           "model_error FROM generations ORDER BY number")
         try:
-            return [Generation(n, e, f, s, nf, hv, _array(best), me) for n, e, f, s, nf, hv, best, me in rows]
+            return [Generation(n, e, f, s, nf, hv, floats_of(best), me) for n, e, f, s, nf, hv, best, me in rows]
         except (TypeError, ValueError) as e:
             raise Damaged(f"{self.path} is damaged: a generation record ({e}); its evaluations are "
                           f'intact: delete the generations (sqlite3 {self.path} "DELETE FROM generations") '
