@@ -149,19 +149,23 @@ def hypervolume_subset(F: np.ndarray, size: int) -> np.ndarray:
     gain can only shrink as the subset grows, so stale gains are upper bounds (lazy greedy).
     """
     import heapq
-    from moocore import hypervolume
+
+    from moocore import Hypervolume
     F = _finite(F)
     if len(F) <= size:
         return np.arange(len(F))
     Z = normalise(F)
-    ref = np.full(F.shape[1], 1.1)
+    volume = Hypervolume(ref=np.full(F.shape[1], 1.1))
     chosen = list(dict.fromkeys(int(i) for i in np.argmin(F, axis=0)))[:size]
-    base = float(hypervolume(Z[chosen], ref=ref))
-    heap = [(-float(np.prod(ref - z)), i) for i, z in enumerate(Z) if i not in chosen]
+    points = np.empty((size + 1, F.shape[1]))  # the chosen rows, then the one tried (no copy a try)
+    points[:len(chosen)] = Z[chosen]
+    base = float(volume(points[:len(chosen)]))
+    heap = [(-float(np.prod(1.1 - z)), i) for i, z in enumerate(Z) if i not in chosen]
     heapq.heapify(heap)
     while len(chosen) < size and heap:
         _, i = heapq.heappop(heap)
-        gain = float(hypervolume(np.vstack([Z[chosen], Z[i]]), ref=ref)) - base
+        points[len(chosen)] = Z[i]
+        gain = float(volume(points[:len(chosen) + 1])) - base
         if not heap or gain >= -heap[0][0]:
             chosen.append(i)
             base += gain
