@@ -228,24 +228,31 @@ def failing_from(design: int):
                               "failures from the third"])
 def test_a_run_without_the_split_by_feasibility_is_the_run_with_it(monkeypatch, first_failure, splits_then):
     """genetic.PymooAlgorithm tells the survival when every design so far is feasible, and the
-    survival then skips the split (ties.StableSplit.all_feasible): the same designs, generation
-    after generation, as with the split done every time; from the first failure on it splits."""
+    survival then skips the split (ties.StableSplit.all_feasible), and NSGA-II the look for a
+    feasible design as it takes its optimum (ties.NSGA2Told): the same designs, generation after
+    generation, and the same optimum, as with the split and the look done every time; from the
+    first failure on it splits."""
     from cosim_opt.optimisers import ties
     problem, settings = get_problem("dtlz2", n_var=6, n_obj=3), Settings(pop_size=16, generations=6, seed=5)
-    splits = []
-    original = ties.split_by_feasibility
+    splits, optima = [], []
+    original, set_optimum = ties.split_by_feasibility, ties.NSGA2Told._set_optimum
     monkeypatch.setattr(ties, "split_by_feasibility", lambda pop: splits.append(1) or original(pop))
+    monkeypatch.setattr(ties.NSGA2Told, "_set_optimum",
+                        lambda self, **kwargs: set_optimum(self, **kwargs) or optima.append(self.opt.get("X")))
 
-    def run() -> tuple[list[np.ndarray], int]:
+    def run() -> tuple[list[np.ndarray], int, list[np.ndarray]]:
         store, before = FakeStore(), len(splits)
+        optima.clear()
         broken = None if first_failure is None else failing_from(first_failure)
         optimise(study_of(problem), FakeRunner(problem, broken=broken), settings, store)
-        return [e.x for e in store.evaluations()], len(splits) - before
+        return [e.x for e in store.evaluations()], len(splits) - before, list(optima)
 
-    shortcut, split_in_shortcut = run()
+    shortcut, split_in_shortcut, shortcut_optima = run()
     monkeypatch.setattr(ties.StableSplit, "all_feasible", property(lambda self: False, lambda self, value: None))
-    split, split_every_time = run()
+    split, split_every_time, pymoos_optima = run()
     assert len(split) == len(shortcut) == 16 * 6
     assert all(np.array_equal(a, b) for a, b in zip(split, shortcut))
+    assert len(shortcut_optima) == len(pymoos_optima) == 6
+    assert all(np.array_equal(a, b) for a, b in zip(shortcut_optima, pymoos_optima))
     assert split_every_time == 6  # one survival a generation
     assert split_in_shortcut == splits_then  # none while every design is feasible, every time from a failure on

@@ -67,8 +67,8 @@ class AlgorithmInfo:
 
 
 def _nsga2(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-    return NSGA2(**operators)
+    from cosim_opt.optimisers.ties import NSGA2Told
+    return NSGA2Told(**operators)
 
 
 def _nsga3(ref_dirs: np.ndarray | None, operators: dict[str, Any]) -> Any:

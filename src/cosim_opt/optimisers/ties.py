@@ -16,6 +16,11 @@ drawn, the same values are compared. `order_ties` gives an algorithm one order o
 a run stored before the order was recorded (campaigns.meta.RunMeta.stable_ties_from) replays
 its generations with pymoo's own (optimisers.algorithms.replayed).
 
+While every design told is feasible (StableSplit.all_feasible), the split by feasibility is
+left out, and so is NSGA-II's look for a feasible design when it takes its first front as its
+optimum (NSGA2Told): both read every design's feasibility through pymoo's Individual, and both
+would find every design feasible.
+
 Imported only by the code that builds or restores a pymoo algorithm: pymoo is slow to import.
 """
 from __future__ import annotations
@@ -24,6 +29,7 @@ from typing import Any
 
 import numpy as np
 from pymoo.algorithms.moo.age import AGEMOEASurvival
+from pymoo.algorithms.moo.nsga2 import NSGA2
 from pymoo.algorithms.moo.nsga3 import ReferenceDirectionSurvival
 from pymoo.algorithms.moo.rvea import APDSurvival
 from pymoo.algorithms.moo.sms import LeastHypervolumeContributionSurvival
@@ -79,6 +85,18 @@ class StableSplit(Survival):  # type: ignore[misc]  # pymoo has no type hints
             position = {individual: k for k, individual in enumerate(pop)}
             return [position[survivor] for survivor in survivors]
         return survivors
+
+
+class NSGA2Told(NSGA2):  # type: ignore[misc]  # pymoo has no type hints
+    """pymoo's NSGA2, its optimum (the first front, or the least infeasible design when none is
+    feasible) taken without reading every design's feasibility while its survival knows that
+    every design told is feasible (StableSplit.all_feasible): a quarter of telling a generation."""
+
+    def _set_optimum(self, **kwargs: Any) -> None:
+        if getattr(self.survival, "all_feasible", False) and len(self.pop):
+            self.opt = self.pop[self.pop.get("rank") == 0]
+        else:
+            super()._set_optimum(**kwargs)
 
 
 class StableRankAndCrowding(StableSplit, RankAndCrowding):  # type: ignore[misc]
