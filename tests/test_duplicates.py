@@ -80,14 +80,15 @@ def test_where_most_pairs_are_candidates_the_full_distances_decide():
     assert ours(pop) == pymoos(pop)
 
 
-def test_an_nsga2_run_asks_for_the_same_designs_as_with_pymoos_elimination():
+@pytest.mark.parametrize("name", ["zdt1", "bnh"])  # bnh: two constraints, infeasible designs
+def test_an_nsga2_run_asks_for_the_same_designs_as_with_pymoos_elimination(name):
     """Two variables: a child is often its parent, so duplicates are eliminated every generation."""
-    problem = get_problem("zdt1", n_var=2)
-    runs = [NSGA2(pop_size=200, eliminate_duplicates=elimination)
-            for elimination in (DefaultDuplicateElimination(), SortedDuplicates())]
+    problem = get_problem(name, n_var=2) if name == "zdt1" else get_problem(name)
+    runs = [NSGA2(pop_size=200),
+            NSGA2(pop_size=200, eliminate_duplicates=SortedDuplicates())]
     for algorithm in runs:
         algorithm.setup(problem, seed=5, termination=("n_gen", 30))
-    found = []
+    found, infeasible = [], 0
     runs[1].eliminate_duplicates.do = _counting(runs[1].eliminate_duplicates.do, found)
     for _ in range(30):
         asked = [algorithm.ask() for algorithm in runs]
@@ -95,7 +96,9 @@ def test_an_nsga2_run_asks_for_the_same_designs_as_with_pymoos_elimination():
         for algorithm, pop in zip(runs, asked):
             Evaluator().eval(problem, pop)
             algorithm.tell(infills=pop)
+        infeasible += int(np.sum(~asked[0].get("FEAS")))
     assert sum(found) > 100  # duplicates were there to eliminate
+    assert (infeasible > 0) == (name == "bnh")  # and infeasible designs to compare by violation
 
 
 def _counting(do, found):
@@ -104,3 +107,4 @@ def _counting(do, found):
         found.append(len(pop) - len(kept))
         return kept
     return counted
+

@@ -1,19 +1,19 @@
-"""pymoo's default duplicate elimination, decided for the pairs of designs that can be duplicates only.
+"""pymoo's duplicate elimination over design matrices, with pymoo's answers.
 
-pymoo's DefaultDuplicateElimination calls a design a duplicate when it lies within epsilon (1e-16,
-Euclidean) of an earlier design of its own population or of any design of the others it is
-given. It finds out from every pairwise distance: at population 1,200 that is 1.4 million
-distances, twice, for each of the five or so matings a generation takes to make enough new
-offspring (most of a design's coordinates can come through crossover and mutation unchanged, so
-a child is often its parent), about half of asking for a generation. `SortedDuplicates` gives
-the same answer from the few pairs that can be that close: designs whose weighted sums of
-coordinates, sorted, lie within the bound such a pair has (Cauchy-Schwarz, plus the rounding of
-the sums). Each such pair's distance is then computed as pymoo's cdist does (the square roots of
-the squared differences summed in coordinate order) and compared with epsilon; so the same
-designs are duplicates (tests/test_duplicates.py pins it against pymoo's, on exact and near
-duplicates, NaN, infinities, grids of equal sums).
+pymoo's DefaultDuplicateElimination calls a design a duplicate when it lies
+within epsilon (1e-16, Euclidean) of an earlier design of its own population or of any design
+of the others it is given. It finds out from every pairwise distance: at population 1,200 that
+is 1.4 million distances, twice, for each of the five or so matings a generation takes to make
+enough new offspring (most of a design's coordinates can come through crossover and mutation
+unchanged, so a child is often its parent). `SortedDuplicates` gives the same answer from the
+few pairs that can be that close: designs whose weighted sums of coordinates, sorted, lie within
+the bound such a pair has (Cauchy-Schwarz, plus the rounding of the sums). Each such pair's
+distance is then computed as pymoo's cdist does (the square root of the squared differences
+summed in coordinate order) and compared with epsilon; so the same designs are duplicates. Small
+populations, and designs on a grid whose sums coincide, take pymoo's full distance matrix.
 
-When too many pairs qualify (designs on a grid whose sums coincide), pymoo's own way is taken.
+tests/test_duplicates.py pins it against pymoo's (exact and near duplicates, NaN, infinities, grids
+of equal sums), and a run's designs against a run with pymoo's own.
 
 Imported only by the code that builds a pymoo algorithm: pymoo is slow to import.
 """
@@ -27,8 +27,10 @@ from scipy.spatial.distance import cdist
 
 from cosim_opt.optimisers.genetic import design_matrix
 
-# beyond this fraction of all pairs as candidates, the full distance matrix is as cheap
+# beyond this fraction of all pairs as candidates, or this many pairs in all, the full distance
+# matrix is as cheap (measured: 120 x 120 designs about even)
 DENSE_FRACTION = 0.05
+DENSE_PAIRS = 16_384
 
 
 def close_pairs(X: np.ndarray, Y: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -73,7 +75,7 @@ def duplicates(X: np.ndarray, Y: np.ndarray | None, epsilon: float) -> np.ndarra
     """Which rows of X lie within epsilon of a row of Y, or (Y None) of an earlier row of X:
     pymoo's DefaultDuplicateElimination._do over design matrices."""
     others = X if Y is None else Y
-    pairs = close_pairs(X, others, epsilon)
+    pairs = close_pairs(X, others, epsilon) if len(X) * len(others) > DENSE_PAIRS else None
     if pairs is None:  # pymoo's way
         D = cdist(X, others)
         if Y is None:
@@ -111,3 +113,4 @@ class SortedDuplicates(DefaultDuplicateElimination):  # type: ignore[misc]  # py
         if return_indices:
             return kept, np.flatnonzero(~duplicate).tolist(), np.flatnonzero(duplicate).tolist()
         return kept
+
