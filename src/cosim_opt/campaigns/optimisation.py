@@ -17,6 +17,7 @@ from cosim_opt.campaigns.rundir import new_run, opened_run, recorded_study, time
 from cosim_opt.campaigns.store import DATABASE, RunStore, failure_lines
 from cosim_opt.errors import AllDesignsFailed, CosimOptError, StudyError
 from cosim_opt.execution import make_runner
+from cosim_opt.execution.collector import collector_for_a_run
 from cosim_opt.execution.robust import band_names, robust_runner, sampled, sampled_responses
 from cosim_opt.execution.local import SerialRunner
 from cosim_opt.execution.protocol import DesignResponses, Runner, simulated_responses
@@ -167,23 +168,24 @@ def _execute(run_dir: Path, store: RunStore, study: Study, evaluator: Evaluator,
              runner: Runner, on_start: OnStart | None, on_generation: OnGeneration | None) -> RunOutcome:
     store.mark_running()
     store.set_meta(loop=runner.loop_info)
-    try:
-        if on_start is not None:
-            on_start(run_dir, runner)
-        run = asynchronous.optimise if asynchronous.applies(settings, store) else optimise
-        result = run(study, runner, settings, store, on_generation=on_generation)
-    except BaseException as error:
+    with collector_for_a_run():
         try:
-            store.set_meta(state="interrupted")
-        except CosimOptError:
-            pass  # the store cannot be written (a full disk): the original error says so
-        if isinstance(error, AllDesignsFailed):
-            raise AllDesignsFailed(f"{error}\n" + failure_lines(store.failures())) from None
-        raise
-    store.set_meta(converged=result.converged, finished=timestamp(),
-                   result={"evaluations": store.evaluations_mark(), "size": settings.pop_size,
-                           "designs": [e.x.tolist() for e in result.front]})
-    summary = write_outputs(run_dir, store, study, evaluator, runner, result, state="finished")
+            if on_start is not None:
+                on_start(run_dir, runner)
+            run = asynchronous.optimise if asynchronous.applies(settings, store) else optimise
+            result = run(study, runner, settings, store, on_generation=on_generation)
+        except BaseException as error:
+            try:
+                store.set_meta(state="interrupted")
+            except CosimOptError:
+                pass  # the store cannot be written (a full disk): the original error says so
+            if isinstance(error, AllDesignsFailed):
+                raise AllDesignsFailed(f"{error}\n" + failure_lines(store.failures())) from None
+            raise
+        store.set_meta(converged=result.converged, finished=timestamp(),
+                       result={"evaluations": store.evaluations_mark(), "size": settings.pop_size,
+                               "designs": [e.x.tolist() for e in result.front]})
+        summary = write_outputs(run_dir, store, study, evaluator, runner, result, state="finished")
     store.set_meta(state="finished")  # only now: a kill while reporting leaves a run to resume
     return RunOutcome(run_dir, result, summary, store.failures())
 
