@@ -131,7 +131,7 @@ def test_a_directory_that_is_no_run_is_refused(tmp_path, capsys):
 
 def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfcar_fmu, tmp_path, monkeypatch, capsys):
     from cosim_opt.campaigns import store as store_module
-    real = store_module._floats
+    real = store_module.floats_text
     calls = []
 
     def disk_full_after_ten_evaluations(values):  # six calls per stored evaluation (x, f, g, c, f_se, c_se)
@@ -140,7 +140,7 @@ def test_a_store_that_cannot_be_written_stops_the_run_with_a_clear_message(halfc
             raise sqlite3.OperationalError("database or disk is full")
         return real(values)
 
-    monkeypatch.setattr(store_module, "_floats", disk_full_after_ten_evaluations)
+    monkeypatch.setattr(store_module, "floats_text", disk_full_after_ten_evaluations)
     # each evaluation committed as it arrives (a group of one): the failing write is the 11th's alone
     monkeypatch.setattr(Arrivals, "WITHIN_S", 0.0)
     out = tmp_path / "full"

@@ -149,8 +149,16 @@ class PymooAlgorithm:
         return {**self.__dict__, "_candidates": None}  # a replay's only, never part of a saved state
 
     def state(self) -> bytes:
+        """The algorithm pickled, without its last offspring and its optimum (pymoo's `off` and
+        `opt`): no ask reads them, the next tell makes them anew, and they were half the state."""
         buffer = io.BytesIO()
-        _Pickler(buffer).dump(self)
+        algorithm = self.algorithm
+        kept = algorithm.off, algorithm.opt
+        algorithm.off = algorithm.opt = None
+        try:
+            _Pickler(buffer).dump(self)
+        finally:
+            algorithm.off, algorithm.opt = kept
         return buffer.getvalue()
 
     def resumed(self, told: list[Evaluation]) -> None:
