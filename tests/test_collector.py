@@ -36,3 +36,17 @@ def test_garbage_made_during_a_run_is_collected():
         gc.collect()
         assert made() is None
 
+
+
+def test_a_caller_that_froze_objects_or_turned_collection_off_keeps_it_so():
+    before = gc.get_threshold()
+    gc.freeze()
+    frozen = gc.get_freeze_count()
+    try:
+        gc.set_threshold(0)
+        with collector_for_a_run():
+            assert gc.get_threshold()[0] == 0
+        assert gc.get_freeze_count() == frozen and gc.get_threshold()[0] == 0
+    finally:
+        gc.set_threshold(*before)
+        gc.unfreeze()

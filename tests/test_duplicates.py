@@ -12,9 +12,21 @@ from pymoo.core.evaluator import Evaluator
 from pymoo.core.population import Population
 from pymoo.problems import get_problem
 
+from cosim_opt.optimisers import duplicates
 from cosim_opt.optimisers.duplicates import SortedDuplicates, close_pairs
 
 EPSILON = 1e-16
+
+
+@pytest.fixture
+def sorted_always(monkeypatch):
+    """Every comparison by the sorted candidates (none by the full matrix for its size alone);
+    the list of close_pairs' answers, to see that they were taken."""
+    answers = []
+    monkeypatch.setattr(duplicates, "DENSE_PAIRS", 0)
+    real = duplicates.close_pairs
+    monkeypatch.setattr(duplicates, "close_pairs", lambda *a: answers.append(real(*a)) or answers[-1])
+    return answers
 
 
 def pymoos(pop, *others, to_itself=True):
@@ -40,7 +52,7 @@ def population_with_duplicates(rng, n, n_var, scale, copies_of=None):
 
 
 @pytest.mark.parametrize("seed", range(40))
-def test_the_same_designs_are_duplicates_as_pymoos(seed):
+def test_the_same_designs_are_duplicates_as_pymoos(seed, sorted_always):
     rng = np.random.default_rng(seed)
     n_var = int(rng.integers(1, 10))
     scale = float(rng.choice([1e-15, 1e-3, 1.0, 2e4]))  # 1e-15: nudges of 1e-16 count
@@ -52,9 +64,39 @@ def test_the_same_designs_are_duplicates_as_pymoos(seed):
     assert ours(pop, other, another) == pymoos(pop, other, another)
     assert ours(pop, other, to_itself=False) == pymoos(pop, other, to_itself=False)
     assert ours(pop, Population.create(), other) == pymoos(pop, Population.create(), other)
+    assert any(answer is not None for answer in sorted_always)
 
 
-def test_near_duplicates_on_either_side_of_epsilon():
+def test_populations_too_small_to_sort_are_pymoos_too():
+    rng = np.random.default_rng(3)
+    A = population_with_duplicates(rng, 60, 4, 1e-15)
+    B = population_with_duplicates(rng, 60, 4, 1e-15, copies_of=A)
+    pop, other = Population.new("X", A), Population.new("X", B)
+    assert ours(pop, other) == pymoos(pop, other)
+
+
+def test_designs_near_the_float64_limit_are_pymoos(sorted_always):
+    """Weighted sums that overflow (to inf or NaN, by the order BLAS sums in) decide nothing:
+    the full matrix does, and quietly, as pymoo's cdist does."""
+    rng = np.random.default_rng(7)
+    X = (rng.random((171, 19)) - 0.5) * 1e306
+    X[0] = X[170] = rng.choice([-1, 1], 19) * rng.uniform(0.5, 1.0, 19) * 1.79e308
+    pop = Population.new("X", X)
+    assert ours(pop) == pymoos(pop)
+    assert ours(pop)[1] == [170]
+
+
+def test_integer_and_boolean_designs_are_compared_as_floats(sorted_always):
+    rng = np.random.default_rng(0)
+    flags = Population.new("X", rng.random((200, 30)) < 0.5)
+    assert ours(flags) == pymoos(flags)
+    near_limit = rng.integers(-2 ** 40, 2 ** 40, (200, 2))
+    near_limit[1] = near_limit[0] + np.array([-36715, 38659]) * 2 ** 32  # int64 squares that wrap to 0
+    pop = Population.new("X", near_limit)
+    assert ours(pop) == pymoos(pop)
+
+
+def test_near_duplicates_on_either_side_of_epsilon(sorted_always):
     x = np.full(3, 1e-15)
     inside, outside = x + 0.9 * EPSILON / np.sqrt(3), x + 1.1 * EPSILON / np.sqrt(3)
     pop = Population.new("X", np.array([x, outside, inside, x]))
@@ -72,12 +114,12 @@ def test_designs_on_an_integer_grid_are_found_among_few_candidates():
     assert ours(pop, other) == pymoos(pop, other)
 
 
-def test_where_most_pairs_are_candidates_the_full_distances_decide():
+def test_where_most_pairs_are_candidates_the_full_distances_decide(sorted_always):
     A = np.tile([[1.0, 2.0]], (50, 1))
-    A[::7] += [1e-3, -1e-3 / 1.6180339887498949]  # another design of (almost) the same weighted sum
-    assert close_pairs(A, A, EPSILON) is None
+    A[::7] += [1e-3, -1e-3]  # other designs, each with its copies
     pop = Population.new("X", A)
     assert ours(pop) == pymoos(pop)
+    assert sorted_always == [None]  # 43 copies of one design: too many candidates to sort
 
 
 @pytest.mark.parametrize("name", ["zdt1", "bnh"])  # bnh: two constraints, infeasible designs
@@ -108,3 +150,12 @@ def _counting(do, found):
         return kept
     return counted
 
+
+
+def test_a_pairs_distance_is_the_one_scipys_cdist_computes():
+    """Bit for bit, and near epsilon by cdist itself: the same side of epsilon as pymoo's."""
+    from scipy.spatial.distance import cdist
+    rng = np.random.default_rng(11)
+    X = rng.random((2000, 5)) * 1e-15
+    Y = X + rng.standard_normal((2000, 5)) * rng.choice([0.2, 0.45, 0.5, 1.0], (2000, 1)) * EPSILON
+    np.testing.assert_array_equal(duplicates.distances(X, Y, EPSILON), np.diag(cdist(X, Y)))

@@ -18,7 +18,10 @@ def design_key(x: Any) -> str:
 def floats_text(values: Any) -> str:
     """JSON of a float vector, as json.dumps writes it (float.__repr__, ", " between), written
     by hand: a run writes six of these a design, a robust run three a sample."""
-    items = np.asarray(values, dtype=float).tolist()
+    array = np.asarray(values, dtype=float)
+    if array.ndim != 1:  # a caller's bug: the text would be nested, and read back as damaged
+        raise ValueError(f"a vector of floats to store, not an array of shape {array.shape}")
+    items = array.tolist()
     text = ", ".join(map(repr, items))
     if "n" in text:  # nan or inf: a finite float's repr has no n
         text = ", ".join(repr(v) if math.isfinite(v) else "null" for v in items)

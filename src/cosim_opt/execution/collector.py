@@ -22,12 +22,18 @@ YOUNG_THRESHOLD = 10_000
 
 @contextlib.contextmanager
 def collector_for_a_run() -> Iterator[None]:
-    """The collector as a run wants it (the module's docstring), restored on the way out."""
+    """The collector as a run wants it (the module's docstring), restored on the way out. A
+    caller that froze objects itself keeps them frozen (gc.unfreeze would thaw them all), and
+    one that turned collection off (a threshold of 0) keeps it off."""
     thresholds = gc.get_threshold()
-    gc.freeze()
-    gc.set_threshold(max(YOUNG_THRESHOLD, thresholds[0]), *thresholds[1:])
+    freezes = gc.get_freeze_count() == 0
+    if freezes:
+        gc.freeze()
+    if thresholds[0] != 0:
+        gc.set_threshold(max(YOUNG_THRESHOLD, thresholds[0]), *thresholds[1:])
     try:
         yield
     finally:
         gc.set_threshold(*thresholds)
-        gc.unfreeze()
+        if freezes:
+            gc.unfreeze()

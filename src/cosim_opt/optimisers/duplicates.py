@@ -9,11 +9,13 @@ unchanged, so a child is often its parent). `SortedDuplicates` gives the same an
 few pairs that can be that close: designs whose weighted sums of coordinates, sorted, lie within
 the bound such a pair has (Cauchy-Schwarz, plus the rounding of the sums). Each such pair's
 distance is then computed as pymoo's cdist does (the square root of the squared differences
-summed in coordinate order) and compared with epsilon; so the same designs are duplicates. Small
-populations, and designs on a grid whose sums coincide, take pymoo's full distance matrix.
+summed in coordinate order; within a millionth of epsilon by cdist itself) and compared with
+epsilon; so the same designs are duplicates. Small populations, designs on a grid whose sums
+coincide and designs whose sums overflow take pymoo's full distance matrix.
 
 tests/test_duplicates.py pins it against pymoo's (exact and near duplicates, NaN, infinities, grids
-of equal sums), and a run's designs against a run with pymoo's own.
+of equal sums, designs near the float64 limit, integers and booleans), and a run's designs
+against a run with pymoo's own.
 
 Imported only by the code that builds a pymoo algorithm: pymoo is slow to import.
 """
@@ -27,8 +29,8 @@ from scipy.spatial.distance import cdist
 
 from cosim_opt.optimisers.genetic import design_matrix
 
-# beyond this fraction of all pairs as candidates, or this many pairs in all, the full distance
-# matrix is as cheap (measured: 120 x 120 designs about even)
+# the full distance matrix is as cheap for at most this many pairs in all (measured: 120 x 120
+# designs about even), or when more than this fraction of them are candidates
 DENSE_FRACTION = 0.05
 DENSE_PAIRS = 16_384
 
@@ -43,7 +45,10 @@ def close_pairs(X: np.ndarray, Y: np.ndarray, epsilon: float) -> tuple[np.ndarra
     finite_x, finite_y = np.flatnonzero(np.isfinite(X).all(axis=1)), np.flatnonzero(np.isfinite(Y).all(axis=1))
     if len(finite_x) == 0 or len(finite_y) == 0:
         return np.empty(0, dtype=int), np.empty(0, dtype=int)
-    sx, sy = X[finite_x] @ weights, Y[finite_y] @ weights
+    with np.errstate(over="ignore", invalid="ignore"):  # designs near the float64 limit: the full matrix
+        sx, sy = X[finite_x] @ weights, Y[finite_y] @ weights
+    if not (np.isfinite(sx).all() and np.isfinite(sy).all()):
+        return None
     # |w.(x - y)| <= |w| |x - y| <= |w| epsilon (and the distance pymoo computes can be a few ulps
     # below the true one); a sum of n_var products is within about n_var u sum|w x| of its true
     # value in any order of summation, with or without FMA (u = eps / 2; four times that is taken)
@@ -63,18 +68,25 @@ def close_pairs(X: np.ndarray, Y: np.ndarray, epsilon: float) -> tuple[np.ndarra
     return finite_x[i], finite_y[j]
 
 
-def distances(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """The distance of each row of X to the same row of Y, as scipy's cdist computes it."""
+def distances(X: np.ndarray, Y: np.ndarray, epsilon: float) -> np.ndarray:
+    """The distance of each row of X to the same row of Y: the squared differences summed in
+    coordinate order, as scipy's cdist sums them; those within a millionth of epsilon from it
+    computed by cdist itself, pair by pair (a build of scipy may sum otherwise)."""
     squares = np.zeros(len(X))
-    for k in range(X.shape[1]):
-        squares += (X[:, k] - Y[:, k]) ** 2
-    return np.sqrt(squares)
+    with np.errstate(over="ignore"):  # an infinite distance is no duplicate, as in cdist
+        for k in range(X.shape[1]):
+            squares += (X[:, k] - Y[:, k]) ** 2
+    d = np.sqrt(squares)
+    for near in np.flatnonzero(np.abs(d - epsilon) <= 1e-6 * epsilon):
+        d[near] = cdist(X[near:near + 1], Y[near:near + 1])[0, 0]
+    return d
 
 
 def duplicates(X: np.ndarray, Y: np.ndarray | None, epsilon: float) -> np.ndarray:
     """Which rows of X lie within epsilon of a row of Y, or (Y None) of an earlier row of X:
     pymoo's DefaultDuplicateElimination._do over design matrices."""
-    others = X if Y is None else Y
+    X = np.asarray(X, dtype=float)  # as cdist takes them
+    others = X if Y is None else np.asarray(Y, dtype=float)
     pairs = close_pairs(X, others, epsilon) if len(X) * len(others) > DENSE_PAIRS else None
     if pairs is None:  # pymoo's way
         D = cdist(X, others)
@@ -86,7 +98,7 @@ def duplicates(X: np.ndarray, Y: np.ndarray | None, epsilon: float) -> np.ndarra
     if Y is None:
         i, j = i[j < i], j[j < i]
     duplicate = np.zeros(len(X), dtype=bool)
-    duplicate[i[distances(X[i], others[j]) <= epsilon]] = True
+    duplicate[i[distances(X[i], others[j], epsilon) <= epsilon]] = True
     return duplicate
 
 
