@@ -21,6 +21,7 @@ Imported only by the code that builds a pymoo algorithm: pymoo is slow to import
 """
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -39,9 +40,7 @@ def close_pairs(X: np.ndarray, Y: np.ndarray, epsilon: float) -> tuple[np.ndarra
     """Row pairs (i, j) of X and Y, finite both, that may lie within epsilon of each other: every
     pair that does, and few others; None when too many qualify (DENSE_FRACTION)."""
     n_var = X.shape[1]
-    # weights in [1, 2), drawn once (the same on every machine: PCG64 and an exact conversion),
-    # so that designs on a grid of integers do not share their sums
-    weights = np.random.default_rng(20261224).random((n_var,)) + 1.0
+    weights = _weights(n_var)
     finite_x, finite_y = np.flatnonzero(np.isfinite(X).all(axis=1)), np.flatnonzero(np.isfinite(Y).all(axis=1))
     if len(finite_x) == 0 or len(finite_y) == 0:
         return np.empty(0, dtype=int), np.empty(0, dtype=int)
@@ -66,6 +65,15 @@ def close_pairs(X: np.ndarray, Y: np.ndarray, epsilon: float) -> tuple[np.ndarra
     i = np.repeat(np.arange(len(finite_x)), counts)
     j = order[np.repeat(low, counts) + np.arange(len(i)) - np.repeat(before, counts)]
     return finite_x[i], finite_y[j]
+
+
+@functools.lru_cache(maxsize=None)
+def _weights(n_var: int) -> np.ndarray:
+    """Weights in [1, 2), unequal so that designs on a grid of integers do not share their sums;
+    drawn once for each number of variables (the same on every machine: PCG64, an exact conversion)."""
+    weights = np.random.default_rng(20261224).random((n_var,)) + 1.0
+    weights.flags.writeable = False
+    return weights
 
 
 def distances(X: np.ndarray, Y: np.ndarray, epsilon: float) -> np.ndarray:

@@ -155,12 +155,13 @@ def hypervolume_subset(F: np.ndarray, size: int) -> np.ndarray:
     if len(F) <= size:
         return np.arange(len(F))
     Z = normalise(F)
-    volume = Hypervolume(ref=np.full(F.shape[1], 1.1))
+    ref = np.full(F.shape[1], 1.1)
+    volume = Hypervolume(ref=ref)
     chosen = list(dict.fromkeys(int(i) for i in np.argmin(F, axis=0)))[:size]
     points = np.empty((size + 1, F.shape[1]))  # the chosen rows, then the one tried (no copy a try)
     points[:len(chosen)] = Z[chosen]
     base = float(volume(points[:len(chosen)]))
-    heap = [(-float(np.prod(1.1 - z)), i) for i, z in enumerate(Z) if i not in chosen]
+    heap = [(-float(np.prod(ref - z)), i) for i, z in enumerate(Z) if i not in chosen]
     heapq.heapify(heap)
     while len(chosen) < size and heap:
         _, i = heapq.heappop(heap)

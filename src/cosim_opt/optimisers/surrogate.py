@@ -231,9 +231,9 @@ class Surrogate:
         from cosim_opt.optimisers.duplicates import SortedDuplicates
         from cosim_opt.optimisers.ties import StableRankAndCrowding
         survival = StableRankAndCrowding() if self.stable_ties else RankAndCrowding()
-        inner = NSGA2(pop_size=s.inner_pop_size, sampling=start, survival=survival, eliminate_duplicates=SortedDuplicates())
-        result = minimize(problem, inner,
-                          ("n_gen", generations), seed=int(rng.integers(2 ** 31)), verbose=False)
+        inner = NSGA2(pop_size=s.inner_pop_size, sampling=start, survival=survival,
+                      eliminate_duplicates=SortedDuplicates())
+        result = minimize(problem, inner, ("n_gen", generations), seed=int(rng.integers(2 ** 31)), verbose=False)
         self.inner_population = result.pop.get("X")
         return self.inner_population
 
